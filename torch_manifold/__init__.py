@@ -1,0 +1,16 @@
+"""torch-manifold: solution manifolds of redundant robots as differentiable PyTorch objects.
+
+Layers, from bottom to top:
+
+* task maps (:mod:`torch_manifold.tasks`): ``p = f(q)`` with residuals and Jacobians;
+* sampling (:mod:`torch_manifold.sampling`): Jacobian-guided traversal of ``f(q) = p*``;
+* implicit model (:mod:`torch_manifold.gp`): a GP implicit surface with distance and gradient;
+* queries (:mod:`torch_manifold.projection`): projection onto the manifold;
+* integrations (:mod:`torch_manifold.integrations`): costs for torch optimisers and planners.
+"""
+from . import robots
+from .tasks import FunctionTask, PlanarArm, TaskMap
+
+__version__ = "0.1.0"
+
+__all__ = ["TaskMap", "PlanarArm", "FunctionTask", "robots", "__version__"]

@@ -1,0 +1,48 @@
+"""Argument checks shared by every public entry point.
+
+Each check raises ``ValueError`` (or ``TypeError``) with a message that names the
+argument and the problem, so that bad input never turns into a silent NaN later.
+"""
+from __future__ import annotations
+
+import torch
+
+Tensor = torch.Tensor
+
+
+def as_batch(q: Tensor, n: int, name: str = "q") -> tuple[Tensor, bool]:
+    """Return ``q`` as ``(B, n)`` and whether the caller passed a single ``(n,)`` vector.
+
+    Raises if ``q`` is not a tensor, has the wrong trailing size or holds NaN/inf.
+    """
+    if not isinstance(q, torch.Tensor):
+        raise TypeError(f"{name} must be a torch.Tensor, got {type(q).__name__}")
+    if q.dim() == 1:
+        single = True
+        q = q.unsqueeze(0)
+    elif q.dim() == 2:
+        single = False
+    else:
+        raise ValueError(f"{name} must have shape (B, {n}) or ({n},), got {tuple(q.shape)}")
+    if q.shape[-1] != n:
+        raise ValueError(f"{name} must have {n} columns (configuration dimension), got shape {tuple(q.shape)}")
+    check_finite(q, name)
+    return q, single
+
+
+def check_finite(x: Tensor, name: str) -> None:
+    """Raise ``ValueError`` if ``x`` holds NaN or inf (skipped while tracing under vmap)."""
+    try:
+        bad = not bool(torch.isfinite(x).all())
+    except RuntimeError:  # functorch transforms cannot call bool() on a batched tensor
+        return
+    if bad:
+        raise ValueError(f"{name} contains NaN or inf")
+
+
+def check_positive(value: float, name: str) -> float:
+    """Return ``float(value)`` after checking that it is a finite number > 0."""
+    v = float(value)
+    if not (v > 0.0) or v != v or v == float("inf"):
+        raise ValueError(f"{name} must be a finite positive number, got {value!r}")
+    return v

@@ -1,0 +1,178 @@
+"""The task-map interface: ``p = f(q)``, its residual against a target and the residual's Jacobian.
+
+A :class:`TaskMap` is an ``nn.Module`` so that its constants (link lengths, joint origins, joint
+limits) are buffers that follow ``.to(device, dtype)`` and ``state_dict``.
+
+Conventions used throughout the library
+
+* ``q: (B, n)`` configurations, ``n = task.n``; a single ``(n,)`` vector is accepted and the
+  result then drops the batch dimension.
+* ``task.value_dim`` is the size of ``forward(q)`` and of a target; ``task.m`` is the size of the
+  residual (the tangent-space task error). They differ for orientation tasks, whose value holds a
+  quaternion (4 numbers) but whose error is a rotation vector (3 numbers).
+* ``target: (value_dim,)`` or ``(B, value_dim)``; ``task.residual(q, task(q0))`` is zero at ``q0``.
+* Computation happens in the module's dtype and device; ``q`` of another floating dtype is cast.
+* ``periodic: (n,)`` bool buffer marks joints whose angle wraps to ``[-pi, pi]`` (revolute joints);
+  ``lower``/``upper: (n,)`` are joint limits (``-pi, pi`` for unlimited revolute joints).
+
+Subclasses implement ``_value``, ``_residual_and_jacobian`` and optionally ``_residual`` on
+already-validated ``(B, n)`` input; the public methods add validation and the single-vector form.
+Internal hot loops (the samplers) call the underscored methods to skip validation.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from .._validation import as_batch, check_finite
+
+Tensor = torch.Tensor
+
+
+class TaskMap(nn.Module):
+    """Base class of differentiable task maps ``f: R^n -> task space``.
+
+    Args:
+        n: configuration dimension.
+        m: residual (task error) dimension.
+        value_dim: size of the task value returned by ``forward`` (defaults to ``m``).
+        lower, upper: joint limits ``(n,)``; default ``[-pi, pi]``.
+        periodic: ``(n,)`` bools, joints whose angle wraps; default all ``True``.
+        dtype: dtype of the buffers (float64 by default: kinematics are cheap and exactness matters).
+    """
+
+    def __init__(
+        self,
+        n: int,
+        m: int,
+        value_dim: int | None = None,
+        lower: Tensor | None = None,
+        upper: Tensor | None = None,
+        periodic: Tensor | None = None,
+        dtype: torch.dtype = torch.float64,
+    ) -> None:
+        super().__init__()
+        if int(n) < 1 or int(m) < 1:
+            raise ValueError(f"task dimensions must be >= 1, got n={n}, m={m}")
+        self._n, self._m = int(n), int(m)
+        self._value_dim = int(value_dim) if value_dim is not None else int(m)
+        lower = torch.full((n,), -math.pi, dtype=dtype) if lower is None else torch.as_tensor(lower, dtype=dtype)
+        upper = torch.full((n,), math.pi, dtype=dtype) if upper is None else torch.as_tensor(upper, dtype=dtype)
+        periodic = torch.ones(n, dtype=torch.bool) if periodic is None else torch.as_tensor(periodic, dtype=torch.bool)
+        for name, t in (("lower", lower), ("upper", upper), ("periodic", periodic)):
+            if t.shape != (n,):
+                raise ValueError(f"{name} must have shape ({n},), got {tuple(t.shape)}")
+        if bool((lower >= upper).any()):
+            raise ValueError("joint limits must satisfy lower < upper for every joint")
+        self.register_buffer("lower", lower)
+        self.register_buffer("upper", upper)
+        self.register_buffer("periodic", periodic)
+
+    # ------------------------------------------------------------------ sizes and placement
+    @property
+    def n(self) -> int:
+        """Configuration dimension."""
+        return self._n
+
+    @property
+    def m(self) -> int:
+        """Residual (task error) dimension."""
+        return self._m
+
+    @property
+    def value_dim(self) -> int:
+        """Size of ``forward(q)`` and of a target."""
+        return self._value_dim
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.lower.dtype
+
+    @property
+    def device(self) -> torch.device:
+        return self.lower.device
+
+    # ------------------------------------------------------------------ subclass hooks
+    def _value(self, q: Tensor) -> Tensor:  # (B, n) -> (B, value_dim)
+        raise NotImplementedError
+
+    def _residual_and_jacobian(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
+        """``q: (B, n)``, ``target: (B or 1, value_dim)`` -> ``r: (B, m)``, ``J: (B, m, n)``."""
+        raise NotImplementedError
+
+    def _residual(self, q: Tensor, target: Tensor) -> Tensor:
+        """Residual only; default is the value difference (override for non-Euclidean tasks)."""
+        return self._value(q) - target
+
+    def _default_target(self, q: Tensor) -> Tensor:
+        """Target used by ``jacobian(q)`` without one: the current value (zero residual)."""
+        return self._value(q)
+
+    # ------------------------------------------------------------------ validation
+    def _batch(self, q: Tensor) -> tuple[Tensor, bool]:
+        q, single = as_batch(q, self.n)
+        return q.to(self.dtype), single
+
+    def check_target(self, target: Tensor | float, batch: int | None = None) -> Tensor:
+        """Validate a target and return it as ``(1 or B, value_dim)`` in the module's dtype and device.
+
+        Raises ``ValueError`` for a wrong size, a batch that does not broadcast, or NaN/inf.
+        """
+        t = torch.as_tensor(target, dtype=self.dtype, device=self.device)
+        if t.dim() == 0 and self.value_dim == 1:
+            t = t.reshape(1)
+        if t.dim() == 1:
+            t = t.unsqueeze(0)
+        if t.dim() != 2 or t.shape[-1] != self.value_dim:
+            raise ValueError(
+                f"target must have shape ({self.value_dim},) or (B, {self.value_dim}) for this "
+                f"{type(self).__name__}, got {tuple(torch.as_tensor(target).shape)}"
+            )
+        if batch is not None and t.shape[0] not in (1, batch):
+            raise ValueError(f"target batch {t.shape[0]} does not match q batch {batch}")
+        check_finite(t, "target")
+        return self._normalize_target(t)
+
+    def _normalize_target(self, target: Tensor) -> Tensor:
+        """Hook to canonicalise a validated target (e.g. normalise a quaternion)."""
+        return target
+
+    # ------------------------------------------------------------------ public API
+    def forward(self, q: Tensor) -> Tensor:
+        """Task value ``f(q)``: ``q: (B, n)`` -> ``(B, value_dim)``."""
+        q, single = self._batch(q)
+        p = self._value(q)
+        return p[0] if single else p
+
+    def residual(self, q: Tensor, target: Tensor) -> Tensor:
+        """Task error ``r(q) = f(q) - p*`` in the tangent space: ``(B, n)`` -> ``(B, m)``."""
+        q, single = self._batch(q)
+        r = self._residual(q, self.check_target(target, q.shape[0]))
+        return r[0] if single else r
+
+    def jacobian(self, q: Tensor, target: Tensor | None = None) -> Tensor:
+        """Jacobian ``dr/dq`` of the residual: ``(B, n)`` -> ``(B, m, n)``.
+
+        Without a target the residual is taken against the current value (for orientation
+        tasks this gives the world-frame geometric Jacobian).
+        """
+        q, single = self._batch(q)
+        t = self._default_target(q) if target is None else self.check_target(target, q.shape[0])
+        J = self._residual_and_jacobian(q, t)[1]
+        return J[0] if single else J
+
+    def residual_and_jacobian(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
+        """Residual ``(B, m)`` and its Jacobian ``(B, m, n)`` in one pass (what solvers call)."""
+        q, single = self._batch(q)
+        r, J = self._residual_and_jacobian(q, self.check_target(target, q.shape[0]))
+        return (r[0], J[0]) if single else (r, J)
+
+    def wrap(self, q: Tensor) -> Tensor:
+        """Wrap periodic joints of ``q: (..., n)`` to ``[-pi, pi)``; other joints are unchanged."""
+        wrapped = torch.remainder(q + math.pi, 2 * math.pi) - math.pi
+        return torch.where(self.periodic.to(q.device), wrapped, q)
+
+    def extra_repr(self) -> str:
+        return f"n={self.n}, m={self.m}"
