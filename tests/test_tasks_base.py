@@ -1,0 +1,113 @@
+"""PlanarArm, FunctionTask and the TaskMap contract: values, Jacobians, validation."""
+import math
+
+import pytest
+import torch
+from torch.autograd import gradcheck
+
+from torch_manifold import FunctionTask, PlanarArm, TaskMap
+
+LENGTHS = (0.3, 0.25, 0.2)
+
+
+def test_planar_arm_known_values():
+    arm = PlanarArm(LENGTHS)
+    q = torch.tensor([[0.0, 0.0, 0.0], [math.pi / 2, 0.0, 0.0], [0.0, math.pi / 2, -math.pi / 2]], dtype=torch.float64)
+    expected = torch.tensor([[0.75, 0.0], [0.0, 0.75], [0.5, 0.25]], dtype=torch.float64)
+    torch.testing.assert_close(arm(q), expected, atol=1e-15, rtol=0)
+
+
+@pytest.mark.parametrize("components", [("x", "y"), ("x",), ("y",)])
+def test_planar_arm_jacobian_gradcheck(components):
+    arm = PlanarArm(LENGTHS, components=components)
+    target = torch.zeros(len(components), dtype=torch.float64)
+    q = torch.randn(4, 3, dtype=torch.float64, requires_grad=True)
+    assert gradcheck(lambda x: arm.residual(x, target), (q,))
+    J = arm.jacobian(q.detach())
+    J_ad = torch.func.vmap(torch.func.jacrev(lambda x: arm.residual(x, target)))(q.detach())
+    torch.testing.assert_close(J, J_ad, atol=1e-14, rtol=0)
+
+
+def test_single_vector_and_broadcast_targets():
+    arm = PlanarArm(LENGTHS)
+    q = torch.randn(5, 3, dtype=torch.float64)
+    r_batch = arm.residual(q, torch.tensor([0.1, 0.2]))
+    r_one = arm.residual(q[2], torch.tensor([0.1, 0.2]))
+    torch.testing.assert_close(r_one, r_batch[2])
+    per_row = torch.randn(5, 2, dtype=torch.float64)
+    torch.testing.assert_close(arm.residual(q, per_row), arm(q) - per_row)
+    assert arm.jacobian(q[0]).shape == (2, 3)
+
+
+def test_float32_module_and_state_dict():
+    arm = PlanarArm(LENGTHS).to(torch.float32)
+    assert arm.link_lengths.dtype == torch.float32 and arm.lower.dtype == torch.float32
+    out = arm(torch.zeros(2, 3, dtype=torch.float64))
+    assert out.dtype == torch.float32
+    arm2 = PlanarArm((1.0, 1.0, 1.0))
+    arm2.load_state_dict(PlanarArm(LENGTHS).state_dict())
+    torch.testing.assert_close(arm2.link_lengths, torch.tensor(LENGTHS, dtype=torch.float64))
+
+
+def test_wrap_only_periodic_joints():
+    task = FunctionTask(lambda x: x[:1] + x[1:], 2, 1, periodic=torch.tensor([True, False]))
+    q = torch.tensor([[3 * math.pi / 2, 3 * math.pi / 2]], dtype=torch.float64)
+    w = task.wrap(q)
+    torch.testing.assert_close(w, torch.tensor([[-math.pi / 2, 3 * math.pi / 2]], dtype=torch.float64))
+
+
+def centre_of_mass(q):
+    """Planar arm's centre of mass (uniform links of masses 3, 2, 1): a non-kinematic task map."""
+    lengths = torch.tensor(LENGTHS, dtype=q.dtype)
+    masses = torch.tensor([3.0, 2.0, 1.0], dtype=q.dtype)
+    phi = torch.cumsum(q, 0)
+    seg = torch.stack((lengths * torch.cos(phi), lengths * torch.sin(phi)), -1)
+    joints = torch.cat((torch.zeros(1, 2, dtype=q.dtype), torch.cumsum(seg, 0)[:-1]), 0)
+    centres = joints + 0.5 * seg
+    return (masses[:, None] * centres).sum(0) / masses.sum()
+
+
+def test_function_task_non_kinematic_jacobian():
+    task = FunctionTask(centre_of_mass, n=3, m=2)
+    q = torch.randn(6, 3, dtype=torch.float64)
+    J = task.jacobian(q)
+    eps = 1e-6
+    fd = torch.stack([(task(q + eps * e) - task(q - eps * e)) / (2 * eps) for e in torch.eye(3, dtype=torch.float64)], -1)
+    torch.testing.assert_close(J, fd, atol=1e-8, rtol=0)
+    assert gradcheck(lambda x: task.residual(x, torch.zeros(2)), (q.clone().requires_grad_(),))
+
+
+def test_function_task_batched_and_user_jacobian():
+    arm = PlanarArm(LENGTHS)
+    batched = FunctionTask(arm, n=3, m=2, batched=True)
+    user = FunctionTask(arm, n=3, m=2, batched=True, jacobian_fn=arm.jacobian)
+    q = torch.randn(7, 3, dtype=torch.float64)
+    torch.testing.assert_close(batched.jacobian(q), arm.jacobian(q), atol=1e-14, rtol=0)
+    torch.testing.assert_close(user.jacobian(q), arm.jacobian(q))
+
+
+def test_bad_inputs_are_named():
+    arm = PlanarArm(LENGTHS)
+    with pytest.raises(ValueError, match="3 columns"):
+        arm(torch.zeros(4, 2))
+    with pytest.raises(ValueError, match=r"shape \(B, 3\)"):
+        arm(torch.zeros(2, 2, 3))
+    with pytest.raises(ValueError, match="NaN"):
+        arm(torch.tensor([0.0, float("nan"), 0.0]))
+    with pytest.raises(ValueError, match="target must have shape"):
+        arm.residual(torch.zeros(1, 3), torch.zeros(3))
+    with pytest.raises(ValueError, match="target contains NaN"):
+        arm.residual(torch.zeros(1, 3), torch.tensor([0.0, float("inf")]))
+    with pytest.raises(ValueError, match="does not match q batch"):
+        arm.residual(torch.zeros(4, 3), torch.zeros(3, 2))
+    with pytest.raises(TypeError, match="torch.Tensor"):
+        arm([0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="link_lengths"):
+        PlanarArm((0.3, -1.0))
+    with pytest.raises(ValueError, match="components"):
+        PlanarArm(LENGTHS, components=("z",))
+    with pytest.raises(ValueError, match="lower < upper"):
+        TaskMap(2, 1, lower=torch.zeros(2), upper=torch.zeros(2))
+    bad = FunctionTask(lambda x: x, n=3, m=2)
+    with pytest.raises(ValueError, match="fn returned shape"):
+        bad(torch.zeros(1, 3))
