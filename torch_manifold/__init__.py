@@ -10,7 +10,8 @@ Layers, from bottom to top:
 """
 from . import robots
 from .tasks import FunctionTask, PlanarArm, TaskMap
+from .gp import FieldQuery, ManifoldGP
 
 __version__ = "0.1.0"
 
-__all__ = ["TaskMap", "PlanarArm", "FunctionTask", "robots", "__version__"]
+__all__ = ["TaskMap", "PlanarArm", "FunctionTask", "robots", "__version__", "ManifoldGP", "FieldQuery"]

@@ -1,0 +1,58 @@
+"""Exact dense GP fit: ``K = k(X, X) + sigma^2 I``, ``alpha = K^{-1} 1`` by Cholesky (float64).
+
+The factorisation retries with escalating diagonal jitter (and a warning naming the jitter used)
+when ``K`` is numerically not positive definite, e.g. for duplicate samples with tiny noise.
+No explicit inverse is ever formed.
+"""
+from __future__ import annotations
+
+import warnings
+
+import torch
+
+from .kernels import squared_distance
+
+Tensor = torch.Tensor
+
+#: relative jitters tried after a failed Cholesky, as multiples of the kernel diagonal (1).
+JITTER_LADDER = (1e-10, 1e-8, 1e-6, 1e-4, 1e-2)
+
+
+def kernel_matrix(features: Tensor, lengthscale: float, noise: float) -> Tensor:
+    """Dense ``K = exp(-D2 / (2 l^2)) + noise I`` of ``features: (N, D)``, built in place ``(N, N)``."""
+    K = squared_distance(features, features)
+    K.mul_(-0.5 / lengthscale**2).exp_()
+    K.diagonal().fill_(1.0 + noise)
+    return K
+
+
+def cholesky_with_jitter(K: Tensor, name: str = "K") -> tuple[Tensor, float]:
+    """Lower Cholesky factor of ``K: (N, N)`` and the extra diagonal jitter that was needed (0 if none).
+
+    Tries ``K`` first, then ``K + j I`` for ``j`` in :data:`JITTER_LADDER`; warns when jitter is used
+    and raises ``RuntimeError`` if every attempt fails.
+    """
+    L, info = torch.linalg.cholesky_ex(K)
+    if int(info) == 0:
+        return L, 0.0
+    for jitter in JITTER_LADDER:
+        L, info = torch.linalg.cholesky_ex(K + jitter * torch.eye(K.shape[0], dtype=K.dtype, device=K.device))
+        if int(info) == 0:
+            warnings.warn(
+                f"{name} is not numerically positive definite (duplicate or very close samples with small noise); "
+                f"added jitter {jitter:g} to its diagonal",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            return L, jitter
+    raise RuntimeError(f"Cholesky of {name} failed even with jitter {JITTER_LADDER[-1]:g}; increase the noise")
+
+
+def fit_dense(features: Tensor, lengthscale: float, noise: float) -> tuple[Tensor, Tensor, float]:
+    """Exact fit. ``features: (N, D)`` float64 -> ``alpha (N,)``, lower factor ``L (N, N)``, jitter."""
+    K = kernel_matrix(features, lengthscale, noise)
+    L, jitter = cholesky_with_jitter(K)
+    del K
+    y = torch.ones(features.shape[0], 1, dtype=features.dtype, device=features.device)
+    alpha = torch.cholesky_solve(y, L).reshape(-1)
+    return alpha, L, jitter

@@ -1,0 +1,59 @@
+"""Default hyper-parameters of the manifold GP, tied to the sampling step.
+
+Rule (documented and used by :meth:`ManifoldGP.fit` when ``lengthscale`` / ``noise`` are omitted):
+
+* ``l = LENGTHSCALE_PER_STEP * h`` where ``h`` is the sampler's step ``beta`` (``samples.settings["step"]``)
+  or, without one, the median nearest-neighbour spacing of the samples. Neighbouring samples must
+  overlap for the sum of kernels to be flat along the manifold: the ripple of a row of SE bumps with
+  spacing ``h`` is ``~ 2 exp(-2 pi^2 l^2 / h^2)`` (1e-8 at ``l = h``, 1.4e-2 at ``l = h / 2``), while a
+  larger ``l`` blurs curvature (distance error ``~ l^2 / R`` for curvature radius ``R``) and makes
+  ``K`` ill-conditioned (``cond ~ exp(pi^2 l^2 / (2 h^2))``). ``l ~ h`` balances the three.
+* ``noise = DEFAULT_NOISE`` (the variance ``sigma^2`` added to ``K``'s diagonal, GPyTorch's convention):
+  samples are on the manifold to solver tolerance, so the noise is a regulariser that keeps
+  ``cond(K) <~ 1 / sigma^2`` while lowering ``phi`` on the samples by only ``~ sigma^2 * alpha``.
+
+The constants were chosen on the 3-link planar arm benchmark (see ``benchmarks/bench_gp.py``) with a
+training target different from the evaluation target.
+"""
+from __future__ import annotations
+
+import torch
+
+from .kernels import squared_distance
+
+Tensor = torch.Tensor
+
+LENGTHSCALE_PER_STEP = 1.0
+DEFAULT_NOISE = 1e-4
+
+
+def median_spacing(points: Tensor, max_queries: int = 2048) -> float:
+    """Median nearest-neighbour distance of ``points: (N, D)`` (a seeded subset of at most ``max_queries`` rows)."""
+    N = points.shape[0]
+    if N < 2:
+        return float("nan")
+    if N > max_queries:
+        g = torch.Generator().manual_seed(0)
+        idx = torch.randperm(N, generator=g)[:max_queries].to(points.device)
+    else:
+        idx = torch.arange(N, device=points.device)
+    best = torch.full((idx.numel(),), float("inf"), dtype=points.dtype, device=points.device)
+    sub = points[idx]
+    for start in range(0, N, 4096):
+        d2 = squared_distance(sub, points[start:start + 4096])
+        own = (idx >= start) & (idx < start + 4096)
+        if own.any():
+            rows = torch.nonzero(own).reshape(-1)
+            d2[rows, idx[rows] - start] = float("inf")
+        d2[d2 == 0] = float("inf")  # duplicates do not define a spacing
+        best = torch.minimum(best, d2.min(1).values)
+    best = best[torch.isfinite(best)]
+    return float(best.sqrt().median()) if best.numel() else float("nan")
+
+
+def default_lengthscale(points: Tensor, step: float | None = None) -> float:
+    """``LENGTHSCALE_PER_STEP * h`` with ``h = step`` or the median sample spacing; 1.0 for a lone sample."""
+    h = float(step) if step is not None else median_spacing(points)
+    if not (h > 0.0) or h != h or h == float("inf"):
+        return 1.0
+    return LENGTHSCALE_PER_STEP * h

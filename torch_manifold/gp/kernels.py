@@ -1,0 +1,120 @@
+"""Squared-exponential kernel on joint space, Euclidean or periodic-aware.
+
+The paper (Sec. III-B) uses ``k(q, q') = exp(-||q - q'||^2 / (2 l^2))`` on angles wrapped to
+``[-pi, pi]``. That cuts a manifold which crosses the wrap boundary into two pieces whose ends
+are ``2 pi`` apart in the kernel although they are the same configuration.
+
+:class:`SEKernel` optionally replaces the difference of a periodic joint by its *chordal* form
+``2 sin(dq / 2)``, i.e. ``dq^2 -> 4 sin^2(dq / 2) = 2 - 2 cos(dq)``. This is
+
+* smooth everywhere (no kink at ``dq = +-pi`` as with wrapping the difference),
+* equal to ``dq^2`` to second order, so near the manifold distances are joint-space distances,
+* exactly a Euclidean SE kernel on the feature map ``e(q) = [q_free, cos q_p, sin q_p]``, so the
+  fast ``|x|^2 + |y|^2 - 2 x.y`` expansion with a single matmul still applies.
+
+Far from the manifold the chordal distance of a joint saturates at 2 (instead of ``pi``); the
+distance field is then a chordal distance on the torus. Document this when comparing with a
+wrapped (geodesic) ground truth.
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from .._validation import check_positive
+
+Tensor = torch.Tensor
+
+
+def squared_distance(a: Tensor, b: Tensor, a_sq: Tensor | None = None, b_sq: Tensor | None = None) -> Tensor:
+    """Pairwise squared distances ``(A, B)`` of rows of ``a: (A, D)`` and ``b: (B, D)``.
+
+    Uses ``|a|^2 + |b|^2 - 2 a.b`` (one matmul) and clamps round-off negatives to 0.
+    """
+    a_sq = (a * a).sum(-1) if a_sq is None else a_sq
+    b_sq = (b * b).sum(-1) if b_sq is None else b_sq
+    d2 = torch.addmm(b_sq.unsqueeze(0), a, b.transpose(0, 1), beta=1.0, alpha=-2.0)
+    d2.add_(a_sq.unsqueeze(1))
+    return d2.clamp_min_(0.0)
+
+
+class SEKernel(nn.Module):
+    """Squared-exponential kernel ``k = exp(-r^2 / (2 l^2))`` with optional chordal periodic joints.
+
+    Args:
+        n: configuration dimension.
+        lengthscale: ``l > 0`` (radians for joint angles).
+        periodic: ``None``/``False`` (Euclidean, as in the paper), ``True`` (all joints periodic) or an
+            ``(n,)`` bool mask of periodic joints, which then use the chordal difference ``2 sin(dq/2)``.
+
+    Buffers: ``lengthscale`` (0-d float64), ``periodic`` ``(n,)`` bool.
+    ``features(q): (B, n) -> (B, D)`` with ``D = n + #periodic``; ``forward(a, b) -> (A, B)``.
+    """
+
+    def __init__(self, n: int, lengthscale: float = 1.0, periodic: bool | Tensor | None = None) -> None:
+        super().__init__()
+        n = int(n)
+        if n < 1:
+            raise ValueError(f"configuration dimension n must be >= 1, got {n}")
+        l = check_positive(lengthscale, "lengthscale")
+        if periodic is None or periodic is False:
+            mask = torch.zeros(n, dtype=torch.bool)
+        elif periodic is True:
+            mask = torch.ones(n, dtype=torch.bool)
+        else:
+            mask = torch.as_tensor(periodic, dtype=torch.bool).reshape(-1)
+            if mask.numel() != n:
+                raise ValueError(f"periodic mask must have {n} entries, got {mask.numel()}")
+        self.register_buffer("lengthscale", torch.tensor(l, dtype=torch.float64))
+        self.register_buffer("periodic", mask)
+        self._update_index()
+
+    def _update_index(self) -> None:
+        mask = self.periodic.cpu()
+        self._free_idx = torch.nonzero(~mask).reshape(-1).tolist()
+        self._per_idx = torch.nonzero(mask).reshape(-1).tolist()
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):  # noqa: D401 - torch hook
+        key = prefix + "periodic"
+        if key in state_dict and state_dict[key].shape != self.periodic.shape:
+            self.periodic = torch.zeros_like(state_dict[key], dtype=torch.bool)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+        self._update_index()
+
+    @property
+    def n(self) -> int:
+        return self.periodic.numel()
+
+    @property
+    def is_periodic(self) -> bool:
+        return len(self._per_idx) > 0
+
+    @property
+    def feature_dim(self) -> int:
+        return self.n + len(self._per_idx)
+
+    def features(self, q: Tensor) -> Tensor:
+        """Feature map ``e(q): (B, n) -> (B, D)``; the identity for a Euclidean kernel."""
+        if not self._per_idx:
+            return q
+        qp = q[:, self._per_idx]
+        return torch.cat((q[:, self._free_idx], torch.cos(qp), torch.sin(qp)), dim=-1)
+
+    def pullback(self, q: Tensor, g: Tensor) -> Tensor:
+        """Map a feature-space gradient ``g: (B, D)`` to joint space ``(B, n)`` (chain rule of ``e``)."""
+        if not self._per_idx:
+            return g
+        nf, npd = len(self._free_idx), len(self._per_idx)
+        qp = q[:, self._per_idx]
+        gp = torch.cos(qp) * g[:, nf + npd:] - torch.sin(qp) * g[:, nf:nf + npd]
+        out = torch.empty(q.shape[0], self.n, dtype=g.dtype, device=g.device)
+        out = out.index_copy(1, torch.tensor(self._free_idx, device=g.device, dtype=torch.long), g[:, :nf]) if nf else out
+        return out.index_copy(1, torch.tensor(self._per_idx, device=g.device, dtype=torch.long), gp)
+
+    def forward(self, a: Tensor, b: Tensor) -> Tensor:
+        """Kernel matrix ``(A, B)`` between configurations ``a: (A, n)`` and ``b: (B, n)``."""
+        l2 = float(self.lengthscale) ** 2
+        return torch.exp(squared_distance(self.features(a), self.features(b)).mul_(-0.5 / l2))
+
+    def extra_repr(self) -> str:
+        return f"n={self.n}, lengthscale={float(self.lengthscale):.4g}, periodic={self.periodic.tolist()}"

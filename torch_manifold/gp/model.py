@@ -1,0 +1,429 @@
+"""``ManifoldGP``: the shifted GP implicit surface of a solution manifold (paper Sec. III-B).
+
+``phi(q) ~ GP(1, k)`` with the SE kernel, observations ``y = 1`` at the samples ``X``:
+``K = k(X, X) + sigma^2 I``, ``alpha = K^{-1} y``, ``phi(q) = k(X, q)^T alpha`` (no prior mean is
+subtracted from ``y``: that would make ``alpha = 0``). ``phi ~ 1`` on the manifold and ``-> 0`` far away;
+the distance is the kernel inversion of Le Gentil et al. (GPDF): ``d = sqrt(max(0, -2 l^2 log phi))``.
+
+Guards (never NaN):
+
+* ``phi >= 1`` gives ``d = 0`` and a zero distance gradient (the sub-gradient at the manifold);
+* ``phi <= phi_floor = exp(-max_distance^2 / (2 l^2))`` (far field, or a negative lobe of ``alpha``)
+  gives ``d = max_distance`` (default ``8 l``), zero distance gradient and ``gp.far(q)`` is ``True``.
+
+Batching: ``q: (B, n)`` or ``(n,)``; queries run in ``q``'s floating dtype (float32 queries of the float64
+fit are fine) and are chunked so that no more than ``chunk_elements`` kernel entries exist at once.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import torch
+from torch import nn
+
+from .._validation import as_batch, check_finite, check_positive
+from .dense import fit_dense, kernel_matrix
+from .field import FieldConstants, FieldFunction, phi_and_grad
+from .hyper import DEFAULT_NOISE, default_lengthscale
+from .kernels import SEKernel, squared_distance
+
+Tensor = torch.Tensor
+
+#: default cap of the distance, in length-scales (phi floor exp(-32) ~ 1.3e-14, representable in float32).
+MAX_DISTANCE_IN_LENGTHSCALES = 8.0
+
+
+class FieldQuery(NamedTuple):
+    """Result of :meth:`ManifoldGP.query`: ``phi (B,)``, ``distance (B,)``, ``gradient (B, n)`` of
+    ``phi`` and ``distance_gradient (B, n)`` of ``d`` (batch dim dropped for a single ``(n,)`` query)."""
+
+    phi: Tensor
+    distance: Tensor
+    gradient: Tensor
+    distance_gradient: Tensor
+
+
+def _samples_to_q(samples_or_q: Any) -> tuple[Tensor, float | None]:
+    """Duck-type a ``(N, n)`` tensor or an object with ``.q`` (and optional ``.settings['step']``)."""
+    step = None
+    if isinstance(samples_or_q, torch.Tensor):
+        q = samples_or_q
+    elif hasattr(samples_or_q, "q"):
+        q = samples_or_q.q
+        settings = getattr(samples_or_q, "settings", None) or {}
+        if isinstance(settings, dict) and settings.get("step") is not None:
+            step = float(settings["step"])
+    else:
+        raise TypeError(f"expected a (N, n) tensor or samples with a .q attribute, got {type(samples_or_q).__name__}")
+    if not isinstance(q, torch.Tensor):
+        raise TypeError(f"samples .q must be a torch.Tensor, got {type(q).__name__}")
+    if q.dim() != 2 or q.shape[1] < 1:
+        raise ValueError(f"samples must have shape (N, n), got {tuple(q.shape)}")
+    if q.shape[0] == 0:
+        raise ValueError("cannot fit a GP to an empty sample set (N = 0)")
+    check_finite(q, "samples")
+    return q.to(torch.float64), step
+
+
+class ManifoldGP(nn.Module):
+    """GP implicit surface with value, gradient, distance and variance queries.
+
+    Build with :meth:`fit`. Buffers (all follow ``.to()`` and ``state_dict``): ``X (N, D)`` centred
+    kernel features of the samples, ``center (D,)``, ``x_sq (N,)``, ``alpha (N,)``, ``L (N, N)`` (lower
+    Cholesky factor of ``K``; empty ``(0, 0)`` for the scalable fit), ``noise``, ``jitter``,
+    ``max_distance`` (0-d). ``kernel`` holds ``lengthscale`` and the ``periodic`` mask.
+
+    Args:
+        n: configuration dimension.
+        lengthscale, noise: kernel length-scale ``l`` and noise variance ``sigma^2``.
+        periodic: ``None`` (Euclidean kernel, as in the paper), ``True`` or an ``(n,)`` mask of joints that use
+            the smooth chordal difference ``2 sin(dq / 2)`` (see :mod:`torch_manifold.gp.kernels`).
+        max_distance: distance cap (default ``8 l``).
+        chunk_elements: most kernel entries held at once by a query (memory budget).
+    """
+
+    def __init__(
+        self,
+        n: int,
+        lengthscale: float = 1.0,
+        noise: float = DEFAULT_NOISE,
+        periodic: bool | Tensor | None = None,
+        max_distance: float | None = None,
+        chunk_elements: int = 1 << 20,
+    ) -> None:
+        super().__init__()
+        self.kernel = SEKernel(n, lengthscale, periodic)
+        noise = check_positive(noise, "noise")
+        l = float(self.kernel.lengthscale)
+        cap = MAX_DISTANCE_IN_LENGTHSCALES * l if max_distance is None else check_positive(max_distance, "max_distance")
+        D = self.kernel.feature_dim
+        f64 = torch.float64
+        self.register_buffer("X", torch.zeros(0, D, dtype=f64))
+        self.register_buffer("center", torch.zeros(D, dtype=f64))
+        self.register_buffer("x_sq", torch.zeros(0, dtype=f64))
+        self.register_buffer("alpha", torch.zeros(0, dtype=f64))
+        self.register_buffer("L", torch.zeros(0, 0, dtype=f64))
+        self.register_buffer("noise", torch.tensor(noise, dtype=f64))
+        self.register_buffer("jitter", torch.tensor(0.0, dtype=f64))
+        self.register_buffer("max_distance", torch.tensor(cap, dtype=f64))
+        self.chunk_elements = int(chunk_elements)
+        self.method = "unfitted"
+        self.fit_info: dict[str, Any] = {}
+        self._cache: dict[tuple, FieldConstants] = {}
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def fit(
+        cls,
+        samples_or_q: Any,
+        lengthscale: float | None = None,
+        noise: float | None = None,
+        periodic: bool | Tensor | None = None,
+        method: str = "exact",
+        max_distance: float | None = None,
+        chunk_elements: int = 1 << 20,
+        **solver_options: Any,
+    ) -> "ManifoldGP":
+        """Fit the GP to samples on the manifold.
+
+        Args:
+            samples_or_q: ``(N, n)`` tensor or a ``ManifoldSamples``-like object with ``.q (N, n)``
+                (its ``settings["step"]`` feeds the default length-scale rule).
+            lengthscale: ``l``; default :func:`~torch_manifold.gp.hyper.default_lengthscale` (``~ step``).
+            noise: ``sigma^2``; default :data:`~torch_manifold.gp.hyper.DEFAULT_NOISE`.
+            periodic: see the class docstring.
+            method: ``"exact"`` (dense Cholesky, the paper's model), ``"sparse"`` (truncated-kernel
+                preconditioned CG, see :mod:`torch_manifold.gp.sparse`) or ``"auto"`` (sparse above 4000 samples).
+            solver_options: passed to the sparse solver (``cutoff``, ``tol``, ``max_iter``, ``cell_size``).
+
+        Returns:
+            the fitted module (float64 buffers on the samples' device); ``gp.fit_info`` holds timings/solver info.
+        """
+        q, step = _samples_to_q(samples_or_q)
+        n = q.shape[1]
+        kernel = SEKernel(n, 1.0, periodic)
+        feats = kernel.features(q)
+        l = default_lengthscale(feats, step) if lengthscale is None else check_positive(lengthscale, "lengthscale")
+        s2 = DEFAULT_NOISE if noise is None else check_positive(noise, "noise")
+        gp = cls(n, l, s2, periodic, max_distance, chunk_elements).to(q.device)
+        if method == "auto":
+            method = "sparse" if q.shape[0] > 4000 else "exact"
+        center = feats.mean(0)
+        Xc = feats - center
+        if method == "exact":
+            if solver_options:
+                raise TypeError(f"unexpected options for the exact fit: {sorted(solver_options)}")
+            alpha, L, jitter = fit_dense(Xc, l, s2)
+            info: dict[str, Any] = {}
+        elif method == "sparse":
+            from .sparse import fit_sparse
+
+            alpha, jitter, info = fit_sparse(Xc, l, s2, **solver_options)
+            L = torch.zeros(0, 0, dtype=torch.float64, device=q.device)
+        else:
+            raise ValueError(f"method must be 'exact', 'sparse' or 'auto', got {method!r}")
+        gp._set_data(Xc, center, alpha, L, jitter, method)
+        gp.fit_info = info
+        return gp
+
+    def _set_data(self, Xc: Tensor, center: Tensor, alpha: Tensor, L: Tensor, jitter: float, method: str) -> None:
+        self.X = Xc.contiguous()
+        self.center = center
+        self.x_sq = (Xc * Xc).sum(-1)
+        self.alpha = alpha
+        self.L = L
+        self.jitter = torch.tensor(float(jitter), dtype=self.X.dtype, device=self.X.device)
+        self.method = method
+        self._cache.clear()
+
+    def get_extra_state(self) -> dict:
+        return {"method": self.method, "chunk_elements": self.chunk_elements}
+
+    def set_extra_state(self, state: dict) -> None:
+        self.method = state.get("method", "exact")
+        self.chunk_elements = int(state.get("chunk_elements", self.chunk_elements))
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):  # torch hook
+        # the sample buffers have data-dependent sizes: resize them before torch copies into them
+        for name in ("X", "center", "x_sq", "alpha", "L"):
+            key = prefix + name
+            if key in state_dict and state_dict[key].shape != getattr(self, name).shape:
+                setattr(self, name, torch.empty_like(state_dict[key], dtype=getattr(self, name).dtype))
+        self._cache.clear()
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    @classmethod
+    def from_state_dict(cls, state_dict: dict) -> "ManifoldGP":
+        """Rebuild a fitted module from ``gp.state_dict()`` (no samples needed)."""
+        n = int(state_dict["kernel.periodic"].numel())
+        gp = cls(n, float(state_dict["kernel.lengthscale"]), float(state_dict["noise"]), state_dict["kernel.periodic"])
+        gp.load_state_dict(state_dict)
+        return gp
+
+    def _apply(self, fn, *args, **kwargs):
+        self._cache = {}
+        return super()._apply(fn, *args, **kwargs)
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def n(self) -> int:
+        """Configuration dimension."""
+        return self.kernel.n
+
+    @property
+    def lengthscale(self) -> float:
+        return float(self.kernel.lengthscale)
+
+    @property
+    def num_samples(self) -> int:
+        return self.X.shape[0]
+
+    @property
+    def is_fitted(self) -> bool:
+        return self.X.shape[0] > 0
+
+    # ------------------------------------------------------------------ internals
+    def _constants(self, dtype: torch.dtype, device: torch.device) -> FieldConstants:
+        key = (dtype, device, self.X.data_ptr(), self.alpha.data_ptr(), self.X._version, self.alpha._version)
+        c = self._cache.get(key)
+        if c is None:
+            if not self.is_fitted:
+                raise RuntimeError("ManifoldGP is not fitted: build it with ManifoldGP.fit(samples)")
+            il2 = 1.0 / self.lengthscale**2
+            X = self.X.to(device=device, dtype=dtype)
+            c = FieldConstants(
+                X=X,
+                Xs=(self.X * il2).to(device=device, dtype=dtype),
+                bias=(self.x_sq * (-0.5 * il2)).to(device=device, dtype=dtype),
+                alpha=self.alpha.to(device=device, dtype=dtype),
+                il2=il2,
+                chunk=max(1, self.chunk_elements // max(1, self.X.shape[0])),
+            )
+            self._cache.clear()
+            self._cache[key] = c
+        return c
+
+    def _prepare(self, q: Tensor) -> tuple[Tensor, bool]:
+        q, single = as_batch(q, self.n)
+        if not q.is_floating_point():
+            q = q.to(self.X.dtype)
+        return q, single
+
+    def _features(self, q: Tensor, c: FieldConstants) -> Tensor:
+        return self.kernel.features(q) - self.center.to(q.dtype)
+
+    def _phi_grad(self, q: Tensor, need_grad: bool = True) -> tuple[Tensor, Tensor | None]:
+        """Validated ``q: (B, n)`` -> ``phi (B,)``, ``grad_q phi (B, n)``; autograd-aware."""
+        c = self._constants(q.dtype, q.device)
+        if torch.is_grad_enabled() and q.requires_grad:
+            e = self._features(q, c)
+            phi, ge = FieldFunction.apply(e, c)
+        else:
+            e = self._features(q, c)
+            phi, ge = phi_and_grad(e, c, need_grad)
+        if ge is None:
+            return phi, None
+        return phi, self.kernel.pullback(q, ge)
+
+    def _distance_terms(self, phi: Tensor, grad: Tensor | None) -> tuple[Tensor, Tensor | None]:
+        l = self.lengthscale
+        cap = float(self.max_distance)
+        floor = math.exp(-0.5 * (cap / l) ** 2)
+        ok = phi > floor
+        phic = torch.where(ok, phi, torch.ones_like(phi)).clamp(max=1.0)
+        s = torch.log(phic) * (-2.0 * l * l)
+        pos = s > 0
+        root = torch.sqrt(torch.where(pos, s, torch.ones_like(s)))
+        d = torch.where(pos, root, torch.zeros_like(s))
+        d = torch.where(ok, d, torch.full_like(d, cap))
+        if grad is None:
+            return d, None
+        scale = torch.where(ok & pos, (-l * l) / (phic * root), torch.zeros_like(s))
+        return d, grad * scale.unsqueeze(-1)
+
+    @staticmethod
+    def _out(x: Tensor, single: bool) -> Tensor:
+        return x[0] if single else x
+
+    # ------------------------------------------------------------------ public queries
+    def forward(self, q: Tensor) -> Tensor:
+        """GP mean ``phi(q)``: ``(B, n) -> (B,)`` (``(n,) -> ()``)."""
+        q, single = self._prepare(q)
+        phi, _ = self._phi_grad(q, need_grad=False)
+        return self._out(phi, single)
+
+    def gradient(self, q: Tensor) -> Tensor:
+        """Analytic ``grad phi(q)``: ``(B, n) -> (B, n)``."""
+        q, single = self._prepare(q)
+        return self._out(self._phi_grad(q)[1], single)
+
+    def distance(self, q: Tensor) -> Tensor:
+        """Distance ``d(q) = sqrt(max(0, -2 l^2 log phi))``, capped at ``max_distance``: ``(B,)``."""
+        q, single = self._prepare(q)
+        phi, _ = self._phi_grad(q, need_grad=False)
+        return self._out(self._distance_terms(phi, None)[0], single)
+
+    def distance_gradient(self, q: Tensor) -> Tensor:
+        """``grad d(q) = -l^2 grad phi / (phi d)`` (0 on the manifold and in the far field): ``(B, n)``."""
+        return self.query(q).distance_gradient
+
+    def query(self, q: Tensor) -> FieldQuery:
+        """``FieldQuery(phi, distance, gradient, distance_gradient)`` in one pass over the samples."""
+        q, single = self._prepare(q)
+        phi, grad = self._phi_grad(q)
+        d, dg = self._distance_terms(phi, grad)
+        if single:
+            return FieldQuery(phi[0], d[0], grad[0], dg[0])
+        return FieldQuery(phi, d, grad, dg)
+
+    def far(self, q: Tensor) -> Tensor:
+        """Bool mask ``(B,)``: ``phi <= phi_floor`` (distance capped at ``max_distance``)."""
+        q, single = self._prepare(q)
+        phi, _ = self._phi_grad(q, need_grad=False)
+        floor = math.exp(-0.5 * (float(self.max_distance) / self.lengthscale) ** 2)
+        return self._out(phi <= floor, single)
+
+    def contains(self, q: Tensor, threshold: float = 0.995) -> Tensor:
+        """Paper's membership test ``phi(q) > threshold``: ``(B,)`` bool."""
+        return self.forward(q) > threshold
+
+    # ------------------------------------------------------------------ uncertainty
+    def variance(self, q: Tensor, neighbours: int = 64) -> Tensor:
+        """Posterior variance of the latent ``phi``: ``1 - k^T K^{-1} k``, ``(B,)`` in ``q``'s dtype.
+
+        Exact fit: through the stored Cholesky factor (``O(N^2)`` per query). Sparse fit (no factor):
+        conditioned on the ``neighbours`` nearest samples only (an upper bound that is tight when the
+        neighbours cover a few length-scales).
+        """
+        q, single = self._prepare(q)
+        dtype = q.dtype
+        qd = q.to(torch.float64)
+        e = self.kernel.features(qd) - self.center
+        l2 = self.lengthscale**2
+        out = []
+        chunk = max(1, self.chunk_elements // max(1, self.num_samples))
+        for s in range(0, e.shape[0], chunk):
+            eb = e[s:s + chunk]
+            k = torch.exp(squared_distance(eb, self.X, None, self.x_sq) * (-0.5 / l2))
+            if self.L.numel():
+                v = torch.linalg.solve_triangular(self.L, k.transpose(0, 1), upper=False)
+                out.append(1.0 - (v * v).sum(0))
+            else:
+                out.append(self._local_variance(eb, k, neighbours))
+        var = torch.cat(out).clamp_min(0.0).to(dtype)
+        return self._out(var, single)
+
+    def _local_variance(self, e: Tensor, k: Tensor, m: int) -> Tensor:
+        m = min(m, self.num_samples)
+        kn, idx = k.topk(m, dim=-1)  # largest kernel values = nearest samples (b, m)
+        Xn = self.X[idx]  # (b, m, D)
+        d2 = torch.cdist(Xn, Xn).square()
+        Kn = torch.exp(d2 * (-0.5 / self.lengthscale**2))
+        Kn = Kn + (float(self.noise) + float(self.jitter)) * torch.eye(m, dtype=Kn.dtype, device=Kn.device)
+        Ln = torch.linalg.cholesky_ex(Kn)[0]
+        v = torch.linalg.solve_triangular(Ln, kn.unsqueeze(-1), upper=False).squeeze(-1)
+        return 1.0 - (v * v).sum(-1)
+
+    def distance_variance(self, q: Tensor, neighbours: int = 64) -> Tensor:
+        """Variance of ``d`` by a regularised delta method, finite everywhere: ``(B,)``.
+
+        With ``v2 = (2 l^2 / phi)^2 var(phi)`` the delta-method variance of ``d^2``, returns
+        ``v2 / (4 d^2 + 2 sqrt(v2))``: the usual ``var(d^2) / (4 d^2)`` away from the manifold, and
+        ``~ sqrt(var(d^2)) / 2`` (the spread of ``sqrt`` of a zero-mean ``d^2``) on it.
+        """
+        q, single = self._prepare(q)
+        var = self.variance(q, neighbours)
+        phi, _ = self._phi_grad(q, need_grad=False)
+        d, _ = self._distance_terms(phi, None)
+        floor = math.exp(-0.5 * (float(self.max_distance) / self.lengthscale) ** 2)
+        phic = phi.clamp(min=floor, max=1.0)
+        v2 = var * (2.0 * self.lengthscale**2 / phic) ** 2
+        den = 4.0 * d * d + 2.0 * torch.sqrt(v2)
+        out = torch.where(den > 0, v2 / torch.where(den > 0, den, torch.ones_like(den)), torch.zeros_like(den))
+        return self._out(out, single)
+
+    # ------------------------------------------------------------------ diagnostics
+    def conditioning(self, exact_up_to: int = 3000) -> dict:
+        """Report on ``K = k(X, X) + (sigma^2 + jitter) I``: ``cond``, ``lambda_min``, ``lambda_max``,
+        ``jitter``, ``noise``, ``lengthscale``, ``n_samples``, ``method``. Eigenvalues are exact for
+        ``N <= exact_up_to``, otherwise estimated by power / inverse-power iteration (``estimated=True``)."""
+        if not self.is_fitted:
+            raise RuntimeError("ManifoldGP is not fitted")
+        N = self.num_samples
+        s2 = float(self.noise) + float(self.jitter)
+        K = kernel_matrix(self.X, self.lengthscale, s2) if N <= max(exact_up_to, 20000) else None
+        estimated = N > exact_up_to
+        if K is None:
+            raise RuntimeError(f"conditioning() builds K densely; N = {N} is too large")
+        if not estimated:
+            ev = torch.linalg.eigvalsh(K)
+            lo, hi = float(ev[0]), float(ev[-1])
+        else:
+            g = torch.Generator(device="cpu").manual_seed(0)
+            v = torch.randn(N, 1, generator=g, dtype=K.dtype).to(K.device)
+            for _ in range(50):
+                v = K @ v
+                hi = float(v.norm())
+                v = v / hi
+            L = self.L if self.L.numel() else torch.linalg.cholesky_ex(K)[0]
+            w = torch.randn(N, 1, generator=g, dtype=K.dtype).to(K.device)
+            for _ in range(50):
+                w = torch.cholesky_solve(w, L)
+                inv = float(w.norm())
+                w = w / inv
+            lo = 1.0 / inv
+        return {
+            "cond": hi / lo,
+            "lambda_min": lo,
+            "lambda_max": hi,
+            "jitter": float(self.jitter),
+            "noise": float(self.noise),
+            "lengthscale": self.lengthscale,
+            "n_samples": N,
+            "method": self.method,
+            "estimated": estimated,
+        }
+
+    def extra_repr(self) -> str:
+        return f"n={self.n}, samples={self.num_samples}, method={self.method!r}, noise={float(self.noise):.3g}"
