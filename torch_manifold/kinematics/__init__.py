@@ -1,0 +1,21 @@
+"""Compiled serial-chain kinematics: exact, batched, out-of-place FK and geometric Jacobians.
+
+* :class:`ChainSpec`: a source-independent description of a chain (numpy float64);
+* :func:`spec_from_urdf` / :func:`spec_from_pk`: read one from a URDF or a pytorch-kinematics chain;
+* :class:`CompiledChain`: the ``nn.Module`` computing ``forward_kinematics`` and ``fk_and_jacobian``.
+"""
+from .compiled import CompiledChain
+from .pk_source import serial_chain, spec_from_pk
+from .spec import ChainSpec, joint_limits
+from .urdf_source import load_urdf, read_urdf_text, spec_from_urdf
+
+__all__ = [
+    "CompiledChain",
+    "ChainSpec",
+    "spec_from_urdf",
+    "spec_from_pk",
+    "serial_chain",
+    "load_urdf",
+    "read_urdf_text",
+    "joint_limits",
+]
