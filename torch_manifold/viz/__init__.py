@@ -20,9 +20,16 @@ from .fields import (
     plot_manifold_fields,
 )
 from .joint_space import pick_joints, plot_samples, plot_sampling_comparison
+from .robot import RobotModel, link_positions, plot_planar_arm, plot_robot, robot_model, robot_scene
 
 __all__ = [
     "FieldGrid",
+    "RobotModel",
+    "link_positions",
+    "plot_planar_arm",
+    "plot_robot",
+    "robot_model",
+    "robot_scene",
     "draw_paths",
     "evaluate_field",
     "field_grid",
