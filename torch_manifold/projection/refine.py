@@ -1,0 +1,94 @@
+"""Exact refinement of approximate manifold points with the task's own Gauss-Newton iteration."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from .._validation import as_batch, check_positive
+from ..tasks.base import TaskMap
+
+Tensor = torch.Tensor
+
+
+@dataclass
+class RefineResult:
+    """Output of :func:`refine_to_task`.
+
+    Attributes:
+        q: ``(B, n)`` refined configurations (in the caller's dtype).
+        residual: ``(B, m)`` task residual at ``q``.
+        residual_norm: ``(B,)`` Euclidean norm of ``residual``.
+        converged: ``(B,)`` bool, ``residual_norm <= tol``.
+        iterations: number of Gauss-Newton iterations run (for the slowest row).
+    """
+
+    q: Tensor
+    residual: Tensor
+    residual_norm: Tensor
+    converged: Tensor
+    iterations: int
+
+
+def refine_to_task(
+    task: TaskMap,
+    target: Tensor,
+    q: Tensor,
+    tol: float = 1e-10,
+    max_iterations: int = 30,
+    damping: float = 1e-12,
+) -> RefineResult:
+    """Drive ``q: (B, n)`` onto ``f(q) = target`` with batched, safeguarded Gauss-Newton.
+
+    Each iteration takes the minimum-norm step ``dq = -J^T (J J^T + lambda I)^{-1} r`` (so a point that
+    is already close to the manifold moves as little as possible, staying near where the field put it),
+    with ``lambda = damping + |r|^2`` (error-proportional Levenberg-Marquardt damping). A step that does
+    not reduce ``|r|`` is halved (per row) instead of being taken. Rows stop once ``|r| <= tol``.
+
+    Runs in the task's dtype (float64 by default; ``tol`` near 1e-10 needs it) without autograd: this
+    is a post-processing of the field's answer, not part of the differentiable projection.
+
+    Args:
+        task: the task map defining the manifold.
+        target: ``(value_dim,)`` or ``(B, value_dim)``.
+        q: ``(B, n)`` or ``(n,)`` starting configurations.
+        tol: residual norm at which a row is done.
+        max_iterations: iteration cap.
+        damping: constant part of the Levenberg-Marquardt damping.
+    """
+    if not isinstance(task, TaskMap):
+        raise TypeError(f"task must be a TaskMap, got {type(task).__name__}")
+    tol = check_positive(tol, "tol")
+    q_in, single = as_batch(q, task.n)
+    out_dtype = q_in.dtype
+    with torch.no_grad():
+        x = q_in.detach().to(device=task.device, dtype=task.dtype)
+        tgt = task.check_target(target, x.shape[0])
+        r, J = task._residual_and_jacobian(x, tgt)
+        rn = r.norm(dim=-1)
+        scale = torch.ones_like(rn)
+        eye = torch.eye(task.m, dtype=x.dtype, device=x.device)
+        it = 0
+        for it in range(1, max_iterations + 1):
+            active = rn > tol
+            if not bool(active.any()):
+                it -= 1
+                break
+            lam = (damping + rn.square()).view(-1, 1, 1)
+            JJt = J @ J.transpose(-1, -2) + lam * eye
+            y = torch.linalg.solve(JJt, r.unsqueeze(-1))
+            dq = -(J.transpose(-1, -2) @ y).squeeze(-1)
+            x_try = x + (scale * active).unsqueeze(-1) * dq
+            r_try, J_try = task._residual_and_jacobian(x_try, tgt)
+            rn_try = r_try.norm(dim=-1)
+            ok = active & torch.isfinite(rn_try) & (rn_try < rn)
+            x = torch.where(ok.unsqueeze(-1), x_try, x)
+            r = torch.where(ok.unsqueeze(-1), r_try, r)
+            J = torch.where(ok.view(-1, 1, 1), J_try, J)
+            rn = torch.where(ok, rn_try, rn)
+            scale = torch.where(ok, torch.clamp(scale * 2.0, max=1.0), scale * 0.5)
+        x = x.to(out_dtype)
+        conv = rn <= tol
+    if single:
+        return RefineResult(x[0], r[0], rn[0], conv[0], it)
+    return RefineResult(x, r, rn, conv, it)

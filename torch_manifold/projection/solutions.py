@@ -1,0 +1,126 @@
+"""Configurations spread over the manifold, drawn from the field alone ("get poses from the manifold")."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from .._validation import check_positive
+from ..tasks.base import TaskMap
+from ._field import check_field
+from .refine import refine_to_task
+from .step import project
+
+Tensor = torch.Tensor
+
+
+@dataclass
+class ManifoldSolutions:
+    """Output of :func:`manifold_solutions`.
+
+    Attributes:
+        q: ``(K, n)`` configurations, spread by farthest-point selection.
+        distance: ``(K,)`` field distance of the field-projected points.
+        residual_norm: ``(K,)`` task residual norm when a task was given, else ``None``.
+        n_candidates: how many random starts were projected.
+        n_valid: how many of them reached the manifold (before spreading).
+    """
+
+    q: Tensor
+    distance: Tensor
+    residual_norm: Tensor | None
+    n_candidates: int
+    n_valid: int
+
+    def __len__(self) -> int:
+        return self.q.shape[0]
+
+
+def farthest_point_indices(points: Tensor, k: int, first: int = 0) -> Tensor:
+    """Indices ``(k,)`` of a greedy farthest-point subset of ``points: (N, n)`` (Euclidean).
+
+    Starts at ``first``; each next index maximises the distance to the chosen set. ``k`` is capped at ``N``.
+    """
+    if points.dim() != 2:
+        raise ValueError(f"points must have shape (N, n), got {tuple(points.shape)}")
+    N = points.shape[0]
+    k = min(int(k), N)
+    if k < 1:
+        raise ValueError("need k >= 1 and at least one point")
+    chosen = torch.empty(k, dtype=torch.long, device=points.device)
+    chosen[0] = first
+    nearest = (points - points[first]).square().sum(-1)
+    for i in range(1, k):  # inherently sequential: each pick depends on the previous ones
+        idx = torch.argmax(nearest)
+        chosen[i] = idx
+        nearest = torch.minimum(nearest, (points - points[idx]).square().sum(-1))
+    return chosen
+
+
+def manifold_solutions(
+    field: Any,
+    n_solutions: int,
+    task: TaskMap | None = None,
+    target: Tensor | None = None,
+    n_candidates: int | None = None,
+    lower: Tensor | None = None,
+    upper: Tensor | None = None,
+    steps: int = 3,
+    tol: float = 1e-3,
+    refine_tol: float = 1e-10,
+    generator: torch.Generator | None = None,
+    dtype: torch.dtype = torch.float64,
+    device: torch.device | str | None = None,
+) -> ManifoldSolutions:
+    """Draw up to ``n_solutions`` configurations spread over the field's manifold.
+
+    Uniform random starts in ``[lower, upper]`` (the task's joint limits, else ``[-pi, pi]^n``) are
+    projected with :func:`project` (``steps`` field steps); those whose field distance is ``<= tol``
+    are kept, refined to exact solutions (``|f(q) - p*| <= refine_tol``, failures dropped) when
+    ``task``/``target`` are given, and a farthest-point subset of ``n_solutions`` is returned. Fewer
+    are returned if fewer candidates reach the manifold; none raises ``RuntimeError``.
+    """
+    n = check_field(field)
+    n_solutions = int(n_solutions)
+    if n_solutions < 1:
+        raise ValueError(f"n_solutions must be >= 1, got {n_solutions}")
+    n_candidates = 8 * n_solutions if n_candidates is None else int(n_candidates)
+    if n_candidates < n_solutions:
+        raise ValueError(f"n_candidates ({n_candidates}) must be >= n_solutions ({n_solutions})")
+    tol = check_positive(tol, "tol")
+    if (task is None) != (target is None):
+        raise ValueError("task and target must be given together")
+    if task is not None and task.n != n:
+        raise ValueError(f"task has n={task.n} joints but the field is defined on dimension {n}")
+    if device is None:
+        device = task.device if task is not None else "cpu"
+    if lower is None:
+        lower = task.lower if task is not None else torch.full((n,), -math.pi)
+    if upper is None:
+        upper = task.upper if task is not None else torch.full((n,), math.pi)
+    lower = torch.as_tensor(lower, dtype=dtype, device=device).expand(n)
+    upper = torch.as_tensor(upper, dtype=dtype, device=device).expand(n)
+    if bool((lower >= upper).any()):
+        raise ValueError("lower must be < upper in every joint")
+    u = torch.rand(n_candidates, n, generator=generator, dtype=dtype, device="cpu").to(device)
+    starts = lower + (upper - lower) * u
+    with torch.no_grad():
+        res = project(field, starts, steps=steps, tol=min(tol, 1e-6))
+        keep = res.distance <= tol
+        q, dist = res.q[keep], res.distance[keep]
+        residual_norm = None
+        if task is not None and q.shape[0] > 0:
+            ref = refine_to_task(task, target, q, tol=refine_tol)
+            q, dist, residual_norm = ref.q[ref.converged], dist[ref.converged], ref.residual_norm[ref.converged]
+    n_valid = q.shape[0]
+    if n_valid == 0:
+        raise RuntimeError(
+            f"none of {n_candidates} random starts reached the manifold within tol={tol}; "
+            "raise n_candidates or steps, or check that the field was fitted on this task's samples"
+        )
+    idx = farthest_point_indices(q, n_solutions)
+    return ManifoldSolutions(
+        q[idx], dist[idx], None if residual_norm is None else residual_norm[idx], n_candidates, n_valid
+    )
