@@ -1,0 +1,73 @@
+"""Robot pictures: skeleton positions against yourdfpy's FK, geometry, GLB export, errors."""
+import numpy as np
+import pytest
+import torch
+import trimesh
+import yourdfpy
+
+from torch_manifold.viz import link_positions, plot_planar_arm, plot_robot, robot_scene
+
+from _viz_ground_truth import TARGET, planar_manifold
+
+PANDA = __import__("pathlib").Path(__file__).resolve().parents[1] / "robots" / "panda.urdf"
+
+
+def _poses(B=3):
+    g = torch.Generator().manual_seed(1)
+    return (torch.rand(B, 7, generator=g, dtype=torch.float64) - 0.5) * 2.0 + torch.tensor(
+        [0, 0, 0, -1.8, 0, 1.8, 0], dtype=torch.float64)
+
+
+def test_skeleton_matches_yourdfpy_forward_kinematics():
+    q = _poses(3)
+    pts = link_positions(str(PANDA), q)
+    urdf = yourdfpy.URDF.load(str(PANDA))
+    for b in range(3):
+        cfg = {f"panda_joint{i + 1}": float(q[b, i]) for i in range(7)}
+        urdf.update_cfg(cfg)
+        for link, row in (("panda_link0", 0), ("panda_link8", -1)):
+            assert np.allclose(pts[b, row].numpy(), urdf.get_transform(link)[:3, 3], atol=1e-9)
+
+
+def test_plot_robot_draws_geometry_per_pose(tmp_path):
+    q = _poses(2)
+    fig = plot_robot(str(PANDA), q, target=[0.4, 0.0, 0.5], save=tmp_path / "panda.png")
+    ax = fig.axes[0]
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    polys = [c for c in ax.collections if isinstance(c, Poly3DCollection)]
+    assert len(polys) == 2
+    assert (tmp_path / "panda.png").stat().st_size > 10_000
+    bare = plot_robot(str(PANDA), q, geometry=False)
+    assert not [c for c in bare.axes[0].collections if isinstance(c, Poly3DCollection)]
+
+
+def test_robot_scene_exports_a_glb_with_every_pose(tmp_path):
+    q = _poses(3)
+    target = [0.3, 0.1, 0.4]
+    scene = robot_scene(str(PANDA), q, target=target, save=tmp_path / "poses.glb")
+    parts = len(yourdfpy.URDF.load(str(PANDA)).scene.graph.nodes_geometry)
+    assert len(scene.geometry) == 3 * parts + 1
+    back = trimesh.load(tmp_path / "poses.glb")
+    lo, hi = back.bounds
+    assert np.all(lo <= np.array(target)) and np.all(hi >= np.array(target))
+
+
+def test_robot_errors_name_the_problem():
+    with pytest.raises(ValueError, match="7 columns"):
+        link_positions(str(PANDA), torch.zeros(2, 6, dtype=torch.float64))
+    with pytest.raises(FileNotFoundError):
+        plot_robot("no_such_robot.urdf", torch.zeros(1, 7))
+    with pytest.raises(TypeError, match="cannot draw"):
+        plot_robot(object(), torch.zeros(1, 7))
+
+
+def test_planar_arm_tips_reach_the_target():
+    task, q = planar_manifold(points=30)
+    fig = plot_planar_arm(task, q[::4], target=TARGET)
+    arm_lines = [l for l in fig.axes[0].lines if l.get_linestyle() == "-"]
+    assert len(arm_lines) == q[::4].shape[0]
+    tips = np.array([l.get_xydata()[-1] for l in arm_lines])
+    assert np.allclose(tips, np.array(TARGET), atol=1e-9)
+    with pytest.raises(TypeError, match="joint_positions"):
+        plot_planar_arm(object(), q)
