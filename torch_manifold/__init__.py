@@ -9,9 +9,10 @@ Layers, from bottom to top:
 * integrations (:mod:`torch_manifold.integrations`): costs for torch optimisers and planners.
 """
 from . import robots
-from .tasks import FunctionTask, PlanarArm, TaskMap
+from .tasks import ChainTask, FunctionTask, PlanarArm, TaskMap
+from . import kinematics
 from .gp import FieldQuery, ManifoldGP
 
 __version__ = "0.1.0"
 
-__all__ = ["TaskMap", "PlanarArm", "FunctionTask", "robots", "__version__", "ManifoldGP", "FieldQuery"]
+__all__ = ["TaskMap", "PlanarArm", "FunctionTask", "ChainTask", "kinematics", "robots", "__version__", "ManifoldGP", "FieldQuery"]
