@@ -12,7 +12,13 @@ from . import robots
 from .tasks import ChainTask, FunctionTask, PlanarArm, TaskMap
 from . import kinematics
 from .gp import FieldQuery, ManifoldGP
+from .projection import ManifoldPath, ManifoldProjection, ManifoldSolutions, manifold_solutions, path_to_manifold, project
+from .costs import ManifoldDistanceCost, TrajectoryCost, manifold_distance, smoothness_cost
+from . import integrations  # optional theseus / pytorch-mppi adapters load lazily on attribute access
 
 __version__ = "0.1.0"
 
-__all__ = ["TaskMap", "PlanarArm", "FunctionTask", "ChainTask", "kinematics", "robots", "__version__", "ManifoldGP", "FieldQuery"]
+__all__ = ["TaskMap", "PlanarArm", "FunctionTask", "ChainTask", "kinematics", "robots", "__version__", "ManifoldGP", "FieldQuery",
+           "project", "ManifoldProjection", "path_to_manifold", "ManifoldPath", "manifold_solutions",
+           "ManifoldSolutions", "ManifoldDistanceCost", "TrajectoryCost", "manifold_distance", "smoothness_cost",
+           "integrations"]

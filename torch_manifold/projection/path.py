@@ -101,7 +101,7 @@ def path_to_manifold(
                 break
             gd = res.distance_gradient
             gnorm = gd.norm(dim=-1)
-            movable = ~done & (gnorm > _EPS) & torch.isfinite(d)
+            movable = ~done & (gnorm > torch.finfo(gnorm.dtype).tiny) & torch.isfinite(d)
             direction = -gd / torch.where(movable, gnorm, torch.ones_like(gnorm)).unsqueeze(-1)
             remaining = d / torch.where(movable, gnorm, torch.ones_like(gnorm))
             length = torch.where(movable, torch.clamp(remaining, max=step_size), torch.zeros_like(d))

@@ -5,7 +5,7 @@ Step formulas (``g = grad phi``, ``d`` the field distance, ``grad d`` its gradie
 * ``method="field"`` (the paper, Sec. IV-C): move along the direction that increases ``phi`` by the
   distance, ``q+ = q + d * g / |g|``. Exact when ``d`` is a true Euclidean distance (``|grad d| = 1``),
   e.g. for a single GP sample, where ``phi`` is one Gaussian bump and ``d`` inverts it exactly.
-* ``method="gauss_newton"`` (default): one Gauss-Newton step on the scalar equation ``d(q) = 0``, the
+* ``method="gauss_newton"``: one Gauss-Newton step on the scalar equation ``d(q) = 0``, the
   minimum-norm ``dq`` with ``d + grad d . dq = 0``: ``q+ = q - d * grad d / |grad d|^2``.
   Since ``grad d = -l^2 g / (phi d)`` is parallel to ``-g``, both steps move along the same direction;
   the Gauss-Newton step divides the length by ``|grad d|``. The GP field is not a unit-gradient distance
@@ -25,8 +25,14 @@ Step formulas (``g = grad phi``, ``d`` the field distance, ``grad d`` its gradie
 Where the field reports a zero ``grad d`` but a usable ``g`` (beyond ``ManifoldGP``'s distance cap), the
 Gauss-Newton method falls back to the paper's step.
 
-Rows whose step does not reduce the field distance are left where they were (the "no progress" stop),
-so iterating never makes a configuration worse by the field's own measure.
+Rows whose step does not reduce the field distance (or, where the distance is capped and flat, does
+not increase ``phi``) are left where they were (the "no progress" stop), so iterating never makes a
+configuration worse by the field's own measure.
+
+``method="auto"`` (default) picks ``"mean_shift"`` for fields with a ``lengthscale`` (``ManifoldGP``) and
+``"gauss_newton"`` otherwise: on the planar-arm and Panda benchmarks mean-shift reaches the manifold from
+many more random starts (the distance-based steps stall where ``ManifoldGP`` caps ``d`` at ``8 l`` and its
+gradient vanishes, and stop early inside the ``phi >= 1`` tube).
 """
 from __future__ import annotations
 
@@ -43,7 +49,7 @@ from .refine import refine_to_task
 
 Tensor = torch.Tensor
 
-METHODS = ("gauss_newton", "field", "mean_shift")
+METHODS = ("auto", "gauss_newton", "field", "mean_shift")
 _EPS = 1e-12
 
 
@@ -84,14 +90,14 @@ def _step_from_query(res: Any, method: str, max_step: float | None, l: float | N
     d0 = torch.where(moving, d, torch.zeros_like(d)).unsqueeze(-1)
     g = res.gradient
     norm = g.norm(dim=-1, keepdim=True)
-    ok_field = moving.unsqueeze(-1) & (norm > _EPS)
+    ok_field = moving.unsqueeze(-1) & (norm > torch.finfo(norm.dtype).tiny)
     delta = d0 * g / torch.where(ok_field, norm, torch.ones_like(norm))
     delta = torch.where(ok_field, delta, torch.zeros_like(delta))
     if method == "gauss_newton":
         # beyond the field's distance cap grad d is 0: those rows fall back to the paper's step
         gd = res.distance_gradient
         sq = (gd * gd).sum(-1, keepdim=True)
-        ok = moving.unsqueeze(-1) & (sq > _EPS)
+        ok = moving.unsqueeze(-1) & (sq > torch.finfo(sq.dtype).tiny)
         delta = torch.where(ok, -d0 * gd / torch.where(ok, sq, torch.ones_like(sq)), delta)
     if max_step is not None:
         length = delta.norm(dim=-1, keepdim=True)
@@ -105,17 +111,25 @@ def _check_method(method: str) -> str:
     return method
 
 
-def projection_step(field: Any, q: Tensor, method: str = "gauss_newton", max_step: float | None = None) -> Tensor:
+def resolve_method(field: Any, method: str) -> str:
+    """The concrete step for ``method`` on ``field`` (``"auto"`` -> mean-shift when the field has a lengthscale)."""
+    _check_method(method)
+    if method == "auto":
+        return "mean_shift" if getattr(field, "lengthscale", None) is not None else "gauss_newton"
+    return method
+
+
+def projection_step(field: Any, q: Tensor, method: str = "auto", max_step: float | None = None) -> Tensor:
     """One projection step ``q: (B, n) -> (B, n)`` (or ``(n,) -> (n,)``), no safeguards.
 
     The raw formula of the module docstring: one field query plus a few vector operations. Rows the
     field cannot answer (zero gradient, ``phi <= 0``) and rows already on the manifold do not move.
     Differentiable when the field's query is.
     """
-    _check_method(method)
     if max_step is not None:
         max_step = check_positive(max_step, "max_step")
     qb, single, _ = field_batch(field, q)
+    method = resolve_method(field, method)
     out = qb + _step_from_query(query_finite(field, qb), method, max_step, _lengthscale(field, method))
     return out[0] if single else out
 
@@ -157,7 +171,8 @@ def _iterate(field: Any, q: Tensor, steps: int, method: str, tol: float, max_ste
         q_try = q + torch.where(done.unsqueeze(-1), torch.zeros_like(delta), delta)
         res_try = query_finite(field, q_try)
         m_try = _measure(res_try, l)
-        accept = ~done & (m_try < m)
+        # progress: a smaller measure, or (beyond the field's distance cap, where d is flat) a larger phi
+        accept = ~done & ((m_try < m) | ((m_try == m) & (res_try.phi > res.phi)))
         q = torch.where(accept.unsqueeze(-1), q_try, q)
         res = select_query(accept, res_try, res)
         m = torch.where(accept, m_try, m)
@@ -173,7 +188,7 @@ def project(
     task: TaskMap | None = None,
     target: Tensor | None = None,
     refine: bool = False,
-    method: str = "gauss_newton",
+    method: str = "auto",
     tol: float = 1e-6,
     max_step: float | None = None,
     refine_tol: float = 1e-10,
@@ -194,7 +209,7 @@ def project(
         steps: maximum number of field steps (>= 1; 0 only with refinement).
         task, target: the task map and target defining the exact manifold (for refinement/residuals).
         refine: run the exact refinement after the field steps.
-        method: ``"gauss_newton"`` (default), ``"field"`` (the paper's step) or ``"mean_shift"``.
+        method: ``"auto"`` (default), ``"gauss_newton"``, ``"field"`` (the paper's step) or ``"mean_shift"``.
         tol: field distance (mean-shift: step length) at which a row stops.
         max_step: optional cap on the joint-space length of one step.
         refine_tol, refine_iterations: refinement tolerance on the residual norm and iteration cap.
@@ -215,6 +230,7 @@ def project(
     if refine and task is None:
         raise ValueError("refine=True needs the task map and target (task=..., target=...)")
     qb, single, n = field_batch(field, q)
+    method = resolve_method(field, method)
     if task is not None and task.n != n:
         raise ValueError(f"task has n={task.n} joints but the field is defined on dimension {n}")
     qp, d, n_steps, converged = _iterate(field, qb, steps, method, tol, max_step)
@@ -250,7 +266,7 @@ class ManifoldProjection(nn.Module):
         self,
         field: Any,
         steps: int = 1,
-        method: str = "gauss_newton",
+        method: str = "auto",
         tol: float = 1e-6,
         max_step: float | None = None,
         task: TaskMap | None = None,
