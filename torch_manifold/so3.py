@@ -59,7 +59,9 @@ def log(R: Tensor) -> Tensor:
     uu = (diag - cos.unsqueeze(-1)) / one_m_cos  # u_i^2
     k = uu.argmax(-1, keepdim=True)
     col = torch.gather(S, -1, k.unsqueeze(-2).expand(*S.shape[:-1], 1)).squeeze(-1)
-    col = col - cos.unsqueeze(-1) * torch.nn.functional.one_hot(k.squeeze(-1), 3).to(R.dtype)
+    # indicator of column k; one_hot would call .item() and break torch.func.vmap
+    e_k = (torch.arange(3, device=R.device) == k).to(R.dtype)
+    col = col - cos.unsqueeze(-1) * e_k
     u = col / col.norm(dim=-1, keepdim=True).clamp_min(1e-300)
     sign = torch.where((u * vee).sum(-1, keepdim=True) < 0, -1.0, 1.0).to(R.dtype)
     w_pi = sign * u * theta.unsqueeze(-1)

@@ -171,10 +171,9 @@ class ChainTask(TaskMap):
         self.components = tuple(KINDS[kind][1][i] for i in rows)
         self._all_rows = len(rows) == len(KINDS[kind][1])
         self.register_buffer("_rows", torch.tensor(rows, dtype=torch.long))
-        u = torch.as_tensor(_TOOL_AXES[tool_axis] if isinstance(tool_axis, str) and tool_axis in _TOOL_AXES
-                            else tool_axis, dtype=dtype)
         if isinstance(tool_axis, str) and tool_axis not in _TOOL_AXES:
             raise ValueError(f"tool_axis must be one of {tuple(_TOOL_AXES)} or a 3-vector, got {tool_axis!r}")
+        u = torch.as_tensor(_TOOL_AXES[tool_axis] if isinstance(tool_axis, str) else tool_axis, dtype=dtype)
         if u.shape != (3,) or not bool(torch.isfinite(u).all()) or float(u.norm()) < 1e-12:
             raise ValueError(f"tool_axis must be a finite nonzero 3-vector, got {u.tolist()}")
         self.register_buffer("tool_axis", u / u.norm())
