@@ -64,6 +64,7 @@ def path_to_manifold(
     step_size: float = 0.05,
     tol: float = 1e-4,
     max_steps: int = 1000,
+    min_step: float = 1e-6,
     task: TaskMap | None = None,
     target: Tensor | None = None,
 ) -> ManifoldPath:
@@ -72,9 +73,12 @@ def path_to_manifold(
     Each step moves ``min(step_size, s)`` along the unit direction that increases ``phi``
     (``g / |g|``, equivalently ``-grad d / |grad d|``), where ``s = d / |grad d|`` is the
     Gauss-Newton distance estimate of :mod:`torch_manifold.projection.step`: far away the path advances
-    at constant speed, and the last step lands on the field's zero level instead of overshooting. A
-    path ends when its field distance is ``<= tol``, when a step stops reducing it, or after
-    ``max_steps``.
+    at constant speed, and the last step lands on the field's zero level instead of overshooting.
+    Beyond the field's distance cap (``ManifoldGP`` clamps ``d`` and zeroes ``grad d`` there) the path
+    keeps following ``g`` at full steps while ``phi`` grows. A path ends when its field distance is
+    ``<= tol``, or after ``max_steps``; a step that makes no progress (smaller ``d``, or larger ``phi``
+    where ``d`` is capped) is retried at half the length, and the path also ends when that length falls
+    below ``min_step``.
 
     Returns a :class:`ManifoldPath`; its ``points`` are waypoints in joint space, suitable as a
     joint-space trajectory whose consecutive waypoints are at most ``step_size`` apart.
@@ -95,27 +99,46 @@ def path_to_manifold(
         d = res.distance
         done = d <= tol
         lengths = torch.ones(q.shape[0], dtype=torch.long, device=q.device)
-        points = [q]
+        h = torch.full_like(d, step_size)  # per-row step, halved after a step without progress
+        points, moved = [q], [torch.ones_like(done)]
         for _ in range(max_steps):
             if bool(done.all()):
                 break
-            gd = res.distance_gradient
-            gnorm = gd.norm(dim=-1)
+            g, gd = res.gradient, res.distance_gradient
+            gnorm, gdnorm = g.norm(dim=-1), gd.norm(dim=-1)
             movable = ~done & (gnorm > torch.finfo(gnorm.dtype).tiny) & torch.isfinite(d)
-            direction = -gd / torch.where(movable, gnorm, torch.ones_like(gnorm)).unsqueeze(-1)
-            remaining = d / torch.where(movable, gnorm, torch.ones_like(gnorm))
-            length = torch.where(movable, torch.clamp(remaining, max=step_size), torch.zeros_like(d))
+            direction = g / torch.where(movable, gnorm, torch.ones_like(gnorm)).unsqueeze(-1)
+            # Gauss-Newton distance estimate; beyond the field's distance cap (grad d = 0) take full steps
+            has_gd = gdnorm > torch.finfo(gdnorm.dtype).tiny
+            remaining = torch.where(has_gd, d / torch.where(has_gd, gdnorm, torch.ones_like(gdnorm)),
+                                    h)
+            length = torch.where(movable, torch.minimum(remaining, h), torch.zeros_like(d))
             q_try = q + length.unsqueeze(-1) * direction
             res_try = query_finite(field, q_try)
-            accept = movable & (res_try.distance < d)
+            progress = (res_try.distance < d) | ((res_try.distance == d) & (res_try.phi > res.phi))
+            accept = movable & progress
             q = torch.where(accept.unsqueeze(-1), q_try, q)
             res = select_query(accept, res_try, res)
             d = res.distance
             lengths = lengths + accept.long()
-            done = done | ~accept | (d <= tol)
-            points.append(q)
-        pts = torch.stack(points, dim=1)
+            h = torch.where(accept | ~movable, h, 0.5 * h)
+            done = done | ~movable | (h < min_step) | (d <= tol)
+            if bool(accept.any()):
+                points.append(q)
+                moved.append(accept)
+        pts = _compact(torch.stack(points, dim=1), torch.stack(moved, dim=1), lengths)
         residual_norm = None
         if task is not None:
             residual_norm = task.residual(q, target).norm(dim=-1)
     return ManifoldPath(pts, lengths, d, d <= tol, residual_norm)
+
+
+def _compact(points: Tensor, moved: Tensor, lengths: Tensor) -> Tensor:
+    """Per row, keep the waypoints where the row moved (``moved: (B, T)``), in order, padded with the end."""
+    order = torch.sort((~moved).to(torch.int8), dim=1, stable=True).indices  # moved entries first
+    out = torch.gather(points, 1, order.unsqueeze(-1).expand_as(points))
+    T = int(lengths.max())
+    out = out[:, :T]
+    end = torch.gather(out, 1, (lengths - 1).view(-1, 1, 1).expand(-1, 1, out.shape[-1]))
+    valid = torch.arange(T, device=points.device).unsqueeze(0) < lengths.unsqueeze(1)
+    return torch.where(valid.unsqueeze(-1), out, end)
