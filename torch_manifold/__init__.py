@@ -11,6 +11,7 @@ Layers, from bottom to top:
 from . import robots
 from .tasks import ChainTask, FunctionTask, PlanarArm, TaskMap
 from . import kinematics
+from .sampling import ManifoldSamples, coverage_volume, random_ik_samples, sample_manifold, solve_ik
 from .gp import FieldQuery, ManifoldGP
 from .projection import ManifoldPath, ManifoldProjection, ManifoldSolutions, manifold_solutions, path_to_manifold, project
 from .costs import ManifoldDistanceCost, TrajectoryCost, manifold_distance, smoothness_cost
@@ -21,4 +22,4 @@ __version__ = "0.1.0"
 __all__ = ["TaskMap", "PlanarArm", "FunctionTask", "ChainTask", "kinematics", "robots", "__version__", "ManifoldGP", "FieldQuery",
            "project", "ManifoldProjection", "path_to_manifold", "ManifoldPath", "manifold_solutions",
            "ManifoldSolutions", "ManifoldDistanceCost", "TrajectoryCost", "manifold_distance", "smoothness_cost",
-           "integrations"]
+           "integrations", "sample_manifold", "random_ik_samples", "solve_ik", "ManifoldSamples", "coverage_volume"]

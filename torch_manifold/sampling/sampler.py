@@ -1,0 +1,291 @@
+"""``sample_manifold``: initial search, traversal, component reseeding and families in one call."""
+from __future__ import annotations
+
+import time
+import warnings
+from typing import Any
+
+import torch
+
+from .._validation import as_batch, check_positive
+from ..tasks.base import TaskMap
+from ._periodic import JointSpace, min_distance_within_groups, resolve_periodic
+from .explore import explore_frontier
+from .samples import ManifoldSamples
+from .solve import IKResult, gauss_newton, random_configurations
+from .traverse import trace_curves
+
+Tensor = torch.Tensor
+
+METHODS = ("newton", "zigzag")
+
+
+def _generator(seed: int | None, task: TaskMap) -> torch.Generator | None:
+    if seed is None:
+        return None
+    g = torch.Generator(device=task.device)
+    g.manual_seed(int(seed))
+    return g
+
+
+def initial_search(
+    task: TaskMap,
+    targets: Tensor,
+    n_seeds: int,
+    q0: Tensor | None,
+    tol: float,
+    max_iter: int,
+    damping: float,
+    first_only: bool,
+    generator: torch.Generator | None,
+    space: JointSpace,
+) -> tuple[IKResult, int]:
+    """Batched Gauss-Newton from ``S`` seeds per target (user seeds ``q0`` first, then random ones).
+
+    ``targets: (T, value_dim)``. With ``first_only`` the solver stops once every target has one
+    converged seed. Returns the result over ``(T * S)`` rows (target-major) and ``S``. Raises
+    ``ValueError`` naming the best residual for a target that no seed reached.
+    """
+    T = targets.shape[0]
+    seeds = random_configurations(task, T * n_seeds, generator).view(T, n_seeds, task.n)
+    if q0 is not None:
+        seeds = torch.cat((q0.unsqueeze(0).expand(T, -1, -1), seeds), 1)
+    S = seeds.shape[1]
+    q = space.wrap(seeds.reshape(T * S, task.n))
+    t = targets if T == 1 else targets.repeat_interleave(S, 0)
+    res = gauss_newton(task, q, t, tol, max_iter, damping, groups=T if first_only else None, wrap=space.wrap)
+    conv = res.converged.view(T, S)
+    reached = conv.any(1)
+    if not bool(reached.all()):
+        bad = int((~reached).nonzero()[0, 0])
+        best = float(torch.nan_to_num(res.residual_norm.view(T, S)[bad], nan=float("inf")).min())
+        raise ValueError(
+            f"target {bad} looks unreachable: the best residual reached from {S} seeds in "
+            f"{res.iterations} Gauss-Newton iterations was {best:.3g} (tol {tol:g}); "
+            f"check the target or raise n_seeds / init_iter"
+        )
+    return res, S
+
+
+def sample_manifold(
+    task: TaskMap,
+    target: Tensor,
+    method: str = "newton",
+    step: float = 0.5,
+    *,
+    tol: float = 1e-6,
+    q0: Tensor | None = None,
+    n_seeds: int = 16,
+    init_iter: int = 100,
+    max_components: int = 1,
+    n_restarts: int = 32,
+    respect_limits: bool = False,
+    periodic: Tensor | bool | None = None,
+    predictor: str = "secant",
+    max_steps: int = 1000,
+    max_samples: int = 20000,
+    newton_iter: int = 10,
+    gamma: float = 1.5,
+    zigzag_iter: int = 10,
+    closure_skip: int = 3,
+    dedup: float = 0.5,
+    damping: float = 1e-3,
+    on_budget: str = "warn",
+    seed: int | None = None,
+) -> ManifoldSamples:
+    """Sample the solution manifold(s) ``{q : f(q) = p*}`` by Jacobian-guided traversal.
+
+    1. Initial search: batched damped Gauss-Newton from ``n_seeds`` random seeds per target
+       (plus the rows of ``q0``) until ``||r|| <= tol``.
+    2. Traversal along ``Null(J)`` with step ``beta = step``: for a 1-D null space (``m = n - 1``)
+       both directions from the start are walked as one batch until the walk comes back within
+       ``beta`` of an earlier sample (closure, periodic distance) or leaves the joint limits; for a
+       ``k``-D null space a frontier over the null-space basis at spacing ``beta`` is grown.
+       ``method="newton"`` projects each step back with Gauss-Newton to ``tol``;
+       ``method="zigzag"`` overshoots with gain ``gamma > 1`` until the manifold is crossed.
+    3. Components (``max_components > 1``): ``n_restarts`` random seeds per target are solved;
+       a converged seed farther than ``beta`` from every sample of its target starts a new
+       component, until no such seed is left or ``max_components`` is reached.
+
+    Args:
+        task: the task map (``task.n > task.m``).
+        target: ``(value_dim,)`` one target, or ``(T, value_dim)`` a family; all targets of a
+            family are traversed in the same batched loop and ``task_index`` records the row.
+        method: ``"newton"`` or ``"zigzag"``.
+        step: the tangent step ``beta`` in radians (> 0).
+        tol: residual tolerance of the projection and of the initial search.
+        q0: optional seeds ``(n,)`` or ``(S, n)`` tried first for every target.
+        n_seeds: random seeds per target for the initial search.
+        init_iter: iteration budget of the initial search.
+        max_components: components to look for per target (1 = trace the first one only).
+        n_restarts: random seeds per target used to find further components.
+        respect_limits: stop walks at ``[task.lower, task.upper]`` (open arcs are then traced
+            in both directions from the start); otherwise periodic joints just wrap.
+        periodic: joints that wrap to ``[-pi, pi)`` (closure uses the wrapped distance): ``None``
+            = the task's ``periodic`` buffer, ``True`` = every joint (the paper's configuration
+            space ``[-pi, pi]^n``, e.g. for a chain whose revolute joints have limits), ``False``
+            = none, or an ``(n,)`` mask.
+        predictor: ``"secant"`` (default, ``q + beta (1.5 v_k - 0.5 v_{k-1})``: follows the
+            curvature so the projection needs fewer iterations) or ``"tangent"`` (the paper's
+            ``q + beta v_k``). 1-D traversal only; the k-D frontier always uses the tangent.
+        max_steps: steps per walk direction (the budget of a 1-D traversal).
+        max_samples: sample budget of a k-D exploration.
+        newton_iter: Gauss-Newton iterations allowed per step.
+        gamma: zigzag gain (> 1; default 1.5 halves a linear residual and flips its sign).
+        zigzag_iter: zigzag corrections allowed per step.
+        closure_skip: samples this many steps along the walk never count for closure.
+        dedup: k-D exploration keeps a sample only if it is ``>= dedup * beta`` from the others.
+        damping: Levenberg-Marquardt ``mu`` (``lam = mu ||r||^2``).
+        on_budget: ``"warn"``, ``"raise"`` or ``"ignore"`` when a budget ends a traversal early.
+        seed: seed of the random seeds (``None``: the global torch RNG).
+
+    Returns:
+        :class:`ManifoldSamples`.
+
+    Raises:
+        ValueError: bad method, step, target (shape, NaN), seed shape, no redundancy, or an
+        unreachable target (the message names the best residual reached).
+    """
+    t_start = time.perf_counter()
+    if not isinstance(task, TaskMap):
+        raise TypeError(f"task must be a TaskMap, got {type(task).__name__}")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    beta = check_positive(step, "step (beta)")
+    check_positive(tol, "tol")
+    if task.n <= task.m:
+        raise ValueError(
+            f"the task has no redundancy (n={task.n} joints, m={task.m} task dimensions): the "
+            f"solution set is not a manifold to traverse"
+        )
+    if method == "zigzag" and not float(gamma) > 1.0:
+        raise ValueError(f"gamma must be > 1 for the zigzag method, got {gamma!r}")
+    if predictor not in ("secant", "tangent"):
+        raise ValueError(f"predictor must be 'secant' or 'tangent', got {predictor!r}")
+    if on_budget not in ("warn", "raise", "ignore"):
+        raise ValueError(f"on_budget must be 'warn', 'raise' or 'ignore', got {on_budget!r}")
+    for name, val in (("n_seeds", n_seeds), ("max_components", max_components), ("max_steps", max_steps),
+                      ("max_samples", max_samples)):
+        if int(val) < 1:
+            raise ValueError(f"{name} must be >= 1, got {val!r}")
+    targets = task.check_target(target)
+    T = targets.shape[0]
+    if q0 is not None:
+        q0, _ = as_batch(q0, task.n, "q0")
+        q0 = q0.to(device=task.device, dtype=task.dtype)
+    gen = _generator(seed, task)
+    space = resolve_periodic(task, periodic)
+    k = task.n - task.m
+
+    init, S = initial_search(task, targets, int(n_seeds), q0, tol, int(init_iter), damping, True, gen, space)
+    conv = init.converged.view(T, S)
+    if respect_limits:
+        within = ((init.q >= task.lower) & (init.q <= task.upper)).all(-1).view(T, S)
+        if not bool((conv & within).any(1).all()):  # solutions found, but none inside the limits yet
+            init, S = initial_search(task, targets, int(n_seeds), q0, tol, int(init_iter), damping, False, gen, space)
+            within = ((init.q >= task.lower) & (init.q <= task.upper)).all(-1).view(T, S)
+        conv = init.converged.view(T, S) & within
+        if not bool(conv.any(1).all()):
+            bad = int((~conv.any(1)).nonzero()[0, 0])
+            raise ValueError(f"target {bad}: no solution inside the joint limits was found from {S} seeds "
+                             f"(respect_limits=True); raise n_seeds or check the target")
+    first = conv.to(torch.int8).argmax(1)
+    starts = init.q.view(T, S, task.n)[torch.arange(T, device=task.device), first]
+
+    def traverse(q_start: Tensor, owner: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, dict[str, Any]]:
+        tg = targets if T == 1 else targets[owner]
+        if k == 1:
+            tr = trace_curves(task, q_start, tg, beta, method, tol, int(max_steps), int(newton_iter), float(gamma),
+                              int(zigzag_iter), bool(respect_limits), int(closure_skip), damping, space, predictor)
+            info = {"closed": tr.closed, "budget_hit": tr.budget_hit, "failed_walks": tr.failed,
+                    "limit_stops": tr.at_limit, "steps": tr.steps}
+        else:
+            tr = explore_frontier(task, q_start, tg, beta, method, tol, int(max_samples), int(newton_iter),
+                                  float(gamma), int(zigzag_iter), bool(respect_limits), float(dedup), damping, space)
+            info = {"budget_hit": tr.budget_hit, "waves": tr.waves}
+        return tr.q, tr.residual_norm, owner[tr.start], tr.budget_hit, info
+
+    comp_count = torch.zeros(T, dtype=torch.long, device=task.device)
+    qs, rns, tis, cps, infos = [], [], [], [], []
+    owner = torch.arange(T, device=task.device)
+    budget_targets = torch.zeros(T, dtype=torch.bool, device=task.device)
+    pool = None
+    while True:
+        q_s, rn_s, ti_s, bh, info = traverse(starts, owner)
+        qs.append(q_s)
+        rns.append(rn_s)
+        tis.append(ti_s)
+        cps.append(comp_count[ti_s])
+        infos.append(info)
+        budget_targets[owner[bh]] = True
+        comp_count[owner] += 1
+        if int(comp_count.max()) >= max_components and bool((comp_count >= max_components).all()):
+            break
+        if pool is None:  # restart seeds, solved once for the whole component search
+            pool = restart_pool(task, targets, int(n_restarts), tol, int(init_iter), damping, gen, space,
+                                bool(respect_limits))
+        pool_q, pool_t = pool
+        if pool_q.shape[0] == 0:
+            break
+        dist = min_distance_within_groups(pool_q, pool_t, torch.cat(qs), torch.cat(tis), space)
+        uncovered = (dist > beta) & (comp_count[pool_t] < max_components)
+        pool_q, pool_t = pool_q[uncovered], pool_t[uncovered]
+        if pool_q.shape[0] == 0:
+            break
+        idx = torch.arange(pool_q.shape[0], device=task.device)
+        pick = torch.full((T,), pool_q.shape[0], dtype=torch.long, device=task.device)
+        pick = pick.scatter_reduce(0, pool_t, idx, "amin")
+        owner = (pick < pool_q.shape[0]).nonzero().squeeze(-1)
+        chosen = pick[owner]
+        starts = pool_q[chosen]
+        keep = torch.ones(pool_q.shape[0], dtype=torch.bool, device=task.device)
+        keep[chosen] = False
+        pool = (pool_q[keep], pool_t[keep])
+
+    if bool(budget_targets.any()) and on_budget != "ignore":
+        which = budget_targets.nonzero().squeeze(-1).tolist()
+        msg = (f"sample_manifold: the budget (max_steps={max_steps} per direction for 1-D, "
+               f"max_samples={max_samples} for k-D) ran out before the traversal closed for targets "
+               f"{which[:10]}{'...' if len(which) > 10 else ''}; those samples cover only part of the "
+               f"manifold (raise the budget or the step)")
+        if on_budget == "raise":
+            raise RuntimeError(msg)
+        warnings.warn(msg, RuntimeWarning, stacklevel=2)
+
+    settings: dict[str, Any] = dict(
+        step=beta, tol=tol, n_seeds=int(n_seeds), init_iter=int(init_iter), max_components=int(max_components),
+        n_restarts=int(n_restarts), respect_limits=bool(respect_limits), max_steps=int(max_steps),
+        max_samples=int(max_samples), newton_iter=int(newton_iter), gamma=float(gamma),
+        zigzag_iter=int(zigzag_iter), closure_skip=int(closure_skip), dedup=float(dedup), damping=float(damping),
+        seed=seed, periodic=space.periodic, predictor=predictor, manifold_dim=k, init_iterations=init.iterations, budget_hit=budget_targets, traversals=infos,
+    )
+    return ManifoldSamples(
+        q=torch.cat(qs),
+        residual_norm=torch.cat(rns),
+        component=torch.cat(cps),
+        task_index=torch.cat(tis),
+        targets=targets,
+        n_components=int(comp_count.max()),
+        method=method,
+        settings=settings,
+        elapsed=time.perf_counter() - t_start,
+        components_per_target=comp_count,
+    )
+
+
+def restart_pool(
+    task: TaskMap, targets: Tensor, n_restarts: int, tol: float, max_iter: int, damping: float,
+    generator: torch.Generator | None, space: JointSpace, respect_limits: bool,
+) -> tuple[Tensor, Tensor]:
+    """Solve ``n_restarts`` random seeds per target to convergence; return the converged
+    configurations ``(Q, n)`` (inside the joint limits if ``respect_limits``) and their target
+    index ``(Q,)``."""
+    T = targets.shape[0]
+    seeds = space.wrap(random_configurations(task, T * n_restarts, generator))
+    t = targets if T == 1 else targets.repeat_interleave(n_restarts, 0)
+    res = gauss_newton(task, seeds, t, tol, max_iter, damping, wrap=space.wrap)
+    ti = torch.arange(T, device=task.device).repeat_interleave(n_restarts)
+    ok = res.converged
+    if respect_limits:
+        ok = ok & ((res.q >= task.lower) & (res.q <= task.upper)).all(-1)
+    return res.q[ok], ti[ok]
