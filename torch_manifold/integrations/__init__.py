@@ -17,6 +17,7 @@ from .optim import TrajectoryOptimResult, optimize_trajectory
 _LAZY = {
     "ManifoldDistanceCostFunction": "theseus",
     "closest_point_layer": "theseus",
+    "closest_point": "theseus",
     "ManifoldMPPICost": "mppi",
     "joint_velocity_dynamics": "mppi",
     "make_mppi": "mppi",

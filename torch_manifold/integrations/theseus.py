@@ -60,8 +60,13 @@ def closest_point_layer(
 ) -> th.TheseusLayer:
     """A ``TheseusLayer`` solving ``min_q |w_d d(q)|^2 + |w_r (q - q_ref)|^2``.
 
-    Inputs of ``layer.forward``: ``{"q": (B, n) initial guess, "q_ref": (B, n) reference}``; the
-    solution is ``out["q"]``. ``optimizer`` is ``"gauss_newton"`` or ``"levenberg_marquardt"``.
+    Inputs of ``layer.forward``: ``{"q": (B, n) initial guess, "q_ref": (B, n) reference}``.
+    ``optimizer`` is ``"gauss_newton"`` or ``"levenberg_marquardt"``.
+
+    Read the answer from ``info.best_solution["q"]`` with ``optimizer_kwargs={"track_best_solution": True}``
+    (what :func:`closest_point` does): the field distance is 0 with a zero Jacobian on the whole
+    ``phi >= 1`` tube, so a plain Gauss-Newton iterate that lands inside it is pulled fully back to
+    ``q_ref`` by the reference term on the next iteration and the last iterate alternates.
     """
     n = check_field(field)
     q = th.Vector(n, name="q", dtype=dtype)
@@ -78,3 +83,22 @@ def closest_point_layer(
     else:
         raise ValueError(f"optimizer must be 'gauss_newton' or 'levenberg_marquardt', got {optimizer!r}")
     return th.TheseusLayer(opt)
+
+
+def closest_point(
+    field: Any,
+    q0: Tensor,
+    q_ref: Tensor | None = None,
+    optimizer: str = "levenberg_marquardt",
+    reference_weight: float = 1e-2,
+    max_iterations: int = 20,
+) -> Tensor:
+    """Solve :func:`closest_point_layer`'s problem from ``q0: (B, n)`` (reference ``q_ref``, default ``q0``)
+    and return the best iterate ``(B, n)``."""
+    q0 = q0.detach()
+    ref = q0 if q_ref is None else q_ref.detach()
+    layer = closest_point_layer(
+        field, optimizer=optimizer, reference_weight=reference_weight, max_iterations=max_iterations, dtype=q0.dtype
+    )
+    _, info = layer.forward({"q": q0.clone(), "q_ref": ref.clone()}, optimizer_kwargs={"track_best_solution": True})
+    return info.best_solution["q"].to(q0.device)
