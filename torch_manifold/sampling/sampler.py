@@ -60,9 +60,9 @@ def initial_search(
         bad = int((~reached).nonzero()[0, 0])
         best = float(torch.nan_to_num(res.residual_norm.view(T, S)[bad], nan=float("inf")).min())
         raise ValueError(
-            f"target {bad} looks unreachable: the best residual reached from {S} seeds in "
-            f"{res.iterations} Gauss-Newton iterations was {best:.3g} (tol {tol:g}); "
-            f"check the target or raise n_seeds / init_iter"
+            f"target {bad} looks unreachable: best residual {best:.3g} (tol {tol:g}) after "
+            f"{res.iterations} Gauss-Newton iterations from {S} seeds; check the target or raise "
+            f"n_seeds / init_iter"
         )
     return res, S
 

@@ -1,0 +1,36 @@
+"""k-D manifolds: the frontier explorer on the 3-link arm with the 1-D task x = 0.05 (a 2-D manifold)."""
+import pytest
+import torch
+
+from torch_manifold import PlanarArm
+from torch_manifold.sampling import sample_manifold
+
+from _sampling_truth import LINKS, nearest_distance, wrap, x_task_surface
+
+BETA = 0.6
+
+
+def test_frontier_covers_the_surface_without_holes():
+    task = PlanarArm(LINKS, components=("x",))
+    s = sample_manifold(task, torch.tensor([0.05]), step=BETA, seed=0)
+    assert s.settings["manifold_dim"] == 2
+    assert not bool(s.settings["budget_hit"].any())
+    assert float(task.residual(s.q, torch.tensor([0.05])).abs().max()) <= 1e-6
+    truth = x_task_surface(0.05, count=64)
+    gap = nearest_distance(truth, s.q)
+    # no hole wider than ~2 beta: every analytic point is within beta of a sample
+    assert float(gap.max()) <= BETA, float(gap.max())
+    # deduplication: no two samples closer than beta / 2
+    d = wrap(s.q[:, None, :] - s.q[None, :, :]).norm(dim=-1) + torch.eye(len(s), dtype=s.q.dtype) * 10
+    assert float(d.min()) >= 0.5 * BETA - 1e-9
+    # sample count ~ area / beta^2 (a lattice of spacing between beta/2 and beta)
+    assert 100 < len(s) < 4000
+
+
+def test_frontier_zigzag_projection_stays_near():
+    task = PlanarArm(LINKS, components=("x",))
+    with pytest.warns(RuntimeWarning, match="budget"):
+        s = sample_manifold(task, torch.tensor([0.05]), method="zigzag", step=0.7, seed=0, max_samples=200)
+    assert len(s) == 200 and bool(s.settings["budget_hit"].all())
+    r = task.residual(s.q, torch.tensor([0.05])).abs()
+    assert float(r.max()) < 0.1 and float(r.mean()) < 0.03
