@@ -43,7 +43,8 @@ def refine_to_task(
     Each iteration takes the minimum-norm step ``dq = -J^T (J J^T + lambda I)^{-1} r`` (so a point that
     is already close to the manifold moves as little as possible, staying near where the field put it),
     with ``lambda = damping + |r|^2`` (error-proportional Levenberg-Marquardt damping). A step that does
-    not reduce ``|r|`` is halved (per row) instead of being taken. Rows stop once ``|r| <= tol``.
+    not reduce ``|r|`` is halved (per row) instead of being taken. Rows stop once ``|r| <= tol``; only
+    the rows still above ``tol`` are evaluated in each iteration.
 
     Runs in the task's dtype (float64 by default; ``tol`` near 1e-10 needs it) without autograd: this
     is a post-processing of the field's answer, not part of the differentiable projection.
@@ -62,31 +63,31 @@ def refine_to_task(
     q_in, single = as_batch(q, task.n)
     out_dtype = q_in.dtype
     with torch.no_grad():
-        x = q_in.detach().to(device=task.device, dtype=task.dtype)
+        x = q_in.detach().to(device=task.device, dtype=task.dtype).clone()
         tgt = task.check_target(target, x.shape[0])
         r, J = task._residual_and_jacobian(x, tgt)
         rn = r.norm(dim=-1)
         scale = torch.ones_like(rn)
         eye = torch.eye(task.m, dtype=x.dtype, device=x.device)
+        # active set: only rows above tol are iterated (a few slow rows do not make the batch pay)
+        idx = torch.nonzero(rn > tol).reshape(-1)
         it = 0
-        for it in range(1, max_iterations + 1):
-            active = rn > tol
-            if not bool(active.any()):
-                it -= 1
-                break
-            lam = (damping + rn.square()).view(-1, 1, 1)
-            JJt = J @ J.transpose(-1, -2) + lam * eye
-            y = torch.linalg.solve(JJt, r.unsqueeze(-1))
-            dq = -(J.transpose(-1, -2) @ y).squeeze(-1)
-            x_try = x + (scale * active).unsqueeze(-1) * dq
-            r_try, J_try = task._residual_and_jacobian(x_try, tgt)
+        while idx.numel() > 0 and it < max_iterations:
+            it += 1
+            xa, ra, Ja, rna, sa = x[idx], r[idx], J[idx], rn[idx], scale[idx]
+            ta = tgt if tgt.shape[0] == 1 else tgt[idx]
+            lam = (damping + rna.square()).view(-1, 1, 1)
+            y = torch.linalg.solve(Ja @ Ja.transpose(-1, -2) + lam * eye, ra.unsqueeze(-1))
+            x_try = xa - sa.unsqueeze(-1) * (Ja.transpose(-1, -2) @ y).squeeze(-1)
+            r_try, J_try = task._residual_and_jacobian(x_try, ta)
             rn_try = r_try.norm(dim=-1)
-            ok = active & torch.isfinite(rn_try) & (rn_try < rn)
-            x = torch.where(ok.unsqueeze(-1), x_try, x)
-            r = torch.where(ok.unsqueeze(-1), r_try, r)
-            J = torch.where(ok.view(-1, 1, 1), J_try, J)
-            rn = torch.where(ok, rn_try, rn)
-            scale = torch.where(ok, torch.clamp(scale * 2.0, max=1.0), scale * 0.5)
+            ok = torch.isfinite(rn_try) & (rn_try < rna)
+            x[idx] = torch.where(ok.unsqueeze(-1), x_try, xa)
+            r[idx] = torch.where(ok.unsqueeze(-1), r_try, ra)
+            J[idx] = torch.where(ok.view(-1, 1, 1), J_try, Ja)
+            rn[idx] = torch.where(ok, rn_try, rna)
+            scale[idx] = torch.where(ok, torch.clamp(sa * 2.0, max=1.0), sa * 0.5)
+            idx = idx[rn[idx] > tol]
         x = x.to(out_dtype)
         conv = rn <= tol
     if single:
