@@ -1,19 +1,16 @@
 """Sampling on the real Panda (6-D pose task, one redundant DoF) and the paper's task families."""
-from pathlib import Path
-
 import pytest
 import torch
 
-from torch_manifold import ChainTask
+from torch_manifold import robots
 from torch_manifold.sampling import paper_line_targets, paper_rectangle_targets, pose_values, sample_manifold
 
-PANDA_URDF = Path(__file__).resolve().parents[1] / "robots" / "panda.urdf"
 Q_HOME = torch.tensor([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.78], dtype=torch.float64)
 
 
 @pytest.fixture(scope="module")
 def panda():
-    return ChainTask.from_urdf(PANDA_URDF, end_link="panda_link8", kind="pose")
+    return robots.load("panda")  # flange panda_link8, 6-D pose task
 
 
 def _wrapped_gaps(q):

@@ -85,7 +85,7 @@ def sample_manifold(
     max_steps: int = 1000,
     max_samples: int = 20000,
     newton_iter: int = 10,
-    gamma: float = 1.5,
+    gamma: float = 1.2,
     zigzag_iter: int = 10,
     closure_skip: int = 3,
     dedup: float = 0.5,
@@ -131,7 +131,10 @@ def sample_manifold(
         max_steps: steps per walk direction (the budget of a 1-D traversal).
         max_samples: sample budget of a k-D exploration.
         newton_iter: Gauss-Newton iterations allowed per step.
-        gamma: zigzag gain (> 1; default 1.5 halves a linear residual and flips its sign).
+        gamma: zigzag gain (> 1). On a linear residual one step maps ``r -> (1 - gamma) r``: it
+            crosses the manifold at once and leaves ``|1 - gamma|`` of the residual. The default 1.2
+            crosses reliably while keeping samples close (mean residual about half of gamma = 1.5
+            at the same cost on the planar benchmark).
         zigzag_iter: zigzag corrections allowed per step.
         closure_skip: samples this many steps along the walk never count for closure.
         dedup: k-D exploration keeps a sample only if it is ``>= dedup * beta`` from the others.

@@ -9,6 +9,12 @@ and projects them back (the paper's tangent update ``q~ = q_k + beta v_k``, ``q_
 * zigzag: ``q_l = q_{l-1} + gamma d(q_{l-1})`` with ``d = -J^+ r`` until
   ``d(q_{l-1}) . d(q_l) < 0`` (the manifold was crossed) or ``||r|| <= tol``.
 
+Each correction's task evaluation is batched with a speculative prediction of the next step
+from the corrected iterate, made with the null direction of the iterate before the correction
+(it differs from the sample's own tangent by O(|dq|) and is the reference that keeps the sign
+continuous: ``v_k . v_{k-1} > 0`` always). If the iterate is accepted the next step starts from
+that prediction without another evaluation, so a step costs one evaluation per correction.
+
 A walker stops when its new sample comes within ``beta`` (periodic distance) of an earlier sample
 of its own start (either side, except the samples within ``closure_skip`` steps along the path:
 its own last few and, near the start, the partner's first few) - the loop has closed, or the two
@@ -52,10 +58,10 @@ class CurveTrace:
     steps: int
 
 
-def _directions(J: Tensor, r: Tensor, v_ref: Tensor, mu: float) -> tuple[Tensor, Tensor]:
+def _directions(J: Tensor, r: Tensor, v_ref: Tensor, mu: float, inactive: Tensor) -> tuple[Tensor, Tensor]:
     d, v, ok = step_and_null_direction(J, r, v_ref)
-    if not bool(ok.all()):  # rare: rank loss; redo those rows with the SVD
-        d2, v2 = step_and_null_direction_svd(J, r, v_ref, mu)
+    if not bool((ok | inactive).all()):  # rare: an active walker lost rank; redo bad rows with the SVD
+        d2, v2 = step_and_null_direction_svd(torch.nan_to_num(J), torch.nan_to_num(r), v_ref, mu)
         okc = ok.unsqueeze(-1)
         d, v = torch.where(okc, d, d2), torch.where(okc, v, v2)
     return d, v
@@ -70,7 +76,7 @@ def trace_curves(
     tol: float = 1e-6,
     max_steps: int = 1000,
     newton_iter: int = 10,
-    gamma: float = 1.5,
+    gamma: float = 1.2,
     zigzag_iter: int = 10,
     respect_limits: bool = False,
     closure_skip: int = 3,
@@ -132,39 +138,53 @@ def trace_curves(
     jidx = torch.arange(max_steps + 1, device=dev)
     lower, upper = task.lower, task.upper
 
+    gain = float(gamma) if zigzag else 1.0
+    max_iter = int(zigzag_iter) if zigzag else int(newton_iter)
+    tw2 = tw if tw.shape[0] == 1 else torch.cat((tw, tw))
+
+    def predict(q_from: Tensor, v_now: Tensor, v_before: Tensor) -> Tensor:
+        if secant:
+            return wrap(q_from + torch.add(v_now, v_before, alpha=-1.0 / 3.0).mul_(1.5 * beta))
+        return wrap(q_from + beta * v_now)
+
+    # Each Gauss-Newton / zigzag iteration evaluates, in ONE batched task call, the corrected
+    # iterate (to test it) and a speculative next prediction from it (used if the iterate is
+    # accepted), so a step costs one task evaluation per correction instead of one more.
+    qt = predict(q, v, v_prev)
+    r, J = task._residual_and_jacobian(qt, tw)
     k = 0
     for k in range(1, max_steps + 1):
-        qt = wrap(q + torch.add(v, v_prev, alpha=-1.0 / 3.0).mul_(1.5 * beta)) if secant else wrap(q + beta * v)
-        if not zigzag:
-            for it in range(newton_iter + 1):
-                r, J = task._residual_and_jacobian(qt, tw)
-                rn = torch.linalg.vector_norm(r, dim=-1)
-                d, vn = _directions(J, r, v, mu)
-                conv = rn <= tol
-                if it == newton_iter or bool((conv | ~active).all()):
-                    break
-                qt = torch.where(conv.unsqueeze(-1), qt, qt + d)
-            accepted = conv
-        else:
-            r, J = task._residual_and_jacobian(qt, tw)
+        done = torch.zeros(W, dtype=torch.bool, device=dev)
+        d_prev = None
+        spec = None
+        inactive = ~active
+        for it in range(max_iter + 1):
             rn = torch.linalg.vector_norm(r, dim=-1)
-            d, vn = _directions(J, r, v, mu)
-            done = rn <= tol
-            for _ in range(zigzag_iter):
-                q_new = qt + gamma * d
-                r, J = task._residual_and_jacobian(q_new, tw)
-                rn_new = torch.linalg.vector_norm(r, dim=-1)
-                d_new, vn_new = _directions(J, r, v, mu)
-                crossed = ((d * d_new).sum(-1) < 0) | (rn_new <= tol)
-                upd = (~done).unsqueeze(-1)
-                qt = torch.where(upd, q_new, qt)
-                d = torch.where(upd, d_new, d)
-                vn = torch.where(upd, vn_new, vn)
-                rn = torch.where(~done, rn_new, rn)
-                done = done | crossed
-                if bool((done | ~active).all()):
+            if zigzag:  # the correction direction at every iterate decides whether the manifold was crossed
+                d, vn = _directions(J, r, v, mu, inactive)
+                now = rn <= tol
+                if d_prev is not None:
+                    now = now | ((d_prev * d).sum(-1) < 0)
+                done = done | now
+                if it == max_iter or bool((done | inactive).all()):
                     break
-            accepted = done & torch.isfinite(rn)
+            else:  # Newton: test first, solve only if some walker still has to move
+                done = rn <= tol
+                if it == max_iter or bool((done | inactive).all()):
+                    break
+                d, vn = _directions(J, r, v, mu, inactive)
+            q_c = torch.where(done.unsqueeze(-1), qt, qt + gain * d)
+            q_s = predict(q_c, vn, v)
+            R, JJ = task._residual_and_jacobian(torch.cat((q_c, q_s)), tw2)
+            r, r_s = R.split(W)
+            J, J_s = JJ.split(W)
+            qt = q_c
+            spec = (q_s, r_s, J_s)
+            if zigzag:
+                d_prev = d
+        if spec is None and not zigzag:  # accepted at the prediction: no direction was computed this step
+            vn = _directions(J, r, v, mu, inactive)[1]
+        accepted = done & torch.isfinite(rn)
         qn = wrap(qt)
         accepted = accepted & active
         if respect_limits:
@@ -203,6 +223,11 @@ def trace_curves(
         active = accepted & ~closed_now
         if not bool(active.any()):
             break
+        if spec is not None:
+            qt, r, J = spec
+        else:  # accepted at the prediction itself: evaluate the next prediction now
+            qt = predict(q, v, v_prev)
+            r, J = task._residual_and_jacobian(qt, tw)
 
     kk = k + 1
     # path order per start: side 1 reversed, then side 0 (the start sits between them)
