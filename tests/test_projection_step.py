@@ -1,4 +1,5 @@
 """One-step / iterated projection on real ManifoldGP fields: formulas, progress, refinement, gradients, errors."""
+import copy
 import math
 
 import pytest
@@ -104,6 +105,12 @@ def test_manifold_projection_module_moves_with_to_and_refines():
     out = layer(q)
     assert float(task.residual(out, target).norm(dim=-1).max()) <= 1e-8
     assert "refine=True" in repr(layer)
+    # .to() moves the field with the module; the field-only layer then runs in float32
+    layer32 = ManifoldProjection(copy.deepcopy(gp), steps=2).to(torch.float32)
+    assert layer32.field.alpha.dtype == torch.float32
+    out32 = layer32(q.float())
+    assert out32.dtype == torch.float32
+    torch.testing.assert_close(out32.double(), ManifoldProjection(gp, steps=2)(q), atol=1e-4, rtol=0)
 
 
 def test_errors_name_the_problem():

@@ -13,7 +13,6 @@ Step formulas (``g = grad phi``, ``d`` the field distance, ``grad d`` its gradie
   samples), and the Gauss-Newton length corrects that first-order mismatch: where ``d`` grows slower
   than the true distance (``|grad d| < 1``) the paper's step falls short, and vice versa. Both agree
   where the field is a true distance. ``benchmarks/bench_projection.py`` measures the two.
-
 * ``method="mean_shift"``: Newton's step on ``log phi`` with the SE kernel's own curvature
   ``-I / l^2``: ``q+ = q + l^2 g / phi`` (for positive weights, the kernel-weighted mean of the
   samples: a mean-shift step). For the Gaussian normal profile ``phi = c exp(-s^2 / 2 l^2)`` of a
@@ -30,9 +29,11 @@ not increase ``phi``) are left where they were (the "no progress" stop), so iter
 configuration worse by the field's own measure.
 
 ``method="auto"`` (default) picks ``"mean_shift"`` for fields with a ``lengthscale`` (``ManifoldGP``) and
-``"gauss_newton"`` otherwise: on the planar-arm and Panda benchmarks mean-shift reaches the manifold from
-many more random starts (the distance-based steps stall where ``ManifoldGP`` caps ``d`` at ``8 l`` and its
-gradient vanishes, and stop early inside the ``phi >= 1`` tube).
+``"gauss_newton"`` otherwise. In ``benchmarks/bench_projection.py`` (2000 random starts in
+``[-pi, pi]^n``), mean-shift points need the least refinement on the Panda pose task (project + refine
+~10x faster per solution than IK from scratch, against 2-4x for the two distance-based steps) and tie
+with them on the planar arm; none of the field-only answers meets 1e-4 m (the GP's own accuracy is
+~1e-3 to 1e-2), which is what the refinement is for.
 """
 from __future__ import annotations
 
