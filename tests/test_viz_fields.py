@@ -43,7 +43,7 @@ def test_level_set_points_lie_on_the_true_manifold(fitted):
     assert inside.shape[0] >= 20
     err = (task(inside) - torch.tensor(TARGET, dtype=torch.float64)).norm(dim=-1)
     # grid spacing is 2 pi / 47 ~ 0.13 rad: points pass only within a fraction of it
-    assert float(err.max()) < 0.35
+    assert float(err.max()) < 0.25
     fig = plot_level_set(grid, threshold=0.99)
     assert sum(len(c.get_offsets()) for c in fig.axes[0].collections) == inside.shape[0]
 

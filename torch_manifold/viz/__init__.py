@@ -4,7 +4,7 @@ Every ``plot_*`` function returns a :class:`matplotlib.figure.Figure` built with
 window, no display needed), accepts ``ax=`` to draw into your own axes where that makes sense, and
 writes a PNG with ``save="path.png"``.
 
-* joint space: :func:`plot_samples`, :func:`plot_sampling_comparison`
+* joint space: :func:`plot_samples`, :func:`plot_sampling_comparison`, :func:`order_along_curve`
 * fields: :func:`field_grid`, :func:`plot_field`, :func:`plot_level_set`, :func:`plot_distance_field`,
   :func:`plot_manifold_fields`, :func:`draw_paths`
 * robots: :func:`plot_planar_arm`, :func:`plot_robot`, :func:`robot_scene`, :func:`link_positions`
@@ -19,7 +19,7 @@ from .fields import (
     plot_level_set,
     plot_manifold_fields,
 )
-from .joint_space import pick_joints, plot_samples, plot_sampling_comparison
+from .joint_space import order_along_curve, pick_joints, plot_samples, plot_sampling_comparison
 from .robot import RobotModel, link_positions, plot_planar_arm, plot_robot, robot_model, robot_scene
 
 __all__ = [
@@ -33,6 +33,7 @@ __all__ = [
     "draw_paths",
     "evaluate_field",
     "field_grid",
+    "order_along_curve",
     "pick_joints",
     "plot_distance_field",
     "plot_field",

@@ -91,6 +91,9 @@ def evaluate_field(field: Any, q: Tensor, quantities: Sequence[str] = QUANTITIES
         if name not in QUANTITIES:
             raise ValueError(f"quantity must be one of {QUANTITIES}, got {name!r}")
     with torch.no_grad():
+        if "phi" in quantities and "distance" in quantities and hasattr(field, "query"):
+            res = field.query(q)  # one kernel pass for both
+            return {"phi": res.phi.reshape(-1), "distance": res.distance.reshape(-1)}
         if "phi" in quantities:
             out["phi"] = field(q).reshape(-1)
         if "distance" in quantities:
@@ -114,6 +117,7 @@ def field_grid(
     quantities: Sequence[str] = QUANTITIES,
     chunk: int = 262_144,
     generator: torch.Generator | None = None,
+    max_others: int = 512,
 ) -> FieldGrid:
     """Field values on a grid over ``joints``, the other joints fixed or max-marginalised.
 
@@ -128,6 +132,8 @@ def field_grid(
         fixed: ``(n,)`` configuration: a plain slice through it instead of a max-marginal.
         quantities: which of ``"phi"``, ``"distance"`` to compute.
         chunk: largest number of field evaluations per call (bounds memory).
+        max_others: at most this many rows of ``others`` are used (an even stride through them):
+            the cost is ``resolution**k * candidates`` field evaluations.
 
     Returns:
         :class:`FieldGrid`; ``phi`` is the max over candidates, ``distance`` the min.
@@ -157,7 +163,8 @@ def field_grid(
         if others_q is not None:
             if others_q.shape[1] != n:
                 raise ValueError(f"others must have {n} columns, got {others_q.shape[1]}")
-            parts.append(others_q.to(device, dtype)[:, rest])
+            stride = max(1, math.ceil(others_q.shape[0] / int(max_others)))
+            parts.append(others_q.to(device, dtype)[::stride, rest])
         if n_random > 0:
             u = torch.rand(int(n_random), len(rest), generator=generator, dtype=torch.float64)
             parts.append((u * 2 * math.pi - math.pi).to(device, dtype))
@@ -258,7 +265,8 @@ def plot_field(
         if show_range is None:
             show_range = (0.3, math.inf) if quantity == "phi" else (-math.inf, 0.25 * float(flat.max()))
         sel = (flat >= show_range[0]) & (flat <= show_range[1])
-        alpha = 0.35 if quantity == "phi" else 0.12
+        # a dense cloud needs more transparency to show its inside
+        alpha = 0.35 if quantity == "phi" else (0.12 if int(sel.sum()) > 6000 else 0.3)
         sc = ax.scatter(*pts[sel].T, c=flat[sel], cmap=cmap, s=point_size, alpha=alpha, depthshade=False,
                         vmin=float(flat[sel].min()) if sel.any() else None,
                         vmax=float(flat[sel].max()) if sel.any() else None)

@@ -40,6 +40,29 @@ def pick_joints(q: Tensor, k: int = 3) -> tuple[int, ...]:
     return tuple(int(j) for j in top)
 
 
+def order_along_curve(q: Tensor) -> Tensor:
+    """Indices ``(N,)`` that walk the samples ``q: (N, n)`` of a 1-D manifold piece end to end.
+
+    Greedy nearest-neighbour chain starting at the sample farthest from the centroid (an end of an
+    open curve). Samplers may store the two walking directions one after the other; this order
+    makes a colour sweep or a pose sequence follow the self-motion. ``O(N^2)`` memory: meant for
+    the few hundred samples one draws.
+    """
+    q = configurations(q)
+    N = q.shape[0]
+    D = torch.cdist(q, q)
+    start = int((q - q.mean(0)).norm(dim=-1).argmax())
+    order = [start]
+    used = torch.zeros(N, dtype=torch.bool)
+    used[start] = True
+    for _ in range(N - 1):
+        d = D[order[-1]].masked_fill(used, float("inf"))
+        nxt = int(d.argmin())
+        order.append(nxt)
+        used[nxt] = True
+    return torch.tensor(order, dtype=torch.long)
+
+
 def check_joints(joints: Sequence[int] | None, n: int, q: Tensor | None = None, k: int = 3) -> tuple[int, ...]:
     """Validate a choice of 2 or 3 distinct joint indices in ``[0, n)`` (default: :func:`pick_joints`)."""
     if joints is None:

@@ -210,7 +210,7 @@ def plot_robot(
     urdf: str | Path | None = None,
     cmap: str = "viridis",
     alpha: float | None = None,
-    view: tuple[float, float] = (22.0, -60.0),
+    view: tuple[float, float] = (15.0, -100.0),
     title: str | None = None,
     save: str | Path | None = None,
 ):
@@ -246,7 +246,7 @@ def plot_robot(
                 tri = V[F]  # (F, 3, 3)
                 nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
                 nrm /= np.linalg.norm(nrm, axis=1, keepdims=True) + 1e-12
-                base = 0.55 * colors[b][:3] + 0.45 * (rgba[:3] if rgba is not None else np.ones(3) * 0.8)
+                base = 0.75 * colors[b][:3] + 0.25 * (rgba[:3] if rgba is not None else np.ones(3) * 0.8)
                 polys.append(tri)
                 facecolors.append(_shade(nrm, base))
                 all_pts.append(V)
@@ -258,7 +258,7 @@ def plot_robot(
     for b in range(B):
         p = T[b, :, :3, 3]
         if skeleton:
-            ax.plot(*p.T, "-", color=colors[b] * 0.7 + 0.0, linewidth=1.6)
+            ax.plot(*p.T, "-", color=colors[b][:3] * 0.6, linewidth=1.8)
             ax.scatter(*p[1:-1].T, s=8, color=colors[b], depthshade=False)
         if frames:
             E = T[b, -1]
