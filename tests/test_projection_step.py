@@ -145,3 +145,31 @@ def test_far_starts_use_the_field_beyond_its_distance_cap():
     r0 = task.residual(q0, target).norm(dim=-1)
     assert float((out.residual_norm < 1e-2).double().mean()) > 0.9
     assert out.residual_norm.median() < 0.05 * r0.median()
+
+
+class _CircleField:
+    """Exact distance field of the unit circle in R^2 (a field that is a true distance, |grad d| = 1)."""
+
+    n = 2
+    lengthscale = 0.5
+
+    def query(self, q):
+        from collections import namedtuple
+
+        Q = namedtuple("Q", "phi distance gradient distance_gradient")
+        r = q.norm(dim=-1, keepdim=True)
+        d = (r - 1.0).abs()
+        gd = torch.sign(r - 1.0) * q / r
+        phi = torch.exp(-(d**2) / (2 * self.lengthscale**2))
+        g = -phi * d / self.lengthscale**2 * gd
+        return Q(phi.squeeze(-1), d.squeeze(-1), g, gd)
+
+
+@pytest.mark.parametrize("method", ["field", "gauss_newton", "mean_shift"])
+def test_one_step_is_exact_on_a_true_distance_field(method):
+    field = _CircleField()
+    q = torch.tensor([[2.0, 0.0], [0.3, -0.4], [-1.5, 2.0]], dtype=torch.float64)
+    out = project(field, q, steps=1, method=method)
+    torch.testing.assert_close(out.q.norm(dim=-1), torch.ones(3, dtype=torch.float64))
+    torch.testing.assert_close(out.q, q / q.norm(dim=-1, keepdim=True))  # the closest point
+    assert bool(out.converged.all())
