@@ -14,7 +14,8 @@ columns describe the projected points before refinement (median of the residual 
 solution = wall time of the whole batch / number of successes. ``speedup`` = time per solution of
 ``solve_ik`` from scratch / time per solution of the row (> 1: faster than IK from scratch). Every
 solver stops at the same criterion (residual norm <= 1e-4), with the same 100-iteration budget.
-The one-off build time (sampling + fit) is reported separately: it is what the queries amortise.
+The one-off build time (sampling + fit) is reported separately: it is what the queries amortise;
+"break-even solutions" = build time / time saved per solution against ``solve_ik``.
 
 Latency: one projection step (``projection_step``: one field query + the step) for a single
 configuration (B = 1, median of repeated calls; the paper reports ~0.04 ms) and throughput for B = 10^4.
@@ -155,6 +156,9 @@ def _success_rows(robot: str, n_starts: int, step: float, methods, steps_list) -
         r["speedup"] = base / r["ms/solution"] if r["ms/solution"] > 0 else float("nan")
         r["build s"] = round(t_build, 3)
         r["samples"] = len(samples)
+        saved_ms = base - r["ms/solution"]
+        projected = r["method"].startswith("project")
+        r["break-even solutions"] = round(1e3 * t_build / saved_ms) if projected and saved_ms > 0 else ""
     return rows
 
 
