@@ -26,18 +26,28 @@ def kernel_matrix(features: Tensor, lengthscale: float, noise: float) -> Tensor:
     return K
 
 
+#: smallest accepted squared pivot of the factor, relative to the kernel diagonal (1): a factor that
+#: "succeeds" with pivots below this (exact duplicates, tiny noise) would give a meaningless alpha.
+MIN_PIVOT_SQ = 1e-13
+
+
+def _usable(L: Tensor, info: Tensor) -> bool:
+    return int(info) == 0 and float(L.diagonal().min()) ** 2 > MIN_PIVOT_SQ
+
+
 def cholesky_with_jitter(K: Tensor, name: str = "K") -> tuple[Tensor, float]:
     """Lower Cholesky factor of ``K: (N, N)`` and the extra diagonal jitter that was needed (0 if none).
 
-    Tries ``K`` first, then ``K + j I`` for ``j`` in :data:`JITTER_LADDER`; warns when jitter is used
+    Tries ``K`` first, then ``K + j I`` for ``j`` in :data:`JITTER_LADDER`; an attempt fails when the
+    factorisation fails or a squared pivot is below :data:`MIN_PIVOT_SQ`. Warns when jitter is used
     and raises ``RuntimeError`` if every attempt fails.
     """
     L, info = torch.linalg.cholesky_ex(K)
-    if int(info) == 0:
+    if _usable(L, info):
         return L, 0.0
     for jitter in JITTER_LADDER:
         L, info = torch.linalg.cholesky_ex(K + jitter * torch.eye(K.shape[0], dtype=K.dtype, device=K.device))
-        if int(info) == 0:
+        if _usable(L, info):
             warnings.warn(
                 f"{name} is not numerically positive definite (duplicate or very close samples with small noise); "
                 f"added jitter {jitter:g} to its diagonal",

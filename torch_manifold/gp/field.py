@@ -21,7 +21,9 @@ Tensor = torch.Tensor
 
 class FieldConstants(NamedTuple):
     """Sample data in one dtype/device: ``X (N, D)`` centred features, ``Xs = X / l^2``,
-    ``bias = -|x|^2 / (2 l^2)  (N,)``, ``alpha (N,)``, ``il2 = 1 / l^2``, ``chunk`` rows per block."""
+    ``bias = -|x|^2 / (2 l^2)  (N,)``, ``alpha (N,)``, ``il2 = 1 / l^2``, ``chunk`` rows per block,
+    ``arg_min``: exponents are clamped to ``[arg_min, 0]`` so that ``exp`` never returns a subnormal
+    (subnormal arithmetic is ~10x slower on CPUs; the clamped tail, ``< 1e-34``, is negligible)."""
 
     X: Tensor
     Xs: Tensor
@@ -29,13 +31,14 @@ class FieldConstants(NamedTuple):
     alpha: Tensor
     il2: float
     chunk: int
+    arg_min: float = -690.0
 
 
 def _weighted_kernel(e: Tensor, c: FieldConstants) -> Tensor:
     """``ka = alpha * k(e, X): (b, N)`` for one chunk, fused in place."""
     arg = torch.addmm(c.bias.unsqueeze(0), e, c.Xs.transpose(0, 1))
     arg.sub_((e * e).sum(-1, keepdim=True), alpha=0.5 * c.il2)
-    return arg.clamp_max_(0.0).exp_().mul_(c.alpha)
+    return arg.clamp_(c.arg_min, 0.0).exp_().mul_(c.alpha)
 
 
 def phi_and_grad(e: Tensor, c: FieldConstants, need_grad: bool = True) -> tuple[Tensor, Tensor | None]:
@@ -73,7 +76,7 @@ def hessian_vector(e: Tensor, v: Tensor, c: FieldConstants) -> Tensor:
 def _reference(e: Tensor, c: FieldConstants) -> tuple[Tensor, Tensor]:
     """Plain differentiable ops (used for higher-order derivatives); no in-place ops on the graph."""
     arg = c.bias.unsqueeze(0) + e @ c.Xs.transpose(0, 1) - 0.5 * c.il2 * (e * e).sum(-1, keepdim=True)
-    ka = torch.exp(torch.clamp(arg, max=0.0)) * c.alpha
+    ka = torch.exp(torch.clamp(arg, c.arg_min, 0.0)) * c.alpha
     phi = ka.sum(-1)
     grad = ka @ c.Xs - c.il2 * e * phi.unsqueeze(-1)
     return phi, grad
@@ -81,7 +84,7 @@ def _reference(e: Tensor, c: FieldConstants) -> tuple[Tensor, Tensor]:
 
 def _reference_hvp(e: Tensor, v: Tensor, c: FieldConstants) -> Tensor:
     arg = c.bias.unsqueeze(0) + e @ c.Xs.transpose(0, 1) - 0.5 * c.il2 * (e * e).sum(-1, keepdim=True)
-    ka = torch.exp(torch.clamp(arg, max=0.0)) * c.alpha
+    ka = torch.exp(torch.clamp(arg, c.arg_min, 0.0)) * c.alpha
     phi = ka.sum(-1, keepdim=True)
     S = v @ c.X.transpose(0, 1) - (e * v).sum(-1, keepdim=True)
     kaS = ka * S

@@ -239,6 +239,7 @@ class ManifoldGP(nn.Module):
                 alpha=self.alpha.to(device=device, dtype=dtype),
                 il2=il2,
                 chunk=max(1, self.chunk_elements // max(1, self.X.shape[0])),
+                arg_min=math.log(torch.finfo(dtype).tiny) + 12.0,
             )
             self._cache.clear()
             self._cache[key] = c

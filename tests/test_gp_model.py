@@ -1,0 +1,164 @@
+"""ManifoldGP: the paper's field, distance guards, hyper-parameter rule and module plumbing."""
+import io
+import math
+
+import pytest
+import torch
+
+from torch_manifold import ManifoldGP
+from torch_manifold.gp import DEFAULT_NOISE, LENGTHSCALE_PER_STEP, FieldQuery
+
+from _gp_data import F64, helix_samples, line_samples, surface_samples
+
+
+def test_phi_is_one_on_samples_and_vanishes_far_away():
+    X = helix_samples()
+    gp = ManifoldGP.fit(X, lengthscale=0.2, noise=1e-6)
+    assert torch.allclose(gp(X), torch.ones(len(X), dtype=F64), atol=1e-4)
+    far = X + torch.tensor([0.0, 0.0, 5.0], dtype=F64)
+    assert gp(far).abs().max() < 1e-12
+    assert bool(gp.far(far + 10.0).all())
+    assert not bool(gp.far(X).any())
+
+
+@pytest.mark.parametrize("d_over_l", [0.5, 1.0, 2.0, 3.0, 5.0])
+def test_flat_manifold_distance_is_exact(d_over_l):
+    l = 0.3
+    gp = ManifoldGP.fit(line_samples(l, half_length=40.0), lengthscale=l, noise=1e-8)
+    direction = torch.tensor([0.0, 0.6, 0.8], dtype=F64)
+    x = torch.tensor([0.0, 0.37 * l, -1.2 * l, 2.5 * l], dtype=F64)  # on samples and between them
+    q = torch.zeros(4, 3, dtype=F64)
+    q[:, 0] = x
+    q = q + d_over_l * l * direction
+    out = gp.query(q)
+    assert torch.allclose(out.distance, torch.full((4,), d_over_l * l, dtype=F64), atol=1e-5)
+    # the distance gradient is the unit normal pointing away from the line
+    assert torch.allclose(out.distance_gradient, direction.expand(4, 3), atol=1e-4)
+
+
+def test_no_nan_from_manifold_to_far_field():
+    X = helix_samples()
+    gp = ManifoldGP.fit(X, lengthscale=0.25)
+    ray = torch.logspace(-8, 2, 400, dtype=F64).unsqueeze(-1) * torch.tensor([0.0, 0.0, 1.0], dtype=F64)
+    q = torch.cat((X, X[5] + ray, X[5] - ray, X[:1] * 1e3))
+    for dtype in (F64, torch.float32):
+        out = gp.query(q.to(dtype))
+        for t in out:
+            assert bool(torch.isfinite(t).all())
+        assert bool((out.distance >= 0).all()) and bool((out.distance <= gp.max_distance.to(dtype) + 1e-6).all())
+        assert bool(torch.isfinite(gp.variance(q.to(dtype))).all())
+        assert bool(torch.isfinite(gp.distance_variance(q.to(dtype))).all())
+    capped = gp.query(X[:1] * 1e3)
+    assert float(capped.distance) == pytest.approx(8.0 * gp.lengthscale)
+    assert float(capped.distance_gradient.abs().max()) == 0.0
+
+
+def test_phi_above_one_gives_zero_distance_and_zero_gradient():
+    X = line_samples(0.2)
+    gp = ManifoldGP.fit(X, lengthscale=0.3, noise=1e-6)  # l > spacing: phi overshoots 1 between samples? clamp anyway
+    q = X[8:12].clone().requires_grad_()
+    out = gp.query(q)
+    above = out.phi >= 1.0
+    assert torch.equal(out.distance[above], torch.zeros_like(out.distance[above]))
+    out.distance.sum().backward()
+    assert bool(torch.isfinite(q.grad).all())
+
+
+def test_duplicate_samples_and_single_sample():
+    X = helix_samples(10)
+    dup = torch.cat((X, X, X[:3]))
+    with pytest.warns(RuntimeWarning, match="jitter"):
+        gp = ManifoldGP.fit(dup, lengthscale=0.3, noise=1e-14)
+    assert float(gp.jitter) > 0
+    assert torch.allclose(gp(X), torch.ones(10, dtype=F64), atol=1e-3)
+    one = ManifoldGP.fit(X[:1], lengthscale=0.5, noise=1e-4)
+    q = X[:1] + torch.tensor([[0.3, 0.0, 0.4]], dtype=F64)
+    # one sample: phi = k / (1 + noise), so d is the Euclidean distance up to the noise term
+    expected = math.sqrt(0.25 - 2 * 0.25 * math.log(1 / (1 + 1e-4)))
+    assert float(one.distance(q)) == pytest.approx(expected, rel=1e-9)
+    assert one.lengthscale == 0.5
+
+
+def test_state_dict_round_trip_into_unfitted_module():
+    gp = ManifoldGP.fit(helix_samples(), lengthscale=0.25, periodic=True)
+    buf = io.BytesIO()
+    torch.save(gp.state_dict(), buf)
+    buf.seek(0)
+    state = torch.load(buf)
+    q = helix_samples(7) + 0.05
+    fresh = ManifoldGP(3, periodic=True)
+    fresh.load_state_dict(state)
+    assert torch.equal(fresh.query(q).distance, gp.query(q).distance)
+    again = ManifoldGP.from_state_dict(state)
+    assert torch.equal(again(q), gp(q)) and again.method == "exact"
+    assert again.L.shape == (40, 40)
+
+
+def test_float32_queries_of_float64_fit_and_to():
+    gp = ManifoldGP.fit(helix_samples(), lengthscale=0.25)
+    q = helix_samples(13) + 0.04
+    ref = gp.query(q)
+    out = gp.query(q.float())
+    assert out.phi.dtype == torch.float32 and out.gradient.dtype == torch.float32
+    assert torch.allclose(out.distance.double(), ref.distance, atol=1e-4)
+    assert torch.allclose(out.gradient.double(), ref.gradient, atol=1e-3)
+    g32 = ManifoldGP.fit(helix_samples(), lengthscale=0.25).to(torch.float32)
+    assert g32.X.dtype == torch.float32
+    assert torch.allclose(g32(q.float()).double(), ref.phi, atol=1e-4)
+
+
+def test_single_query_drops_batch_dim():
+    gp = ManifoldGP.fit(helix_samples(), lengthscale=0.25)
+    q = helix_samples(3)[1] + 0.1
+    out = gp.query(q)
+    assert isinstance(out, FieldQuery)
+    assert out.phi.shape == () and out.distance.shape == () and out.gradient.shape == (3,)
+    assert gp.variance(q).shape == ()
+    batch = gp.query(q.unsqueeze(0))
+    assert torch.equal(batch.gradient[0], out.gradient)
+
+
+def test_chunked_queries_match_one_block():
+    X = surface_samples(12)
+    gp = ManifoldGP.fit(X, lengthscale=0.2)
+    q = X[::3] + 0.05 * torch.randn(48, 5, dtype=F64)
+    ref = gp.query(q)
+    gp.chunk_elements = 7 * gp.num_samples  # 7 rows per block
+    gp._cache.clear()
+    out = gp.query(q)
+    for a, b in zip(out, ref):
+        assert torch.allclose(a, b, atol=1e-12)
+    assert torch.allclose(gp.variance(q), ManifoldGP.fit(X, lengthscale=0.2).variance(q), atol=1e-10)
+
+
+class _Samples:
+    def __init__(self, q, step):
+        self.q = q
+        self.settings = {"step": step}
+
+
+def test_default_hyper_parameters_follow_the_sampling_step():
+    X = helix_samples()
+    gp = ManifoldGP.fit(_Samples(X, 0.4))
+    assert gp.lengthscale == pytest.approx(LENGTHSCALE_PER_STEP * 0.4)
+    assert float(gp.noise) == DEFAULT_NOISE
+    spacing = float((X[1:] - X[:-1]).norm(dim=1).median())
+    assert ManifoldGP.fit(X).lengthscale == pytest.approx(LENGTHSCALE_PER_STEP * spacing, rel=1e-6)
+
+
+def test_variance_small_on_samples_one_far_and_conditioning_report():
+    X = helix_samples()
+    gp = ManifoldGP.fit(X, lengthscale=0.2, noise=1e-4)
+    v_on, v_far = gp.variance(X), gp.variance(X + 4.0)
+    assert float(v_on.max()) < 1e-3 and torch.allclose(v_far, torch.ones_like(v_far), atol=1e-9)
+    K = torch.exp(-torch.cdist(X, X) ** 2 / (2 * 0.2**2)) + 1e-4 * torch.eye(len(X), dtype=F64)
+    q = X[:5] + 0.07
+    k = torch.exp(-torch.cdist(q, X) ** 2 / (2 * 0.2**2))
+    direct = 1 - (k * torch.linalg.solve(K, k.T).T).sum(1)
+    assert torch.allclose(gp.variance(q), direct, atol=1e-9)
+    dv = gp.distance_variance(q)
+    assert bool((dv > 0).all())
+    rep = gp.conditioning()
+    ev = torch.linalg.eigvalsh(K)
+    assert rep["cond"] == pytest.approx(float(ev[-1] / ev[0]), rel=1e-6)
+    assert rep["jitter"] == 0.0 and rep["n_samples"] == 40

@@ -1,0 +1,37 @@
+"""Periodic-aware (chordal) kernel on a manifold that crosses the +-pi seam."""
+import math
+
+import torch
+
+from torch_manifold import ManifoldGP
+from torch_manifold.gp import SEKernel
+
+from _gp_data import F64, seam_samples
+
+
+def test_chordal_kernel_is_the_wrapped_sine_form():
+    k = SEKernel(2, 0.5, periodic=torch.tensor([True, False]))
+    a = torch.tensor([[3.0, 0.2]], dtype=F64)
+    b = torch.tensor([[-3.0, -0.1]], dtype=F64)
+    r2 = 4 * math.sin(0.5 * (6.0)) ** 2 + 0.3**2
+    assert torch.allclose(k(a, b), torch.tensor([[math.exp(-r2 / (2 * 0.25))]], dtype=F64))
+
+
+def test_loop_across_the_seam_is_closed_only_with_the_periodic_kernel():
+    X = seam_samples()
+    near_seam = torch.tensor([[math.pi - 1e-3, 0.3], [-math.pi + 1e-3, 0.3]], dtype=F64)
+    periodic = ManifoldGP.fit(X, lengthscale=0.25, noise=1e-6, periodic=True)
+    plain = ManifoldGP.fit(X, lengthscale=0.25, noise=1e-6)
+    # on the loop at the seam: the periodic field sees samples on both sides
+    assert torch.allclose(periodic(near_seam), torch.ones(2, dtype=F64), atol=1e-4)
+    assert float(plain(near_seam).min()) < 0.99
+    # the field is 2 pi periodic in joint 0, values and gradients
+    q = torch.tensor([[math.pi - 0.05, 0.45], [0.4, 0.1]], dtype=F64)
+    shifted = q + torch.tensor([2 * math.pi, 0.0], dtype=F64)
+    a, b = periodic.query(q), periodic.query(shifted)
+    assert torch.allclose(a.distance, b.distance, atol=1e-12)
+    assert torch.allclose(a.gradient, b.gradient, atol=1e-12)
+    # distance off the loop at the seam: the chordal offset 2 sin(0.2 / 2) in joint 1 (a flat direction)
+    off = torch.tensor([[math.pi - 1e-3, 0.3 + 0.2], [-math.pi + 1e-3, 0.3 - 0.2]], dtype=F64)
+    assert torch.allclose(periodic.distance(off), torch.full((2,), 2 * math.sin(0.1), dtype=F64), atol=1e-5)
+    assert torch.allclose(periodic.query(off).distance_gradient[:, 1], torch.tensor([1.0, -1.0], dtype=F64) * math.cos(0.1), atol=1e-4)
