@@ -173,3 +173,25 @@ def test_one_step_is_exact_on_a_true_distance_field(method):
     torch.testing.assert_close(out.q.norm(dim=-1), torch.ones(3, dtype=torch.float64))
     torch.testing.assert_close(out.q, q / q.norm(dim=-1, keepdim=True))  # the closest point
     assert bool(out.converged.all())
+
+
+class _HoleyCircleField(_CircleField):
+    """The circle field, but unable to answer (NaN) for x > 5."""
+
+    def query(self, q):
+        res = super().query(q)
+        bad = q[:, 0] > 5
+        nan = torch.full_like(res.distance, float("nan"))
+        return type(res)(
+            torch.where(bad, nan, res.phi), torch.where(bad, nan, res.distance),
+            torch.where(bad.unsqueeze(-1), float("nan"), res.gradient),
+            torch.where(bad.unsqueeze(-1), float("nan"), res.distance_gradient),
+        )
+
+
+def test_rows_the_field_cannot_answer_stay_put_without_nan():
+    q = torch.tensor([[6.0, 0.0], [2.0, 0.0]], dtype=torch.float64)
+    out = project(_HoleyCircleField(), q, steps=2, method="gauss_newton")
+    torch.testing.assert_close(out.q[0], q[0])
+    assert out.distance[0] == float("inf") and not bool(out.converged[0])
+    torch.testing.assert_close(out.q[1], torch.tensor([1.0, 0.0], dtype=torch.float64))

@@ -81,9 +81,12 @@ def query_finite(field: Any, q: Tensor):
     them as out of reach instead of propagating NaN."""
     res = field.query(q)
     d = res.distance
-    bad = ~torch.isfinite(d)
     g = res.gradient
     gd = res.distance_gradient
+    # fast path: one reduction tells whether anything needs cleaning (NaN/inf anywhere -> non-finite sum)
+    if bool(torch.isfinite(d.sum() + g.sum() + gd.sum())):
+        return _Query(res.phi, d, g, gd)
+    bad = ~torch.isfinite(d)
     ok_rows = (~bad).unsqueeze(-1)
     g = torch.where(ok_rows & torch.isfinite(g), g, torch.zeros_like(g))
     gd = torch.where(ok_rows & torch.isfinite(gd), gd, torch.zeros_like(gd))

@@ -63,25 +63,26 @@ def _lengthscale(field: Any, method: str) -> float | None:
     return float(l)
 
 
-def _mean_shift(res: Any, l: float) -> tuple[Tensor, Tensor]:
-    """Mean-shift displacement ``(B, n)`` and its length ``(B,)`` (inf where phi <= 0)."""
+def _mean_shift_delta(res: Any, l: float) -> tuple[Tensor, Tensor]:
+    """Mean-shift displacement ``(B, n)`` (zero where phi <= 0) and the mask ``(B,)`` of rows with phi > 0."""
     phi = res.phi
-    ok = (phi > 0) & torch.isfinite(phi)
+    ok = phi > 0  # also False for NaN
     delta = (l * l) * res.gradient / torch.where(ok, phi, torch.ones_like(phi)).unsqueeze(-1)
-    delta = torch.where(ok.unsqueeze(-1), delta, torch.zeros_like(delta))
-    length = torch.where(ok, delta.norm(dim=-1), torch.full_like(phi, float("inf")))
-    return delta, length
+    return torch.where(ok.unsqueeze(-1), delta, torch.zeros_like(delta)), ok
 
 
 def _measure(res: Any, l: float | None) -> Tensor:
-    """Per-row progress measure: field distance, or the mean-shift step length."""
-    return res.distance if l is None else _mean_shift(res, l)[1]
+    """Per-row progress measure: field distance, or the mean-shift step length (inf where phi <= 0)."""
+    if l is None:
+        return res.distance
+    delta, ok = _mean_shift_delta(res, l)
+    return torch.where(ok, delta.norm(dim=-1), torch.full_like(res.phi, float("inf")))
 
 
 def _step_from_query(res: Any, method: str, max_step: float | None, l: float | None = None) -> Tensor:
     """Displacement ``(B, n)`` of one projection step from a query at the current point."""
     if method == "mean_shift":
-        delta = _mean_shift(res, l)[0]
+        delta = _mean_shift_delta(res, l)[0]
         if max_step is not None:
             length = delta.norm(dim=-1, keepdim=True)
             delta = delta * torch.clamp(max_step / torch.clamp(length, min=_EPS), max=1.0)
