@@ -19,7 +19,8 @@ Step formulas (``g = grad phi``, ``d`` the field distance, ``grad d`` its gradie
   densely sampled manifold it lands on the ridge of ``phi`` whatever the peak height ``c``, whereas
   the two distance-based steps stop on the ``phi = 1`` level set (``d`` is clamped to 0 where
   ``phi >= 1``), which is offset from the ridge when ``c != 1``. Needs ``field.lengthscale``. Its
-  stopping measure is the step length ``l^2 |g| / phi`` instead of ``d``.
+  stopping measure is the step length ``l^2 |g| / phi`` instead of ``d``. (Derived for the Euclidean
+  SE kernel; with ``ManifoldGP``'s periodic chordal kernel it is the same step near the samples.)
 
 Where the field reports a zero ``grad d`` but a usable ``g`` (beyond ``ManifoldGP``'s distance cap), the
 Gauss-Newton method falls back to the paper's step.
@@ -144,8 +145,8 @@ class ProjectionResult:
         q: ``(B, n)`` projected configurations (refined ones when ``refine=True``).
         distance: ``(B,)`` field distance at the field-projected point (before refinement).
         steps: ``(B,)`` long, field steps accepted per row.
-        converged: ``(B,)`` bool; the stopping measure (``distance``, or the mean-shift step length) is
-            ``<= tol``, or with refinement ``residual_norm <= refine_tol``.
+        converged: ``(B,)`` bool; field distance ``<= tol`` (or, for mean-shift, also a step length
+            ``<= tol``), or with refinement ``residual_norm <= refine_tol``.
         residual_norm: ``(B,)`` task residual norm at ``q`` when a task was given, else ``None``.
     """
 
@@ -180,7 +181,7 @@ def _iterate(field: Any, q: Tensor, steps: int, method: str, tol: float, max_ste
         m = torch.where(accept, m_try, m)
         n_steps = n_steps + accept.long()
         done = done | ~accept | (m <= tol)
-    return q, res.distance, n_steps, m <= tol
+    return q, res.distance, n_steps, (m <= tol) | (res.distance <= tol)
 
 
 def project(
