@@ -6,7 +6,7 @@ Ours: ``CompiledChain.fk_and_jacobian(q)``. float64, CPU, no autograd. Each cell
 several repeats of a timed loop; the two implementations alternate so load on the machine hits
 both alike. Before timing, the results are checked to agree (pk origins are float32-exact).
 
-Usage: ``python benchmarks/bench_kinematics.py [--quick]``
+Usage: ``python benchmarks/bench_kinematics.py [--quick] [--threads N]``
 """
 from __future__ import annotations
 
@@ -105,7 +105,11 @@ def table(rows: list[dict]) -> str:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short timing loops (a few seconds)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch intra-op threads (default: torch's choice); 1 gives steadier numbers on a busy machine")
     args = parser.parse_args(argv)
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
     print(f"Panda FK + geometric Jacobian, float64, CPU, torch {torch.__version__}, {torch.get_num_threads()} threads")
     print(table(run(quick=args.quick)))
 

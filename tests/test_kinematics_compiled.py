@@ -227,3 +227,30 @@ def test_bad_pk_inputs():
         CompiledChain.from_pk("panda")
     chain = CompiledChain.from_pk(pk_full, "panda_hand")
     assert chain.n == 7 and chain.end_link == "panda_hand"
+
+
+@pytest.mark.parametrize("end", ["panda_link8", "panda_leftfinger", "finger_b"])
+def test_batch_last_path_equals_small_batch_path(end):
+    source = BRANCHED if end == "finger_b" else PANDA
+    chain = CompiledChain.from_urdf(source, end)
+    q = _random_q(chain, 40)
+    chain.wide_batch = 1  # force the batch-last path
+    T_wide, J_wide = chain.fk_and_jacobian(q)
+    F_wide = chain.forward_kinematics(q)
+    chain.wide_batch = 10**9  # force the small-batch path
+    T, J = chain.fk_and_jacobian(q)
+    torch.testing.assert_close(T_wide, T, atol=1e-14, rtol=0)
+    torch.testing.assert_close(J_wide, J, atol=1e-14, rtol=0)
+    torch.testing.assert_close(F_wide, T, atol=1e-14, rtol=0)
+
+
+def test_batch_last_path_with_prismatic_and_mimic_joints():
+    chain = CompiledChain.from_urdf(BRANCHED, "finger_b")
+    q = _random_q(chain, 30)
+    chain.wide_batch = 1
+    T_wide, J_wide = chain.fk_and_jacobian(q)
+    ref = _reference_fk(_yourdfpy(BRANCHED), chain, q, "world", "finger_b")
+    torch.testing.assert_close(T_wide, ref, atol=1e-12, rtol=0)
+    torch.testing.assert_close(J_wide, _jacobian_by_autograd(chain, q), atol=1e-13, rtol=0)
+    qg = q[:3].clone().requires_grad_(True)
+    assert gradcheck(lambda x: chain.fk_and_jacobian(x)[1], (qg,))

@@ -42,6 +42,10 @@ def _homogeneous(R: np.ndarray) -> np.ndarray:
     return T
 
 
+WIDE_BATCH = 512
+"""From this batch size on, :class:`CompiledChain` uses the batch-last path (see its docstring)."""
+
+
 class CompiledChain(nn.Module):
     """A serial chain ``base_link -> end_link`` compiled into tensors.
 
@@ -51,8 +55,8 @@ class CompiledChain(nn.Module):
     Each joint frame is re-expressed with its z axis along the joint axis (``O'_j = Q_{j-1}^T O_j
     Q_j`` with ``Q_j e_z = a_j``), so a joint's motion is ``Rz(t)`` or ``Tz(t)`` and its world
     axis and origin are columns 2 and 3 of its world frame. Then every local transform is
-    ``O'_j Rz(t)``, linear in ``(sin t, cos t, t)``: all of them come out of one ``addmm``
-    ``(B, 3k) @ (3k, 16k)`` followed by ``k - 1`` batched ``(4, 4)`` matmuls.
+    ``O'_j Rz(t)``, linear in ``(sin t, cos t, t)``: all of them come out of one ``baddbmm``
+    ``(k, B, 3) @ (k, 3, 16)`` (joint-major, so each joint's ``(B, 4, 4)`` block is contiguous) followed by ``k - 1`` batched ``(4, 4)`` matmuls.
 
     Attributes: ``n`` (variables, the columns of ``q``), ``num_joints`` (moving joints),
     ``joint_names``, ``variable_names``, ``base_link``, ``end_link``, buffers ``lower``,
@@ -68,23 +72,25 @@ class CompiledChain(nn.Module):
         k = len(spec.joint_names)
         rev = np.array([t == "revolute" for t in spec.joint_types])
         has_prismatic = bool((~rev).any())
-        # coefficient rows: sin(t) for joint j is row j, cos(t) row k + j, t row 2k + j
+        # per joint, local = const + [sin t, cos t(, t)] @ weight: (16,) + (rows,) @ (rows, 16)
         rows = 3 if has_prismatic else 2
-        weight = np.zeros((rows * k, k, 4, 4))
+        weight = np.zeros((k, rows, 4, 4))
         const = np.zeros((k, 4, 4))
+        origins = np.zeros((k, 4, 4))
         Q_prev = np.eye(4)
         for j in range(k):
             Q = _homogeneous(_z_to(spec.axes[j]))
             O = Q_prev.T @ spec.origins[j] @ Q  # origin with z along the joint axis
+            origins[j] = O
             if rev[j]:
                 # O Rz(t) = O diag(0, 0, 1, 1) + cos(t) O [e_x e_x^T + e_y e_y^T] + sin(t) O [e_y e_x^T - e_x e_y^T]
                 const[j][:, 2:] = O[:, 2:]
-                weight[k + j, j][:, :2] = O[:, :2]
-                weight[j, j][:, 0] = O[:, 1]
-                weight[j, j][:, 1] = -O[:, 0]
+                weight[j, 1][:, :2] = O[:, :2]
+                weight[j, 0][:, 0] = O[:, 1]
+                weight[j, 0][:, 1] = -O[:, 0]
             else:
                 const[j] = O
-                weight[2 * k + j, j][:, 3] = O[:, 2]
+                weight[j, 2][:, 3] = O[:, 2]
             Q_prev = Q
         tail = Q_prev.T @ spec.tail
         select = np.zeros((k, spec.n))
@@ -93,10 +99,12 @@ class CompiledChain(nn.Module):
         def buf(name: str, value: np.ndarray, as_dtype: torch.dtype = dtype) -> None:
             self.register_buffer(name, torch.as_tensor(np.ascontiguousarray(value), dtype=as_dtype))
 
-        buf("_const", const.reshape(16 * k))
-        buf("_weight", weight.reshape(rows * k, 16 * k))
+        buf("_const", const.reshape(k, 1, 16))
+        buf("_weight", weight.reshape(k, rows, 16))
         buf("_tail", tail)
-        buf("_revolute", rev[:, None], torch.bool)
+        buf("_origin_t", origins.transpose(0, 2, 1))  # O'_j^T, for the batch-last path
+        buf("_tail_t", tail.T)
+        buf("_revolute", rev[:, None, None], torch.bool)  # broadcasts over (k, B, 3) and (k, 3, B)
         buf("_variable", spec.variable, torch.long)
         buf("_multiplier", spec.multiplier)
         buf("_offset", spec.offset)
@@ -105,6 +113,8 @@ class CompiledChain(nn.Module):
         buf("upper", spec.upper)
         buf("periodic", spec.periodic, torch.bool)
         self._k = k
+        self._prismatic = [not r for r in rev]
+        self.wide_batch = WIDE_BATCH
         self._has_prismatic = has_prismatic
         self._direct = spec.is_direct
         self._tail_is_identity = bool(np.array_equal(tail, np.eye(4)))
@@ -143,30 +153,80 @@ class CompiledChain(nn.Module):
 
     # ------------------------------------------------------------------ kinematics
     def _local(self, q: Tensor) -> Tensor:
-        """Joint-local transforms ``(B, k, 4, 4)`` of ``q: (B, n)``."""
-        if self._direct:
-            theta = q
-        else:
-            theta = torch.addcmul(self._offset, q.index_select(-1, self._variable), self._multiplier)
+        """Joint-local transforms ``(k, B, 4, 4)`` of ``q: (B, n)`` (joint-major: each joint's block is contiguous)."""
+        theta = self._theta(q)
         parts = (torch.sin(theta), torch.cos(theta), theta) if self._has_prismatic else (torch.sin(theta), torch.cos(theta))
-        return torch.addmm(self._const, torch.cat(parts, -1), self._weight).view(-1, self._k, 4, 4)
+        coef = torch.stack(parts, -1).transpose(0, 1)  # (k, B, rows)
+        return torch.baddbmm(self._const, coef, self._weight).view(self._k, -1, 4, 4)
 
     def _prefix(self, q: Tensor) -> tuple[Tensor, Tensor]:
-        """World transforms of every joint frame after its motion ``(B, k, 4, 4)`` and of the end link ``(B, 4, 4)``."""
-        local = self._local(q).unbind(-3)
+        """World transforms of every joint frame after its motion ``(k, B, 4, 4)`` and of the end link ``(B, 4, 4)``."""
+        local = self._local(q).unbind(0)
         frames = [local[0]]
         for L in local[1:]:
-            frames.append(frames[-1] @ L)
-        end = frames[-1] if self._tail_is_identity else frames[-1] @ self._tail
-        return torch.stack(frames, -3), end
+            frames.append(torch.bmm(frames[-1], L))  # bmm: far less dispatch overhead than @ at B = 1
+        return torch.stack(frames, 0), self._apply_tail(frames[-1])
+
+    def _apply_tail(self, T: Tensor) -> Tensor:
+        if self._tail_is_identity:
+            return T
+        return torch.mm(T.reshape(-1, 4), self._tail).view(-1, 4, 4)
+
+    def _theta(self, q: Tensor) -> Tensor:
+        if self._direct:
+            return q
+        return torch.addcmul(self._offset, q.index_select(-1, self._variable), self._multiplier)
+
+    def _wide(self, q: Tensor, jacobian: bool) -> tuple[Tensor, Tensor | None]:
+        """Batch-last path: end pose ``(B, 4, 4)`` and, if asked, the joint-space Jacobian ``(B, 6, k)``.
+
+        Frames are kept column-major and batch-last, ``C[c, r, b] = P_b[r, c]``, so that
+        ``P O'`` is one dense GEMM ``O'^T @ C.view(4, 4B)`` and every column is contiguous.
+        """
+        theta = self._theta(q).t()  # (k, B)
+        cos, sin = torch.cos(theta), torch.sin(theta)
+        B = theta.shape[1]
+        C = None
+        axes, origins = [], []
+        for j in range(self._k):
+            if C is None:  # P_0 O'_0 = O'_0 for every sample
+                X = self._origin_t[j].unsqueeze(-1).expand(4, 4, B)
+            else:
+                X = torch.mm(self._origin_t[j], C.view(4, 4 * B)).view(4, 4, B)
+            x0, x1, x2, x3 = X.unbind(0)  # columns of P_{j-1} O'_j, (4, B) each
+            if jacobian:
+                axes.append(x2[:3])
+                origins.append(x3[:3])
+            if self._prismatic[j]:
+                C = torch.stack((x0, x1, x2, torch.addcmul(x3, theta[j], x2)), 0)
+            else:
+                c, s = cos[j], sin[j]
+                C = torch.stack((torch.addcmul(c * x0, s, x1), torch.addcmul(c * x1, -s, x0), x2, x3), 0)
+        if not self._tail_is_identity:
+            C = torch.mm(self._tail_t, C.view(4, 4 * B)).view(4, 4, B)
+        end = C.permute(2, 1, 0).contiguous()
+        if not jacobian:
+            return end, None
+        z, p = torch.stack(axes, 1), torch.stack(origins, 1)  # (3, k, B)
+        d = C[3, :3].unsqueeze(1) - p
+        za, zb, zc = z.unbind(0)
+        da, db, dc = d.unbind(0)  # cross product by hand: contiguous elementwise ops beat linalg.cross here
+        lin = torch.stack((zb * dc - zc * db, zc * da - za * dc, za * db - zb * da), 0)
+        if self._has_prismatic:
+            rev = self._revolute.view(1, -1, 1)
+            lin = torch.where(rev, lin, z)
+            z = z * rev
+        return end, torch.cat((lin, z), 0).permute(2, 0, 1).contiguous()
 
     def forward_kinematics(self, q: Tensor) -> Tensor:
         """End-link pose in the base-link frame: ``q: (B, n)`` -> ``(B, 4, 4)``."""
-        local = self._local(q).unbind(-3)
+        if q.shape[0] >= self.wide_batch:
+            return self._wide(q, jacobian=False)[0]
+        local = self._local(q).unbind(0)
         T = local[0]
         for L in local[1:]:
-            T = T @ L
-        return T if self._tail_is_identity else T @ self._tail
+            T = torch.bmm(T, L)
+        return self._apply_tail(T)
 
     def forward(self, q: Tensor) -> Tensor:
         """Same as :meth:`forward_kinematics`."""
@@ -175,8 +235,8 @@ class CompiledChain(nn.Module):
     def joint_frames(self, q: Tensor) -> Tensor:
         """World transforms ``(B, k + 2, 4, 4)`` of the base, each moving joint (z along its axis) and the end link (for drawing)."""
         frames, end = self._prefix(q)
-        base = torch.eye(4, dtype=frames.dtype, device=frames.device).expand(frames.shape[0], 1, 4, 4)
-        return torch.cat((base, frames, end.unsqueeze(-3)), -3)
+        base = torch.eye(4, dtype=frames.dtype, device=frames.device).expand(1, frames.shape[1], 4, 4)
+        return torch.cat((base, frames, end.unsqueeze(0)), 0).transpose(0, 1)
 
     def fk_and_jacobian(self, q: Tensor) -> tuple[Tensor, Tensor]:
         """End pose ``(B, 4, 4)`` and world-frame geometric Jacobian ``(B, 6, n)`` (rows: linear, angular).
@@ -184,13 +244,16 @@ class CompiledChain(nn.Module):
         Columns: revolute ``[z_j x (p_e - p_j); z_j]``, prismatic ``[z_j; 0]``; mimic joints add
         ``multiplier *`` their column to their master variable's column.
         """
-        frames, end = self._prefix(q)
-        z, p = frames[..., :3, 2], frames[..., :3, 3]  # world joint axes and origins (B, k, 3)
-        lin = torch.linalg.cross(z, end[..., None, :3, 3] - p)
-        if self._has_prismatic:
-            lin = torch.where(self._revolute, lin, z)
-            z = z * self._revolute
-        J = torch.cat((lin, z), -1).transpose(-1, -2)  # (B, 6, k)
+        if q.shape[0] >= self.wide_batch:
+            end, J = self._wide(q, jacobian=True)
+        else:
+            frames, end = self._prefix(q)
+            z, p = frames[..., :3, 2], frames[..., :3, 3]  # world joint axes and origins (k, B, 3)
+            lin = torch.linalg.cross(z, end[:, :3, 3] - p)
+            if self._has_prismatic:
+                lin = torch.where(self._revolute, lin, z)
+                z = z * self._revolute
+            J = torch.cat((lin, z), -1).permute(1, 2, 0)  # (B, 6, k)
         if not self._direct:
             J = J @ self._select
         return end, J
