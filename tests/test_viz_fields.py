@@ -13,7 +13,7 @@ from _viz_ground_truth import TARGET, planar_manifold
 @pytest.fixture(scope="module")
 def fitted():
     task, q = planar_manifold(points=120)
-    return task, q, ManifoldGP.fit(q[::3])
+    return task, q, ManifoldGP.fit(q[::3], lengthscale=0.5)  # fixed: the test reads level-set widths
 
 
 def test_full_grid_equals_direct_evaluation(fitted):

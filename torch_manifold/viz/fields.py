@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
 import torch
 
 from ._figure import figure_and_axes, finish, new_figure, style_joint_axes, to_numpy
@@ -237,6 +238,7 @@ def plot_field(
     title: str | None = None,
     cmap: str | None = None,
     point_size: float = 4.0,
+    max_points: int = 25_000,
     save: str | Path | None = None,
     **grid_kw: Any,
 ):
@@ -249,6 +251,8 @@ def plot_field(
             ``phi >= 0.3`` or ``distance <= 25 %`` of its largest value) so the inside stays visible.
         samples: configurations to overlay (black dots).
         paths: configuration-space paths to overlay (red lines), e.g. projections to the manifold.
+        max_points: in 3-D at most this many grid points are drawn (an even stride through the
+            selected ones) so fine grids stay quick to render.
         grid_kw: passed to :func:`field_grid` (``resolution``, ``others``, ``n_random``, ``fixed``...).
     """
     grid = _grid_of(field, joints, quantity, grid_kw)
@@ -265,6 +269,10 @@ def plot_field(
         if show_range is None:
             show_range = (0.3, math.inf) if quantity == "phi" else (-math.inf, 0.25 * float(flat.max()))
         sel = (flat >= show_range[0]) & (flat <= show_range[1])
+        idx = np.flatnonzero(sel)
+        if idx.size > max_points:
+            sel = np.zeros_like(sel)
+            sel[idx[:: int(np.ceil(idx.size / max_points))]] = True
         # a dense cloud needs more transparency to show its inside
         alpha = 0.35 if quantity == "phi" else (0.12 if int(sel.sum()) > 6000 else 0.3)
         sc = ax.scatter(*pts[sel].T, c=flat[sel], cmap=cmap, s=point_size, alpha=alpha, depthshade=False,
