@@ -11,7 +11,8 @@ For each robot, one run:
 
 Success = task residual within 1e-4 m (position rows) and 1e-3 rad (rotation rows); "field-only"
 columns describe the projected points before refinement (median of the residual norm). Time per
-solution = wall time of the whole batch / number of successes. ``speedup`` = time per solution of
+solution = wall time of the whole batch (median of 7 runs; pytorch-kinematics: one run) / number of
+successes. ``speedup`` = time per solution of
 ``solve_ik`` from scratch / time per solution of the row (> 1: faster than IK from scratch). Every
 solver stops at the same criterion (residual norm <= 1e-4), with the same 100-iteration budget.
 The one-off build time (sampling + fit) is reported separately: it is what the queries amortise;
@@ -54,10 +55,14 @@ def _success(task, q: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return r.norm(dim=-1) <= POS_TOL
 
 
-def _timed(fn):
-    t0 = time.perf_counter()
-    out = fn()
-    return out, time.perf_counter() - t0
+def _timed(fn, repeats: int = 1):
+    """``(result, seconds)``: median wall time of ``repeats`` runs (the machine is shared; one run is noisy)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return out, statistics.median(times)
 
 
 _SETUPS: dict = {}
@@ -114,7 +119,7 @@ def _pk_target(robot: str, chain, task, target: torch.Tensor):
     return pk.Transform3d(pos=pos.unsqueeze(0), rot=quat.unsqueeze(0), dtype=torch.float64)
 
 
-def _success_rows(robot: str, n_starts: int, step: float, methods, steps_list) -> list[dict]:
+def _success_rows(robot: str, n_starts: int, step: float, methods, steps_list, repeats: int) -> list[dict]:
     task, target, samples, gp, t_build = _setup(robot, step)
     g = torch.Generator().manual_seed(0)
     starts = (torch.rand(n_starts, task.n, generator=g, dtype=torch.float64) * 2 - 1) * math.pi
@@ -132,13 +137,13 @@ def _success_rows(robot: str, n_starts: int, step: float, methods, steps_list) -
         })
 
     # IK from scratch (baselines), same starts
-    res, t = _timed(lambda: solve_ik(task, target, starts, tol=IK_TOL, max_iter=IK_ITERS))
+    res, t = _timed(lambda: solve_ik(task, target, starts, tol=IK_TOL, max_iter=IK_ITERS), repeats)
     add("IK from scratch: solve_ik", res.q, t)
-    res, t = _timed(lambda: refine_to_task(task, target, starts, tol=IK_TOL, max_iterations=IK_ITERS))
+    res, t = _timed(lambda: refine_to_task(task, target, starts, tol=IK_TOL, max_iterations=IK_ITERS), repeats)
     add("IK from scratch: refine_to_task GN", res.q, t)
     chain, ik = _pk_solver(robot, starts)
     tgt = _pk_target(robot, chain, task, target)
-    sol, t = _timed(lambda: ik.solve(tgt))
+    sol, t = _timed(lambda: ik.solve(tgt))  # one run: seconds long, so noise matters less
     add("IK from scratch: pk PseudoInverseIK", sol.solutions[0], t)
 
     for method in methods:
@@ -147,7 +152,7 @@ def _success_rows(robot: str, n_starts: int, step: float, methods, steps_list) -
                 pr = project(gp, starts, steps=steps, method=method, tol=1e-9)
                 ref = refine_to_task(task, target, pr.q, tol=IK_TOL, max_iterations=IK_ITERS)
                 return pr, ref
-            (pr, ref), t = _timed(run)
+            (pr, ref), t = _timed(run, repeats)
             field_ok = float(_success(task, pr.q, target).double().mean())
             field_med = float(task.residual(pr.q, target).norm(dim=-1).median())
             add(f"project {method} x{steps} + refine", ref.q, t, field_only=field_ok, field_median=field_med)
@@ -212,12 +217,12 @@ def run(quick: bool = False) -> list[dict]:
 def _run(quick: bool) -> list[dict]:
     _SETUPS.clear()
     if quick:
-        n, methods, steps_list, batch = 16, ("mean_shift",), (1,), 1000
+        n, methods, steps_list, batch, repeats = 16, ("mean_shift",), (1,), 1000, 1
     else:
-        n, methods, steps_list, batch = 2000, ("field", "gauss_newton", "mean_shift"), (1, 2, 3), 10_000
+        n, methods, steps_list, batch, repeats = 2000, ("field", "gauss_newton", "mean_shift"), (1, 2, 3), 10_000, 7
     rows = []
     for robot, step in (("planar", 0.2), ("panda", 0.2)):
-        rows += _success_rows(robot, n, step, methods, steps_list)
+        rows += _success_rows(robot, n, step, methods, steps_list, repeats)
         rows += _latency_rows(robot, step, batch, quick)
     return rows
 
