@@ -22,7 +22,7 @@ def _two_circles() -> FunctionTask:
 
 def test_two_circles_give_two_components():
     task = _two_circles()
-    s = sample_manifold(task, torch.tensor([0.0]), step=0.2, max_components=4, n_restarts=64, seed=0)
+    s = sample_manifold(task, torch.tensor([0.0]), step=0.2, max_components=4, n_restarts=16, init_iter=40, seed=0)
     assert s.n_components == 2
     assert int(s.components_per_target[0]) == 2
     centres = torch.tensor([[-1.0, 0.0], [1.0, 0.0]], dtype=torch.float64)

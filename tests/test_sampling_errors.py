@@ -11,9 +11,9 @@ GOOD = torch.tensor([0.3, 0.4])
 
 def test_unreachable_target_names_the_best_residual():
     with pytest.raises(ValueError, match=r"unreachable.*best residual 0\.2\d"):
-        sample_manifold(ARM, torch.tensor([1.0, 0.0]), seed=0)  # reach is 0.75: best residual 0.25
+        sample_manifold(ARM, torch.tensor([1.0, 0.0]), init_iter=30, seed=0)  # reach is 0.75: best residual 0.25
     with pytest.raises(ValueError, match="best residual"):
-        random_ik_samples(ARM, torch.tensor([1.0, 0.0]), 5, seed=0, max_rounds=2)
+        random_ik_samples(ARM, torch.tensor([1.0, 0.0]), 5, seed=0, max_rounds=2, max_iter=30)
 
 
 def test_unreachable_in_solve_ik_is_reported_not_raised():

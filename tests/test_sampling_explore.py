@@ -34,3 +34,16 @@ def test_frontier_zigzag_projection_stays_near():
     assert len(s) == 200 and bool(s.settings["budget_hit"].all())
     r = task.residual(s.q, torch.tensor([0.05])).abs()
     assert float(r.max()) < 0.1 and float(r.mean()) < 0.03
+
+
+def test_panda_position_task_explores_a_4d_manifold():
+    from torch_manifold import robots
+
+    panda = robots.load("panda", kind="position")
+    target = torch.tensor([0.4, 0.1, 0.5])
+    with pytest.warns(RuntimeWarning, match="budget"):
+        s = sample_manifold(panda, target, step=0.5, periodic=True, max_samples=120, seed=0)
+    assert s.settings["manifold_dim"] == 4 and len(s) == 120
+    assert float(panda.residual(s.q, target).norm(dim=-1).max()) <= 1e-6
+    d = wrap(s.q[:, None, :] - s.q[None, :, :]).norm(dim=-1) + torch.eye(len(s), dtype=s.q.dtype) * 10
+    assert float(d.min()) >= 0.25 - 1e-9

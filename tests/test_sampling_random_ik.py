@@ -56,6 +56,7 @@ def test_coverage_of_one_ball_is_its_volume():
     assert abs(coverage_volume(two, 0.05, 0.5) - v - coverage_volume(far, 0.05, 0.5)) < 1e-12
     assert coverage_volume(torch.cat((q, q)), 0.05, 0.5) == v
     assert coverage_volume(two, 0.05, 0.5, chunk=1000) == coverage_volume(two, 0.05, 0.5)
+    assert coverage_volume(two, 0.05, 0.5, dense_limit=0) == coverage_volume(two, 0.05, 0.5)  # unique path
 
 
 def test_coverage_wraps_periodic_joints():
@@ -75,3 +76,14 @@ def test_coverage_grows_with_finer_sampling():
     assert coverage_volume(fine, eps=0.05, spacing=0.01) > 5 * coverage_volume(coarse, eps=0.05, spacing=0.01)
     mid = sample_manifold(ARM, TARGET, step=0.5, seed=0)
     assert coverage_volume(mid, task=ARM) > coverage_volume(coarse, task=ARM)
+
+
+def test_float32_task_and_samples_to():
+    arm32 = PlanarArm((0.3, 0.25, 0.2)).to(torch.float32)
+    s = sample_manifold(arm32, TARGET, step=0.2, tol=1e-5, seed=0)
+    assert s.q.dtype == torch.float32 and bool(s.settings["traversals"][0]["closed"].all())
+    assert float(arm32.residual(s.q, TARGET).norm(dim=-1).max()) <= 1e-5
+    s64 = s.to(torch.float64)
+    assert s64.q.dtype == torch.float64 and s64.component.dtype == torch.long and len(s64) == len(s)
+    part = s64.select(s64.residual_norm < 1e-6)
+    assert len(part) == int((s.residual_norm < 1e-6).sum()) and len(s64.for_target(0)) == len(s)

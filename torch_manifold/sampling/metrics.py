@@ -1,7 +1,6 @@
 """Sampling quality metrics: the paper's coverage volume."""
 from __future__ import annotations
 
-import itertools
 import math
 
 import torch
@@ -22,6 +21,7 @@ def coverage_volume(
     periodic: Tensor | None = None,
     max_offsets: int = 5_000_000,
     chunk: int = 1 << 22,
+    dense_limit: int = 1 << 25,
 ) -> float:
     """Volume of configuration space covered by the ``eps``-neighbourhoods of the samples.
 
@@ -44,6 +44,9 @@ def coverage_volume(
         eps: neighbourhood radius.
         max_offsets: refuse (``ValueError``) if one ball holds more grid points than this
             (high dimension with a fine grid); coarsen ``spacing`` then.
+        chunk: pairwise entries processed at once.
+        dense_limit: grids with at most this many points are counted with a bitmap, larger
+            ones with ``torch.unique`` on the visited indices.
 
     Returns:
         The covered volume in ``rad^n`` (python float).
@@ -77,7 +80,8 @@ def coverage_volume(
             f"an eps-ball holds about {total} grid points in {n} dimensions (spacing {s:g}, eps {e:g}); "
             f"coarsen the spacing or raise max_offsets"
         )
-    offsets = torch.tensor(list(itertools.product(*[range(-r, r + 1) for r in radius.tolist()])), dtype=torch.long)
+    axes = [torch.arange(-r, r + 1) for r in radius.tolist()]
+    offsets = torch.stack(torch.meshgrid(*axes, indexing="ij"), -1).reshape(-1, n)
     # keep only offsets that can reach the ball from anywhere inside the sample's cell
     reach = e + float(torch.linalg.vector_norm(step))
     offsets = offsets[torch.linalg.vector_norm(offsets * step, dim=-1) <= reach]
@@ -88,6 +92,8 @@ def coverage_volume(
 
     q = torch.where(per, torch.remainder(q - lo, width) + lo, q)
     base = torch.floor((q - lo) / step).long()  # (N, n)
+    n_grid = int(torch.prod(counts.double()))
+    occupied = torch.zeros(n_grid, dtype=torch.bool) if n_grid <= dense_limit else None  # bitmap or unique
     found = []
     rows = max(1, chunk // max(1, M * n))
     for a in range(0, N, rows):
@@ -98,6 +104,9 @@ def coverage_volume(
         wrapped = torch.where(per, torch.remainder(idx, counts), idx)
         in_box = ((wrapped >= 0) & (wrapped < counts)).all(-1)
         lin = (wrapped * strides).sum(-1)[inside & in_box]
-        found.append(torch.unique(lin))
-    n_points = int(torch.unique(torch.cat(found)).numel())
+        if occupied is not None:
+            occupied[lin] = True
+        else:
+            found.append(torch.unique(lin))
+    n_points = int(occupied.sum()) if occupied is not None else int(torch.unique(torch.cat(found)).numel())
     return n_points * float(torch.prod(step))

@@ -132,7 +132,6 @@ def trace_curves(
 
     active = torch.ones(W, dtype=torch.bool, device=dev)
     closed = torch.zeros(W, dtype=torch.bool, device=dev)
-    failed = torch.zeros(W, dtype=torch.bool, device=dev)
     at_limit = torch.zeros(W, dtype=torch.bool, device=dev)
     same_side = torch.eye(2, dtype=torch.bool, device=dev).unsqueeze(-1)  # (2, 2, 1)
     jidx = torch.arange(max_steps + 1, device=dev)
@@ -144,8 +143,8 @@ def trace_curves(
 
     def predict(q_from: Tensor, v_now: Tensor, v_before: Tensor) -> Tensor:
         if secant:
-            return wrap(q_from + torch.add(v_now, v_before, alpha=-1.0 / 3.0).mul_(1.5 * beta))
-        return wrap(q_from + beta * v_now)
+            return wrap(torch.add(q_from, v_now, alpha=1.5 * beta).add_(v_before, alpha=-0.5 * beta))
+        return wrap(torch.add(q_from, v_now, alpha=beta))
 
     # Each Gauss-Newton / zigzag iteration evaluates, in ONE batched task call, the corrected
     # iterate (to test it) and a speculative next prediction from it (used if the iterate is
@@ -154,7 +153,7 @@ def trace_curves(
     r, J = task._residual_and_jacobian(qt, tw)
     k = 0
     for k in range(1, max_steps + 1):
-        done = torch.zeros(W, dtype=torch.bool, device=dev)
+        done = torch.zeros(W, dtype=torch.bool, device=dev) if zigzag else None
         d_prev = None
         spec = None
         inactive = ~active
@@ -176,15 +175,14 @@ def trace_curves(
             q_c = torch.where(done.unsqueeze(-1), qt, qt + gain * d)
             q_s = predict(q_c, vn, v)
             R, JJ = task._residual_and_jacobian(torch.cat((q_c, q_s)), tw2)
-            r, r_s = R.split(W)
-            J, J_s = JJ.split(W)
+            r, r_s, J, J_s = R[:W], R[W:], JJ[:W], JJ[W:]  # (slicing is cheaper than Tensor.split)
             qt = q_c
             spec = (q_s, r_s, J_s)
             if zigzag:
                 d_prev = d
         if spec is None and not zigzag:  # accepted at the prediction: no direction was computed this step
             vn = _directions(J, r, v, mu, inactive)[1]
-        accepted = done & torch.isfinite(rn)
+        accepted = done  # NaN never passes `rn <= tol` nor the crossing test
         qn = wrap(qt)
         accepted = accepted & active
         if respect_limits:
@@ -211,10 +209,6 @@ def trace_curves(
         Hrn[:, :, k] = rn.view(G, 2)
         valid[:, :, k] = accepted.view(G, 2)
 
-        stopped = active & ~accepted
-        if limit_now is not None:
-            stopped = stopped & ~limit_now
-        failed |= stopped
         closed |= closed_now
         acc = accepted.unsqueeze(-1)
         q = torch.where(acc, qn, q)
@@ -242,7 +236,7 @@ def trace_curves(
         start=start[mask],
         closed=closed.view(G, 2).any(-1),
         budget_hit=active.view(G, 2).any(-1),
-        failed=failed.view(G, 2).sum(-1),
+        failed=(~closed & ~active & ~at_limit).view(G, 2).sum(-1),  # stopped for no other reason
         at_limit=at_limit.view(G, 2).sum(-1),
         steps=k,
     )
