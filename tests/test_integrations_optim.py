@@ -30,9 +30,10 @@ def test_trajectory_reaches_the_planar_manifold(optimizer, iterations):
 def test_every_waypoint_cost_on_panda_holds_the_task():
     task, target, gp, samples = panda()
     start = samples.q[:2] + 0.05
-    out = optimize_trajectory(gp, start, horizon=4, waypoints="all", iterations=5)
+    d0 = gp.distance(start)
+    out = optimize_trajectory(gp, start, horizon=4, waypoints="all", iterations=5, manifold_weight=1000.0)
     d = gp.distance(out.trajectory.reshape(-1, 7))
-    assert float(d.max()) < 0.02
+    assert float(d.max()) < 0.05 * float(d0.min())
 
 
 def test_optim_errors():
