@@ -1,0 +1,286 @@
+"""GP implicit manifold: construction, query throughput, single-query latency, distance accuracy.
+
+Tables (each with the paper's figure or an in-run baseline beside ours):
+
+1. ``construction``: GP fit time for the paper's sample counts (Table II: 29-34 samples, 0.14 ms;
+   Table III: 3532, 0.52 s; 8738, 6.41 s), exact dense Cholesky vs the scalable sparse fit
+   (truncated-kernel PCG), measured in the same run, with the sparse fit's distance agreement to the
+   exact model near the manifold (``max |d_sparse - d_exact|`` over queries with ``d < 0.25``).
+   The 29-34 row uses the real Newton samples of the 3-link planar arm (beta = 0.5); the 3532 / 8738 rows
+   use synthetic 2-D / 3-D manifolds in R^7 (smooth embeddings of a jittered parameter grid), since the
+   Panda task families are the sampling benchmark's business. ``quick=False`` adds N = 1e5 (sparse only).
+2. ``throughput``: ``gp.query`` (value + distance + gradient) queries/s at batch 1e4, float64 and
+   float32 queries, paper and two-scale distance.
+3. ``latency``: one ``(n,)`` query, ms, beside the paper's 0.04 ms projection step.
+4. ``accuracy``: distance RMSE by true-distance band for the 3-link planar arm (links 0.3, 0.25, 0.2),
+   target ``(0.1, -0.4)`` (hyper-parameter rules were tuned on another target, ``(0.35, 0.25)``), GP on the
+   Newton samples at beta = 0.5 with the default rules; ground truth = distance to 2 x 20000 points of the
+   manifold from closed-form IK (end-link angle sweep, both elbow branches), Euclidean in the wrapped box
+   for the Euclidean kernel and wrapped (torus) for the periodic kernel. Queries: manifold points moved by
+   a random direction times U(0, 0.6). Paper: 7.67e-3 (region not stated).
+
+Usage: ``python benchmarks/bench_gp.py [--quick] [--threads N]``
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+import tracemalloc
+import warnings
+
+import torch
+
+from torch_manifold import ManifoldGP, PlanarArm
+
+try:  # run as a script (benchmarks/ on sys.path) or imported as benchmarks.bench_gp
+    from paper import IN_TEXT, TABLE_II, TABLE_III
+except ImportError:  # pragma: no cover
+    from benchmarks.paper import IN_TEXT, TABLE_II, TABLE_III
+
+F64 = torch.float64
+LINKS = (0.3, 0.25, 0.2)
+EVAL_TARGET = (0.1, -0.4)
+BANDS = ((0.0, 0.1), (0.1, 0.25), (0.25, 0.5))
+
+
+# ----------------------------------------------------------------------------- data
+def _wrap(x: torch.Tensor) -> torch.Tensor:
+    return torch.remainder(x + math.pi, 2 * math.pi) - math.pi
+
+
+def planar_dense_manifold(target=EVAL_TARGET, count: int = 20000) -> torch.Tensor:
+    """Closed-form IK of the 3-link arm over a sweep of the end-link angle, both elbows: ``(M, 3)``."""
+    l1, l2, l3 = LINKS
+    psi = torch.linspace(-math.pi, math.pi, count, dtype=F64)
+    wrist = torch.stack((target[0] - l3 * torch.cos(psi), target[1] - l3 * torch.sin(psi)), -1)
+    cos_elbow = (wrist.square().sum(-1) - l1**2 - l2**2) / (2 * l1 * l2)
+    ok = cos_elbow.abs() <= 1
+    psi, wrist, cos_elbow = psi[ok], wrist[ok], cos_elbow[ok]
+    branches = []
+    for sign in (1.0, -1.0):
+        q2 = sign * torch.acos(cos_elbow)
+        q1 = torch.atan2(wrist[:, 1], wrist[:, 0]) - torch.atan2(l2 * torch.sin(q2), l1 + l2 * torch.cos(q2))
+        branches.append(_wrap(torch.stack((q1, q2, psi - q1 - q2), -1)))
+    return torch.cat(branches)
+
+
+def nearest_distance(q: torch.Tensor, points: torch.Tensor, periodic: bool) -> torch.Tensor:
+    """``min_j |q_i - p_j|`` (wrapped differences if ``periodic``): ``(B,)``."""
+    out = []
+    for s in range(0, q.shape[0], 1024):
+        diff = q[s:s + 1024, None, :] - points[None]
+        if periodic:
+            diff = _wrap(diff)
+        out.append(diff.square().sum(-1).min(1).values.sqrt())
+    return torch.cat(out)
+
+
+def near_manifold_queries(points: torch.Tensor, count: int, radius: float, seed: int) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    base = points[torch.randint(0, points.shape[0], (count,), generator=g)]
+    dirs = torch.randn(count, points.shape[1], generator=g, dtype=F64)
+    dirs = dirs / dirs.norm(dim=1, keepdim=True)
+    return base + dirs * torch.rand(count, 1, generator=g, dtype=F64) * radius
+
+
+_SAMPLES_CACHE: dict = {}
+
+
+def planar_samples(target=EVAL_TARGET, step: float = 0.5):
+    """Newton samples (cached per target/step)"""
+    key = (tuple(target), step)
+    if key not in _SAMPLES_CACHE:
+        _SAMPLES_CACHE[key] = _planar_samples(target, step)
+    return _SAMPLES_CACHE[key]
+
+
+def _planar_samples(target, step):
+    """Newton samples (the sampling helper's sampler) or, if unavailable, every ~step of arc length."""
+    try:
+        from torch_manifold.sampling import sample_manifold
+
+        return sample_manifold(PlanarArm(LINKS), torch.tensor(target, dtype=F64), method="newton", step=step, seed=0)
+    except ImportError:  # pragma: no cover - sampler not installed
+        dense = planar_dense_manifold(target)
+        seg = _wrap(dense[1:] - dense[:-1]).norm(dim=1)
+        arc = torch.cat((seg.new_zeros(1), seg.cumsum(0)))
+        return dense[torch.unique(torch.searchsorted(arc, torch.arange(0, float(arc[-1]), step, dtype=F64)))]
+
+
+def synthetic_manifold(N: int, dim: int, spacing: float = 0.25, seed: int = 0) -> torch.Tensor:
+    """``N`` points on a smooth ``dim``-D (2 or 3) manifold in R^7: a jittered grid of parameter
+    spacing ``spacing`` mapped through a curved embedding: ``(N, 7)``."""
+    g = torch.Generator().manual_seed(seed)
+    side = math.ceil(N ** (1.0 / dim) * 1.05)
+    axes = [torch.arange(side, dtype=F64) * spacing] * dim
+    grid = torch.stack([a.reshape(-1) for a in torch.meshgrid(*axes, indexing="ij")], -1)
+    grid = grid[torch.randperm(grid.shape[0], generator=g)[:N]]
+    grid = grid + 0.2 * spacing * torch.randn(grid.shape, generator=g, dtype=F64)
+    u, v = grid[:, 0], grid[:, 1]
+    w = grid[:, 2] if dim == 3 else 0.5 * torch.sin(0.7 * u)
+    X = torch.stack((u, v, w, 0.5 * torch.sin(u + v), 0.5 * torch.cos(v - w), 0.3 * torch.sin(2 * w), 0.4 * torch.sin(u) * torch.cos(w)), -1)
+    return X - X.mean(0)
+
+
+# ----------------------------------------------------------------------------- timing
+def _median_seconds(fn, target_s: float, repeats: int) -> float:
+    fn()
+    t0 = time.perf_counter()
+    fn()
+    once = max(time.perf_counter() - t0, 1e-7)
+    iters = max(1, int(target_s / once))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(iters):
+            fn()
+        times.append((time.perf_counter() - t0) / iters)
+    return statistics.median(times)
+
+
+# ----------------------------------------------------------------------------- tables
+def construction_rows(quick: bool) -> list[dict]:
+    rows = []
+    planar = planar_samples()
+    paper_small = TABLE_II["planar3"]["gp_ms"] / 1e3
+    cases = [("planar3 Newton beta=0.5", planar.q, planar, paper_small)]
+    if quick:
+        cases.append(("synthetic 2-D in R^7", synthetic_manifold(500, 2), None, None))
+    else:
+        cases += [
+            ("synthetic 2-D in R^7 (line task size)", synthetic_manifold(3532, 2), None, TABLE_III["line"]["gp_s"]),
+            ("synthetic 3-D in R^7 (rectangle size)", synthetic_manifold(8738, 3), None, TABLE_III["rectangle"]["gp_s"]),
+        ]
+    for name, X, fit_input, paper_s in cases:
+        fit_input = X if fit_input is None else fit_input
+        N = X.shape[0]
+        repeats = 5 if N < 100 else (3 if N < 1000 and not quick else 1)
+        t_exact = _median_seconds(lambda: ManifoldGP.fit(fit_input), 0.02 if quick else 0.2, repeats)
+        exact = ManifoldGP.fit(fit_input)
+        row = dict(case=name, N=N, lengthscale=exact.lengthscale, paper_s=paper_s, exact_s=t_exact)
+        if N >= 500:
+            t_sparse = _median_seconds(lambda: ManifoldGP.fit(fit_input, method="sparse"), 0.0, repeats)
+            sparse = ManifoldGP.fit(fit_input, method="sparse")
+            q = near_manifold_queries(X, 2000, 2 * exact.lengthscale, seed=1)
+            de, ds = exact.distance(q), sparse.distance(q)
+            near = de < 0.25
+            row.update(
+                sparse_s=t_sparse,
+                speedup=t_exact / t_sparse,
+                max_abs_dd=float((de - ds)[near].abs().max()),
+                neighbours=sparse.fit_info["neighbours_per_sample"],
+                cg_iter=sparse.fit_info["cg_iterations"],
+            )
+        rows.append(row)
+    if not quick:
+        X = synthetic_manifold(100_000, 3, spacing=0.25)
+        tracemalloc.start()
+        t0 = time.perf_counter()
+        big = ManifoldGP.fit(X, method="sparse")
+        t_big = time.perf_counter() - t0
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        rows.append(
+            dict(case="synthetic 3-D in R^7, N = 1e5", N=X.shape[0], lengthscale=big.lengthscale, paper_s=None,
+                 exact_s=None, sparse_s=t_big, neighbours=big.fit_info["neighbours_per_sample"],
+                 cg_iter=big.fit_info["cg_iterations"], dense_K_GB=X.shape[0] ** 2 * 8 / 1e9,
+                 note=f"nnz {big.fit_info['nnz']:.3g}, python-tracked peak {peak / 1e9:.2f} GB")
+        )
+    return rows
+
+
+def throughput_rows(quick: bool) -> list[dict]:
+    rows = []
+    batch = 1000 if quick else 10_000
+    sizes = (34, 300) if quick else (34, 3532)
+    for N in sizes:
+        X = synthetic_manifold(N, 2)
+        q = near_manifold_queries(X, batch, 0.3, seed=2)
+        for mode in ("paper", "two_scale"):
+            gp = ManifoldGP.fit(X, distance=mode)
+            for dtype in (F64, torch.float32):
+                qd = q.to(dtype)
+                t = _median_seconds(lambda: gp.query(qd), 0.01 if quick else 0.5, 1 if quick else 5)
+                rows.append(dict(N=N, distance=mode, dtype=str(dtype).replace("torch.", ""), batch=batch, queries_per_s=batch / t))
+    return rows
+
+
+def latency_rows(quick: bool) -> list[dict]:
+    rows = []
+    planar = planar_samples()
+    for mode in ("paper", "two_scale"):
+        gp = ManifoldGP.fit(planar, distance=mode)
+        q = planar.q[3] + 0.05
+        t = _median_seconds(lambda: gp.query(q), 0.01 if quick else 0.3, 1 if quick else 7)
+        rows.append(dict(case=f"planar3 N={gp.num_samples}, {mode}", ms=t * 1e3, paper_ms=IN_TEXT["projection_ms"]))
+    return rows
+
+
+def accuracy_rows(quick: bool) -> list[dict]:
+    dense = planar_dense_manifold(EVAL_TARGET, 2000 if quick else 20000)
+    samples = planar_samples(EVAL_TARGET)
+    q = _wrap(near_manifold_queries(dense, 400 if quick else 20000, 0.6, seed=3))
+    rows = []
+    for periodic in (None, True):
+        truth = nearest_distance(q, dense, periodic=bool(periodic))
+        for mode in ("paper", "two_scale"):
+            gp = ManifoldGP.fit(samples, periodic=periodic, distance=mode)
+            err = gp.distance(q) - truth
+            row = dict(kernel="periodic" if periodic else "euclidean", distance=mode, lengthscale=gp.lengthscale, N=gp.num_samples)
+            for lo, hi in BANDS:
+                sel = (truth >= lo) & (truth < hi)
+                row[f"rmse[{lo},{hi})"] = float(err[sel].square().mean().sqrt())
+            sel = truth < BANDS[-1][1]
+            row["rmse d<0.5"] = float(err[sel].square().mean().sqrt())
+            row["paper"] = IN_TEXT["distance_rmse"]
+            rows.append(row)
+    return rows
+
+
+def run(quick: bool = True) -> list[dict]:
+    """All rows, each tagged with its ``table``."""
+    out = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # torch's "sparse CSR is beta" notice
+        for name, fn in (("construction", construction_rows), ("throughput", throughput_rows),
+                         ("latency", latency_rows), ("accuracy", accuracy_rows)):
+            for row in fn(quick):
+                out.append(dict(table=name, **row))
+    return out
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.3g}"
+    return str(v)
+
+
+def table(rows: list[dict]) -> str:
+    """Markdown, one table per ``table`` tag."""
+    parts = []
+    for name in dict.fromkeys(r["table"] for r in rows):
+        sel = [r for r in rows if r["table"] == name]
+        keys = list(dict.fromkeys(k for r in sel for k in r if k != "table"))
+        lines = [f"### {name}", "", "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+        lines += ["| " + " | ".join(_fmt(r.get(k)) for k in keys) + " |" for r in sel]
+        parts.append("\n".join(lines))
+    return "\n\n".join(parts)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--threads", type=int, default=None)
+    args = parser.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    print(f"torch {torch.__version__}, threads {torch.get_num_threads()}")
+    print(table(run(args.quick)))
+
+
+if __name__ == "__main__":
+    main()
