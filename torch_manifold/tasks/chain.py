@@ -41,6 +41,7 @@ import torch
 from .. import so3
 from .._validation import check_finite
 from ..kinematics import CompiledChain
+from ..kinematics.orientation import OrientationError
 from .base import TaskMap
 
 Tensor = torch.Tensor
@@ -177,6 +178,7 @@ class ChainTask(TaskMap):
         if u.shape != (3,) or not bool(torch.isfinite(u).all()) or float(u.norm()) < 1e-12:
             raise ValueError(f"tool_axis must be a finite nonzero 3-vector, got {u.tolist()}")
         self.register_buffer("tool_axis", u / u.norm())
+        self._orientation = OrientationError(dtype)
 
     @classmethod
     def from_urdf(
@@ -320,11 +322,11 @@ class ChainTask(TaskMap):
             if J is not None:
                 jacs.append(J[:, :3])
         if kind in ("orientation", "pose"):
-            R_star = so3.from_quaternion(target[:, -4:])
-            e = so3.log(T[:, :3, :3] @ R_star.transpose(-1, -2))
+            # e = log(R R*^T) and J_l^{-1}(e) J_omega (so3.log / so3.left_jacobian_inverse, fused)
+            e, Je = self._orientation(T[:, :3, :3], target[:, -4:], None if J is None else J[:, 3:])
             parts.append(e)
             if J is not None:
-                jacs.append(so3.left_jacobian_inverse(e) @ J[:, 3:])
+                jacs.append(Je)
         if kind in ("axis", "position+axis"):
             a = T[:, :3, :3] @ self.tool_axis
             da = None
