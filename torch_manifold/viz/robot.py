@@ -8,7 +8,8 @@
   for an interactive viewer.
 
 A *robot* argument may be a shipped robot name (``"panda"``), a URDF path, a
-``CompiledChain`` or a task map holding one (``ChainTask``). Configurations ``q: (B, n)`` follow
+``CompiledChain`` or a task map holding one (``ChainTask``). For a chain or task the geometry
+comes from ``urdf=``, else from the shipped robot whose links the chain runs between. Configurations ``q: (B, n)`` follow
 the chain's variable order (``variable_names``); joints of the URDF outside the chain (the
 gripper) are drawn at ``0``.
 """
@@ -119,6 +120,24 @@ def _load_urdf(path: str, with_meshes: bool = True):
     return yourdfpy.URDF.load(path, build_scene_graph=with_meshes, load_meshes=with_meshes)
 
 
+def _shipped_urdf_for(chain: Any) -> Path | None:
+    """The shipped robot file whose links include the chain's base and end links, if any."""
+    from .. import robots
+    from ..kinematics import urdf_source
+
+    links = {getattr(chain, "base_link", None), getattr(chain, "end_link", None)} - {None}
+    if not links:
+        return None
+    for name in robots.available():
+        try:
+            path = robots.urdf_path(name)
+            if links <= set(urdf_source.link_names(str(path))):
+                return path
+        except (OSError, ValueError):
+            continue
+    return None
+
+
 def robot_model(robot: Any, urdf: str | Path | None = None, end_link: str | None = None) -> RobotModel:
     """Resolve ``robot`` (name, URDF path, ``CompiledChain`` or a task holding one) into a :class:`RobotModel`."""
     from .. import robots
@@ -148,6 +167,8 @@ def robot_model(robot: Any, urdf: str | Path | None = None, end_link: str | None
             p = getattr(holder, "urdf_path", None)
             if urdf_path is None and p is not None and Path(str(p)).is_file():
                 urdf_path = Path(str(p))
+    if urdf_path is None:
+        urdf_path = _shipped_urdf_for(chain)
     names = list(getattr(chain, "variable_names", []))
     n = int(chain.n)
     return RobotModel(chain.joint_frames, names, urdf_path, n)
