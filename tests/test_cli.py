@@ -47,12 +47,16 @@ def test_bench_runs_each_script_when_there_is_no_runner(tmp_path, capsys, monkey
     (bench / "bench_square.py").write_text(
         "def run(quick):\n    return [{'n': k, 'square': float(k * k)} for k in (2, 3)]\n"
     )
+    (bench / "bench_told.py").write_text("def main(argv):\n    print('told', argv)\n")
+    (bench / "bench_broken.py").write_text("def run(quick):\n    raise RuntimeError('no')\n")
     monkeypatch.setattr(sys, "path", list(sys.path))
     for name in [m for m in sys.modules if m == "benchmarks" or m.startswith("benchmarks.")]:
         monkeypatch.delitem(sys.modules, name)
-    assert cli.run_bench(quick=True, progress=False, roots=[tmp_path]) == 0
+    assert cli.run_bench(quick=True, progress=False, roots=[tmp_path]) == 1  # one script failed
     out = capsys.readouterr().out
     assert "## bench_square" in out and "| 3 | 9 |" in out
+    assert "told ['--quick']" in out
+    assert "failed: RuntimeError: no" in out
 
 
 def test_python_dash_m_prints_help_and_rejects_unknown_commands():

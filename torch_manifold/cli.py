@@ -193,8 +193,12 @@ def _markdown(rows: list[dict]) -> str:
 
 
 def run_bench(quick: bool = False, progress: bool = True, roots: Sequence[Path | str] | None = None) -> int:
-    """Run the checkout's benchmark suite (``python -m benchmarks`` when the suite has a runner,
-    else each ``benchmarks/bench_*.py``'s ``run(quick)`` as a markdown table); returns an exit status."""
+    """Run the checkout's benchmark suite; returns an exit status.
+
+    ``python -m benchmarks [--quick]`` when the suite has a runner (``benchmarks/__main__.py``),
+    else each ``benchmarks/bench_*.py`` in turn: its ``main(["--quick"])`` (or ``main([])``), or
+    for a script without ``main`` its ``run(quick)`` rows as a markdown table.
+    """
     bench = find_benchmarks(roots)
     if bench is None:
         print(
@@ -217,13 +221,15 @@ def run_bench(quick: bool = False, progress: bool = True, roots: Sequence[Path |
     status = 0
     for path in tqdm(scripts, disable=not progress, unit="script", file=sys.stderr):
         module = importlib.import_module(f"benchmarks.{path.stem}")
+        print(f"\n## {path.stem}\n", flush=True)
         try:
-            rows = module.run(quick)
+            if hasattr(module, "main"):  # the script's own tables (each main takes argv with --quick)
+                module.main(["--quick"] if quick else [])
+            else:
+                print(_markdown(list(module.run(quick))))
         except Exception as exc:  # report and go on with the other scripts
-            print(f"\n## {path.stem}: failed ({type(exc).__name__}: {exc})")
+            print(f"failed: {type(exc).__name__}: {exc}")
             status = 1
-            continue
-        print(f"\n## {path.stem}\n\n{_markdown(list(rows))}")
     return status
 
 
