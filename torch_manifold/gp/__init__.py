@@ -5,7 +5,14 @@
 * :class:`SEKernel` - squared-exponential kernel, Euclidean or periodic-aware (chordal);
 * :func:`default_lengthscale`, :data:`DEFAULT_NOISE` - the hyper-parameter rule (see :mod:`.hyper`).
 """
-from .hyper import DEFAULT_NOISE, LENGTHSCALE_PER_STEP, default_lengthscale, median_spacing
+from .hyper import (
+    DEFAULT_NOISE,
+    LENGTHSCALE_PER_STEP,
+    TWO_SCALE_LENGTHSCALE_PER_STEP,
+    TWO_SCALE_RATIO,
+    default_lengthscale,
+    median_spacing,
+)
 from .kernels import SEKernel, squared_distance
 from .model import FieldQuery, ManifoldGP
 
@@ -17,5 +24,7 @@ __all__ = [
     "default_lengthscale",
     "median_spacing",
     "DEFAULT_NOISE",
+    "TWO_SCALE_LENGTHSCALE_PER_STEP",
+    "TWO_SCALE_RATIO",
     "LENGTHSCALE_PER_STEP",
 ]

@@ -2,18 +2,22 @@
 
 Rule (documented and used by :meth:`ManifoldGP.fit` when ``lengthscale`` / ``noise`` are omitted):
 
-* ``l = LENGTHSCALE_PER_STEP * h`` where ``h`` is the sampler's step ``beta`` (``samples.settings["step"]``)
+* ``l = LENGTHSCALE_PER_STEP * h`` (paper distance) or ``TWO_SCALE_LENGTHSCALE_PER_STEP * h`` with
+  ``l_2 = TWO_SCALE_RATIO * l`` (two-scale distance, see :mod:`torch_manifold.gp.model`), where ``h`` is the sampler's step ``beta`` (``samples.settings["step"]``)
   or, without one, the median nearest-neighbour spacing of the samples. Neighbouring samples must
   overlap for the sum of kernels to be flat along the manifold: the ripple of a row of SE bumps with
   spacing ``h`` is ``~ 2 exp(-2 pi^2 l^2 / h^2)`` (1e-8 at ``l = h``, 1.4e-2 at ``l = h / 2``), while a
   larger ``l`` blurs curvature (distance error ``~ l^2 / R`` for curvature radius ``R``) and makes
-  ``K`` ill-conditioned (``cond ~ exp(pi^2 l^2 / (2 h^2))``). ``l ~ h`` balances the three.
+  ``K`` ill-conditioned (``cond ~ exp(pi^2 l^2 / (2 h^2))``). ``l ~ h`` balances the three. The
+  two-scale distance cancels the curvature bias, so it can afford the larger, ripple-free ``l = 0.8 h``;
+  the single-scale (paper) distance trades ripple against curvature bias at ``l = 0.6 h``.
 * ``noise = DEFAULT_NOISE`` (the variance ``sigma^2`` added to ``K``'s diagonal, GPyTorch's convention):
   samples are on the manifold to solver tolerance, so the noise is a regulariser that keeps
   ``cond(K) <~ 1 / sigma^2`` while lowering ``phi`` on the samples by only ``~ sigma^2 * alpha``.
 
-The constants were chosen on the 3-link planar arm benchmark (see ``benchmarks/bench_gp.py``) with a
-training target different from the evaluation target.
+The constants were chosen on the 3-link planar arm (links 0.3, 0.25, 0.2; Newton samples at
+``beta = 0.5``) for the tuning target ``p* = (0.35, 0.25)`` by distance RMSE against dense analytic IK over
+``d < 0.5``; ``benchmarks/bench_gp.py`` reports the RMSE on a different target, ``(0.1, -0.4)``.
 """
 from __future__ import annotations
 
@@ -23,7 +27,9 @@ from .kernels import squared_distance
 
 Tensor = torch.Tensor
 
-LENGTHSCALE_PER_STEP = 1.0
+LENGTHSCALE_PER_STEP = 0.6
+TWO_SCALE_LENGTHSCALE_PER_STEP = 0.8
+TWO_SCALE_RATIO = 1.5
 DEFAULT_NOISE = 1e-4
 
 
@@ -51,9 +57,9 @@ def median_spacing(points: Tensor, max_queries: int = 2048) -> float:
     return float(best.sqrt().median()) if best.numel() else float("nan")
 
 
-def default_lengthscale(points: Tensor, step: float | None = None) -> float:
-    """``LENGTHSCALE_PER_STEP * h`` with ``h = step`` or the median sample spacing; 1.0 for a lone sample."""
+def default_lengthscale(points: Tensor, step: float | None = None, per_step: float = LENGTHSCALE_PER_STEP) -> float:
+    """``per_step * h`` with ``h = step`` or the median sample spacing; 1.0 for a lone sample."""
     h = float(step) if step is not None else median_spacing(points)
     if not (h > 0.0) or h != h or h == float("inf"):
         return 1.0
-    return LENGTHSCALE_PER_STEP * h
+    return per_step * h

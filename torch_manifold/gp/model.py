@@ -5,6 +5,13 @@
 subtracted from ``y``: that would make ``alpha = 0``). ``phi ~ 1`` on the manifold and ``-> 0`` far away;
 the distance is the kernel inversion of Le Gentil et al. (GPDF): ``d = sqrt(max(0, -2 l^2 log phi))``.
 
+Two-scale distance (option ``distance="two_scale"``). Near a curved manifold the SE sum is
+``phi ~ exp(-d^2 / (2 l^2)) * c(q)`` where the curvature factor ``c`` (e.g. ``(1 + kappa d cos theta)^(-1/2)``
+for a curve) does not depend on ``l``; the single-scale inversion therefore has a bias ``~ l^2 kappa / 2``.
+A second field ``phi_2`` with length-scale ``l_2 = scale_ratio * l`` on the same samples cancels ``c``:
+``d^2 = -2 (log phi - log phi_2) / (1 / l^2 - 1 / l_2^2)``. ``phi``, ``gradient`` and ``variance`` stay the
+paper's (length-scale ``l``); only ``distance`` and its gradient change. Costs a second fit and query pass.
+
 Guards (never NaN):
 
 * ``phi >= 1`` gives ``d = 0`` and a zero distance gradient (the sub-gradient at the manifold);
@@ -25,7 +32,13 @@ from torch import nn
 from .._validation import as_batch, check_finite, check_positive
 from .dense import fit_dense, kernel_matrix
 from .field import FieldConstants, FieldFunction, phi_and_grad
-from .hyper import DEFAULT_NOISE, default_lengthscale
+from .hyper import (
+    DEFAULT_NOISE,
+    LENGTHSCALE_PER_STEP,
+    TWO_SCALE_LENGTHSCALE_PER_STEP,
+    TWO_SCALE_RATIO,
+    default_lengthscale,
+)
 from .kernels import SEKernel, squared_distance
 
 Tensor = torch.Tensor
@@ -91,6 +104,7 @@ class ManifoldGP(nn.Module):
         periodic: bool | Tensor | None = None,
         max_distance: float | None = None,
         chunk_elements: int = 1 << 20,
+        scale_ratio: float | None = None,
     ) -> None:
         super().__init__()
         self.kernel = SEKernel(n, lengthscale, periodic)
@@ -107,6 +121,11 @@ class ManifoldGP(nn.Module):
         self.register_buffer("noise", torch.tensor(noise, dtype=f64))
         self.register_buffer("jitter", torch.tensor(0.0, dtype=f64))
         self.register_buffer("max_distance", torch.tensor(cap, dtype=f64))
+        ratio = 0.0 if scale_ratio is None else check_positive(scale_ratio, "scale_ratio")
+        if scale_ratio is not None and ratio <= 1.0:
+            raise ValueError(f"scale_ratio must be > 1 (second length-scale larger), got {scale_ratio!r}")
+        self.register_buffer("scale_ratio", torch.tensor(ratio, dtype=f64))
+        self.register_buffer("alpha2", torch.zeros(0, dtype=f64))
         self.chunk_elements = int(chunk_elements)
         self.method = "unfitted"
         self.fit_info: dict[str, Any] = {}
@@ -123,6 +142,8 @@ class ManifoldGP(nn.Module):
         method: str = "exact",
         max_distance: float | None = None,
         chunk_elements: int = 1 << 20,
+        distance: str = "paper",
+        scale_ratio: float = TWO_SCALE_RATIO,
         **solver_options: Any,
     ) -> "ManifoldGP":
         """Fit the GP to samples on the manifold.
@@ -135,6 +156,9 @@ class ManifoldGP(nn.Module):
             periodic: see the class docstring.
             method: ``"exact"`` (dense Cholesky, the paper's model), ``"sparse"`` (truncated-kernel
                 preconditioned CG, see :mod:`torch_manifold.gp.sparse`) or ``"auto"`` (sparse above 4000 samples).
+            distance: ``"paper"`` (single-scale kernel inversion) or ``"two_scale"`` (curvature-corrected,
+                see the module docstring; default length-scale rule ``TWO_SCALE_LENGTHSCALE_PER_STEP * step``).
+            scale_ratio: ``l_2 / l`` of the two-scale distance.
             solver_options: passed to the sparse solver (``cutoff``, ``tol``, ``max_iter``, ``cell_size``).
 
         Returns:
@@ -142,11 +166,17 @@ class ManifoldGP(nn.Module):
         """
         q, step = _samples_to_q(samples_or_q)
         n = q.shape[1]
+        if distance not in ("paper", "two_scale"):
+            raise ValueError(f"distance must be 'paper' or 'two_scale', got {distance!r}")
+        two = distance == "two_scale"
         kernel = SEKernel(n, 1.0, periodic)
         feats = kernel.features(q)
-        l = default_lengthscale(feats, step) if lengthscale is None else check_positive(lengthscale, "lengthscale")
+        if lengthscale is None:
+            l = default_lengthscale(feats, step, TWO_SCALE_LENGTHSCALE_PER_STEP if two else LENGTHSCALE_PER_STEP)
+        else:
+            l = check_positive(lengthscale, "lengthscale")
         s2 = DEFAULT_NOISE if noise is None else check_positive(noise, "noise")
-        gp = cls(n, l, s2, periodic, max_distance, chunk_elements).to(q.device)
+        gp = cls(n, l, s2, periodic, max_distance, chunk_elements, scale_ratio if two else None).to(q.device)
         if method == "auto":
             method = "sparse" if q.shape[0] > 4000 else "exact"
         center = feats.mean(0)
@@ -155,15 +185,19 @@ class ManifoldGP(nn.Module):
             if solver_options:
                 raise TypeError(f"unexpected options for the exact fit: {sorted(solver_options)}")
             alpha, L, jitter = fit_dense(Xc, l, s2)
+            alpha2 = fit_dense(Xc, l * scale_ratio, s2)[0] if two else None
             info: dict[str, Any] = {}
         elif method == "sparse":
             from .sparse import fit_sparse
 
             alpha, jitter, info = fit_sparse(Xc, l, s2, **solver_options)
+            alpha2 = fit_sparse(Xc, l * scale_ratio, s2, **solver_options)[0] if two else None
             L = torch.zeros(0, 0, dtype=torch.float64, device=q.device)
         else:
             raise ValueError(f"method must be 'exact', 'sparse' or 'auto', got {method!r}")
         gp._set_data(Xc, center, alpha, L, jitter, method)
+        if alpha2 is not None:
+            gp.alpha2 = alpha2
         gp.fit_info = info
         return gp
 
@@ -186,7 +220,7 @@ class ManifoldGP(nn.Module):
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):  # torch hook
         # the sample buffers have data-dependent sizes: resize them before torch copies into them
-        for name in ("X", "center", "x_sq", "alpha", "L"):
+        for name in ("X", "center", "x_sq", "alpha", "L", "alpha2"):
             key = prefix + name
             if key in state_dict and state_dict[key].shape != getattr(self, name).shape:
                 setattr(self, name, torch.empty_like(state_dict[key], dtype=getattr(self, name).dtype))
@@ -197,7 +231,14 @@ class ManifoldGP(nn.Module):
     def from_state_dict(cls, state_dict: dict) -> "ManifoldGP":
         """Rebuild a fitted module from ``gp.state_dict()`` (no samples needed)."""
         n = int(state_dict["kernel.periodic"].numel())
-        gp = cls(n, float(state_dict["kernel.lengthscale"]), float(state_dict["noise"]), state_dict["kernel.periodic"])
+        ratio = float(state_dict.get("scale_ratio", 0.0))
+        gp = cls(
+            n,
+            float(state_dict["kernel.lengthscale"]),
+            float(state_dict["noise"]),
+            state_dict["kernel.periodic"],
+            scale_ratio=ratio if ratio > 0 else None,
+        )
         gp.load_state_dict(state_dict)
         return gp
 
@@ -216,6 +257,11 @@ class ManifoldGP(nn.Module):
         return float(self.kernel.lengthscale)
 
     @property
+    def two_scale(self) -> bool:
+        """Whether ``distance`` uses the curvature-corrected two-scale inversion."""
+        return self.alpha2.numel() > 0
+
+    @property
     def num_samples(self) -> int:
         return self.X.shape[0]
 
@@ -224,24 +270,27 @@ class ManifoldGP(nn.Module):
         return self.X.shape[0] > 0
 
     # ------------------------------------------------------------------ internals
-    def _constants(self, dtype: torch.dtype, device: torch.device) -> FieldConstants:
-        key = (dtype, device, self.X.data_ptr(), self.alpha.data_ptr(), self.X._version, self.alpha._version)
+    def _constants(self, dtype: torch.dtype, device: torch.device, second: bool = False) -> FieldConstants:
+        alpha = self.alpha2 if second else self.alpha
+        key = (dtype, device, second, self.X.data_ptr(), alpha.data_ptr(), self.X._version, alpha._version)
         c = self._cache.get(key)
         if c is None:
             if not self.is_fitted:
                 raise RuntimeError("ManifoldGP is not fitted: build it with ManifoldGP.fit(samples)")
-            il2 = 1.0 / self.lengthscale**2
+            l = self.lengthscale * (float(self.scale_ratio) if second else 1.0)
+            il2 = 1.0 / l**2
             X = self.X.to(device=device, dtype=dtype)
             c = FieldConstants(
                 X=X,
                 Xs=(self.X * il2).to(device=device, dtype=dtype),
                 bias=(self.x_sq * (-0.5 * il2)).to(device=device, dtype=dtype),
-                alpha=self.alpha.to(device=device, dtype=dtype),
+                alpha=alpha.to(device=device, dtype=dtype),
                 il2=il2,
                 chunk=max(1, self.chunk_elements // max(1, self.X.shape[0])),
                 arg_min=math.log(torch.finfo(dtype).tiny) + 12.0,
             )
-            self._cache.clear()
+            if len(self._cache) > 4:
+                self._cache.clear()
             self._cache[key] = c
         return c
 
@@ -254,9 +303,9 @@ class ManifoldGP(nn.Module):
     def _features(self, q: Tensor, c: FieldConstants) -> Tensor:
         return self.kernel.features(q) - self.center.to(q.dtype)
 
-    def _phi_grad(self, q: Tensor, need_grad: bool = True) -> tuple[Tensor, Tensor | None]:
+    def _phi_grad(self, q: Tensor, need_grad: bool = True, second: bool = False) -> tuple[Tensor, Tensor | None]:
         """Validated ``q: (B, n)`` -> ``phi (B,)``, ``grad_q phi (B, n)``; autograd-aware."""
-        c = self._constants(q.dtype, q.device)
+        c = self._constants(q.dtype, q.device, second)
         if torch.is_grad_enabled() and q.requires_grad:
             e = self._features(q, c)
             phi, ge = FieldFunction.apply(e, c)
@@ -266,6 +315,34 @@ class ManifoldGP(nn.Module):
         if ge is None:
             return phi, None
         return phi, self.kernel.pullback(q, ge)
+
+    def _distance(self, q: Tensor, need_grad: bool) -> tuple[Tensor, Tensor | None, Tensor, Tensor | None]:
+        """``phi, grad phi, d, grad d`` for validated ``q``, in the configured distance mode."""
+        phi, grad = self._phi_grad(q, need_grad)
+        if not self.two_scale:
+            return (phi, grad) + self._distance_terms(phi, grad)
+        phi2, grad2 = self._phi_grad(q, need_grad, second=True)
+        return (phi, grad) + self._two_scale_terms(phi, grad, phi2, grad2)
+
+    def _two_scale_terms(self, phi, grad, phi2, grad2) -> tuple[Tensor, Tensor | None]:
+        l = self.lengthscale
+        l2 = l * float(self.scale_ratio)
+        cap = float(self.max_distance)
+        ok = (phi > math.exp(-0.5 * (cap / l) ** 2)) & (phi2 > math.exp(-0.5 * (cap / l2) ** 2))
+        one = torch.ones_like(phi)
+        p1, p2 = torch.where(ok, phi, one), torch.where(ok, phi2, one)
+        inv_c = 1.0 / (1.0 / l**2 - 1.0 / l2**2)
+        s = (torch.log(p2) - torch.log(p1)) * (2.0 * inv_c)
+        pos = s > 0
+        root = torch.sqrt(torch.where(pos, s, one))
+        d = torch.where(pos, root, torch.zeros_like(s))
+        capped = ~ok | (d > cap)
+        d = torch.where(capped, torch.full_like(d, cap), d)
+        if grad is None:
+            return d, None
+        live = (pos & ~capped).unsqueeze(-1)
+        g = (grad2 / p2.unsqueeze(-1) - grad / p1.unsqueeze(-1)) * (inv_c / root).unsqueeze(-1)
+        return d, torch.where(live, g, torch.zeros_like(g))
 
     def _distance_terms(self, phi: Tensor, grad: Tensor | None) -> tuple[Tensor, Tensor | None]:
         l = self.lengthscale
@@ -302,8 +379,7 @@ class ManifoldGP(nn.Module):
     def distance(self, q: Tensor) -> Tensor:
         """Distance ``d(q) = sqrt(max(0, -2 l^2 log phi))``, capped at ``max_distance``: ``(B,)``."""
         q, single = self._prepare(q)
-        phi, _ = self._phi_grad(q, need_grad=False)
-        return self._out(self._distance_terms(phi, None)[0], single)
+        return self._out(self._distance(q, need_grad=False)[2], single)
 
     def distance_gradient(self, q: Tensor) -> Tensor:
         """``grad d(q) = -l^2 grad phi / (phi d)`` (0 on the manifold and in the far field): ``(B, n)``."""
@@ -312,8 +388,7 @@ class ManifoldGP(nn.Module):
     def query(self, q: Tensor) -> FieldQuery:
         """``FieldQuery(phi, distance, gradient, distance_gradient)`` in one pass over the samples."""
         q, single = self._prepare(q)
-        phi, grad = self._phi_grad(q)
-        d, dg = self._distance_terms(phi, grad)
+        phi, grad, d, dg = self._distance(q, need_grad=True)
         if single:
             return FieldQuery(phi[0], d[0], grad[0], dg[0])
         return FieldQuery(phi, d, grad, dg)
@@ -375,8 +450,7 @@ class ManifoldGP(nn.Module):
         """
         q, single = self._prepare(q)
         var = self.variance(q, neighbours)
-        phi, _ = self._phi_grad(q, need_grad=False)
-        d, _ = self._distance_terms(phi, None)
+        phi, _, d, _ = self._distance(q, need_grad=False)
         floor = math.exp(-0.5 * (float(self.max_distance) / self.lengthscale) ** 2)
         phic = phi.clamp(min=floor, max=1.0)
         v2 = var * (2.0 * self.lengthscale**2 / phic) ** 2

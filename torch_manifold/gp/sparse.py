@@ -88,7 +88,9 @@ def truncated_kernel(points: Tensor, ranges: list[tuple[int, int]], lengthscale:
     crow = torch.zeros(N + 1, dtype=torch.long, device=points.device)
     crow[1:] = torch.cumsum(torch.bincount(rows_t, minlength=N), 0)
     index_dtype = torch.int32 if vals_t.numel() < 2**31 else torch.long  # less memory traffic per matvec
-    return torch.sparse_csr_tensor(crow.to(index_dtype), cols_t.to(index_dtype), vals_t, (N, N), check_invariants=False)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
+        return torch.sparse_csr_tensor(crow.to(index_dtype), cols_t.to(index_dtype), vals_t, (N, N), check_invariants=False)
 
 
 def _point_box_gap(points: Tensor, lo: Tensor, hi: Tensor) -> Tensor:

@@ -1,0 +1,61 @@
+"""Scalable fit: truncated-kernel PCG reproduces the exact model."""
+
+import pytest
+import torch
+
+from torch_manifold import ManifoldGP
+from torch_manifold.gp.sparse import kd_leaves, truncated_kernel
+
+from _gp_data import F64, surface_samples
+
+
+
+@pytest.fixture(scope="module")
+def fits():
+    X = surface_samples(22, 0.2)  # 484 samples on a curved 2-D manifold in R^5
+    exact = ManifoldGP.fit(X, lengthscale=0.15, noise=1e-4)
+    sparse = ManifoldGP.fit(X, lengthscale=0.15, noise=1e-4, method="sparse", leaf_size=64, tol=1e-8)
+    return X, exact, sparse
+
+
+def test_sparse_fit_matches_exact_distance_near_the_manifold(fits):
+    X, exact, sparse = fits
+    g = torch.Generator().manual_seed(0)
+    q = X[torch.randint(0, len(X), (300,), generator=g)] + 0.1 * torch.randn(300, 5, generator=g, dtype=F64)
+    a, b = exact.query(q), sparse.query(q)
+    near = a.distance < 0.25
+    assert int(near.sum()) > 100
+    assert float((a.distance - b.distance)[near].abs().max()) < 1e-4
+    assert torch.allclose(a.gradient, b.gradient, atol=1e-4)
+    info = sparse.fit_info
+    assert info["relative_residual"] <= 1e-8 and info["cg_iterations"] > 0
+    assert sparse.method == "sparse" and sparse.L.numel() == 0
+
+
+def test_sparse_variance_is_a_tight_upper_bound(fits):
+    X, exact, sparse = fits
+    q = X[::25] + 0.05
+    v_exact, v_local = exact.variance(q), sparse.variance(q, neighbours=96)
+    assert bool((v_local >= v_exact - 1e-9).all())
+    assert float((v_local - v_exact).max()) < 1e-3
+
+
+def test_kd_leaves_and_truncated_kernel():
+    X = surface_samples(12, 0.2)
+    perm, ranges = kd_leaves(X, 20)
+    assert torch.equal(torch.sort(perm).values, torch.arange(len(X)))
+    assert all(0 < b - a <= 20 for a, b in ranges) and ranges[-1][1] == len(X)
+    P = X[perm]
+    K = truncated_kernel(P, ranges, 0.2, 3.0, 1e-3).to_dense()
+    d = torch.cdist(P, P)
+    full = torch.exp(-d.square() / (2 * 0.04)) + 1e-3 * torch.eye(len(X), dtype=F64)
+    inside = d <= 0.6
+    assert torch.allclose(K[inside], full[inside], atol=1e-12)
+    assert bool((K[~inside] == 0).all())
+
+
+def test_sparse_state_dict_round_trip(fits):
+    X, _, sparse = fits
+    again = ManifoldGP.from_state_dict(sparse.state_dict())
+    assert again.method == "sparse"
+    assert torch.equal(again(X[:10] + 0.03), sparse(X[:10] + 0.03))
