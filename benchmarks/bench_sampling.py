@@ -153,7 +153,7 @@ def run(quick: bool = False) -> list[dict]:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        repeats = 1 if quick else 5
+        repeats = 1 if quick else 7
         return _table_i(quick, repeats) + _table_ii(quick, repeats) + _table_iii(quick, repeats)
     finally:
         torch.set_num_threads(threads)

@@ -56,3 +56,11 @@ def test_joint_limits_split_the_loop_into_two_arcs():
     assert s.n_components == runs
     assert float(nearest_distance(truth[inside], s.q).max()) <= 0.1
     assert float(s.residual_norm.max()) <= 1e-6
+
+
+def test_several_starts_find_both_circles_without_restarts():
+    s = sample_manifold(_two_circles(), torch.tensor([0.0]), step=0.2, n_starts=6, n_seeds=32, seed=0)
+    assert s.n_components == 2
+    for c in range(2):
+        q = s.q[s.component == c]
+        assert bool(((q[:, 0] > 0) == (q[0, 0] > 0)).all())  # one circle per component

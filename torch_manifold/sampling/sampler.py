@@ -39,11 +39,12 @@ def initial_search(
     first_only: bool,
     generator: torch.Generator | None,
     space: JointSpace,
+    need: int = 1,
 ) -> tuple[IKResult, int]:
     """Batched Gauss-Newton from ``S`` seeds per target (user seeds ``q0`` first, then random ones).
 
     ``targets: (T, value_dim)``. With ``first_only`` the solver stops once every target has one
-    converged seed. Returns the result over ``(T * S)`` rows (target-major) and ``S``. Raises
+    converged seeds (``need`` of them). Returns the result over ``(T * S)`` rows (target-major) and ``S``. Raises
     ``ValueError`` naming the best residual for a target that no seed reached.
     """
     T = targets.shape[0]
@@ -53,7 +54,8 @@ def initial_search(
     S = seeds.shape[1]
     q = space.wrap(seeds.reshape(T * S, task.n))
     t = targets if T == 1 else targets.repeat_interleave(S, 0)
-    res = gauss_newton(task, q, t, tol, max_iter, damping, groups=T if first_only else None, wrap=space.wrap)
+    res = gauss_newton(task, q, t, tol, max_iter, damping, groups=T if first_only else None, wrap=space.wrap,
+                       need=need)
     conv = res.converged.view(T, S)
     reached = conv.any(1)
     if not bool(reached.all()):
@@ -79,6 +81,7 @@ def sample_manifold(
     init_iter: int = 100,
     max_components: int = 1,
     n_restarts: int = 32,
+    n_starts: int = 1,
     respect_limits: bool = False,
     periodic: Tensor | bool | None = None,
     predictor: str = "secant",
@@ -119,6 +122,11 @@ def sample_manifold(
         init_iter: iteration budget of the initial search.
         max_components: components to look for per target (1 = trace the first one only).
         n_restarts: random seeds per target used to find further components.
+        n_starts: 1-D traversal from up to this many distinct converged seeds per target at once
+            (pairwise farther than ``2 beta``); walks close on every walk's samples, so the loop
+            is covered in about ``1 / n_starts`` of the steps (each meeting point adds about one
+            sample), and walks that meet count as one component. 1 (default) is the paper's
+            single-start traversal.
         respect_limits: stop walks at ``[task.lower, task.upper]`` (open arcs are then traced
             in both directions from the start); otherwise periodic joints just wrap.
         periodic: joints that wrap to ``[-pi, pi)`` (closure uses the wrapped distance): ``None``
@@ -168,7 +176,7 @@ def sample_manifold(
     if on_budget not in ("warn", "raise", "ignore"):
         raise ValueError(f"on_budget must be 'warn', 'raise' or 'ignore', got {on_budget!r}")
     for name, val in (("n_seeds", n_seeds), ("max_components", max_components), ("max_steps", max_steps),
-                      ("max_samples", max_samples)):
+                      ("max_samples", max_samples), ("n_starts", n_starts)):
         if int(val) < 1:
             raise ValueError(f"{name} must be >= 1, got {val!r}")
     targets = task.check_target(target)
@@ -180,7 +188,9 @@ def sample_manifold(
     space = resolve_periodic(task, periodic)
     k = task.n - task.m
 
-    init, S = initial_search(task, targets, int(n_seeds), q0, tol, int(init_iter), damping, True, gen, space)
+    n_starts = int(n_starts) if k == 1 else 1
+    init, S = initial_search(task, targets, int(n_seeds), q0, tol, int(init_iter), damping, True, gen, space,
+                             need=min(n_starts, int(n_seeds)))
     conv = init.converged.view(T, S)
     if respect_limits:
         within = ((init.q >= task.lower) & (init.q <= task.upper)).all(-1).view(T, S)
@@ -192,36 +202,42 @@ def sample_manifold(
             bad = int((~conv.any(1)).nonzero()[0, 0])
             raise ValueError(f"target {bad}: no solution inside the joint limits was found from {S} seeds "
                              f"(respect_limits=True); raise n_seeds or check the target")
-    first = conv.to(torch.int8).argmax(1)
-    starts = init.q.view(T, S, task.n)[torch.arange(T, device=task.device), first]
+    starts, start_mask = _distinct_starts(init.q.view(T, S, task.n), conv, n_starts, 2.0 * beta, space)
 
-    def traverse(q_start: Tensor, owner: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, dict[str, Any]]:
+    def traverse(q_start: Tensor, owner: Tensor, mask: Tensor | None = None):
+        """Samples, residuals, target index, component within this round, pieces per owner, budget, info."""
         tg = targets if T == 1 else targets[owner]
         if k == 1:
             tr = trace_curves(task, q_start, tg, beta, method, tol, int(max_steps), int(newton_iter), float(gamma),
-                              int(zigzag_iter), bool(respect_limits), int(closure_skip), damping, space, predictor)
+                              int(zigzag_iter), bool(respect_limits), int(closure_skip), damping, space, predictor,
+                              mask)
             info = {"closed": tr.closed, "budget_hit": tr.budget_hit, "failed_walks": tr.failed,
                     "limit_stops": tr.at_limit, "steps": tr.steps}
+            piece, n_pieces = tr.piece, tr.n_pieces
         else:
             tr = explore_frontier(task, q_start, tg, beta, method, tol, int(max_samples), int(newton_iter),
                                   float(gamma), int(zigzag_iter), bool(respect_limits), float(dedup), damping, space)
             info = {"budget_hit": tr.budget_hit, "waves": tr.waves}
-        return tr.q, tr.residual_norm, owner[tr.start], tr.budget_hit, info
+            piece = torch.zeros_like(tr.start)
+            n_pieces = torch.ones(q_start.shape[0], dtype=torch.long, device=task.device)
+        return tr.q, tr.residual_norm, owner[tr.start], piece, n_pieces, tr.budget_hit, info
 
     comp_count = torch.zeros(T, dtype=torch.long, device=task.device)
     qs, rns, tis, cps, infos = [], [], [], [], []
     owner = torch.arange(T, device=task.device)
     budget_targets = torch.zeros(T, dtype=torch.bool, device=task.device)
     pool = None
+    mask = start_mask
     while True:
-        q_s, rn_s, ti_s, bh, info = traverse(starts, owner)
+        q_s, rn_s, ti_s, piece, n_pieces, bh, info = traverse(starts, owner, mask)
         qs.append(q_s)
         rns.append(rn_s)
         tis.append(ti_s)
-        cps.append(comp_count[ti_s])
+        cps.append(comp_count[ti_s] + piece)
         infos.append(info)
         budget_targets[owner[bh]] = True
-        comp_count[owner] += 1
+        comp_count[owner] += n_pieces
+        mask = None
         if int(comp_count.max()) >= max_components and bool((comp_count >= max_components).all()):
             break
         if pool is None:  # restart seeds, solved once for the whole component search
@@ -260,7 +276,7 @@ def sample_manifold(
         n_restarts=int(n_restarts), respect_limits=bool(respect_limits), max_steps=int(max_steps),
         max_samples=int(max_samples), newton_iter=int(newton_iter), gamma=float(gamma),
         zigzag_iter=int(zigzag_iter), closure_skip=int(closure_skip), dedup=float(dedup), damping=float(damping),
-        seed=seed, periodic=space.periodic, predictor=predictor, manifold_dim=k, init_iterations=init.iterations, budget_hit=budget_targets, traversals=infos,
+        n_starts=n_starts, seed=seed, periodic=space.periodic, predictor=predictor, manifold_dim=k, init_iterations=init.iterations, budget_hit=budget_targets, traversals=infos,
     )
     return ManifoldSamples(
         q=torch.cat(qs),
@@ -274,6 +290,34 @@ def sample_manifold(
         elapsed=time.perf_counter() - t_start,
         components_per_target=comp_count,
     )
+
+
+def _distinct_starts(
+    cand: Tensor, ok: Tensor, count: int, min_distance: float, space: JointSpace
+) -> tuple[Tensor, Tensor | None]:
+    """Up to ``count`` converged seeds per target, pairwise farther than ``min_distance``.
+
+    ``cand: (T, S, n)``, ``ok: (T, S)`` -> starts ``(T, n)`` (``count == 1``) or ``(T, count, n)``
+    with a ``(T, count)`` mask of the slots that found a seed (the first slot always does).
+    """
+    T = cand.shape[0]
+    rows = torch.arange(T, device=cand.device)
+    first = ok.to(torch.int8).argmax(1)
+    if count == 1:
+        return cand[rows, first], None
+    chosen = [first]
+    found = [torch.ones(T, dtype=torch.bool, device=cand.device)]
+    free = ok.clone()
+    for _ in range(1, count):
+        last = cand[rows, chosen[-1]]  # (T, n)
+        free = free & (space.sqdist(cand, last.unsqueeze(1)) > min_distance**2)
+        has = free.any(1)
+        pick = torch.where(has, free.to(torch.int8).argmax(1), first)
+        chosen.append(pick)
+        found.append(has & found[-1])
+        free[rows, pick] = False
+    idx = torch.stack(chosen, 1)
+    return cand[rows[:, None], idx], torch.stack(found, 1)
 
 
 def restart_pool(

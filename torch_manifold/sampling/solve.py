@@ -38,12 +38,14 @@ def gauss_newton(
     max_step: float = 0.5,
     groups: int | None = None,
     wrap=None,
+    need: int = 1,
 ) -> IKResult:
     """Unvalidated batched solver loop (the samplers' hot path).
 
     ``q: (B, n)``, ``target: (1 or B, value_dim)`` from ``task.check_target``. Converged rows are
     frozen. With ``groups = G`` the rows are seen as ``(G, B // G)`` seeds per target and the loop
-    stops as soon as every group has one converged row; otherwise it stops when all rows converged.
+    stops as soon as every group has ``need`` converged rows; otherwise it stops when all rows
+    converged.
     ``wrap`` maps ``(B, n) -> (B, n)`` after each update (default ``task.wrap``).
     """
     wrap = task.wrap if wrap is None else wrap
@@ -54,7 +56,12 @@ def gauss_newton(
         r, J = task._residual_and_jacobian(q, target)
         rn = torch.linalg.vector_norm(r, dim=-1)
         conv = rn <= tol
-        done = conv.view(groups, -1).any(1).all() if groups is not None else conv.all()
+        if groups is None:
+            done = conv.all()
+        elif need == 1:
+            done = conv.view(groups, -1).any(1).all()
+        else:
+            done = (conv.view(groups, -1).sum(1) >= need).all()
         if it == max_iter or bool(done):
             break
         dq = clamp_norm(damped_step(J, r, mu), max_step)

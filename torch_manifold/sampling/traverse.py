@@ -40,7 +40,9 @@ class CurveTrace:
     """Raw output of :func:`trace_curves` (``G`` starts).
 
     Attributes:
-        q: ``(N, n)`` samples; residual_norm: ``(N,)``; start: ``(N,)`` long start index ``g``.
+        q: ``(N, n)`` samples; residual_norm: ``(N,)``; start: ``(N,)`` long group index ``g``.
+        piece: ``(N,)`` long component of the sample within its group (``0 .. n_pieces[g] - 1``).
+        n_pieces: ``(G,)`` long, components traced in each group (walks that met are one).
         closed: ``(G,)`` bool, some walker of the start met earlier samples.
         budget_hit: ``(G,)`` bool, a walker was still moving when ``max_steps`` ran out.
         failed: ``(G,)`` long, walkers stopped by a failed projection.
@@ -51,6 +53,8 @@ class CurveTrace:
     q: Tensor
     residual_norm: Tensor
     start: Tensor
+    piece: Tensor
+    n_pieces: Tensor
     closed: Tensor
     budget_hit: Tensor
     failed: Tensor
@@ -83,12 +87,16 @@ def trace_curves(
     mu: float = 1e-3,
     space: JointSpace | None = None,
     predictor: str = "secant",
+    start_mask: Tensor | None = None,
 ) -> CurveTrace:
-    """Trace the 1-D manifolds through ``G`` starts, all in one batched loop.
+    """Trace the 1-D manifolds through ``G`` groups of starts, all in one batched loop.
 
     Args:
         task: task map with ``m = n - 1``.
-        q0: ``(G, n)`` start configurations on the manifold (``||r|| <= tol``).
+        q0: ``(G, n)`` or ``(G, S, n)`` start configurations on the manifold (``||r|| <= tol``);
+            the ``S`` starts of a group share one target and close on each other's samples, so
+            ``S`` starts spread over a loop cut the number of steps about ``S``-fold. Walks that
+            meet are joined into one component (``CurveTrace.piece``).
         target: ``(1 or G, value_dim)`` validated targets of the starts.
         beta: step length along the tangent (radians).
         method: ``"newton"`` or ``"zigzag"``.
@@ -104,9 +112,13 @@ def trace_curves(
         predictor: ``"tangent"`` (the paper's ``q + beta v_k``) or ``"secant"`` (default:
             ``q + beta (1.5 v_k - 0.5 v_{k-1})``, a second-order Adams-Bashforth step that follows
             the curvature, so the projection usually needs one Gauss-Newton iteration less).
+        start_mask: ``(G, S)`` bool, starts to use (others are padding and never walk).
     """
-    G, n = q0.shape
-    W = 2 * G
+    if q0.dim() == 2:
+        q0 = q0.unsqueeze(1)
+    G, S, n = q0.shape
+    P = 2 * S  # walkers per group: walker p = 2 s + side
+    W = G * P
     dev, dt = q0.device, q0.dtype
     space = JointSpace(task.periodic) if space is None else space
     wrap = space.wrap
@@ -114,26 +126,34 @@ def trace_curves(
     zigzag = method == "zigzag"
     beta2 = beta * beta
 
-    tw = target if target.shape[0] == 1 else target.repeat_interleave(2, 0)
-    r0, J0 = task._residual_and_jacobian(q0, target)
+    tw = target if target.shape[0] == 1 else target.repeat_interleave(P, 0)
+    t0 = target if target.shape[0] == 1 else target.repeat_interleave(S, 0)
+    q0f = q0.reshape(G * S, n)
+    r0, J0 = task._residual_and_jacobian(q0f, t0)
     v0 = null_basis(J0, 1)[..., 0]
-    q = q0.repeat_interleave(2, 0)
+    q = q0f.repeat_interleave(2, 0)
     v = torch.stack((v0, -v0), 1).reshape(W, n)
     v_prev = v
     rn0 = torch.linalg.vector_norm(r0, dim=-1)
+    use = torch.ones(G, S, dtype=torch.bool, device=dev) if start_mask is None else start_mask.to(dev)
+    use_w = use.repeat_interleave(2, 1).reshape(W)
 
     cap = min(max_steps + 1, 64)
-    H = q0.new_empty(G, 2, cap, n)
-    Hrn = q0.new_empty(G, 2, cap)
-    valid = torch.zeros(G, 2, cap, dtype=torch.bool, device=dev)
-    H[:, :, 0] = q.view(G, 2, n)
-    Hrn[:, :, 0] = rn0.unsqueeze(-1)
-    valid[:, 0, 0] = True  # the start is stored once (side 0)
+    H = q0.new_empty(G, P, cap, n)
+    Hrn = q0.new_empty(G, P, cap)
+    valid = torch.zeros(G, P, cap, dtype=torch.bool, device=dev)
+    H[:, :, 0] = q.view(G, P, n)
+    Hrn[:, :, 0] = rn0.repeat_interleave(2, 0).view(G, P)
+    valid[:, 0::2, 0] = use  # each start is stored once (side 0)
 
-    active = torch.ones(W, dtype=torch.bool, device=dev)
+    active = use_w.clone()
     closed = torch.zeros(W, dtype=torch.bool, device=dev)
     at_limit = torch.zeros(W, dtype=torch.bool, device=dev)
-    same_side = torch.eye(2, dtype=torch.bool, device=dev).unsqueeze(-1)  # (2, 2, 1)
+    pidx = torch.arange(P, device=dev)
+    same_walker = (pidx[:, None] == pidx[None, :]).unsqueeze(-1)  # (P, P, 1)
+    partner = ((pidx[:, None] ^ 1) == pidx[None, :]).unsqueeze(-1)  # same start, other direction
+    other = ~(same_walker | partner)
+    met = torch.zeros(G, P, P, dtype=torch.bool, device=dev) if S > 1 else None
     jidx = torch.arange(max_steps + 1, device=dev)
     lower, upper = task.lower, task.upper
 
@@ -193,21 +213,26 @@ def trace_curves(
         else:
             limit_now = None
 
-        # closure: the new sample against the stored samples of the same start (both sides)
-        d2 = space.sqdist(qn.view(G, 2, 1, 1, n), H[:, :, :k].unsqueeze(1))  # (G, 2, 2, k)
+        # closure: the new sample against the stored samples of its group (all walkers)
+        d2 = space.sqdist(qn.view(G, P, 1, 1, n), H[:, :, :k].unsqueeze(1))  # (G, P, P, k)
         j = jidx[:k]
-        eligible = torch.where(same_side, j <= k - closure_skip, j >= closure_skip - k)  # (2, 2, k)
-        hit = ((d2 < beta2) & eligible & valid[:, :, :k].unsqueeze(1)).flatten(2).any(-1).view(W)
+        eligible = (same_walker & (j <= k - closure_skip)) | (partner & (j >= closure_skip - k))
+        if S > 1:
+            eligible = eligible | other
+        pair_hit = ((d2 < beta2) & eligible & valid[:, :, :k].unsqueeze(1)).any(-1)  # (G, P, P)
+        hit = pair_hit.any(-1).view(W)
         closed_now = accepted & hit
+        if met is not None:
+            met |= pair_hit & accepted.view(G, P, 1)
 
         if k >= H.shape[2]:
             grow = min(H.shape[2], max_steps + 1 - H.shape[2])
-            H = torch.cat((H, H.new_empty(G, 2, grow, n)), 2)
-            Hrn = torch.cat((Hrn, Hrn.new_empty(G, 2, grow)), 2)
-            valid = torch.cat((valid, valid.new_zeros(G, 2, grow)), 2)
-        H[:, :, k] = qn.view(G, 2, n)
-        Hrn[:, :, k] = rn.view(G, 2)
-        valid[:, :, k] = accepted.view(G, 2)
+            H = torch.cat((H, H.new_empty(G, P, grow, n)), 2)
+            Hrn = torch.cat((Hrn, Hrn.new_empty(G, P, grow)), 2)
+            valid = torch.cat((valid, valid.new_zeros(G, P, grow)), 2)
+        H[:, :, k] = qn.view(G, P, n)
+        Hrn[:, :, k] = rn.view(G, P)
+        valid[:, :, k] = accepted.view(G, P)
 
         closed |= closed_now
         acc = accepted.unsqueeze(-1)
@@ -224,19 +249,38 @@ def trace_curves(
             r, J = task._residual_and_jacobian(qt, tw)
 
     kk = k + 1
+    # components: walkers of a group that met (or share a start) are connected
+    if met is not None:
+        reach = met | met.mT | (same_walker | partner).squeeze(-1)
+        for _ in range(max(1, (P - 1).bit_length())):
+            reach = (reach.to(q0.dtype) @ reach.to(q0.dtype)) > 0
+        label = reach.to(torch.int8).argmax(-1)  # (G, P): lowest connected walker
+        root = (label == pidx) & use_w.view(G, P)
+        rank = root.long().cumsum(-1) - 1
+        piece_w = rank.gather(1, label)  # (G, P)
+        n_pieces = root.sum(-1)
+    else:
+        piece_w = torch.zeros(G, P, dtype=torch.long, device=dev)
+        n_pieces = use.sum(-1).long()
+
     # path order per start: side 1 reversed, then side 0 (the start sits between them)
     def along_path(x: Tensor) -> Tensor:
-        return torch.cat((x[:, 1, :kk].flip(1), x[:, 0, :kk]), 1)
+        x = x[:, :, :kk].reshape(G, S, 2, kk, *x.shape[3:])
+        return torch.cat((x[:, :, 1].flip(2), x[:, :, 0]), 2)
 
     mask = along_path(valid)
-    start = torch.arange(G, device=dev).view(G, 1).expand(G, 2 * kk)
+    start = torch.arange(G, device=dev).view(G, 1, 1).expand(G, S, 2 * kk)
+    piece = piece_w.view(G, S, 2)[:, :, :1].expand(G, S, 2 * kk)
+    closed_w, active_w = closed.view(G, P), active.view(G, P)
     return CurveTrace(
         q=along_path(H)[mask],
         residual_norm=along_path(Hrn)[mask],
         start=start[mask],
-        closed=closed.view(G, 2).any(-1),
-        budget_hit=active.view(G, 2).any(-1),
-        failed=(~closed & ~active & ~at_limit).view(G, 2).sum(-1),  # stopped for no other reason
-        at_limit=at_limit.view(G, 2).sum(-1),
+        piece=piece[mask],
+        n_pieces=n_pieces,
+        closed=closed_w.any(-1),
+        budget_hit=active_w.any(-1),
+        failed=(~closed & ~active & ~at_limit & use_w).view(G, P).sum(-1),  # stopped for no other reason
+        at_limit=at_limit.view(G, P).sum(-1),
         steps=k,
     )
