@@ -2,15 +2,19 @@
 
 * :class:`ChainSpec`: a source-independent description of a chain (numpy float64);
 * :func:`spec_from_urdf` / :func:`spec_from_pk`: read one from a URDF or a pytorch-kinematics chain;
-* :class:`CompiledChain`: the ``nn.Module`` computing ``forward_kinematics`` and ``fk_and_jacobian``.
+* :class:`CompiledChain`: the ``nn.Module`` computing ``forward_kinematics`` and ``fk_and_jacobian``;
+* :class:`OrientationError`: ``log(R R*^T)`` and its Jacobian, fused (used by ``ChainTask``).
 """
-from .compiled import CompiledChain
+from .compiled import WIDE_BATCH, CompiledChain
+from .orientation import OrientationError
 from .pk_source import serial_chain, spec_from_pk
 from .spec import ChainSpec, joint_limits
 from .urdf_source import load_urdf, read_urdf_text, spec_from_urdf
 
 __all__ = [
     "CompiledChain",
+    "WIDE_BATCH",
+    "OrientationError",
     "ChainSpec",
     "spec_from_urdf",
     "spec_from_pk",
