@@ -69,3 +69,10 @@ def test_panda_urdf_structure():
 def test_unknown_robot_name(name):
     with pytest.raises(ValueError, match="unknown robot"):
         robots.urdf_path(name)
+
+
+def test_urdf_path_is_remembered_for_files_only():
+    task = robots.load("panda")
+    assert task.urdf_path == robots.urdf_path("panda")
+    text = robots.urdf_path("panda").read_text()
+    assert ChainTask.from_urdf(text).urdf_path is None

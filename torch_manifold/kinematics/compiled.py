@@ -59,13 +59,15 @@ class CompiledChain(nn.Module):
     ``(k, B, 3) @ (k, 3, 16)`` (joint-major, so each joint's ``(B, 4, 4)`` block is contiguous) followed by ``k - 1`` batched ``(4, 4)`` matmuls.
 
     Attributes: ``n`` (variables, the columns of ``q``), ``num_joints`` (moving joints),
-    ``joint_names``, ``variable_names``, ``base_link``, ``end_link``, buffers ``lower``,
+    ``joint_names``, ``variable_names``, ``base_link``, ``end_link``, ``urdf_path`` (the file it
+    was compiled from, or None), buffers ``lower``,
     ``upper`` ``(n,)`` and ``periodic`` ``(n,)`` bool.
     """
 
     def __init__(self, spec: ChainSpec, dtype: torch.dtype = torch.float64) -> None:
         super().__init__()
         self.spec = spec
+        self.urdf_path = None  # set by from_urdf when compiled from a file (used for drawing meshes)
         self.base_link, self.end_link = spec.base_link, spec.end_link
         self.joint_names = list(spec.joint_names)
         self.variable_names = list(spec.variable_names)
@@ -124,9 +126,15 @@ class CompiledChain(nn.Module):
     def from_urdf(cls, path_or_string: str | os.PathLike, end_link: str, base_link: str | None = None,
                   dtype: torch.dtype = torch.float64) -> "CompiledChain":
         """Compile ``base_link -> end_link`` of a URDF path or XML string (float64-exact origins)."""
-        from .urdf_source import spec_from_urdf
+        from pathlib import Path
 
-        return cls(spec_from_urdf(path_or_string, end_link, base_link), dtype=dtype)
+        from .urdf_source import read_urdf_text, spec_from_urdf
+
+        chain = cls(spec_from_urdf(path_or_string, end_link, base_link), dtype=dtype)
+        is_text = isinstance(path_or_string, bytes) or (
+            isinstance(path_or_string, str) and read_urdf_text(path_or_string) is path_or_string)
+        chain.urdf_path = None if is_text else Path(path_or_string)
+        return chain
 
     @classmethod
     def from_pk(cls, chain, end_link: str | None = None, base_link: str | None = None,

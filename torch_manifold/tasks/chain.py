@@ -204,6 +204,11 @@ class ChainTask(TaskMap):
         return self.chain.variable_names
 
     @property
+    def urdf_path(self):
+        """The URDF file the chain was compiled from (``None`` for strings and pk chains)."""
+        return getattr(self.chain, "urdf_path", None)
+
+    @property
     def end_link(self) -> str:
         return self.chain.end_link
 
