@@ -162,3 +162,18 @@ def test_variance_small_on_samples_one_far_and_conditioning_report():
     ev = torch.linalg.eigvalsh(K)
     assert rep["cond"] == pytest.approx(float(ev[-1] / ev[0]), rel=1e-6)
     assert rep["jitter"] == 0.0 and rep["n_samples"] == 40
+
+
+@pytest.mark.parametrize("distance", ["paper", "two_scale"])
+@pytest.mark.parametrize("periodic", [None, True])
+def test_single_query_latency_path_matches_batched_path(distance, periodic):
+    X = helix_samples(34)
+    gp = ManifoldGP.fit(X, lengthscale=0.3, distance=distance, periodic=periodic)
+    for q in (X[3] + 0.05, X[3], X[3] + 1.0, X[3] + 50.0):
+        one, batch = gp.query(q), gp.query(q.unsqueeze(0))
+        for a, b in zip(one, batch):
+            assert torch.allclose(a, b[0], atol=1e-12)
+    with pytest.raises(ValueError, match="NaN"):
+        gp.query(torch.tensor([0.0, float("inf"), 0.0], dtype=F64))
+    with pytest.raises(ValueError, match="3 columns"):
+        gp.query(torch.zeros(2, dtype=F64))

@@ -2,8 +2,12 @@
 
 All functions work on *centred features* ``e: (B, D)`` (see :class:`~torch_manifold.gp.kernels.SEKernel`)
 and a :class:`FieldConstants` bundle cast to the query's dtype. ``phi`` and ``grad phi`` come out of one
-pass: ``arg = e.X^T / l^2 - |x|^2 / (2 l^2) - |e|^2 / (2 l^2)`` (one ``addmm``), ``ka = alpha * exp(arg)``,
-``phi = sum(ka)``, ``grad = (ka @ X - phi e) / l^2`` (paper eq. for ``grad phi``).
+pass with two matmuls over the ``(B, N)`` kernel block:
+
+* ``arg = [e, |e|^2, 1] @ [X / l^2, -1 / (2 l^2), -|x|^2 / (2 l^2)]^T`` (the ``|x|^2 + |e|^2 - 2 x.e``
+  expansion folded into one GEMM), ``k = exp(arg)``;
+* ``[s, phi] = k @ [alpha * X / l^2, alpha]``, ``grad = s - phi e / l^2`` (paper eq. for ``grad phi``:
+  ``sum_i alpha_i k_i (x_i - q) / l^2``).
 
 :class:`FieldFunction` is the autograd node: its first backward reuses the gradient computed in the
 forward pass (no second pass over the samples) and Hessian-vector products use the closed form
@@ -32,6 +36,29 @@ class FieldConstants(NamedTuple):
     il2: float
     chunk: int
     arg_min: float = -690.0
+    lhs: Tensor | None = None  # (D + 2, N): [X / l^2, -1 / (2 l^2), bias]^T
+    rhs: Tensor | None = None  # (N, D + 1): [alpha X / l^2, alpha]
+
+
+def make_constants(X: Tensor, x_sq: Tensor, alpha: Tensor, il2: float, chunk: int, dtype: torch.dtype) -> FieldConstants:
+    """Build :class:`FieldConstants` in ``dtype`` from float64 ``X (N, D)``, ``x_sq (N,)``, ``alpha (N,)``."""
+    import math
+
+    Xs = X * il2
+    bias = x_sq * (-0.5 * il2)
+    lhs = torch.cat((Xs, torch.full_like(bias, -0.5 * il2).unsqueeze(1), bias.unsqueeze(1)), 1).t()
+    rhs = torch.cat((Xs * alpha.unsqueeze(1), alpha.unsqueeze(1)), 1)
+    cast = lambda t: t.to(dtype).contiguous()  # noqa: E731
+    return FieldConstants(
+        X=cast(X), Xs=cast(Xs), bias=cast(bias), alpha=cast(alpha), il2=il2, chunk=chunk,
+        arg_min=math.log(torch.finfo(dtype).tiny) + 12.0, lhs=cast(lhs), rhs=cast(rhs),
+    )
+
+
+def _kernel_block(e: Tensor, c: FieldConstants) -> Tensor:
+    """``k(e, X): (b, N)``, fused: one GEMM, clamp (no subnormals), exp."""
+    aug = torch.cat((e, (e * e).sum(-1, keepdim=True), torch.ones_like(e[:, :1])), 1)
+    return torch.mm(aug, c.lhs).clamp_(c.arg_min, 0.0).exp_()
 
 
 def _weighted_kernel(e: Tensor, c: FieldConstants) -> Tensor:
@@ -45,11 +72,12 @@ def phi_and_grad(e: Tensor, c: FieldConstants, need_grad: bool = True) -> tuple[
     """``phi (B,)`` and ``grad_e phi (B, D)`` (or ``None``) without autograd, chunked over rows."""
     B = e.shape[0]
     if B <= c.chunk:
-        ka = _weighted_kernel(e, c)
-        phi = ka.sum(-1)
+        k = _kernel_block(e, c)
         if not need_grad:
-            return phi, None
-        grad = torch.addmm(e * phi.unsqueeze(-1), ka, c.Xs, beta=-c.il2)
+            return torch.mv(k, c.alpha), None
+        out = torch.mm(k, c.rhs)
+        phi = out[:, -1]
+        grad = torch.add(out[:, :-1], e * phi.unsqueeze(-1), alpha=-c.il2)
         return phi, grad
     phis, grads = [], []
     for s in range(0, B, c.chunk):

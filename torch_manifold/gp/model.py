@@ -31,7 +31,7 @@ from torch import nn
 
 from .._validation import as_batch, check_finite, check_positive
 from .dense import fit_dense, kernel_matrix
-from .field import FieldConstants, FieldFunction, phi_and_grad
+from .field import FieldConstants, FieldFunction, make_constants, phi_and_grad
 from .hyper import (
     DEFAULT_NOISE,
     LENGTHSCALE_PER_STEP,
@@ -103,7 +103,7 @@ class ManifoldGP(nn.Module):
         noise: float = DEFAULT_NOISE,
         periodic: bool | Tensor | None = None,
         max_distance: float | None = None,
-        chunk_elements: int = 1 << 20,
+        chunk_elements: int = 1 << 17,
         scale_ratio: float | None = None,
     ) -> None:
         super().__init__()
@@ -141,7 +141,7 @@ class ManifoldGP(nn.Module):
         periodic: bool | Tensor | None = None,
         method: str = "exact",
         max_distance: float | None = None,
-        chunk_elements: int = 1 << 20,
+        chunk_elements: int = 1 << 17,
         distance: str = "paper",
         scale_ratio: float = TWO_SCALE_RATIO,
         **solver_options: Any,
@@ -279,17 +279,11 @@ class ManifoldGP(nn.Module):
                 raise RuntimeError("ManifoldGP is not fitted: build it with ManifoldGP.fit(samples)")
             l = self.lengthscale * (float(self.scale_ratio) if second else 1.0)
             il2 = 1.0 / l**2
-            X = self.X.to(device=device, dtype=dtype)
-            c = FieldConstants(
-                X=X,
-                Xs=(self.X * il2).to(device=device, dtype=dtype),
-                bias=(self.x_sq * (-0.5 * il2)).to(device=device, dtype=dtype),
-                alpha=alpha.to(device=device, dtype=dtype),
-                il2=il2,
-                chunk=max(1, self.chunk_elements // max(1, self.X.shape[0])),
-                arg_min=math.log(torch.finfo(dtype).tiny) + 12.0,
-            )
-            if len(self._cache) > 4:
+            chunk = max(1, self.chunk_elements // max(1, self.X.shape[0]))
+            c = make_constants(self.X, self.x_sq, alpha, il2, chunk, dtype)
+            if c.X.device != device:
+                c = FieldConstants(*[t.to(device) if isinstance(t, torch.Tensor) else t for t in c])
+            if len(self._cache) > 8:
                 self._cache.clear()
             self._cache[key] = c
         return c
@@ -387,11 +381,78 @@ class ManifoldGP(nn.Module):
 
     def query(self, q: Tensor) -> FieldQuery:
         """``FieldQuery(phi, distance, gradient, distance_gradient)`` in one pass over the samples."""
+        if isinstance(q, torch.Tensor) and q.dim() == 1 and q.is_floating_point() and not (q.requires_grad and torch.is_grad_enabled()):
+            return self._query_single(q)
         q, single = self._prepare(q)
         phi, grad, d, dg = self._distance(q, need_grad=True)
         if single:
             return FieldQuery(phi[0], d[0], grad[0], dg[0])
         return FieldQuery(phi, d, grad, dg)
+
+    def _single_field(self, e: Tensor, c: FieldConstants) -> tuple[float, Tensor]:
+        """``phi`` (float) and ``grad_e phi (D,)`` for one centred feature vector, minimal op count."""
+        aug = torch.cat((e, (e @ e).reshape(1), e.new_ones(1)))
+        k = torch.mv(c.lhs.t(), aug).clamp_(c.arg_min, 0.0).exp_()
+        out = torch.mv(c.rhs.t(), k)
+        phi = float(out[-1])
+        return phi, torch.add(out[:-1], e, alpha=-c.il2 * phi)
+
+    def _single_setup(self, dtype: torch.dtype, device: torch.device) -> tuple:
+        """Python scalars and cast tensors the latency path needs, cached with the constants."""
+        c = self._constants(dtype, device)
+        key = ("single", dtype, device, id(c))
+        hit = self._cache.get(key)
+        if hit is None:
+            l, cap = self.lengthscale, float(self.max_distance)
+            two = self.two_scale
+            l2 = l * float(self.scale_ratio) if two else l
+            hit = (
+                c,
+                self._constants(dtype, device, True) if two else None,
+                self.center.to(dtype),
+                l,
+                cap,
+                math.exp(-0.5 * (cap / l) ** 2),
+                math.exp(-0.5 * (cap / l2) ** 2),
+                1.0 / (1.0 / l**2 - 1.0 / l2**2) if two else 0.0,
+                self.kernel.is_periodic,
+            )
+            self._cache[key] = hit
+        return hit
+
+    def _query_single(self, q: Tensor) -> FieldQuery:
+        """Latency path for one ``(n,)`` query without autograd: scalar math for the distance."""
+        if q.shape[0] != self.n:
+            raise ValueError(f"q must have {self.n} columns (configuration dimension), got shape {tuple(q.shape)}")
+        if not math.isfinite(float(q.sum())):
+            raise ValueError("q contains NaN or inf")
+        c, c2, center, l, cap, floor1, floor2, inv_c, periodic = self._single_setup(q.dtype, q.device)
+        if periodic:
+            qb = q.unsqueeze(0)
+            e = (self.kernel.features(qb) - center)[0]
+        else:
+            e = q - center
+        phi, ge = self._single_field(e, c)
+        grad = self.kernel.pullback(qb, ge.unsqueeze(0))[0] if periodic else ge
+        if c2 is not None:
+            phi2, ge2 = self._single_field(e, c2)
+            s = 2.0 * inv_c * (math.log(phi2) - math.log(phi)) if phi > floor1 and phi2 > floor2 else -1.0
+            if phi <= floor1 or phi2 <= floor2 or s > cap * cap:
+                d, dg = cap, torch.zeros_like(grad)
+            elif s <= 0:
+                d, dg = 0.0, torch.zeros_like(grad)
+            else:
+                d = math.sqrt(s)
+                grad2 = self.kernel.pullback(qb, ge2.unsqueeze(0))[0] if periodic else ge2
+                dg = (grad2 / phi2 - grad / phi) * (inv_c / d)
+        elif phi <= floor1:
+            d, dg = cap, torch.zeros_like(grad)
+        elif phi >= 1.0:
+            d, dg = 0.0, torch.zeros_like(grad)
+        else:
+            d = math.sqrt(-2.0 * l * l * math.log(phi))
+            dg = grad * (-l * l / (phi * d))
+        return FieldQuery(torch.tensor(phi, dtype=q.dtype, device=q.device), torch.tensor(d, dtype=q.dtype, device=q.device), grad, dg)
 
     def far(self, q: Tensor) -> Tensor:
         """Bool mask ``(B,)``: ``phi <= phi_floor`` (distance capped at ``max_distance``)."""
