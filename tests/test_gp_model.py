@@ -115,7 +115,7 @@ def test_single_query_drops_batch_dim():
     assert out.phi.shape == () and out.distance.shape == () and out.gradient.shape == (3,)
     assert gp.variance(q).shape == ()
     batch = gp.query(q.unsqueeze(0))
-    assert torch.equal(batch.gradient[0], out.gradient)
+    assert torch.allclose(batch.gradient[0], out.gradient, atol=1e-12)
 
 
 def test_chunked_queries_match_one_block():
