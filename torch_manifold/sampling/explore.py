@@ -80,7 +80,7 @@ def explore_frontier(
     tol: float = 1e-6,
     max_samples: int = 20000,
     newton_iter: int = 10,
-    gamma: float = 1.2,
+    gamma: float = 1.05,
     zigzag_iter: int = 10,
     respect_limits: bool = False,
     dedup: float = 0.5,

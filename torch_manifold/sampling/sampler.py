@@ -88,7 +88,7 @@ def sample_manifold(
     max_steps: int = 1000,
     max_samples: int = 20000,
     newton_iter: int = 10,
-    gamma: float = 1.2,
+    gamma: float = 1.05,
     zigzag_iter: int = 10,
     closure_skip: int = 3,
     dedup: float = 0.5,
@@ -140,9 +140,11 @@ def sample_manifold(
         max_samples: sample budget of a k-D exploration.
         newton_iter: Gauss-Newton iterations allowed per step.
         gamma: zigzag gain (> 1). On a linear residual one step maps ``r -> (1 - gamma) r``: it
-            crosses the manifold at once and leaves ``|1 - gamma|`` of the residual. The default 1.2
-            crosses reliably while keeping samples close (mean residual about half of gamma = 1.5
-            at the same cost on the planar benchmark).
+            crosses the manifold at once and leaves ``|1 - gamma|`` of the residual. The default
+            1.05 still crosses in one step on the planar benchmark at beta <= 1 and gives the
+            paper's sample counts (11 / 15 / 29 / 141) with mean residuals 1e-2 .. 2e-6; larger
+            gains save a few evaluations at large beta but leave far larger residuals
+            (gamma = 1.5: 0.27 at beta = 1.5).
         zigzag_iter: zigzag corrections allowed per step.
         closure_skip: samples this many steps along the walk never count for closure.
         dedup: k-D exploration keeps a sample only if it is ``>= dedup * beta`` from the others.
@@ -238,7 +240,7 @@ def sample_manifold(
         budget_targets[owner[bh]] = True
         comp_count[owner] += n_pieces
         mask = None
-        if int(comp_count.max()) >= max_components and bool((comp_count >= max_components).all()):
+        if bool((comp_count >= max_components).all()):
             break
         if pool is None:  # restart seeds, solved once for the whole component search
             pool = restart_pool(task, targets, int(n_restarts), tol, int(init_iter), damping, gen, space,
@@ -276,7 +278,8 @@ def sample_manifold(
         n_restarts=int(n_restarts), respect_limits=bool(respect_limits), max_steps=int(max_steps),
         max_samples=int(max_samples), newton_iter=int(newton_iter), gamma=float(gamma),
         zigzag_iter=int(zigzag_iter), closure_skip=int(closure_skip), dedup=float(dedup), damping=float(damping),
-        n_starts=n_starts, seed=seed, periodic=space.periodic, predictor=predictor, manifold_dim=k, init_iterations=init.iterations, budget_hit=budget_targets, traversals=infos,
+        n_starts=n_starts, seed=seed, periodic=space.periodic, predictor=predictor, manifold_dim=k,
+        init_iterations=init.iterations, budget_hit=budget_targets, traversals=infos,
     )
     return ManifoldSamples(
         q=torch.cat(qs),

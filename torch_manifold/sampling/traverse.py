@@ -80,7 +80,7 @@ def trace_curves(
     tol: float = 1e-6,
     max_steps: int = 1000,
     newton_iter: int = 10,
-    gamma: float = 1.2,
+    gamma: float = 1.05,
     zigzag_iter: int = 10,
     respect_limits: bool = False,
     closure_skip: int = 3,
