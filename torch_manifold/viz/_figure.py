@@ -81,7 +81,7 @@ def style_joint_axes(ax, joints: tuple[int, ...], limits: list[tuple[float, floa
     ax.set_xlim(*limits[0])
     ax.set_ylim(*limits[1])
     if len(joints) == 3:
-        ax.set_zlabel(labels[2])
+        ax.set_zlabel(labels[2], labelpad=-1)
         ax.set_zlim(*limits[2])
         ax.set_box_aspect(None, zoom=0.86)  # keep the z label inside the figure
     if default:

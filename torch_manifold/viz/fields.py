@@ -273,11 +273,14 @@ def plot_field(
         if idx.size > max_points:
             sel = np.zeros_like(sel)
             sel[idx[:: int(np.ceil(idx.size / max_points))]] = True
-        # a dense cloud needs more transparency to show its inside
-        alpha = 0.35 if quantity == "phi" else (0.12 if int(sel.sum()) > 6000 else 0.3)
-        sc = ax.scatter(*pts[sel].T, c=flat[sel], cmap=cmap, s=point_size, alpha=alpha, depthshade=False,
-                        vmin=float(flat[sel].min()) if sel.any() else None,
-                        vmax=float(flat[sel].max()) if sel.any() else None)
+        vals = flat[sel]
+        lo, hi = (float(vals.min()), float(vals.max())) if vals.size else (0.0, 1.0)
+        # opacity grows towards the manifold so the core shows through the outer shell
+        near = (vals - lo) / (hi - lo + 1e-12) if quantity == "phi" else (hi - vals) / (hi - lo + 1e-12)
+        scale = min(1.0, (4000.0 / max(vals.size, 1)) ** 0.5)  # denser clouds get more transparent
+        alphas = np.clip((0.03 + 0.6 * near**2) * max(scale, 0.25), 0.01, 1.0)
+        sc = ax.scatter(*pts[sel].T, c=vals, cmap=cmap, s=point_size, alpha=alphas, depthshade=False,
+                        vmin=lo, vmax=hi)
     else:
         a0, a1 = to_numpy(grid.axes[0]), to_numpy(grid.axes[1])
         sc = ax.pcolormesh(a0, a1, v.T, cmap=cmap, shading="auto")

@@ -109,6 +109,7 @@ def plot_samples(
     size: float = 10.0,
     cmap: str = "viridis",
     colorbar: bool = True,
+    color_label: str | None = None,
     save: str | Path | None = None,
     **scatter_kw: Any,
 ):
@@ -122,6 +123,7 @@ def plot_samples(
             (e.g. the x position along a line task), or ``None`` for one colour.
         ax: existing axes to draw into (3-D for three joints).
         limits: axis limits per chosen joint; default ``[-pi, pi]``.
+        color_label: colour-bar label (default from ``color_by``).
         save: write the figure to this image file.
 
     Returns:
@@ -148,7 +150,7 @@ def plot_samples(
     else:
         sc = ax.scatter(*pts.T, c=vals, cmap=cmap, **kw)
         if colorbar:
-            fig.colorbar(sc, ax=ax, shrink=0.6, label=label)
+            fig.colorbar(sc, ax=ax, shrink=0.6, label=color_label or label)
     style_joint_axes(ax, joints, limits)
     if title:
         ax.set_title(title)

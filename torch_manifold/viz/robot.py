@@ -267,7 +267,7 @@ def plot_robot(
                 tri = V[F]  # (F, 3, 3)
                 nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
                 nrm /= np.linalg.norm(nrm, axis=1, keepdims=True) + 1e-12
-                base = 0.75 * colors[b][:3] + 0.25 * (rgba[:3] if rgba is not None else np.ones(3) * 0.8)
+                base = 0.85 * colors[b][:3] + 0.15 * (rgba[:3] if rgba is not None else np.ones(3) * 0.8)
                 polys.append(tri)
                 facecolors.append(_shade(nrm, base))
                 all_pts.append(V)
