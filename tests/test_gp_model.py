@@ -162,6 +162,9 @@ def test_variance_small_on_samples_one_far_and_conditioning_report():
     ev = torch.linalg.eigvalsh(K)
     assert rep["cond"] == pytest.approx(float(ev[-1] / ev[0]), rel=1e-6)
     assert rep["jitter"] == 0.0 and rep["n_samples"] == 40
+    lean = ManifoldGP.fit(X, lengthscale=0.2, noise=1e-4, keep_factor=False)
+    assert lean.L.numel() == 0  # variance then conditions on the 64 nearest samples (all 40 here)
+    assert torch.allclose(lean.variance(q), direct, atol=1e-9)
 
 
 @pytest.mark.parametrize("distance", ["paper", "two_scale"])

@@ -144,6 +144,7 @@ class ManifoldGP(nn.Module):
         chunk_elements: int = 1 << 17,
         distance: str = "paper",
         scale_ratio: float = TWO_SCALE_RATIO,
+        keep_factor: bool = True,
         **solver_options: Any,
     ) -> "ManifoldGP":
         """Fit the GP to samples on the manifold.
@@ -159,6 +160,8 @@ class ManifoldGP(nn.Module):
             distance: ``"paper"`` (single-scale kernel inversion) or ``"two_scale"`` (curvature-corrected,
                 see the module docstring; default length-scale rule ``TWO_SCALE_LENGTHSCALE_PER_STEP * step``).
             scale_ratio: ``l_2 / l`` of the two-scale distance.
+            keep_factor: keep the exact fit's ``(N, N)`` Cholesky factor as a buffer (exact variance); with
+                ``False`` the factor is dropped (``N^2`` memory and state-dict size saved) and ``variance`` is local.
             solver_options: passed to the sparse solver (``cutoff``, ``tol``, ``max_iter``, ``cell_size``).
 
         Returns:
@@ -195,6 +198,8 @@ class ManifoldGP(nn.Module):
             L = torch.zeros(0, 0, dtype=torch.float64, device=q.device)
         else:
             raise ValueError(f"method must be 'exact', 'sparse' or 'auto', got {method!r}")
+        if not keep_factor:
+            L = torch.zeros(0, 0, dtype=torch.float64, device=q.device)
         gp._set_data(Xc, center, alpha, L, jitter, method)
         if alpha2 is not None:
             gp.alpha2 = alpha2
