@@ -153,6 +153,7 @@ def trace_curves(
     same_walker = (pidx[:, None] == pidx[None, :]).unsqueeze(-1)  # (P, P, 1)
     partner = ((pidx[:, None] ^ 1) == pidx[None, :]).unsqueeze(-1)  # same start, other direction
     other = ~(same_walker | partner)
+    not_same = ~same_walker
     met = torch.zeros(G, P, P, dtype=torch.bool, device=dev) if S > 1 else None
     jidx = torch.arange(max_steps + 1, device=dev)
     lower, upper = task.lower, task.upper
@@ -162,9 +163,10 @@ def trace_curves(
     tw2 = tw if tw.shape[0] == 1 else torch.cat((tw, tw))
 
     def predict(q_from: Tensor, v_now: Tensor, v_before: Tensor) -> Tensor:
+        # not wrapped here: the task is periodic in wrapped joints and samples are wrapped when stored
         if secant:
-            return wrap(torch.add(q_from, v_now, alpha=1.5 * beta).add_(v_before, alpha=-0.5 * beta))
-        return wrap(torch.add(q_from, v_now, alpha=beta))
+            return torch.add(q_from, v_now, alpha=1.5 * beta).add_(v_before, alpha=-0.5 * beta)
+        return torch.add(q_from, v_now, alpha=beta)
 
     # Each Gauss-Newton / zigzag iteration evaluates, in ONE batched task call, the corrected
     # iterate (to test it) and a speculative next prediction from it (used if the iterate is
@@ -192,7 +194,7 @@ def trace_curves(
                 if it == max_iter or bool((done | inactive).all()):
                     break
                 d, vn = _directions(J, r, v, mu, inactive)
-            q_c = torch.where(done.unsqueeze(-1), qt, qt + gain * d)
+            q_c = torch.where(done.unsqueeze(-1), qt, qt + gain * d if zigzag else qt + d)
             q_s = predict(q_c, vn, v)
             R, JJ = task._residual_and_jacobian(torch.cat((q_c, q_s)), tw2)
             r, r_s, J, J_s = R[:W], R[W:], JJ[:W], JJ[W:]  # (slicing is cheaper than Tensor.split)
@@ -216,9 +218,12 @@ def trace_curves(
         # closure: the new sample against the stored samples of its group (all walkers)
         d2 = space.sqdist(qn.view(G, P, 1, 1, n), H[:, :, :k].unsqueeze(1))  # (G, P, P, k)
         j = jidx[:k]
-        eligible = (same_walker & (j <= k - closure_skip)) | (partner & (j >= closure_skip - k))
-        if S > 1:
-            eligible = eligible | other
+        if k >= closure_skip:  # past the start: only a walker's own last few samples are excluded
+            eligible = not_same | (j <= k - closure_skip)
+        else:
+            eligible = (same_walker & (j <= k - closure_skip)) | (partner & (j >= closure_skip - k))
+            if S > 1:
+                eligible = eligible | other
         pair_hit = ((d2 < beta2) & eligible & valid[:, :, :k].unsqueeze(1)).any(-1)  # (G, P, P)
         hit = pair_hit.any(-1).view(W)
         closed_now = accepted & hit
@@ -235,10 +240,8 @@ def trace_curves(
         valid[:, :, k] = accepted.view(G, P)
 
         closed |= closed_now
-        acc = accepted.unsqueeze(-1)
-        q = torch.where(acc, qn, q)
-        v_prev = v
-        v = torch.where(acc, vn, v)
+        # stopped walkers keep computing (batched) but are never stored again: no need to freeze them
+        q, v_prev, v = qn, v, vn
         active = accepted & ~closed_now
         if not bool(active.any()):
             break
