@@ -107,6 +107,7 @@ def run_demo(out: str | Path = "torch_manifold_demo", quick: bool = False, progr
             joints = viz.pick_joints(samples.q)
             limits = [(float(task.lower[j]), float(task.upper[j])) for j in joints]
             files = {
+                "overview": out / "overview.png",
                 "manifold": out / "manifold.png",
                 "fields": out / "fields.png",
                 "self_motion": out / "self_motion.png",
@@ -126,6 +127,7 @@ def run_demo(out: str | Path = "torch_manifold_demo", quick: bool = False, progr
                            title="poses on the manifold (same end-effector pose)", save=files["self_motion"])
             viz.plot_distance_field(grid, paths=paths.as_list(),
                                     title="distance field and paths to the manifold", save=files["projection"])
+            _overview(viz, samples, grid, poses, task, target, paths.as_list(), limits, files, out)
             try:
                 viz.robot_scene(task, poses, target=target[:3], urdf=robots.urdf_path("panda"),
                                 save=out / "self_motion.glb")
@@ -165,6 +167,20 @@ def run_demo(out: str | Path = "torch_manifold_demo", quick: bool = False, progr
     for v in files.values():
         print(f"  {v.name}")
     return summary
+
+
+def _overview(viz, samples, grid, poses, task, target, paths, limits, files, out) -> None:
+    """One 2 x 2 picture for a README: samples, level set, poses on the robot, distance + paths."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10.5, 9.0), layout="constrained")
+    axes = [fig.add_subplot(2, 2, i + 1, projection="3d") for i in range(4)]
+    viz.plot_samples(samples, joints=grid.joints, color_by="component", limits=limits, ax=axes[0],
+                     title=f"sampled self-motion manifold ({len(samples)} samples)")
+    viz.plot_level_set(grid, threshold=0.95, ax=axes[1], title=r"GP field: $\phi > 0.95$ (7-D, max over 4 joints)")
+    viz.plot_robot(task, poses, target=target[:3], ax=axes[2], title="one pose target, six arm configurations")
+    viz.plot_distance_field(grid, paths=paths, ax=axes[3], title="distance field, paths to the manifold")
+    fig.savefig(files["overview"], dpi=110)
 
 
 # ------------------------------------------------------------------------------------------ bench
