@@ -18,7 +18,8 @@
   the paper's line count: 3444 vs 3532 samples), all targets of a family in one batched run;
   ratio to batched random IK with the same total sample count.
 
-Times are medians of several repeats, float64 on CPU with ``torch.set_num_threads(1)`` (the
+Times are medians of several repeats (each method alternating with its equal-count random-IK
+baseline, so load on the shared machine hits both alike), float64 on CPU with ``torch.set_num_threads(1)`` (the
 work is small-batch and op-overhead bound; extra threads only add synchronisation).
 
 Usage: ``python benchmarks/bench_sampling.py [--quick]``
@@ -36,9 +37,8 @@ import torch
 from torch_manifold import PlanarArm, robots
 from torch_manifold.sampling import (
     coverage_volume,
-    grid_targets,
     paper_line_targets,
-    pose_values,
+    paper_rectangle_targets,
     random_ik_samples,
     sample_manifold,
 )
@@ -51,13 +51,21 @@ except ImportError:  # run as a script from benchmarks/
 PLANAR_LINKS = (0.3, 0.25, 0.2)
 PLANAR_TARGET = (0.3, 0.4)
 PANDA_Q = (0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.78)
-RECT_GRID = (4, 15)
 FAMILY_STEP = 0.1
 
 
-def rectangle_targets(nx: int = RECT_GRID[0], ny: int = RECT_GRID[1]) -> torch.Tensor:
-    """The paper's rectangle 0.4 <= x <= 0.5, -0.4 <= y <= 0.4, z = 0.3 on an nx x ny grid, pointing down."""
-    return pose_values(grid_targets((0.4, -0.4, 0.3), (0.5, 0.4, 0.3), (nx, ny, 1)))
+def _median_pair(fn, baseline, repeats: int):
+    """Run ``fn`` and ``baseline`` alternately ``repeats`` times (so machine load hits both
+    alike); their last results and median seconds."""
+    ta, tb, a, b = [], [], None, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        a = fn()
+        ta.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        b = baseline()
+        tb.append(time.perf_counter() - t0)
+    return a, statistics.median(ta), b, statistics.median(tb)
 
 
 def _median(fn, repeats: int):
@@ -87,8 +95,9 @@ def _table_i(quick: bool, repeats: int) -> list[dict]:
                          samples=s))
     for method in ("newton", "zigzag"):
         for beta in betas:
-            s, t = _median(lambda: sample_manifold(arm, target, method=method, step=beta, seed=0), repeats)
-            _, t_eq = _median(lambda: random_ik_samples(arm, target, len(s), seed=1), repeats)
+            count = len(sample_manifold(arm, target, method=method, step=beta, seed=0))
+            s, t, _, t_eq = _median_pair(lambda: sample_manifold(arm, target, method=method, step=beta, seed=0),
+                                         lambda: random_ik_samples(arm, target, count, seed=1), repeats)
             comparable = min(ns, key=lambda n: abs(n - len(s)))
             rows.append(dict(table="I", method=method, param=beta, time_ms=1e3 * t, samples=s,
                              ratio_comparable=t / rik_time[comparable], comparable_n=comparable,
@@ -111,8 +120,9 @@ def _table_ii(quick: bool, repeats: int) -> list[dict]:
     rows = []
     arm = PlanarArm(PLANAR_LINKS)
     target = torch.tensor(PLANAR_TARGET, dtype=torch.float64)
-    s, t = _median(lambda: sample_manifold(arm, target, step=0.5, seed=0), repeats)
-    _, t_eq = _median(lambda: random_ik_samples(arm, target, len(s), seed=1), repeats)
+    count = len(sample_manifold(arm, target, step=0.5, seed=0))
+    s, t, _, t_eq = _median_pair(lambda: sample_manifold(arm, target, step=0.5, seed=0),
+                                 lambda: random_ik_samples(arm, target, count, seed=1), repeats)
     rows.append(dict(table="II", robot="planar3", task="position (2D)", settings="beta 0.5", samples=len(s),
                      time_ms=1e3 * t, ratio_equal=t / t_eq, residual=float(s.residual_norm.mean()),
                      paper_samples=TABLE_II["planar3"]["samples"], paper_time_ms=TABLE_II["planar3"]["sampling_ms"]))
@@ -122,8 +132,10 @@ def _table_ii(quick: bool, repeats: int) -> list[dict]:
     if not quick:
         variants.append(("beta 0.5, periodic, max_components=8", dict(max_components=8, n_restarts=32)))
     for label, extra in variants:
-        s, t = _median(lambda: sample_manifold(panda, ptarget, step=0.5, periodic=True, seed=0, **extra), repeats)
-        _, t_eq = _median(lambda: random_ik_samples(panda, ptarget, len(s), seed=1), repeats)
+        count = len(sample_manifold(panda, ptarget, step=0.5, periodic=True, seed=0, **extra))
+        s, t, _, t_eq = _median_pair(
+            lambda: sample_manifold(panda, ptarget, step=0.5, periodic=True, seed=0, **extra),
+            lambda: random_ik_samples(panda, ptarget, count, seed=1), repeats)
         rows.append(dict(table="II", robot="panda", task="pose (6D)", settings=label, samples=len(s),
                          time_ms=1e3 * t, ratio_equal=t / t_eq, residual=float(s.residual_norm.mean()),
                          components=s.n_components,
@@ -135,12 +147,13 @@ def _table_iii(quick: bool, repeats: int) -> list[dict]:
     panda = robots.load("panda")
     families = [("line", paper_line_targets(30) if not quick else paper_line_targets(30)[::10])]
     if not quick:
-        families.append(("rectangle", rectangle_targets()))
+        families.append(("rectangle", paper_rectangle_targets()))
     rows = []
     for name, targets in families:
-        s, t = _median(lambda: sample_manifold(panda, targets, step=FAMILY_STEP, periodic=True, seed=0), repeats)
-        per = len(s) // targets.shape[0]
-        _, t_eq = _median(lambda: random_ik_samples(panda, targets, per, seed=1), max(1, repeats // 2))
+        per = len(sample_manifold(panda, targets, step=FAMILY_STEP, periodic=True, seed=0)) // targets.shape[0]
+        s, t, _, t_eq = _median_pair(
+            lambda: sample_manifold(panda, targets, step=FAMILY_STEP, periodic=True, seed=0),
+            lambda: random_ik_samples(panda, targets, per, seed=1), repeats)
         closed = sum(int(tr["closed"].sum()) for tr in s.settings["traversals"])
         rows.append(dict(table="III", task=name, targets=targets.shape[0], samples=len(s), time_s=t,
                          ratio_equal=t / t_eq, residual=float(s.residual_norm.mean()), closed=closed,

@@ -73,5 +73,6 @@ def test_family_targets():
     assert rect.shape == (85, 7)
     assert float(rect[:, 0].min()) == 0.4 and float(rect[:, 0].max()) == 0.5
     assert float(rect[:, 1].min()) == -0.4 and float(rect[:, 1].max()) == pytest.approx(0.4)
+    assert paper_rectangle_targets().shape == (60, 7)  # the default 4 x 15 grid
     with pytest.raises(ValueError, match="positions"):
         pose_values(torch.zeros(4, 2))

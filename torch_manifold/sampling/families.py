@@ -58,8 +58,12 @@ def paper_line_targets(count: int = 30, dtype: torch.dtype = torch.float64) -> T
     return pose_values(line_targets((-0.5, 0.6, 0.3), (0.5, 0.6, 0.3), count, dtype))
 
 
-def paper_rectangle_targets(nx: int = 5, ny: int = 17, dtype: torch.dtype = torch.float64) -> Tensor:
+def paper_rectangle_targets(nx: int = 4, ny: int = 15, dtype: torch.dtype = torch.float64) -> Tensor:
     """The paper's rectangle task: ``0.4 <= x <= 0.5``, ``-0.4 <= y <= 0.4``, ``z = 0.3``, end
-    effector pointing down, on an ``nx x ny`` grid (default 5 x 17: 0.025 m x 0.05 m spacing):
-    ``(nx * ny, 7)`` pose values."""
+    effector pointing down, on an ``nx x ny`` grid: ``(nx * ny, 7)`` pose values.
+
+    The paper does not give its grid. The default 4 x 15 (0.033 m x 0.057 m spacing) yields 8360
+    samples on the Panda at ``step = 0.1`` against the paper's 8738 (its line task, 30 points,
+    gives 3444 against 3532 at the same step).
+    """
     return pose_values(grid_targets((0.4, -0.4, 0.3), (0.5, 0.4, 0.3), (nx, ny, 1), dtype))
