@@ -67,5 +67,9 @@ def test_bad_options():
         sample_manifold(lambda q: q, GOOD)
     with pytest.raises(ValueError, match="spacing"):
         coverage_volume(torch.zeros(3, 3), spacing=0.0)
+    with pytest.raises(ValueError, match=r"\(N, n\)"):
+        coverage_volume(torch.zeros(3))
+    with pytest.raises(ValueError, match="NaN"):
+        coverage_volume(torch.full((2, 3), float("nan")))
     with pytest.raises(ValueError, match="coarsen"):
         coverage_volume(torch.zeros(1, 7), spacing=0.05, eps=0.5)

@@ -5,7 +5,7 @@ import math
 
 import torch
 
-from .._validation import as_batch, check_positive
+from .._validation import check_finite, check_positive
 from .samples import ManifoldSamples
 
 Tensor = torch.Tensor
@@ -52,7 +52,11 @@ def coverage_volume(
         The covered volume in ``rad^n`` (python float).
     """
     q = samples.q if isinstance(samples, ManifoldSamples) else samples
-    q, _ = as_batch(q, q.shape[-1] if isinstance(q, torch.Tensor) and q.dim() >= 1 else 1, "samples")
+    if not isinstance(q, torch.Tensor):
+        raise TypeError(f"samples must be ManifoldSamples or a (N, n) tensor, got {type(q).__name__}")
+    if q.dim() != 2:
+        raise ValueError(f"samples must have shape (N, n), got {tuple(q.shape)}")
+    check_finite(q, "samples")
     s = check_positive(spacing, "spacing")
     e = check_positive(eps, "eps")
     N, n = q.shape

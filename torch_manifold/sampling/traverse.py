@@ -119,7 +119,7 @@ def trace_curves(
     G, S, n = q0.shape
     P = 2 * S  # walkers per group: walker p = 2 s + side
     W = G * P
-    dev, dt = q0.device, q0.dtype
+    dev = q0.device
     space = JointSpace(task.periodic) if space is None else space
     wrap = space.wrap
     secant = predictor == "secant"
