@@ -59,3 +59,17 @@ def test_sparse_state_dict_round_trip(fits):
     again = ManifoldGP.from_state_dict(sparse.state_dict())
     assert again.method == "sparse"
     assert torch.equal(again(X[:10] + 0.03), sparse(X[:10] + 0.03))
+
+
+def test_local_queries_match_the_dense_sum():
+    X = surface_samples(33, 0.2)  # 1089 samples: batched queries use the k-d leaf index
+    gp = ManifoldGP.fit(X, lengthscale=0.15, noise=1e-4, keep_factor=False)
+    g = torch.Generator().manual_seed(1)
+    q = torch.cat((X[torch.randint(0, len(X), (500,), generator=g)] + 0.1 * torch.randn(500, 5, generator=g, dtype=F64),
+                   X[:50] + 1.5, X[:10] + 40.0))
+    local = gp.query(q)
+    gp.local_queries = False
+    gp._cache.clear()
+    dense = gp.query(q)
+    for a, b in zip(local, dense):
+        assert torch.allclose(a, b, atol=1e-10)

@@ -38,10 +38,83 @@ class FieldConstants(NamedTuple):
     arg_min: float = -690.0
     lhs: Tensor | None = None  # (D + 2, N): [X / l^2, -1 / (2 l^2), bias]^T
     rhs: Tensor | None = None  # (N, D + 1): [alpha X / l^2, alpha]
+    index: "LeafIndex | None" = None  # spatial index for large N (local queries)
 
 
-def make_constants(X: Tensor, x_sq: Tensor, alpha: Tensor, il2: float, chunk: int, dtype: torch.dtype) -> FieldConstants:
-    """Build :class:`FieldConstants` in ``dtype`` from float64 ``X (N, D)``, ``x_sq (N,)``, ``alpha (N,)``."""
+class LeafIndex:
+    """k-d leaves of the samples for *local* queries: each group of queries that shares a nearest leaf
+    only meets the samples of leaves whose bounding box is within ``radius`` of the group's box.
+
+    Kernel values dropped are ``< exp(-radius^2 / (2 l^2))`` each; with ``radius = max_distance + 2 l``
+    this is below ``phi_floor * exp(-2)`` (``exp(-50)`` by default), so values, gradients and distances
+    agree with the dense sum to round-off up to the distance cap.
+
+    ``lhs (D + 2, N)`` and ``rhs (N, D + 1)`` are stored in leaf order; ``centers (C, D)``, ``lo, hi (C, D)``.
+    """
+
+    def __init__(self, X: Tensor, lhs: Tensor, rhs: Tensor, radius: float, leaf_size: int = 256) -> None:
+        from .sparse import kd_leaves
+
+        perm, ranges = kd_leaves(X, leaf_size)
+        Xp = X[perm]
+        self.lhs = lhs[:, perm].contiguous()
+        self.rhs = rhs[perm].contiguous()
+        self.starts = [a for a, _ in ranges]
+        self.ends = [b for _, b in ranges]
+        self.lo = torch.stack([Xp[a:b].min(0).values for a, b in ranges]).to(lhs.dtype)
+        self.hi = torch.stack([Xp[a:b].max(0).values for a, b in ranges]).to(lhs.dtype)
+        self.centers = 0.5 * (self.lo + self.hi)
+        self.radius = float(radius)
+
+    def to(self, device: torch.device) -> "LeafIndex":
+        for name in ("lhs", "rhs", "lo", "hi", "centers"):
+            setattr(self, name, getattr(self, name).to(device))
+        return self
+
+    def candidates(self, lo: Tensor, hi: Tensor) -> Tensor:
+        """Sample positions (leaf order) of the leaves within ``radius`` of the box ``[lo, hi]``."""
+        gap = (self.lo - hi).clamp_min(0) + (lo - self.hi).clamp_min(0)
+        near = ((gap * gap).sum(-1) <= self.radius**2).nonzero().reshape(-1).tolist()
+        dev = self.lhs.device
+        return torch.cat([torch.arange(self.starts[i], self.ends[i], device=dev) for i in near])
+
+
+def _local_phi_and_grad(e: Tensor, c: FieldConstants, need_grad: bool) -> tuple[Tensor, Tensor | None]:
+    idx = c.index
+    # group queries by nearest leaf centre, then evaluate each group against its neighbouring leaves only
+    d2 = (e * e).sum(-1, keepdim=True) - 2.0 * e @ idx.centers.t() + (idx.centers * idx.centers).sum(-1)
+    label = d2.argmin(-1)
+    order = torch.argsort(label)
+    counts = torch.bincount(label, minlength=idx.centers.shape[0]).tolist()
+    phi = e.new_empty(e.shape[0])
+    grad = e.new_empty(e.shape) if need_grad else None
+    start = 0
+    for cnt in counts:
+        if cnt == 0:
+            continue
+        rows = order[start:start + cnt]
+        start += cnt
+        eg = e[rows]
+        cand = idx.candidates(eg.min(0).values, eg.max(0).values)
+        lhs, rhs = idx.lhs[:, cand], idx.rhs[cand]
+        step = max(1, c.chunk * max(1, c.X.shape[0]) // max(1, cand.numel()))
+        for s in range(0, cnt, step):
+            eb = eg[s:s + step]
+            aug = torch.cat((eb, (eb * eb).sum(-1, keepdim=True), torch.ones_like(eb[:, :1])), 1)
+            k = torch.mm(aug, lhs).clamp_(c.arg_min, 0.0).exp_()
+            out = torch.mm(k, rhs)
+            r = rows[s:s + step]
+            phi[r] = out[:, -1]
+            if need_grad:
+                grad[r] = torch.add(out[:, :-1], eb * out[:, -1:], alpha=-c.il2)
+    return phi, grad
+
+
+def make_constants(
+    X: Tensor, x_sq: Tensor, alpha: Tensor, il2: float, chunk: int, dtype: torch.dtype, local_radius: float | None = None
+) -> FieldConstants:
+    """Build :class:`FieldConstants` in ``dtype`` from float64 ``X (N, D)``, ``x_sq (N,)``, ``alpha (N,)``;
+    with ``local_radius`` a :class:`LeafIndex` for local batched queries."""
     import math
 
     Xs = X * il2
@@ -49,9 +122,11 @@ def make_constants(X: Tensor, x_sq: Tensor, alpha: Tensor, il2: float, chunk: in
     lhs = torch.cat((Xs, torch.full_like(bias, -0.5 * il2).unsqueeze(1), bias.unsqueeze(1)), 1).t()
     rhs = torch.cat((Xs * alpha.unsqueeze(1), alpha.unsqueeze(1)), 1)
     cast = lambda t: t.to(dtype).contiguous()  # noqa: E731
+    lhs_c, rhs_c = cast(lhs), cast(rhs)
+    index = LeafIndex(X, lhs_c, rhs_c, local_radius) if local_radius is not None else None
     return FieldConstants(
         X=cast(X), Xs=cast(Xs), bias=cast(bias), alpha=cast(alpha), il2=il2, chunk=chunk,
-        arg_min=math.log(torch.finfo(dtype).tiny) + 12.0, lhs=cast(lhs), rhs=cast(rhs),
+        arg_min=math.log(torch.finfo(dtype).tiny) + 12.0, lhs=lhs_c, rhs=rhs_c, index=index,
     )
 
 
@@ -71,6 +146,8 @@ def _weighted_kernel(e: Tensor, c: FieldConstants) -> Tensor:
 def phi_and_grad(e: Tensor, c: FieldConstants, need_grad: bool = True) -> tuple[Tensor, Tensor | None]:
     """``phi (B,)`` and ``grad_e phi (B, D)`` (or ``None``) without autograd, chunked over rows."""
     B = e.shape[0]
+    if c.index is not None and B >= 64:
+        return _local_phi_and_grad(e, c, need_grad)
     if B <= c.chunk:
         k = _kernel_block(e, c)
         if not need_grad:

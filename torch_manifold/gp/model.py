@@ -43,6 +43,9 @@ from .kernels import SEKernel, squared_distance
 
 Tensor = torch.Tensor
 
+#: sample count from which batched queries use the k-d leaf index (exact to round-off up to the cap).
+LOCAL_QUERY_MIN_SAMPLES = 1024
+
 #: default cap of the distance, in length-scales (phi floor exp(-32) ~ 1.3e-14, representable in float32).
 MAX_DISTANCE_IN_LENGTHSCALES = 8.0
 
@@ -127,6 +130,8 @@ class ManifoldGP(nn.Module):
         self.register_buffer("scale_ratio", torch.tensor(ratio, dtype=f64))
         self.register_buffer("alpha2", torch.zeros(0, dtype=f64))
         self.chunk_elements = int(chunk_elements)
+        #: batched queries visit only samples near each query group (for N >= LOCAL_QUERY_MIN_SAMPLES)
+        self.local_queries = True
         self.method = "unfitted"
         self.fit_info: dict[str, Any] = {}
         self._cache: dict[tuple, FieldConstants] = {}
@@ -285,9 +290,14 @@ class ManifoldGP(nn.Module):
             l = self.lengthscale * (float(self.scale_ratio) if second else 1.0)
             il2 = 1.0 / l**2
             chunk = max(1, self.chunk_elements // max(1, self.X.shape[0]))
-            c = make_constants(self.X, self.x_sq, alpha, il2, chunk, dtype)
+            N = self.X.shape[0]
+            local = None
+            if self.local_queries and N >= LOCAL_QUERY_MIN_SAMPLES:
+                local = float(self.max_distance) * (float(self.scale_ratio) if second else 1.0) + 2.0 * l
+            c = make_constants(self.X, self.x_sq, alpha, il2, chunk, dtype, local)
             if c.X.device != device:
-                c = FieldConstants(*[t.to(device) if isinstance(t, torch.Tensor) else t for t in c])
+                c = FieldConstants(*[t.to(device) if isinstance(t, torch.Tensor) else t for t in c[:-1]],
+                                   c.index.to(device) if c.index is not None else None)
             if len(self._cache) > 8:
                 self._cache.clear()
             self._cache[key] = c
