@@ -70,3 +70,29 @@ def test_sampling_comparison_has_one_panel_per_setting_and_counts_in_the_legend(
     assert f"Newton (N={q[::2].shape[0]})" in labels
     with pytest.raises(ValueError, match="titles"):
         plot_sampling_comparison([fine, coarse], titles=["one"])
+
+
+def test_a_3d_plot_refuses_a_flat_axes():
+    from matplotlib.figure import Figure
+
+    _, q = planar_manifold(points=20)
+    with pytest.raises(ValueError, match="3-D axes"):
+        plot_samples(q, ax=Figure().add_subplot())
+
+
+def test_plots_never_touch_pyplot_or_a_display(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, torch\n"
+        "from torch_manifold import viz\n"
+        "viz.plot_samples(torch.rand(20, 3, dtype=torch.float64), color_by=None, save=sys.argv[1])\n"
+        "assert 'matplotlib.pyplot' not in sys.modules\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "MPLBACKEND")}
+    out = tmp_path / "headless.png"
+    done = subprocess.run([sys.executable, "-c", code, str(out)], env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert out.stat().st_size > 1000

@@ -71,3 +71,15 @@ def test_planar_arm_tips_reach_the_target():
     assert np.allclose(tips, np.array(TARGET), atol=1e-9)
     with pytest.raises(TypeError, match="joint_positions"):
         plot_planar_arm(object(), q)
+
+
+def test_robot_scene_needs_geometry_and_matching_columns():
+    from torch_manifold.kinematics import CompiledChain
+
+    # compiled from URDF text with renamed links: neither a file nor a shipped robot to draw from
+    text = PANDA.read_text().replace("panda_", "other_")
+    chain = CompiledChain.from_urdf(text, end_link="other_link8")
+    with pytest.raises(ValueError, match="urdf="):
+        robot_scene(chain, _poses(1))
+    with pytest.raises(ValueError, match="7 columns"):
+        robot_scene(str(PANDA), torch.zeros(1, 5, dtype=torch.float64))
