@@ -99,7 +99,7 @@ samples = runs["newton", 0.5]
 t0 = time.perf_counter()
 gp = ManifoldGP.fit(samples)
 print(f"{len(samples)} samples, GP fitted in {(time.perf_counter() - t0) * 1e3:.2f} ms, lengthscale {gp.lengthscale:.3f}")
-resolution = 40 if QUICK else 96          # the paper uses a 0.05 rad grid (126 points per axis)
+resolution = 32 if QUICK else 96          # the paper uses a 0.05 rad grid (126 points per axis)
 threshold = 0.98 if QUICK else 0.995
 grid = viz.field_grid(gp, (0, 1, 2), resolution=resolution)
 fig = viz.plot_manifold_fields(grid, threshold=threshold, samples=samples)
@@ -109,7 +109,7 @@ fig""",
 Ground truth: a dense Newton sampling (`beta = 0.01`) and the wrapped Euclidean distance to its
 nearest point. We compare at random configurations within 0.3 rad of the manifold, where the
 kernel inversion is meant to be accurate.""",
-    """dense = sample_manifold(task, target, step=0.01, seed=0)
+    """dense = sample_manifold(task, target, step=0.02 if QUICK else 0.01, seed=0)
 g = torch.Generator().manual_seed(1)
 q = (torch.rand(4000 if QUICK else 20000, 3, generator=g, dtype=torch.float64) * 2 - 1) * math.pi
 diff = torch.remainder(q[:, None] - dense.q[None] + math.pi, 2 * math.pi) - math.pi
@@ -177,8 +177,8 @@ fig""",
 
 For each grid point of the three chosen joints the other four take a set of candidate values (the
 samples' own values plus random ones) and we keep the largest `phi`, the smallest distance.""",
-    """grid = viz.field_grid(gp, joints, resolution=22 if QUICK else 40, limits=limits,
-                      others=samples, n_random=32 if QUICK else 128, generator=torch.Generator().manual_seed(0))
+    """grid = viz.field_grid(gp, joints, resolution=18 if QUICK else 40, limits=limits,
+                      others=samples, n_random=16 if QUICK else 128, generator=torch.Generator().manual_seed(0))
 fig = viz.plot_manifold_fields(grid, threshold=0.95, samples=samples)
 fig""",
     """md:## Poses from the manifold (Fig. 6)
@@ -255,7 +255,7 @@ paths = path_to_manifold(gp, start, step_size=0.1, max_steps=200)
 print("steps per path:", paths.steps.tolist(), " final distance:", [f"{d:.1e}" for d in paths.distance.tolist()])
 joints = viz.pick_joints(samples.q)
 limits = [(float(panda.lower[j]), float(panda.upper[j])) for j in joints]
-grid = viz.field_grid(gp, joints, resolution=20 if QUICK else 36, limits=limits, others=samples, n_random=32)
+grid = viz.field_grid(gp, joints, resolution=16 if QUICK else 36, limits=limits, others=samples, n_random=16 if QUICK else 32)
 fig = viz.plot_distance_field(grid, paths=paths.as_list(), title="paths to the manifold (red)")
 fig""",
     """path = paths.path(0)
@@ -401,7 +401,7 @@ samples = sample_manifold(task, target, step=0.3, seed=0, max_components=4)
 gp = ManifoldGP.fit(samples)
 print(f"{len(samples)} samples in {samples.elapsed * 1e3:.1f} ms, {samples.n_components} piece(s), "
       f"max |r| {float(samples.residual_norm.max()):.1e}")
-grid = viz.field_grid(gp, (0, 1, 2), resolution=32 if QUICK else 72)
+grid = viz.field_grid(gp, (0, 1, 2), resolution=24 if QUICK else 72)
 fig = viz.plot_manifold_fields(grid, threshold=0.98 if QUICK else 0.99, samples=samples)
 fig""",
     """md:What the manifold means physically: the arm moves, its centre of mass (the dots) does not.""",
