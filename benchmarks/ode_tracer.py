@@ -9,6 +9,7 @@ this peer is here to show against the projected traversal of :func:`torch_manifo
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -43,7 +44,8 @@ class OdeTrace:
 
 
 def trace_null_space_ode(
-    task: TaskMap, target: Tensor, q0: Tensor, step: float = 0.05, order: int = 4, max_steps: int = 20000
+    task: TaskMap, target: Tensor, q0: Tensor, step: float = 0.05, order: int = 4, max_steps: int = 20000,
+    periodic: bool | None = None,
 ) -> OdeTrace:
     """Integrate the unit null vector field from ``q0: (n,)`` at fixed ``step``.
 
@@ -51,6 +53,8 @@ def trace_null_space_ode(
 
     Closure: once the trace has moved more than ``4 * step`` away from its start, it stops when it
     comes back within ``step`` of the start (periodic joint distance). ``max_steps`` bounds the run.
+    ``periodic=True`` treats every joint as an angle in ``[-pi, pi]`` (the paper's configuration
+    space) even where the task marks it limited; ``None`` uses ``task.periodic``.
     """
     if order not in (1, 2, 4):
         raise ValueError(f"order must be 1, 2 or 4, got {order}")
@@ -59,6 +63,11 @@ def trace_null_space_ode(
     t = task.check_target(target, 1)
     q = q0.reshape(1, -1).to(task.dtype)
     start = q.clone()
+    mask = task.periodic if periodic is None else torch.full_like(task.periodic, bool(periodic))
+
+    def wrap(x: Tensor) -> Tensor:
+        return torch.where(mask, torch.remainder(x + math.pi, 2 * math.pi) - math.pi, x)
+
     v_prev = unit_null_vector(task, q, t)
     points, left_start, closed = [q], False, False
     t0 = time.perf_counter()
@@ -75,7 +84,7 @@ def trace_null_space_ode(
             k4 = unit_null_vector(task, q + step * k3, t, k3)
             q, v_prev = q + step / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), k4
         points.append(q)
-        gap = task.wrap(q - start).norm()
+        gap = wrap(q - start).norm()
         if gap > 4 * step:
             left_start = True
         elif left_start and gap < step:
@@ -84,7 +93,7 @@ def trace_null_space_ode(
     elapsed = time.perf_counter() - t0
     trace = torch.cat(points)
     res = task._residual(trace, t).norm(dim=-1)
-    return OdeTrace(task.wrap(trace), res, closed, elapsed, step)
+    return OdeTrace(wrap(trace), res, closed, elapsed, step)
 
 
 __all__ = ["trace_null_space_ode", "unit_null_vector", "OdeTrace"]
