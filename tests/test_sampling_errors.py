@@ -73,3 +73,17 @@ def test_bad_options():
         coverage_volume(torch.full((2, 3), float("nan")))
     with pytest.raises(ValueError, match="coarsen"):
         coverage_volume(torch.zeros(1, 7), spacing=0.05, eps=0.5)
+
+
+def test_family_with_an_unreachable_target_raises_or_skips():
+    family = torch.tensor([[0.3, 0.4], [1.0, 0.0], [0.4, 0.1]])
+    with pytest.raises(ValueError, match="target 1 looks unreachable"):
+        sample_manifold(ARM, family, step=0.5, init_iter=30, seed=0)
+    with pytest.warns(RuntimeWarning, match=r"skipping 1 unreachable targets \[1\]"):
+        s = sample_manifold(ARM, family, step=0.5, init_iter=30, on_unreachable="skip", seed=0)
+    assert s.settings["unreachable"] == [1]
+    assert s.components_per_target.tolist() == [1, 0, 1]
+    assert sorted(torch.unique(s.task_index).tolist()) == [0, 2]
+    assert float(ARM.residual(s.q, family[s.task_index]).norm(dim=-1).max()) <= 1e-6
+    with pytest.raises(ValueError, match="on_unreachable"):
+        sample_manifold(ARM, family, on_unreachable="drop")

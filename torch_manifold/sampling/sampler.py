@@ -40,12 +40,14 @@ def initial_search(
     generator: torch.Generator | None,
     space: JointSpace,
     need: int = 1,
+    skip_unreachable: bool = False,
 ) -> tuple[IKResult, int]:
     """Batched Gauss-Newton from ``S`` seeds per target (user seeds ``q0`` first, then random ones).
 
     ``targets: (T, value_dim)``. With ``first_only`` the solver stops once every target has one
     converged seeds (``need`` of them). Returns the result over ``(T * S)`` rows (target-major) and ``S``. Raises
-    ``ValueError`` naming the best residual for a target that no seed reached.
+    ``ValueError`` naming the best residual for a target that no seed reached (with
+    ``skip_unreachable`` only if no target at all was reached).
     """
     T = targets.shape[0]
     seeds = random_configurations(task, T * n_seeds, generator).view(T, n_seeds, task.n)
@@ -58,7 +60,7 @@ def initial_search(
                        need=need)
     conv = res.converged.view(T, S)
     reached = conv.any(1)
-    if not bool(reached.all()):
+    if not bool(reached.all()) and not (skip_unreachable and bool(reached.any())):
         bad = int((~reached).nonzero()[0, 0])
         best = float(torch.nan_to_num(res.residual_norm.view(T, S)[bad], nan=float("inf")).min())
         raise ValueError(
@@ -94,6 +96,7 @@ def sample_manifold(
     dedup: float = 0.5,
     damping: float = 1e-3,
     on_budget: str = "warn",
+    on_unreachable: str = "raise",
     seed: int | None = None,
 ) -> ManifoldSamples:
     """Sample the solution manifold(s) ``{q : f(q) = p*}`` by Jacobian-guided traversal.
@@ -150,6 +153,9 @@ def sample_manifold(
         dedup: k-D exploration keeps a sample only if it is ``>= dedup * beta`` from the others.
         damping: Levenberg-Marquardt ``mu`` (``lam = mu ||r||^2``).
         on_budget: ``"warn"``, ``"raise"`` or ``"ignore"`` when a budget ends a traversal early.
+        on_unreachable: ``"raise"`` (default) or ``"skip"``: leave out the targets of a family that
+            no seed reached (with a warning; ``settings["unreachable"]`` lists them and their
+            ``components_per_target`` is 0). A single unreachable target always raises.
         seed: seed of the random seeds (``None``: the global torch RNG).
 
     Returns:
@@ -175,6 +181,8 @@ def sample_manifold(
         raise ValueError(f"gamma must be > 1 for the zigzag method, got {gamma!r}")
     if predictor not in ("secant", "tangent"):
         raise ValueError(f"predictor must be 'secant' or 'tangent', got {predictor!r}")
+    if on_unreachable not in ("raise", "skip"):
+        raise ValueError(f"on_unreachable must be 'raise' or 'skip', got {on_unreachable!r}")
     if on_budget not in ("warn", "raise", "ignore"):
         raise ValueError(f"on_budget must be 'warn', 'raise' or 'ignore', got {on_budget!r}")
     for name, val in (("n_seeds", n_seeds), ("max_components", max_components), ("max_steps", max_steps),
@@ -192,15 +200,21 @@ def sample_manifold(
 
     n_starts = int(n_starts) if k == 1 else 1
     init, S = initial_search(task, targets, int(n_seeds), q0, tol, int(init_iter), damping, True, gen, space,
-                             need=min(n_starts, int(n_seeds)))
+                             need=min(n_starts, int(n_seeds)), skip_unreachable=on_unreachable == "skip")
     conv = init.converged.view(T, S)
+    reached = conv.any(1)
+    unreachable = (~reached).nonzero().squeeze(-1).tolist()
+    if unreachable:
+        warnings.warn(f"sample_manifold: skipping {len(unreachable)} unreachable targets {unreachable[:10]}"
+                      f"{'...' if len(unreachable) > 10 else ''}", RuntimeWarning, stacklevel=2)
     if respect_limits:
         within = ((init.q >= task.lower) & (init.q <= task.upper)).all(-1).view(T, S)
         if not bool((conv & within).any(1).all()):  # solutions found, but none inside the limits yet
-            init, S = initial_search(task, targets, int(n_seeds), q0, tol, int(init_iter), damping, False, gen, space)
+            init, S = initial_search(task, targets, int(n_seeds), q0, tol, int(init_iter), damping, False, gen, space,
+                                     skip_unreachable=on_unreachable == "skip")
             within = ((init.q >= task.lower) & (init.q <= task.upper)).all(-1).view(T, S)
         conv = init.converged.view(T, S) & within
-        if not bool(conv.any(1).all()):
+        if not bool((conv.any(1) | ~reached).all()):
             bad = int((~conv.any(1)).nonzero()[0, 0])
             raise ValueError(f"target {bad}: no solution inside the joint limits was found from {S} seeds "
                              f"(respect_limits=True); raise n_seeds or check the target")
@@ -226,7 +240,10 @@ def sample_manifold(
 
     comp_count = torch.zeros(T, dtype=torch.long, device=task.device)
     qs, rns, tis, cps, infos = [], [], [], [], []
-    owner = torch.arange(T, device=task.device)
+    owner = reached.nonzero().squeeze(-1)
+    if unreachable:
+        starts = starts[owner]
+        start_mask = None if start_mask is None else start_mask[owner]
     budget_targets = torch.zeros(T, dtype=torch.bool, device=task.device)
     pool = None
     mask = start_mask
@@ -240,7 +257,7 @@ def sample_manifold(
         budget_targets[owner[bh]] = True
         comp_count[owner] += n_pieces
         mask = None
-        if bool((comp_count >= max_components).all()):
+        if bool((comp_count >= max_components)[reached].all()):
             break
         if pool is None:  # restart seeds, solved once for the whole component search
             pool = restart_pool(task, targets, int(n_restarts), tol, int(init_iter), damping, gen, space,
@@ -249,7 +266,7 @@ def sample_manifold(
         if pool_q.shape[0] == 0:
             break
         dist = min_distance_within_groups(pool_q, pool_t, torch.cat(qs), torch.cat(tis), space)
-        uncovered = (dist > beta) & (comp_count[pool_t] < max_components)
+        uncovered = (dist > beta) & (comp_count[pool_t] < max_components) & reached[pool_t]
         pool_q, pool_t = pool_q[uncovered], pool_t[uncovered]
         if pool_q.shape[0] == 0:
             break
@@ -279,7 +296,7 @@ def sample_manifold(
         max_samples=int(max_samples), newton_iter=int(newton_iter), gamma=float(gamma),
         zigzag_iter=int(zigzag_iter), closure_skip=int(closure_skip), dedup=float(dedup), damping=float(damping),
         n_starts=n_starts, seed=seed, periodic=space.periodic, predictor=predictor, manifold_dim=k,
-        init_iterations=init.iterations, budget_hit=budget_targets, traversals=infos,
+        init_iterations=init.iterations, budget_hit=budget_targets, traversals=infos, unreachable=unreachable,
     )
     return ManifoldSamples(
         q=torch.cat(qs),
