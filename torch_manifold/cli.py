@@ -251,7 +251,10 @@ def run_bench(quick: bool = False, progress: bool = True, roots: Sequence[Path |
 
 # ------------------------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="torch-manifold", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="torch-manifold",
+        description="Solution manifolds of redundant robots: a Panda demo with figures, and the benchmark suite.",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="Panda manifold -> GP field -> projection, with figures")
     demo.add_argument("--out", default="torch_manifold_demo", help="folder for the figures (default: %(default)s)")
