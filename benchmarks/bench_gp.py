@@ -2,7 +2,8 @@
 
 Tables (each with the paper's figure or an in-run baseline beside ours):
 
-1. ``construction``: GP fit time for the paper's sample counts (Table II: 29-34 samples, 0.14 ms;
+1. ``construction``: GP fit time (``exact_s``: the whole ``ManifoldGP.fit`` incl. module set-up;
+   ``exact_core_s``: kernel matrix + Cholesky + alpha only, what the paper's figure times) for the paper's sample counts (Table II: 29-34 samples, 0.14 ms;
    Table III: 3532, 0.52 s; 8738, 6.41 s), exact dense Cholesky vs the scalable sparse fit
    (truncated-kernel PCG), measured in the same run, with the sparse fit's distance agreement to the
    exact model near the manifold (``max |d_sparse - d_exact|`` over queries with ``d < 0.25``).
@@ -19,7 +20,7 @@ Tables (each with the paper's figure or an in-run baseline beside ours):
    for the Euclidean kernel and wrapped (torus) for the periodic kernel. Queries: manifold points moved by
    a random direction times U(0, 0.6). Paper: 7.67e-3 (region not stated).
 
-Usage: ``python benchmarks/bench_gp.py [--quick] [--threads N]``
+Usage: ``python benchmarks/bench_gp.py [--quick] [--threads N] [--sections construction,throughput,latency,accuracy]``
 """
 from __future__ import annotations
 
@@ -27,12 +28,13 @@ import argparse
 import math
 import statistics
 import time
-import tracemalloc
+import resource
 import warnings
 
 import torch
 
 from torch_manifold import ManifoldGP, PlanarArm
+from torch_manifold.gp.dense import fit_dense
 
 try:  # run as a script (benchmarks/ on sys.path) or imported as benchmarks.bench_gp
     from paper import IN_TEXT, TABLE_II, TABLE_III
@@ -159,7 +161,9 @@ def construction_rows(quick: bool) -> list[dict]:
         repeats = 5 if N < 100 else (3 if N < 1000 and not quick else 1)
         t_exact = _median_seconds(lambda: ManifoldGP.fit(fit_input), 0.02 if quick else 0.2, repeats)
         exact = ManifoldGP.fit(fit_input)
-        row = dict(case=name, N=N, lengthscale=exact.lengthscale, paper_s=paper_s, exact_s=t_exact)
+        core = lambda: fit_dense(exact.X, exact.lengthscale, float(exact.noise))  # noqa: E731 - K, Cholesky, alpha only
+        t_core = _median_seconds(core, 0.02 if quick else 0.2, repeats) if N < 1000 else None
+        row = dict(case=name, N=N, lengthscale=exact.lengthscale, paper_s=paper_s, exact_s=t_exact, exact_core_s=t_core)
         if N >= 500:
             t_sparse = _median_seconds(lambda: ManifoldGP.fit(fit_input, method="sparse"), 0.0, repeats)
             sparse = ManifoldGP.fit(fit_input, method="sparse")
@@ -176,17 +180,16 @@ def construction_rows(quick: bool) -> list[dict]:
         rows.append(row)
     if not quick:
         X = synthetic_manifold(100_000, 3, spacing=0.25)
-        tracemalloc.start()
+        rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # GB (Linux: KiB)
         t0 = time.perf_counter()
         big = ManifoldGP.fit(X, method="sparse")
         t_big = time.perf_counter() - t0
-        peak = tracemalloc.get_traced_memory()[1]
-        tracemalloc.stop()
+        rss_after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
         rows.append(
             dict(case="synthetic 3-D in R^7, N = 1e5", N=X.shape[0], lengthscale=big.lengthscale, paper_s=None,
                  exact_s=None, sparse_s=t_big, neighbours=big.fit_info["neighbours_per_sample"],
                  cg_iter=big.fit_info["cg_iterations"], dense_K_GB=X.shape[0] ** 2 * 8 / 1e9,
-                 note=f"nnz {big.fit_info['nnz']:.3g}, python-tracked peak {peak / 1e9:.2f} GB")
+                 note=f"nnz {big.fit_info['nnz']:.3g}; process peak RSS {rss_before:.2f} GB before, {rss_after:.2f} GB after")
         )
     return rows
 
@@ -239,15 +242,24 @@ def accuracy_rows(quick: bool) -> list[dict]:
     return rows
 
 
-def run(quick: bool = True) -> list[dict]:
-    """All rows, each tagged with its ``table``."""
+SECTIONS = {
+    "construction": construction_rows,
+    "throughput": throughput_rows,
+    "latency": latency_rows,
+    "accuracy": accuracy_rows,
+}
+
+
+def run(quick: bool = True, sections=tuple(SECTIONS), on_table=None) -> list[dict]:
+    """All rows, each tagged with its ``table``; ``on_table(rows)`` is called after each section."""
     out = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # torch's "sparse CSR is beta" notice
-        for name, fn in (("construction", construction_rows), ("throughput", throughput_rows),
-                         ("latency", latency_rows), ("accuracy", accuracy_rows)):
-            for row in fn(quick):
-                out.append(dict(table=name, **row))
+        for name in sections:
+            rows = [dict(table=name, **row) for row in SECTIONS[name](quick)]
+            out += rows
+            if on_table is not None:
+                on_table(rows)
     return out
 
 
@@ -275,11 +287,13 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--sections", default="", help="comma-separated subset of " + ",".join(SECTIONS))
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
-    print(f"torch {torch.__version__}, threads {torch.get_num_threads()}")
-    print(table(run(args.quick)))
+    print(f"torch {torch.__version__}, threads {torch.get_num_threads()}", flush=True)
+    sections = args.sections.split(",") if args.sections else tuple(SECTIONS)
+    run(args.quick, sections, on_table=lambda rows: print(table(rows) + "\n", flush=True))
 
 
 if __name__ == "__main__":

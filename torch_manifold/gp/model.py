@@ -184,7 +184,9 @@ class ManifoldGP(nn.Module):
         else:
             l = check_positive(lengthscale, "lengthscale")
         s2 = DEFAULT_NOISE if noise is None else check_positive(noise, "noise")
-        gp = cls(n, l, s2, periodic, max_distance, chunk_elements, scale_ratio if two else None).to(q.device)
+        gp = cls(n, l, s2, periodic, max_distance, chunk_elements, scale_ratio if two else None)
+        if q.device.type != "cpu":
+            gp = gp.to(q.device)
         if method == "auto":
             method = "sparse" if q.shape[0] > 4000 else "exact"
         center = feats.mean(0)
