@@ -15,7 +15,8 @@ from the corrected iterate, made with the null direction of the iterate before t
 continuous: ``v_k . v_{k-1} > 0`` always). If the iterate is accepted the next step starts from
 that prediction without another evaluation, so a step costs one evaluation per correction.
 
-A walker stops when its new sample comes within ``beta`` (periodic distance) of an earlier sample
+A walker stops when its new sample comes within ``beta`` (periodic distance, in its chordal form
+``sum 4 sin^2(dq / 2)`` on wrapped joints so that one batched matmul tests all stored samples) of an earlier sample
 of its own start (either side, except the samples within ``closure_skip`` steps along the path:
 its own last few and, near the start, the partner's first few) - the loop has closed, or the two
 sides have met. A walker also stops when it leaves the joint limits (``respect_limits``), when
@@ -60,6 +61,64 @@ class CurveTrace:
     failed: Tensor
     at_limit: Tensor
     steps: int
+
+
+class _ClosureBank:
+    """Stored samples of every walker, embedded for fast closure tests.
+
+    Periodic joints are embedded as ``(cos q, sin q)`` and the others kept as they are, so
+    ``|e(a) - e(b)|^2 = sum_periodic 4 sin^2(dq / 2) + sum_other dq^2``: the chordal form of the
+    wrapped distance (equal to it to within ``dq^2 / 12`` relative, i.e. 2% at 0.5 rad, never
+    larger). All squared distances of the new samples to the stored ones then come from one
+    batched matmul. Layout ``(G, step, walker, E)``.
+    """
+
+    def __init__(self, space: JointSpace, G: int, P: int, cap: int, n: int, dtype, device) -> None:
+        per = space.periodic.to(device)
+        self.per_idx = per.nonzero().squeeze(-1)
+        self.lin_idx = (~per).nonzero().squeeze(-1)
+        self.all_periodic = space.all
+        self.const = 2.0 * float(per.sum())  # |e|^2 over the periodic part
+        E = 2 * self.per_idx.numel() + self.lin_idx.numel()
+        self.G, self.P, self.E = G, P, E
+        self.emb = torch.empty(G, cap, P, E, dtype=dtype, device=device)
+        self.sq = None if self.all_periodic else torch.empty(G, cap, P, dtype=dtype, device=device)
+        self.valid = torch.zeros(G, cap, P, dtype=torch.bool, device=device)
+
+    def embed(self, q: Tensor) -> Tensor:
+        if self.all_periodic:
+            return torch.cat((torch.cos(q), torch.sin(q)), -1)
+        qp, ql = q.index_select(-1, self.per_idx), q.index_select(-1, self.lin_idx)
+        return torch.cat((torch.cos(qp), torch.sin(qp), ql), -1)
+
+    def _lin_sq(self, e: Tensor) -> Tensor:  # |e|^2 of the non-periodic part, plus the periodic constant
+        lin = e[..., 2 * self.per_idx.numel():]
+        return (lin * lin).sum(-1) + 0.5 * self.const
+
+    def store(self, k: int, q: Tensor, valid: Tensor) -> None:
+        """Store ``q: (G, P, n)`` as step ``k`` with validity ``(G, P)``."""
+        e = self.embed(q)
+        self.emb[:, k] = e
+        self.valid[:, k] = valid
+        if self.sq is not None:
+            self.sq[:, k] = self._lin_sq(e)
+
+    def grow(self, extra: int) -> None:
+        G, P, E = self.G, self.P, self.E
+        self.emb = torch.cat((self.emb, self.emb.new_empty(G, extra, P, E)), 1)
+        self.valid = torch.cat((self.valid, self.valid.new_zeros(G, extra, P)), 1)
+        if self.sq is not None:
+            self.sq = torch.cat((self.sq, self.sq.new_empty(G, extra, P)), 1)
+
+    def squared_distances(self, q: Tensor, k: int) -> Tensor:
+        """``q: (G, P, n)`` against the first ``k`` stored steps -> ``(G, P, k, P)``."""
+        e = self.embed(q)
+        dots = torch.bmm(e, self.emb[:, :k].reshape(self.G, k * self.P, self.E).mT)  # (G, P, k P)
+        if self.sq is None:
+            d2 = self.const - 2.0 * dots  # |e|^2 = number of joints for every sample
+        else:
+            d2 = self._lin_sq(e).unsqueeze(-1) + self.sq[:, :k].reshape(self.G, 1, k * self.P) - 2.0 * dots
+        return d2.view(self.G, self.P, k, self.P)
 
 
 def _directions(J: Tensor, r: Tensor, v_ref: Tensor, mu: float, inactive: Tensor) -> tuple[Tensor, Tensor]:
@@ -141,10 +200,14 @@ def trace_curves(
     cap = min(max_steps + 1, 64)
     H = q0.new_empty(G, P, cap, n)
     Hrn = q0.new_empty(G, P, cap)
-    valid = torch.zeros(G, P, cap, dtype=torch.bool, device=dev)
     H[:, :, 0] = q.view(G, P, n)
     Hrn[:, :, 0] = rn0.repeat_interleave(2, 0).view(G, P)
-    valid[:, 0::2, 0] = use  # each start is stored once (side 0)
+    # closure bank: samples embedded so that one batched matmul gives all squared distances;
+    # its validity flags also say which stored samples are returned
+    bank = _ClosureBank(space, G, P, cap, n, q0.dtype, dev)
+    start_valid = torch.zeros(G, P, dtype=torch.bool, device=dev)
+    start_valid[:, 0::2] = use  # each start is stored once (side 0)
+    bank.store(0, q.view(G, P, n), start_valid)
 
     active = use_w.clone()
     closed = torch.zeros(W, dtype=torch.bool, device=dev)
@@ -152,8 +215,10 @@ def trace_curves(
     pidx = torch.arange(P, device=dev)
     same_walker = (pidx[:, None] == pidx[None, :]).unsqueeze(-1)  # (P, P, 1)
     partner = ((pidx[:, None] ^ 1) == pidx[None, :]).unsqueeze(-1)  # same start, other direction
-    other = ~(same_walker | partner)
-    not_same = ~same_walker
+    # the same relations in the bank's (query walker, step, stored walker) layout
+    same_b, partner_b = same_walker.transpose(1, 2), partner.transpose(1, 2)  # (P, 1, P)
+    other_b = ~(same_b | partner_b)
+    not_same_b = ~same_b
     met = torch.zeros(G, P, P, dtype=torch.bool, device=dev) if S > 1 else None
     jidx = torch.arange(max_steps + 1, device=dev)
     lower, upper = task.lower, task.upper
@@ -216,15 +281,15 @@ def trace_curves(
             limit_now = None
 
         # closure: the new sample against the stored samples of its group (all walkers)
-        d2 = space.sqdist(qn.view(G, P, 1, 1, n), H[:, :, :k].unsqueeze(1))  # (G, P, P, k)
-        j = jidx[:k]
+        d2 = bank.squared_distances(qn.view(G, P, n), k)  # (G, P, k, P)
+        j = jidx[:k].view(1, k, 1)
         if k >= closure_skip:  # past the start: only a walker's own last few samples are excluded
-            eligible = not_same | (j <= k - closure_skip)
+            eligible = not_same_b | (j <= k - closure_skip)
         else:
-            eligible = (same_walker & (j <= k - closure_skip)) | (partner & (j >= closure_skip - k))
+            eligible = (same_b & (j <= k - closure_skip)) | (partner_b & (j >= closure_skip - k))
             if S > 1:
-                eligible = eligible | other
-        pair_hit = ((d2 < beta2) & eligible & valid[:, :, :k].unsqueeze(1)).any(-1)  # (G, P, P)
+                eligible = eligible | other_b
+        pair_hit = ((d2 < beta2) & eligible & bank.valid[:, :k].unsqueeze(1)).any(2)  # (G, P, P)
         hit = pair_hit.any(-1).view(W)
         closed_now = accepted & hit
         if met is not None:
@@ -234,10 +299,10 @@ def trace_curves(
             grow = min(H.shape[2], max_steps + 1 - H.shape[2])
             H = torch.cat((H, H.new_empty(G, P, grow, n)), 2)
             Hrn = torch.cat((Hrn, Hrn.new_empty(G, P, grow)), 2)
-            valid = torch.cat((valid, valid.new_zeros(G, P, grow)), 2)
+            bank.grow(grow)
         H[:, :, k] = qn.view(G, P, n)
         Hrn[:, :, k] = rn.view(G, P)
-        valid[:, :, k] = accepted.view(G, P)
+        bank.store(k, qn.view(G, P, n), accepted.view(G, P))
 
         closed |= closed_now
         # stopped walkers keep computing (batched) but are never stored again: no need to freeze them
@@ -271,7 +336,7 @@ def trace_curves(
         x = x[:, :, :kk].reshape(G, S, 2, kk, *x.shape[3:])
         return torch.cat((x[:, :, 1].flip(2), x[:, :, 0]), 2)
 
-    mask = along_path(valid)
+    mask = along_path(bank.valid[:, :kk].transpose(1, 2))
     start = torch.arange(G, device=dev).view(G, 1, 1).expand(G, S, 2 * kk)
     piece = piece_w.view(G, S, 2)[:, :, :1].expand(G, S, 2 * kk)
     closed_w, active_w = closed.view(G, P), active.view(G, P)
