@@ -17,7 +17,7 @@ Tables (each with the paper's figure or an in-run baseline beside ours):
    target ``(0.1, -0.4)`` (hyper-parameter rules were tuned on another target, ``(0.35, 0.25)``), GP on the
    Newton samples at beta = 0.5 with the default rules; ground truth = distance to 2 x 20000 points of the
    manifold from closed-form IK (end-link angle sweep, both elbow branches), Euclidean in the wrapped box
-   for the Euclidean kernel and wrapped (torus) for the periodic kernel. Queries: manifold points moved by
+   for the Euclidean kernel and wrapped (geodesic on the torus) for both periodic kernels (chordal and wrap). Queries: manifold points moved by
    a random direction times U(0, 0.6). Paper: 7.67e-3 (region not stated).
 
 Usage: ``python benchmarks/bench_gp.py [--quick] [--threads N] [--sections construction,throughput,latency,accuracy]``
@@ -226,12 +226,14 @@ def accuracy_rows(quick: bool) -> list[dict]:
     samples = planar_samples(EVAL_TARGET)
     q = _wrap(near_manifold_queries(dense, 400 if quick else 20000, 0.6, seed=3))
     rows = []
-    for periodic in (None, True):
-        truth = nearest_distance(q, dense, periodic=bool(periodic))
+    truths = {False: nearest_distance(q, dense, periodic=False), True: nearest_distance(q, dense, periodic=True)}
+    for kernel, kw in (("euclidean", {}), ("periodic chordal", dict(periodic=True)),
+                       ("periodic wrap", dict(periodic=True, periodic_mode="wrap"))):
+        truth = truths[bool(kw)]
         for mode in ("paper", "two_scale"):
-            gp = ManifoldGP.fit(samples, periodic=periodic, distance=mode)
+            gp = ManifoldGP.fit(samples, distance=mode, **kw)
             err = gp.distance(q) - truth
-            row = dict(kernel="periodic" if periodic else "euclidean", distance=mode, lengthscale=gp.lengthscale, N=gp.num_samples)
+            row = dict(kernel=kernel, distance=mode, lengthscale=gp.lengthscale, N=gp.num_samples)
             for lo, hi in BANDS:
                 sel = (truth >= lo) & (truth < hi)
                 row[f"rmse[{lo},{hi})"] = float(err[sel].square().mean().sqrt())

@@ -35,3 +35,37 @@ def test_loop_across_the_seam_is_closed_only_with_the_periodic_kernel():
     off = torch.tensor([[math.pi - 1e-3, 0.3 + 0.2], [-math.pi + 1e-3, 0.3 - 0.2]], dtype=F64)
     assert torch.allclose(periodic.distance(off), torch.full((2,), 2 * math.sin(0.1), dtype=F64), atol=1e-5)
     assert torch.allclose(periodic.query(off).distance_gradient[:, 1], torch.tensor([1.0, -1.0], dtype=F64) * math.cos(0.1), atol=1e-4)
+
+
+def test_wrap_mode_gives_the_geodesic_offset_across_the_seam():
+    X = seam_samples()
+    gp = ManifoldGP.fit(X, lengthscale=0.25, noise=1e-6, periodic=True, periodic_mode="wrap")
+    assert gp.num_samples == len(X) and gp.X.shape[0] > len(X)  # ghost images near the +-pi faces
+    near_seam = torch.tensor([[math.pi - 1e-3, 0.3], [-math.pi + 1e-3, 0.3]], dtype=F64)
+    assert torch.allclose(gp(near_seam), torch.ones(2, dtype=F64), atol=1e-4)
+    off = torch.tensor([[math.pi - 1e-3, 0.5], [-math.pi + 1e-3, 0.1], [math.pi + 0.02, 0.6]], dtype=F64)
+    out = gp.query(off)
+    assert torch.allclose(out.distance, torch.tensor([0.2, 0.2, 0.3], dtype=F64), atol=1e-5)
+    assert torch.allclose(out.distance_gradient[:, 1], torch.tensor([1.0, -1.0, 1.0], dtype=F64), atol=1e-4)
+    # variance folds the images onto their samples: the uniform loop is shift-invariant by one spacing,
+    # so the seam looks like anywhere else
+    shifted = near_seam - torch.tensor([12 * 2 * math.pi / len(X), 0.0], dtype=F64)
+    assert torch.allclose(gp.variance(near_seam), gp.variance(shifted), atol=1e-9)
+    assert torch.allclose(gp.distance(near_seam), gp.distance(shifted), atol=1e-6)
+    again = ManifoldGP.from_state_dict(gp.state_dict())
+    assert torch.allclose(again.distance(off), out.distance, atol=1e-12) and again.kernel.wraps
+
+
+def test_wrap_mode_derivatives_and_limits():
+    from torch.autograd import gradcheck
+
+    X = seam_samples(spacing=0.3)
+    gp = ManifoldGP.fit(X, lengthscale=0.3, periodic=True, periodic_mode="wrap")
+    q = torch.tensor([[3.0, 0.45], [-3.1, 0.2], [0.5, 0.1]], dtype=F64, requires_grad=True)
+    assert gradcheck(lambda x: gp.query(x).distance, (q,))
+    import pytest
+
+    with pytest.raises(ValueError, match="exact' only"):
+        ManifoldGP.fit(X, periodic=True, periodic_mode="wrap", method="sparse")
+    with pytest.raises(ValueError, match="periodic mode"):
+        ManifoldGP.fit(X, periodic=True, periodic_mode="mirror")

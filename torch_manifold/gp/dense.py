@@ -66,3 +66,21 @@ def fit_dense(features: Tensor, lengthscale: float, noise: float) -> tuple[Tenso
     y = torch.ones(features.shape[0], 1, dtype=features.dtype, device=features.device)
     alpha = torch.cholesky_solve(y, L).reshape(-1)
     return alpha, L, jitter
+
+
+def _folded_kernel(Xc: Tensor, images: Tensor, source: Tensor, lengthscale: float, noise: float) -> Tensor:
+    """Periodised ``K (N, N)``: kernel of the samples ``Xc (N, D)`` against their images ``(N', D)``,
+    summed onto each image's ``source`` sample, symmetrised, plus ``noise`` on the diagonal."""
+    Ki = squared_distance(Xc, images).mul_(-0.5 / lengthscale**2).exp_()
+    K = torch.zeros(Xc.shape[0], Xc.shape[0], dtype=Xc.dtype, device=Xc.device).index_add_(1, source, Ki)
+    K = 0.5 * (K + K.transpose(0, 1))
+    K.diagonal().add_(noise)
+    return K
+
+
+def fit_dense_images(Xc: Tensor, images: Tensor, source: Tensor, lengthscale: float, noise: float) -> tuple[Tensor, Tensor, float]:
+    """Exact fit with the periodised kernel (wrap mode): ``alpha (N,)`` per sample, ``L (N, N)``, jitter."""
+    K = _folded_kernel(Xc, images, source, lengthscale, noise)
+    L, jitter = cholesky_with_jitter(K)
+    y = torch.ones(Xc.shape[0], 1, dtype=Xc.dtype, device=Xc.device)
+    return torch.cholesky_solve(y, L).reshape(-1), L, jitter

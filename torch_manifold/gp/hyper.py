@@ -33,7 +33,7 @@ TWO_SCALE_RATIO = 1.5
 DEFAULT_NOISE = 1e-4
 
 
-def median_spacing(points: Tensor, max_queries: int = 2048) -> float:
+def median_spacing(points: Tensor, max_queries: int = 512) -> float:
     """Median nearest-neighbour distance of ``points: (N, D)`` (a seeded subset of at most ``max_queries`` rows)."""
     N = points.shape[0]
     if N < 2:

@@ -15,8 +15,15 @@ are ``2 pi`` apart in the kernel although they are the same configuration.
 Far from the manifold the chordal distance of a joint saturates at 2 (instead of ``pi``); the
 distance field is then a chordal distance on the torus. Document this when comparing with a
 wrapped (geodesic) ground truth.
+
+``mode="wrap"`` instead uses the *periodised* SE kernel ``sum_m k(q, x + 2 pi m)`` (positive definite,
+smooth, the geodesic torus distance): the features are the wrapped angles and
+:func:`periodic_images` adds ghost copies of the samples near the ``+-pi`` faces, so the same
+one-matmul expansion applies. Images farther than ``radius`` are dropped (kernel ``< exp(-radius^2 / 2 l^2)``).
 """
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import nn
@@ -51,7 +58,9 @@ class SEKernel(nn.Module):
     ``features(q): (B, n) -> (B, D)`` with ``D = n + #periodic``; ``forward(a, b) -> (A, B)``.
     """
 
-    def __init__(self, n: int, lengthscale: float = 1.0, periodic: bool | Tensor | None = None) -> None:
+    def __init__(
+        self, n: int, lengthscale: float = 1.0, periodic: bool | Tensor | None = None, mode: str = "chordal"
+    ) -> None:
         super().__init__()
         n = int(n)
         if n < 1:
@@ -65,12 +74,19 @@ class SEKernel(nn.Module):
             mask = torch.as_tensor(periodic, dtype=torch.bool).reshape(-1)
             if mask.numel() != n:
                 raise ValueError(f"periodic mask must have {n} entries, got {mask.numel()}")
+        if mode not in ("chordal", "wrap"):
+            raise ValueError(f"periodic mode must be 'chordal' or 'wrap', got {mode!r}")
         self.register_buffer("lengthscale", torch.tensor(l, dtype=torch.float64))
         self.register_buffer("periodic", mask)
+        self.register_buffer("wrap", torch.tensor(mode == "wrap"))
         self._update_index()
 
     def _update_index(self) -> None:
         mask = self.periodic.cpu()
+        self._wrap = bool(self.wrap) and bool(mask.any())
+        if self._wrap:  # wrapped angles are the features: no cos/sin columns
+            self._free_idx, self._per_idx = list(range(mask.numel())), []
+            return
         self._free_idx = torch.nonzero(~mask).reshape(-1).tolist()
         self._per_idx = torch.nonzero(mask).reshape(-1).tolist()
 
@@ -87,7 +103,12 @@ class SEKernel(nn.Module):
 
     @property
     def is_periodic(self) -> bool:
-        return len(self._per_idx) > 0
+        return len(self._per_idx) > 0 or self._wrap
+
+    @property
+    def wraps(self) -> bool:
+        """Periodised ("wrap") mode: features are wrapped angles, samples need :func:`periodic_images`."""
+        return self._wrap
 
     @property
     def feature_dim(self) -> int:
@@ -95,6 +116,9 @@ class SEKernel(nn.Module):
 
     def features(self, q: Tensor) -> Tensor:
         """Feature map ``e(q): (B, n) -> (B, D)``; the identity for a Euclidean kernel."""
+        if self._wrap:
+            wrapped = torch.remainder(q + math.pi, 2 * math.pi) - math.pi
+            return torch.where(self.periodic.to(q.device), wrapped, q)
         if not self._per_idx:
             return q
         qp = q[:, self._per_idx]
@@ -112,9 +136,33 @@ class SEKernel(nn.Module):
         return out.index_copy(1, torch.tensor(self._per_idx, device=g.device, dtype=torch.long), gp)
 
     def forward(self, a: Tensor, b: Tensor) -> Tensor:
-        """Kernel matrix ``(A, B)`` between configurations ``a: (A, n)`` and ``b: (B, n)``."""
+        """Kernel matrix ``(A, B)`` between configurations ``a: (A, n)`` and ``b: (B, n)`` (chordal or
+        Euclidean; in wrap mode the nearest-image kernel of the wrapped angles)."""
+        if self._wrap:
+            diff = torch.remainder(a.unsqueeze(1) - b.unsqueeze(0) + math.pi, 2 * math.pi) - math.pi
+            diff = torch.where(self.periodic.to(a.device), diff, a.unsqueeze(1) - b.unsqueeze(0))
+            return torch.exp(diff.square().sum(-1) * (-0.5 / float(self.lengthscale) ** 2))
         l2 = float(self.lengthscale) ** 2
         return torch.exp(squared_distance(self.features(a), self.features(b)).mul_(-0.5 / l2))
 
     def extra_repr(self) -> str:
-        return f"n={self.n}, lengthscale={float(self.lengthscale):.4g}, periodic={self.periodic.tolist()}"
+        mode = ", mode='wrap'" if self._wrap else ""
+        return f"n={self.n}, lengthscale={float(self.lengthscale):.4g}, periodic={self.periodic.tolist()}{mode}"
+
+
+def periodic_images(points: Tensor, periodic: Tensor, radius: float) -> tuple[Tensor, Tensor]:
+    """Samples plus their ``+-2 pi`` copies within ``radius`` of the ``+-pi`` faces (corners included).
+
+    ``points: (N, n)`` wrapped angles -> ``images (N', n)`` (the originals first) and ``source (N',)``, the
+    row of ``points`` each image copies."""
+    images = points
+    source = torch.arange(points.shape[0], device=points.device)
+    for j in torch.nonzero(periodic.cpu()).reshape(-1).tolist():
+        hi = images[:, j] > math.pi - radius
+        lo = images[:, j] < -math.pi + radius
+        up, down = images[lo].clone(), images[hi].clone()
+        up[:, j] += 2 * math.pi
+        down[:, j] -= 2 * math.pi
+        images = torch.cat((images, up, down))
+        source = torch.cat((source, source[lo], source[hi]))
+    return images, source

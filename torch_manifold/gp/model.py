@@ -30,7 +30,7 @@ import torch
 from torch import nn
 
 from .._validation import as_batch, check_finite, check_positive
-from .dense import fit_dense, kernel_matrix
+from .dense import _folded_kernel, fit_dense, fit_dense_images, kernel_matrix
 from .field import FieldConstants, FieldFunction, make_constants, phi_and_grad
 from .hyper import (
     DEFAULT_NOISE,
@@ -39,12 +39,15 @@ from .hyper import (
     TWO_SCALE_RATIO,
     default_lengthscale,
 )
-from .kernels import SEKernel, squared_distance
+from .kernels import SEKernel, periodic_images, squared_distance
 
 Tensor = torch.Tensor
 
 #: sample count from which batched queries use the k-d leaf index (exact to round-off up to the cap).
 LOCAL_QUERY_MIN_SAMPLES = 1024
+
+#: wrap mode keeps periodic images within this many length-scales of the +-pi faces.
+WRAP_IMAGE_RADIUS_IN_LENGTHSCALES = 6.0
 
 #: default cap of the distance, in length-scales (phi floor exp(-32) ~ 1.3e-14, representable in float32).
 MAX_DISTANCE_IN_LENGTHSCALES = 8.0
@@ -108,9 +111,10 @@ class ManifoldGP(nn.Module):
         max_distance: float | None = None,
         chunk_elements: int = 1 << 17,
         scale_ratio: float | None = None,
+        periodic_mode: str = "chordal",
     ) -> None:
         super().__init__()
-        self.kernel = SEKernel(n, lengthscale, periodic)
+        self.kernel = SEKernel(n, lengthscale, periodic, periodic_mode)
         noise = check_positive(noise, "noise")
         l = float(self.kernel.lengthscale)
         cap = MAX_DISTANCE_IN_LENGTHSCALES * l if max_distance is None else check_positive(max_distance, "max_distance")
@@ -129,6 +133,8 @@ class ManifoldGP(nn.Module):
             raise ValueError(f"scale_ratio must be > 1 (second length-scale larger), got {scale_ratio!r}")
         self.register_buffer("scale_ratio", torch.tensor(ratio, dtype=f64))
         self.register_buffer("alpha2", torch.zeros(0, dtype=f64))
+        # wrap mode: X holds the samples followed by their periodic images; source maps rows to samples
+        self.register_buffer("source", torch.zeros(0, dtype=torch.long))
         self.chunk_elements = int(chunk_elements)
         #: batched queries visit only samples near each query group (for N >= LOCAL_QUERY_MIN_SAMPLES)
         self.local_queries = True
@@ -150,6 +156,7 @@ class ManifoldGP(nn.Module):
         distance: str = "paper",
         scale_ratio: float = TWO_SCALE_RATIO,
         keep_factor: bool = True,
+        periodic_mode: str = "chordal",
         **solver_options: Any,
     ) -> "ManifoldGP":
         """Fit the GP to samples on the manifold.
@@ -165,6 +172,9 @@ class ManifoldGP(nn.Module):
             distance: ``"paper"`` (single-scale kernel inversion) or ``"two_scale"`` (curvature-corrected,
                 see the module docstring; default length-scale rule ``TWO_SCALE_LENGTHSCALE_PER_STEP * step``).
             scale_ratio: ``l_2 / l`` of the two-scale distance.
+            periodic_mode: ``"chordal"`` (smooth ``2 sin(dq / 2)`` difference) or ``"wrap"`` (periodised SE
+                kernel through ghost images of the samples near the ``+-pi`` faces: geodesic torus distance;
+                exact fit only; see :mod:`torch_manifold.gp.kernels`).
             keep_factor: keep the exact fit's ``(N, N)`` Cholesky factor as a buffer (exact variance); with
                 ``False`` the factor is dropped (``N^2`` memory and state-dict size saved) and ``variance`` is local.
             solver_options: passed to the sparse solver (``cutoff``, ``tol``, ``max_iter``, ``cell_size``).
@@ -177,20 +187,36 @@ class ManifoldGP(nn.Module):
         if distance not in ("paper", "two_scale"):
             raise ValueError(f"distance must be 'paper' or 'two_scale', got {distance!r}")
         two = distance == "two_scale"
-        kernel = SEKernel(n, 1.0, periodic)
+        kernel = SEKernel(n, 1.0, periodic, periodic_mode)
         feats = kernel.features(q)
         if lengthscale is None:
             l = default_lengthscale(feats, step, TWO_SCALE_LENGTHSCALE_PER_STEP if two else LENGTHSCALE_PER_STEP)
         else:
             l = check_positive(lengthscale, "lengthscale")
         s2 = DEFAULT_NOISE if noise is None else check_positive(noise, "noise")
-        gp = cls(n, l, s2, periodic, max_distance, chunk_elements, scale_ratio if two else None)
+        gp = cls(n, l, s2, periodic, max_distance, chunk_elements, scale_ratio if two else None, periodic_mode)
         if q.device.type != "cpu":
             gp = gp.to(q.device)
         if method == "auto":
             method = "sparse" if q.shape[0] > 4000 else "exact"
         center = feats.mean(0)
         Xc = feats - center
+        if kernel.wraps:
+            if method != "exact":
+                raise ValueError("periodic_mode='wrap' supports method='exact' only; use periodic_mode='chordal' to scale")
+            radius = WRAP_IMAGE_RADIUS_IN_LENGTHSCALES * l * (scale_ratio if two else 1.0)
+            images, source = periodic_images(feats, kernel.periodic, radius)
+            Gc = images - center
+            alpha, L, jitter = fit_dense_images(Xc, Gc, source, l, s2)
+            alpha2 = fit_dense_images(Xc, Gc, source, l * scale_ratio, s2)[0] if two else None
+            if not keep_factor:
+                L = torch.zeros(0, 0, dtype=torch.float64, device=q.device)
+            gp._set_data(Gc, center, alpha[source], L, jitter, method)
+            gp.source = source
+            if alpha2 is not None:
+                gp.alpha2 = alpha2[source]
+            gp.fit_info = {"images": int(images.shape[0] - feats.shape[0])}
+            return gp
         if method == "exact":
             if solver_options:
                 raise TypeError(f"unexpected options for the exact fit: {sorted(solver_options)}")
@@ -232,7 +258,7 @@ class ManifoldGP(nn.Module):
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):  # torch hook
         # the sample buffers have data-dependent sizes: resize them before torch copies into them
-        for name in ("X", "center", "x_sq", "alpha", "L", "alpha2"):
+        for name in ("X", "center", "x_sq", "alpha", "L", "alpha2", "source"):
             key = prefix + name
             if key in state_dict and state_dict[key].shape != getattr(self, name).shape:
                 setattr(self, name, torch.empty_like(state_dict[key], dtype=getattr(self, name).dtype))
@@ -250,6 +276,7 @@ class ManifoldGP(nn.Module):
             float(state_dict["noise"]),
             state_dict["kernel.periodic"],
             scale_ratio=ratio if ratio > 0 else None,
+            periodic_mode="wrap" if bool(state_dict.get("kernel.wrap", False)) else "chordal",
         )
         gp.load_state_dict(state_dict)
         return gp
@@ -275,7 +302,10 @@ class ManifoldGP(nn.Module):
 
     @property
     def num_samples(self) -> int:
-        return self.X.shape[0]
+        """Number of samples (without the periodic images of wrap mode)."""
+        if self.source.numel() == 0:
+            return self.X.shape[0]
+        return int((self.source == torch.arange(self.source.numel(), device=self.source.device)).sum())
 
     @property
     def is_fitted(self) -> bool:
@@ -496,10 +526,12 @@ class ManifoldGP(nn.Module):
         e = self.kernel.features(qd) - self.center
         l2 = self.lengthscale**2
         out = []
-        chunk = max(1, self.chunk_elements // max(1, self.num_samples))
+        chunk = max(1, self.chunk_elements // max(1, self.X.shape[0]))
         for s in range(0, e.shape[0], chunk):
             eb = e[s:s + chunk]
             k = torch.exp(squared_distance(eb, self.X, None, self.x_sq) * (-0.5 / l2))
+            if self.source.numel():  # fold periodic images onto their samples
+                k = torch.zeros(k.shape[0], self.num_samples, dtype=k.dtype, device=k.device).index_add_(1, self.source, k)
             if self.L.numel():
                 v = torch.linalg.solve_triangular(self.L, k.transpose(0, 1), upper=False)
                 out.append(1.0 - (v * v).sum(0))
@@ -509,9 +541,9 @@ class ManifoldGP(nn.Module):
         return self._out(var, single)
 
     def _local_variance(self, e: Tensor, k: Tensor, m: int) -> Tensor:
-        m = min(m, self.num_samples)
+        m = min(m, k.shape[1])
         kn, idx = k.topk(m, dim=-1)  # largest kernel values = nearest samples (b, m)
-        Xn = self.X[idx]  # (b, m, D)
+        Xn = self.X[: k.shape[1]][idx]  # (b, m, D); wrap mode: nearest-image distances below are approximate
         d2 = torch.cdist(Xn, Xn).square()
         Kn = torch.exp(d2 * (-0.5 / self.lengthscale**2))
         Kn = Kn + (float(self.noise) + float(self.jitter)) * torch.eye(m, dtype=Kn.dtype, device=Kn.device)
@@ -545,7 +577,12 @@ class ManifoldGP(nn.Module):
             raise RuntimeError("ManifoldGP is not fitted")
         N = self.num_samples
         s2 = float(self.noise) + float(self.jitter)
-        K = kernel_matrix(self.X, self.lengthscale, s2) if N <= max(exact_up_to, 20000) else None
+        if N > max(exact_up_to, 20000):
+            K = None
+        elif self.source.numel():
+            K = _folded_kernel(self.X[:N], self.X, self.source, self.lengthscale, s2)
+        else:
+            K = kernel_matrix(self.X, self.lengthscale, s2)
         estimated = N > exact_up_to
         if K is None:
             raise RuntimeError(f"conditioning() builds K densely; N = {N} is too large")
