@@ -11,6 +11,8 @@ for a curve) does not depend on ``l``; the single-scale inversion therefore has 
 A second field ``phi_2`` with length-scale ``l_2 = scale_ratio * l`` on the same samples cancels ``c``:
 ``d^2 = -2 (log phi - log phi_2) / (1 / l^2 - 1 / l_2^2)``. ``phi``, ``gradient`` and ``variance`` stay the
 paper's (length-scale ``l``); only ``distance`` and its gradient change. Costs a second fit and query pass.
+The derivation assumes one sheet of the manifold within ``~ 2 l_2`` of the query; where two sheets come
+close (e.g. a loop nearly closing across the ``+-pi`` seam under a periodic kernel) it gains little.
 
 Guards (never NaN):
 
@@ -20,6 +22,10 @@ Guards (never NaN):
 
 Batching: ``q: (B, n)`` or ``(n,)``; queries run in ``q``'s floating dtype (float32 queries of the float64
 fit are fine) and are chunked so that no more than ``chunk_elements`` kernel entries exist at once.
+From ``LOCAL_QUERY_MIN_SAMPLES`` samples on, batched queries go through a k-d leaf index and only meet
+samples within ``max_distance + 2 l`` (exact to round-off up to the cap). float32 queries carry an absolute
+gradient error ``~ eps_32 |x| / l^2`` (the ``x.q`` expansion), so their distance gradient is noisy where
+``d <~ 1e-3 l``; use float64 queries when that matters.
 """
 from __future__ import annotations
 
@@ -168,7 +174,8 @@ class ManifoldGP(nn.Module):
             noise: ``sigma^2``; default :data:`~torch_manifold.gp.hyper.DEFAULT_NOISE`.
             periodic: see the class docstring.
             method: ``"exact"`` (dense Cholesky, the paper's model), ``"sparse"`` (truncated-kernel
-                preconditioned CG, see :mod:`torch_manifold.gp.sparse`) or ``"auto"`` (sparse above 4000 samples).
+                preconditioned CG, see :mod:`torch_manifold.gp.sparse`) or ``"auto"`` (sparse above 4000 samples,
+                except in wrap mode).
             distance: ``"paper"`` (single-scale kernel inversion) or ``"two_scale"`` (curvature-corrected,
                 see the module docstring; default length-scale rule ``TWO_SCALE_LENGTHSCALE_PER_STEP * step``).
             scale_ratio: ``l_2 / l`` of the two-scale distance.
@@ -198,7 +205,7 @@ class ManifoldGP(nn.Module):
         if q.device.type != "cpu":
             gp = gp.to(q.device)
         if method == "auto":
-            method = "sparse" if q.shape[0] > 4000 else "exact"
+            method = "sparse" if q.shape[0] > 4000 and not kernel.wraps else "exact"
         center = feats.mean(0)
         Xc = feats - center
         if kernel.wraps:
