@@ -1,4 +1,6 @@
 """Sampling on the real Panda (6-D pose task, one redundant DoF) and the paper's task families."""
+import warnings
+
 import pytest
 import torch
 
@@ -38,10 +40,22 @@ def test_panda_single_pose_loop(panda):
 
 
 def test_panda_without_wrapping_warns_when_the_loop_winds(panda):
-    # the Panda's revolute joints are not marked periodic (they have limits): a self-motion loop
-    # that winds around a joint never closes in R^7 and the budget warning says so
+    # the Panda's revolute joints are not marked periodic (they have limits): with the limits
+    # switched off, a self-motion loop that winds around a joint never closes in R^7 and the
+    # budget warning says so
     with pytest.warns(RuntimeWarning, match="budget"):
-        sample_manifold(panda, panda(Q_HOME), step=0.5, max_steps=40, seed=0)
+        sample_manifold(panda, panda(Q_HOME), step=0.5, max_steps=40, respect_limits=False, seed=0)
+
+
+def test_panda_default_respects_its_joint_limits(panda):
+    # default respect_limits=None turns the limits on for limited, non-wrapping joints: the walk
+    # ends at the limits (both directions from the start) instead of running off, no warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        s = sample_manifold(panda, panda(Q_HOME), step=0.5, max_steps=40, seed=0)
+    assert s.settings["respect_limits"] is True
+    assert bool(((s.q >= panda.lower) & (s.q <= panda.upper)).all())
+    assert float(s.residual_norm.max()) <= 1e-6 and len(s) >= 5
 
 
 def test_panda_line_family_samples_carry_their_target(panda):

@@ -84,7 +84,7 @@ def sample_manifold(
     max_components: int = 1,
     n_restarts: int = 32,
     n_starts: int = 1,
-    respect_limits: bool = False,
+    respect_limits: bool | None = None,
     periodic: Tensor | bool | None = None,
     predictor: str = "secant",
     max_steps: int = 1000,
@@ -131,7 +131,10 @@ def sample_manifold(
             sample), and walks that meet count as one component. 1 (default) is the paper's
             single-start traversal.
         respect_limits: stop walks at ``[task.lower, task.upper]`` (open arcs are then traced
-            in both directions from the start); otherwise periodic joints just wrap.
+            in both directions from the start); otherwise periodic joints just wrap. ``None``
+            (default) = on exactly when some joint neither wraps (under ``periodic``) nor is
+            unlimited, e.g. the Panda's limited revolute joints: a walk there could otherwise run
+            off to infinity. Pass ``periodic=True`` for the paper's wrapped space ``[-pi, pi]^n``.
         periodic: joints that wrap to ``[-pi, pi)`` (closure uses the wrapped distance): ``None``
             = the task's ``periodic`` buffer, ``True`` = every joint (the paper's configuration
             space ``[-pi, pi]^n``, e.g. for a chain whose revolute joints have limits), ``False``
@@ -196,6 +199,9 @@ def sample_manifold(
         q0 = q0.to(device=task.device, dtype=task.dtype)
     gen = _generator(seed, task)
     space = resolve_periodic(task, periodic)
+    if respect_limits is None:
+        bounded = torch.isfinite(task.lower) & torch.isfinite(task.upper)
+        respect_limits = bool((bounded & ~space.periodic).any())
     k = task.n - task.m
 
     n_starts = int(n_starts) if k == 1 else 1
