@@ -11,7 +11,8 @@ Tables (each with the paper's figure or an in-run baseline beside ours):
    use synthetic 2-D / 3-D manifolds in R^7 (smooth embeddings of a jittered parameter grid), since the
    Panda task families are the sampling benchmark's business. ``quick=False`` adds N = 1e5 (sparse only).
 2. ``throughput``: ``gp.query`` (value + distance + gradient) queries/s at batch 1e4, float64 and
-   float32 queries, paper and two-scale distance.
+   float32 queries, paper and two-scale distance; baseline ``naive``: the paper's equations written
+   directly (``cdist``, broadcast gradient, single-scale distance), same data, same run.
 3. ``latency``: one ``(n,)`` query, ms, beside the paper's 0.04 ms projection step.
 4. ``accuracy``: distance RMSE by true-distance band for the 3-link planar arm (links 0.3, 0.25, 0.2),
    target ``(0.1, -0.4)`` (hyper-parameter rules were tuned on another target, ``(0.35, 0.25)``), GP on the
@@ -194,6 +195,20 @@ def construction_rows(quick: bool) -> list[dict]:
     return rows
 
 
+def naive_query(X: torch.Tensor, alpha: torch.Tensor, l: float, q: torch.Tensor, rows: int = 500):
+    """Baseline: the paper's equations written directly (``cdist``, broadcast ``(b, N, n)`` gradient), chunked."""
+    out = []
+    for s in range(0, q.shape[0], rows):
+        qb = q[s:s + rows]
+        k = torch.exp(-torch.cdist(qb, X).square() / (2 * l * l))
+        phi = k @ alpha
+        grad = ((alpha * k).unsqueeze(-1) * (X.unsqueeze(0) - qb.unsqueeze(1))).sum(1) / (l * l)
+        d = torch.sqrt(torch.clamp(-2 * l * l * torch.log(phi.clamp_min(1e-300)), min=0))
+        dg = -l * l * grad / (phi * d.clamp_min(1e-300)).unsqueeze(-1)
+        out.append((phi, d, grad, dg))
+    return out
+
+
 def throughput_rows(quick: bool) -> list[dict]:
     rows = []
     batch = 1000 if quick else 10_000
@@ -206,7 +221,10 @@ def throughput_rows(quick: bool) -> list[dict]:
             for dtype in (F64, torch.float32):
                 qd = q.to(dtype)
                 t = _median_seconds(lambda: gp.query(qd), 0.01 if quick else 0.5, 1 if quick else 5)
-                rows.append(dict(N=N, distance=mode, dtype=str(dtype).replace("torch.", ""), batch=batch, queries_per_s=batch / t))
+                Xd, ad = (gp.X + gp.center).to(dtype), gp.alpha.to(dtype)
+                t_naive = _median_seconds(lambda: naive_query(Xd, ad, gp.lengthscale, qd), 0.01 if quick else 0.5, 1 if quick else 3)
+                rows.append(dict(N=N, distance=mode, dtype=str(dtype).replace("torch.", ""), batch=batch,
+                                 queries_per_s=batch / t, naive_per_s=batch / t_naive, speedup=t_naive / t))
     return rows
 
 
