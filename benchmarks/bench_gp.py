@@ -159,7 +159,7 @@ def construction_rows(quick: bool) -> list[dict]:
     for name, X, fit_input, paper_s in cases:
         fit_input = X if fit_input is None else fit_input
         N = X.shape[0]
-        repeats = 5 if N < 100 else (3 if N < 1000 and not quick else 1)
+        repeats = 5 if N < 100 else (1 if quick else 3)  # median of repeats: the machine is shared
         t_exact = _median_seconds(lambda: ManifoldGP.fit(fit_input), 0.02 if quick else 0.2, repeats)
         exact = ManifoldGP.fit(fit_input)
         core = lambda: fit_dense(exact.X, exact.lengthscale, float(exact.noise))  # noqa: E731 - K, Cholesky, alpha only
