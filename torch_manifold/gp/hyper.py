@@ -10,7 +10,9 @@ Rule (documented and used by :meth:`ManifoldGP.fit` when ``lengthscale`` / ``noi
   larger ``l`` blurs curvature (distance error ``~ l^2 / R`` for curvature radius ``R``) and makes
   ``K`` ill-conditioned (``cond ~ exp(pi^2 l^2 / (2 h^2))``). ``l ~ h`` balances the three. The
   two-scale distance cancels the curvature bias, so it can afford the larger, ripple-free ``l = 0.8 h``;
-  the single-scale (paper) distance trades ripple against curvature bias at ``l = 0.6 h``.
+  the single-scale (paper) distance trades ripple against curvature bias at ``l = 0.6 h``. With a periodic
+  kernel other sheets of the manifold come closer (across the seam), so the two-scale rule is tighter:
+  ``l = 0.7 h``, ``l_2 = 1.25 l`` (``PERIODIC_TWO_SCALE_*``).
 * ``noise = DEFAULT_NOISE`` (the variance ``sigma^2`` added to ``K``'s diagonal, GPyTorch's convention):
   samples are on the manifold to solver tolerance, so the noise is a regulariser that keeps
   ``cond(K) <~ 1 / sigma^2`` while lowering ``phi`` on the samples by only ``~ sigma^2 * alpha``.
@@ -30,6 +32,8 @@ Tensor = torch.Tensor
 LENGTHSCALE_PER_STEP = 0.6
 TWO_SCALE_LENGTHSCALE_PER_STEP = 0.8
 TWO_SCALE_RATIO = 1.5
+PERIODIC_TWO_SCALE_LENGTHSCALE_PER_STEP = 0.7
+PERIODIC_TWO_SCALE_RATIO = 1.25
 DEFAULT_NOISE = 1e-4
 
 

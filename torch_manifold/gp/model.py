@@ -41,6 +41,8 @@ from .field import FieldConstants, FieldFunction, make_constants, phi_and_grad
 from .hyper import (
     DEFAULT_NOISE,
     LENGTHSCALE_PER_STEP,
+    PERIODIC_TWO_SCALE_LENGTHSCALE_PER_STEP,
+    PERIODIC_TWO_SCALE_RATIO,
     TWO_SCALE_LENGTHSCALE_PER_STEP,
     TWO_SCALE_RATIO,
     default_lengthscale,
@@ -160,7 +162,7 @@ class ManifoldGP(nn.Module):
         max_distance: float | None = None,
         chunk_elements: int = 1 << 17,
         distance: str = "paper",
-        scale_ratio: float = TWO_SCALE_RATIO,
+        scale_ratio: float | None = None,
         keep_factor: bool = True,
         periodic_mode: str = "chordal",
         **solver_options: Any,
@@ -178,7 +180,8 @@ class ManifoldGP(nn.Module):
                 except in wrap mode).
             distance: ``"paper"`` (single-scale kernel inversion) or ``"two_scale"`` (curvature-corrected,
                 see the module docstring; default length-scale rule ``TWO_SCALE_LENGTHSCALE_PER_STEP * step``).
-            scale_ratio: ``l_2 / l`` of the two-scale distance.
+            scale_ratio: ``l_2 / l`` of the two-scale distance (default :data:`~torch_manifold.gp.hyper.TWO_SCALE_RATIO`,
+                or ``PERIODIC_TWO_SCALE_RATIO`` with a periodic kernel).
             periodic_mode: ``"chordal"`` (smooth ``2 sin(dq / 2)`` difference) or ``"wrap"`` (periodised SE
                 kernel through ghost images of the samples near the ``+-pi`` faces: geodesic torus distance;
                 exact fit only; see :mod:`torch_manifold.gp.kernels`).
@@ -196,8 +199,14 @@ class ManifoldGP(nn.Module):
         two = distance == "two_scale"
         kernel = SEKernel(n, 1.0, periodic, periodic_mode)
         feats = kernel.features(q)
+        periodic_kernel = kernel.is_periodic
+        if scale_ratio is None:
+            scale_ratio = PERIODIC_TWO_SCALE_RATIO if periodic_kernel else TWO_SCALE_RATIO
         if lengthscale is None:
-            l = default_lengthscale(feats, step, TWO_SCALE_LENGTHSCALE_PER_STEP if two else LENGTHSCALE_PER_STEP)
+            per_step = LENGTHSCALE_PER_STEP
+            if two:
+                per_step = PERIODIC_TWO_SCALE_LENGTHSCALE_PER_STEP if periodic_kernel else TWO_SCALE_LENGTHSCALE_PER_STEP
+            l = default_lengthscale(feats, step, per_step)
         else:
             l = check_positive(lengthscale, "lengthscale")
         s2 = DEFAULT_NOISE if noise is None else check_positive(noise, "noise")
