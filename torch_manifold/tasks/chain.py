@@ -41,7 +41,7 @@ import torch
 from .. import so3
 from .._validation import check_finite
 from ..kinematics import CompiledChain
-from ..kinematics.orientation import OrientationError
+from ..kinematics.orientation import EndPoseError
 from .base import TaskMap
 
 Tensor = torch.Tensor
@@ -178,7 +178,7 @@ class ChainTask(TaskMap):
         if u.shape != (3,) or not bool(torch.isfinite(u).all()) or float(u.norm()) < 1e-12:
             raise ValueError(f"tool_axis must be a finite nonzero 3-vector, got {u.tolist()}")
         self.register_buffer("tool_axis", u / u.norm())
-        self._orientation = OrientationError(dtype)
+        self._end_error = EndPoseError(kind == "pose", dtype) if kind in ("pose", "orientation") else None
 
     @classmethod
     def from_urdf(
@@ -321,17 +321,17 @@ class ChainTask(TaskMap):
     def _error(self, T: Tensor, J: Tensor | None, target: Tensor) -> tuple[Tensor, Tensor | None]:
         """Residual ``(B, 6 or fewer)`` (all rows of the kind) and optionally its Jacobian."""
         kind = self.kind
+        if self._end_error is not None:  # pose / orientation: one fused pass (kinematics.orientation)
+            r, Jout = self._end_error(T, target, J)
+            if not self._all_rows:
+                r = r.index_select(-1, self._rows)
+                Jout = None if Jout is None else Jout.index_select(-2, self._rows)
+            return r, Jout
         parts, jacs = [], []
-        if kind in ("position", "pose", "position+axis"):
+        if kind in ("position", "position+axis"):
             parts.append(T[:, :3, 3] - target[:, :3])
             if J is not None:
                 jacs.append(J[:, :3])
-        if kind in ("orientation", "pose"):
-            # e = log(R R*^T) and J_l^{-1}(e) J_omega (so3.log / so3.left_jacobian_inverse, fused)
-            e, Je = self._orientation(T[:, :3, :3], target[:, -4:], None if J is None else J[:, 3:])
-            parts.append(e)
-            if J is not None:
-                jacs.append(Je)
         if kind in ("axis", "position+axis"):
             a = T[:, :3, :3] @ self.tool_axis
             da = None
