@@ -70,7 +70,8 @@ class _ClosureBank:
     ``|e(a) - e(b)|^2 = sum_periodic 4 sin^2(dq / 2) + sum_other dq^2``: the chordal form of the
     wrapped distance (equal to it to within ``dq^2 / 12`` relative, i.e. 2% at 0.5 rad, never
     larger). All squared distances of the new samples to the stored ones then come from one
-    batched matmul. Layout ``(G, step, walker, E)``.
+    batched matmul. Layout ``(G, E, step * P + walker)`` (transposed, so a step prefix is one
+    slice); samples that are not valid are stored as NaN, which never tests as close.
     """
 
     def __init__(self, space: JointSpace, G: int, P: int, cap: int, n: int, dtype, device) -> None:
@@ -81,9 +82,9 @@ class _ClosureBank:
         self.const = 2.0 * float(per.sum())  # |e|^2 over the periodic part
         E = 2 * self.per_idx.numel() + self.lin_idx.numel()
         self.G, self.P, self.E = G, P, E
-        self.emb = torch.empty(G, cap, P, E, dtype=dtype, device=device)
-        self.sq = None if self.all_periodic else torch.empty(G, cap, P, dtype=dtype, device=device)
-        self.valid = torch.zeros(G, cap, P, dtype=torch.bool, device=device)
+        self.embT = torch.empty(G, E, cap * P, dtype=dtype, device=device)
+        self.sq = None if self.all_periodic else torch.empty(G, 1, cap * P, dtype=dtype, device=device)
+        self.nan = torch.tensor(float("nan"), dtype=dtype, device=device)
 
     def embed(self, q: Tensor) -> Tensor:
         if self.all_periodic:
@@ -95,35 +96,32 @@ class _ClosureBank:
         lin = e[..., 2 * self.per_idx.numel():]
         return (lin * lin).sum(-1) + 0.5 * self.const
 
-    def store(self, k: int, q: Tensor, valid: Tensor) -> None:
-        """Store ``q: (G, P, n)`` as step ``k`` with validity ``(G, P)``."""
-        e = self.embed(q)
-        self.emb[:, k] = e
-        self.valid[:, k] = valid
+    def store(self, k: int, e: Tensor, valid: Tensor) -> None:
+        """Store embedded samples ``e = embed(q): (G, P, E)`` as step ``k``; ``valid: (G, P, 1)``."""
+        e = torch.where(valid, e, self.nan)
+        cols = slice(k * self.P, (k + 1) * self.P)
+        self.embT[:, :, cols] = e.mT
         if self.sq is not None:
-            self.sq[:, k] = self._lin_sq(e)
+            self.sq[:, 0, cols] = self._lin_sq(e)
 
     def grow(self, extra: int) -> None:
-        G, P, E = self.G, self.P, self.E
-        self.emb = torch.cat((self.emb, self.emb.new_empty(G, extra, P, E)), 1)
-        self.valid = torch.cat((self.valid, self.valid.new_zeros(G, extra, P)), 1)
+        self.embT = torch.cat((self.embT, self.embT.new_empty(self.G, self.E, extra * self.P)), -1)
         if self.sq is not None:
-            self.sq = torch.cat((self.sq, self.sq.new_empty(G, extra, P)), 1)
+            self.sq = torch.cat((self.sq, self.sq.new_empty(self.G, 1, extra * self.P)), -1)
 
-    def squared_distances(self, q: Tensor, k: int) -> Tensor:
-        """``q: (G, P, n)`` against the first ``k`` stored steps -> ``(G, P, k, P)``."""
-        e = self.embed(q)
-        dots = torch.bmm(e, self.emb[:, :k].reshape(self.G, k * self.P, self.E).mT)  # (G, P, k P)
-        if self.sq is None:
-            d2 = self.const - 2.0 * dots  # |e|^2 = number of joints for every sample
-        else:
-            d2 = self._lin_sq(e).unsqueeze(-1) + self.sq[:, :k].reshape(self.G, 1, k * self.P) - 2.0 * dots
-        return d2.view(self.G, self.P, k, self.P)
+    def close(self, e: Tensor, k: int, beta2: float) -> Tensor:
+        """Which of the first ``k`` stored steps are within ``sqrt(beta2)`` of ``e: (G, P, E)`` -> ``(G, P, k P)`` bool."""
+        dots = torch.bmm(e, self.embT[:, :, : k * self.P])  # (G, P, k P)
+        if self.sq is None:  # |e|^2 = const for every sample: d^2 = const - 2 e.e' < beta^2
+            return dots > 0.5 * (self.const - beta2)
+        d2 = (self._lin_sq(e).unsqueeze(-1) + self.sq[:, :, : k * self.P]).sub_(dots, alpha=2.0)
+        return d2 < beta2
 
 
-def _directions(J: Tensor, r: Tensor, v_ref: Tensor, mu: float, inactive: Tensor) -> tuple[Tensor, Tensor]:
+def _directions(J: Tensor, r: Tensor, v_ref: Tensor, mu: float, inactive: Tensor | None) -> tuple[Tensor, Tensor]:
+    """Correction and null direction of every walker; ``inactive`` is None when all walkers are active."""
     d, v, ok = step_and_null_direction(J, r, v_ref)
-    if not bool((ok | inactive).all()):  # rare: an active walker lost rank; redo bad rows with the SVD
+    if not bool((ok if inactive is None else ok | inactive).all()):  # rare: an active walker lost rank; redo with the SVD
         d2, v2 = step_and_null_direction_svd(torch.nan_to_num(J), torch.nan_to_num(r), v_ref, mu)
         okc = ok.unsqueeze(-1)
         d, v = torch.where(okc, d, d2), torch.where(okc, v, v2)
@@ -198,18 +196,21 @@ def trace_curves(
     use_w = use.repeat_interleave(2, 1).reshape(W)
 
     cap = min(max_steps + 1, 64)
-    H = q0.new_empty(G, P, cap, n)
-    Hrn = q0.new_empty(G, P, cap)
-    H[:, :, 0] = q.view(G, P, n)
-    Hrn[:, :, 0] = rn0.repeat_interleave(2, 0).view(G, P)
-    # closure bank: samples embedded so that one batched matmul gives all squared distances;
-    # its validity flags also say which stored samples are returned
+    # history, step-major so that storing a step is one copy: samples, residuals, which are returned
+    H = q0.new_empty(cap, W, n)
+    Hrn = q0.new_empty(cap, W)
+    valid = torch.zeros(cap, W, dtype=torch.bool, device=dev)
+    H[0] = q
+    Hrn[0] = rn0.repeat_interleave(2, 0)
+    # closure bank: samples embedded so that one batched matmul gives all squared distances
     bank = _ClosureBank(space, G, P, cap, n, q0.dtype, dev)
     start_valid = torch.zeros(G, P, dtype=torch.bool, device=dev)
     start_valid[:, 0::2] = use  # each start is stored once (side 0)
-    bank.store(0, q.view(G, P, n), start_valid)
+    valid[0] = start_valid.view(W)
+    bank.store(0, bank.embed(q.view(G, P, n)), start_valid.unsqueeze(-1))
 
     active = use_w.clone()
+    all_active = bool(active.all())
     closed = torch.zeros(W, dtype=torch.bool, device=dev)
     at_limit = torch.zeros(W, dtype=torch.bool, device=dev)
     pidx = torch.arange(P, device=dev)
@@ -218,7 +219,11 @@ def trace_curves(
     # the same relations in the bank's (query walker, step, stored walker) layout
     same_b, partner_b = same_walker.transpose(1, 2), partner.transpose(1, 2)  # (P, 1, P)
     other_b = ~(same_b | partner_b)
-    not_same_b = ~same_b
+    # from step closure_skip on, a stored step j is eligible for every walker but its own while
+    # j > k - closure_skip: the mask of step k is the last k P columns of `window`
+    tail = max(closure_skip - 1, 0)
+    window = torch.cat((torch.ones(P, max_steps * P, dtype=torch.bool, device=dev),
+                        (~same_walker.squeeze(-1)).repeat(1, tail)), -1)
     met = torch.zeros(G, P, P, dtype=torch.bool, device=dev) if S > 1 else None
     jidx = torch.arange(max_steps + 1, device=dev)
     lower, upper = task.lower, task.upper
@@ -243,7 +248,7 @@ def trace_curves(
         done = torch.zeros(W, dtype=torch.bool, device=dev) if zigzag else None
         d_prev = None
         spec = None
-        inactive = ~active
+        inactive = None if all_active else ~active  # (None: skip the masking ops while every walker moves)
         for it in range(max_iter + 1):
             rn = torch.linalg.vector_norm(r, dim=-1)
             if zigzag:  # the correction direction at every iterate decides whether the manifold was crossed
@@ -252,17 +257,21 @@ def trace_curves(
                 if d_prev is not None:
                     now = now | ((d_prev * d).sum(-1) < 0)
                 done = done | now
-                if it == max_iter or bool((done | inactive).all()):
+                if it == max_iter or bool((done if inactive is None else done | inactive).all()):
                     break
+                q_c = torch.where(done.unsqueeze(-1), qt, torch.add(qt, d, alpha=gain))
             else:  # Newton: test first, solve only if some walker still has to move
                 done = rn <= tol
-                if it == max_iter or bool((done | inactive).all()):
+                if it == max_iter or bool((done if inactive is None else done | inactive).all()):
                     break
                 d, vn = _directions(J, r, v, mu, inactive)
-            q_c = torch.where(done.unsqueeze(-1), qt, qt + gain * d if zigzag else qt + d)
+                # walkers already within tol are corrected too (an O(tol^2) change, not frozen): `done`
+                # is re-tested on the evaluation below, so every accepted iterate has ||r|| <= tol
+                q_c = qt + d
             q_s = predict(q_c, vn, v)
             R, JJ = task._residual_and_jacobian(torch.cat((q_c, q_s)), tw2)
-            r, r_s, J, J_s = R[:W], R[W:], JJ[:W], JJ[W:]  # (slicing is cheaper than Tensor.split)
+            r, r_s = R.chunk(2)
+            J, J_s = JJ.chunk(2)
             qt = q_c
             spec = (q_s, r_s, J_s)
             if zigzag:
@@ -281,35 +290,43 @@ def trace_curves(
             limit_now = None
 
         # closure: the new sample against the stored samples of its group (all walkers)
-        d2 = bank.squared_distances(qn.view(G, P, n), k)  # (G, P, k, P)
-        j = jidx[:k].view(1, k, 1)
+        emb = bank.embed(qn.view(G, P, n))
         if k >= closure_skip:  # past the start: only a walker's own last few samples are excluded
-            eligible = not_same_b | (j <= k - closure_skip)
+            eligible = window[:, (max_steps + tail - k) * P:]  # (P, k P)
         else:
-            eligible = (same_b & (j <= k - closure_skip)) | (partner_b & (j >= closure_skip - k))
+            j = jidx[:k].view(1, k, 1)
+            eligible = partner_b & (j >= closure_skip - k)  # (own samples: j <= k - closure_skip < 0, none)
             if S > 1:
                 eligible = eligible | other_b
-        pair_hit = ((d2 < beta2) & eligible & bank.valid[:, :k].unsqueeze(1)).any(2)  # (G, P, P)
-        hit = pair_hit.any(-1).view(W)
-        closed_now = accepted & hit
-        if met is not None:
+            eligible = eligible.reshape(P, k * P)
+        hits = bank.close(emb, k, beta2) & eligible  # (G, P, k P); invalid stored samples are NaN
+        if met is None:
+            hit = hits.any(-1).view(W)
+        else:
+            pair_hit = hits.view(G, P, k, P).any(2)  # (G, P, P)
+            hit = pair_hit.any(-1).view(W)
             met |= pair_hit & accepted.view(G, P, 1)
+        closed_now = accepted & hit
 
-        if k >= H.shape[2]:
-            grow = min(H.shape[2], max_steps + 1 - H.shape[2])
-            H = torch.cat((H, H.new_empty(G, P, grow, n)), 2)
-            Hrn = torch.cat((Hrn, Hrn.new_empty(G, P, grow)), 2)
+        if k >= H.shape[0]:
+            grow = min(H.shape[0], max_steps + 1 - H.shape[0])
+            H = torch.cat((H, H.new_empty(grow, W, n)))
+            Hrn = torch.cat((Hrn, Hrn.new_empty(grow, W)))
+            valid = torch.cat((valid, valid.new_zeros(grow, W)))
             bank.grow(grow)
-        H[:, :, k] = qn.view(G, P, n)
-        Hrn[:, :, k] = rn.view(G, P)
-        bank.store(k, qn.view(G, P, n), accepted.view(G, P))
+        H[k] = qn
+        Hrn[k] = rn
+        valid[k] = accepted
+        bank.store(k, emb, accepted.view(G, P, 1))
 
         closed |= closed_now
         # stopped walkers keep computing (batched) but are never stored again: no need to freeze them
         q, v_prev, v = qn, v, vn
         active = accepted & ~closed_now
-        if not bool(active.any()):
+        n_active = int(active.sum())
+        if n_active == 0:
             break
+        all_active = n_active == W
         if spec is not None:
             qt, r, J = spec
         else:  # accepted at the prediction itself: evaluate the next prediction now
@@ -332,11 +349,11 @@ def trace_curves(
         n_pieces = use.sum(-1).long()
 
     # path order per start: side 1 reversed, then side 0 (the start sits between them)
-    def along_path(x: Tensor) -> Tensor:
-        x = x[:, :, :kk].reshape(G, S, 2, kk, *x.shape[3:])
+    def along_path(x: Tensor) -> Tensor:  # (step, W, ...) -> (G, S, 2 kk, ...)
+        x = x[:kk].movedim(0, 1).reshape(G, S, 2, kk, *x.shape[2:])
         return torch.cat((x[:, :, 1].flip(2), x[:, :, 0]), 2)
 
-    mask = along_path(bank.valid[:, :kk].transpose(1, 2))
+    mask = along_path(valid)
     start = torch.arange(G, device=dev).view(G, 1, 1).expand(G, S, 2 * kk)
     piece = piece_w.view(G, S, 2)[:, :, :1].expand(G, S, 2 * kk)
     closed_w, active_w = closed.view(G, P), active.view(G, P)
