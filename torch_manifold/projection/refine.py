@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import torch
 
 from .._validation import as_batch, check_positive
+from ..sampling.linalg import damped_step
 from ..tasks.base import TaskMap
 
 Tensor = torch.Tensor
@@ -68,7 +69,6 @@ def refine_to_task(
         r, J = task._residual_and_jacobian(x, tgt)
         rn = r.norm(dim=-1)
         scale = torch.ones_like(rn)
-        eye = torch.eye(task.m, dtype=x.dtype, device=x.device)
         # active set: only rows above tol are iterated (a few slow rows do not make the batch pay)
         idx = torch.nonzero(rn > tol).reshape(-1)
         it = 0
@@ -76,9 +76,7 @@ def refine_to_task(
             it += 1
             xa, ra, Ja, rna, sa = x[idx], r[idx], J[idx], rn[idx], scale[idx]
             ta = tgt if tgt.shape[0] == 1 else tgt[idx]
-            lam = (damping + rna.square()).view(-1, 1, 1)
-            y = torch.linalg.solve(Ja @ Ja.transpose(-1, -2) + lam * eye, ra.unsqueeze(-1))
-            x_try = xa - sa.unsqueeze(-1) * (Ja.transpose(-1, -2) @ y).squeeze(-1)
+            x_try = xa + sa.unsqueeze(-1) * damped_step(Ja, ra, mu=1.0, min_damping=damping)
             r_try, J_try = task._residual_and_jacobian(x_try, ta)
             rn_try = r_try.norm(dim=-1)
             ok = torch.isfinite(rn_try) & (rn_try < rna)
