@@ -96,9 +96,10 @@ class _ClosureBank:
         lin = e[..., 2 * self.per_idx.numel():]
         return (lin * lin).sum(-1) + 0.5 * self.const
 
-    def store(self, k: int, e: Tensor, valid: Tensor) -> None:
-        """Store embedded samples ``e = embed(q): (G, P, E)`` as step ``k``; ``valid: (G, P, 1)``."""
-        e = torch.where(valid, e, self.nan)
+    def store(self, k: int, e: Tensor, valid: Tensor | None) -> None:
+        """Store embedded samples ``e = embed(q): (G, P, E)`` as step ``k``; ``valid: (G, P, 1)`` or None (all)."""
+        if valid is not None:
+            e = torch.where(valid, e, self.nan)
         cols = slice(k * self.P, (k + 1) * self.P)
         self.embT[:, :, cols] = e.mT
         if self.sq is not None:
@@ -199,7 +200,7 @@ def trace_curves(
     # history, step-major so that storing a step is one copy: samples, residuals, which are returned
     H = q0.new_empty(cap, W, n)
     Hrn = q0.new_empty(cap, W)
-    valid = torch.zeros(cap, W, dtype=torch.bool, device=dev)
+    valid = torch.ones(cap, W, dtype=torch.bool, device=dev)  # rows are set whenever a walker is not accepted
     H[0] = q
     Hrn[0] = rn0.repeat_interleave(2, 0)
     # closure bank: samples embedded so that one batched matmul gives all squared distances
@@ -246,6 +247,7 @@ def trace_curves(
     k = 0
     for k in range(1, max_steps + 1):
         done = torch.zeros(W, dtype=torch.bool, device=dev) if zigzag else None
+        all_done = False  # Newton: every active walker passed `rn <= tol` (then done = active)
         d_prev = None
         spec = None
         inactive = None if all_active else ~active  # (None: skip the masking ops while every walker moves)
@@ -261,8 +263,12 @@ def trace_curves(
                     break
                 q_c = torch.where(done.unsqueeze(-1), qt, torch.add(qt, d, alpha=gain))
             else:  # Newton: test first, solve only if some walker still has to move
-                done = rn <= tol
-                if it == max_iter or bool((done if inactive is None else done | inactive).all()):
+                if it == max_iter:
+                    done = rn <= tol
+                    break
+                # the largest active residual decides (NaN propagates through max and fails the test)
+                if float((rn if inactive is None else rn.masked_fill(inactive, 0.0)).max()) <= tol:
+                    all_done = True
                     break
                 d, vn = _directions(J, r, v, mu, inactive)
                 # walkers already within tol are corrected too (an O(tol^2) change, not frozen): `done`
@@ -278,9 +284,12 @@ def trace_curves(
                 d_prev = d
         if spec is None and not zigzag:  # accepted at the prediction: no direction was computed this step
             vn = _directions(J, r, v, mu, inactive)[1]
-        accepted = done  # NaN never passes `rn <= tol` nor the crossing test
-        qn = wrap(qt)
-        accepted = accepted & active
+        # samples are wrapped when returned (and here only for the limit test): the task is periodic in
+        # the wrapped joints and the closure test embeds them as (cos, sin)
+        qn = wrap(qt) if respect_limits else qt
+        # the common case: every walker is moving and accepted its new sample (no masks needed)
+        all_accepted = all_done and all_active and not respect_limits
+        accepted = active if all_done else done & active  # NaN never passes `rn <= tol` nor the crossing test
         if respect_limits:
             inside = ((qn >= lower) & (qn <= upper)).all(-1)
             limit_now = accepted & ~inside
@@ -305,28 +314,36 @@ def trace_curves(
         else:
             pair_hit = hits.view(G, P, k, P).any(2)  # (G, P, P)
             hit = pair_hit.any(-1).view(W)
-            met |= pair_hit & accepted.view(G, P, 1)
-        closed_now = accepted & hit
+            met |= pair_hit if all_accepted else pair_hit & accepted.view(G, P, 1)
 
         if k >= H.shape[0]:
             grow = min(H.shape[0], max_steps + 1 - H.shape[0])
             H = torch.cat((H, H.new_empty(grow, W, n)))
             Hrn = torch.cat((Hrn, Hrn.new_empty(grow, W)))
-            valid = torch.cat((valid, valid.new_zeros(grow, W)))
+            valid = torch.cat((valid, valid.new_ones(grow, W)))
             bank.grow(grow)
         H[k] = qn
         Hrn[k] = rn
-        valid[k] = accepted
-        bank.store(k, emb, accepted.view(G, P, 1))
-
-        closed |= closed_now
         # stopped walkers keep computing (batched) but are never stored again: no need to freeze them
         q, v_prev, v = qn, v, vn
-        active = accepted & ~closed_now
-        n_active = int(active.sum())
-        if n_active == 0:
-            break
-        all_active = n_active == W
+        if all_accepted:  # `valid` rows start True; `active` only changes if some walker closed
+            bank.store(k, emb, None)
+            if bool(hit.any()):
+                closed |= hit
+                active = ~hit
+                all_active = False
+                if bool(hit.all()):
+                    break
+        else:
+            valid[k] = accepted
+            bank.store(k, emb, accepted.view(G, P, 1))
+            closed_now = accepted & hit
+            closed |= closed_now
+            active = accepted & ~closed_now
+            n_active = int(active.sum())
+            if n_active == 0:
+                break
+            all_active = n_active == W
         if spec is not None:
             qt, r, J = spec
         else:  # accepted at the prediction itself: evaluate the next prediction now
@@ -358,7 +375,7 @@ def trace_curves(
     piece = piece_w.view(G, S, 2)[:, :, :1].expand(G, S, 2 * kk)
     closed_w, active_w = closed.view(G, P), active.view(G, P)
     return CurveTrace(
-        q=along_path(H)[mask],
+        q=wrap(along_path(H)[mask]),
         residual_norm=along_path(Hrn)[mask],
         start=start[mask],
         piece=piece[mask],
