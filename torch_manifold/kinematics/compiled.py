@@ -74,7 +74,8 @@ class CompiledChain(nn.Module):
         k = len(spec.joint_names)
         rev = np.array([t == "revolute" for t in spec.joint_types])
         has_prismatic = bool((~rev).any())
-        # per joint, local = const + [sin t, cos t(, t)] @ weight: (16,) + (rows,) @ (rows, 16)
+        # per joint, local = const + [sin t, cos t(, t)] @ weight: (16,) + (rows,) @ (rows, 16); `_block`
+        # holds every joint's weights as one (rows k, k 16) matrix, so the small-batch path is one addmm
         rows = 3 if has_prismatic else 2
         weight = np.zeros((k, rows, 4, 4))
         const = np.zeros((k, 4, 4))
@@ -103,6 +104,10 @@ class CompiledChain(nn.Module):
 
         buf("_const", const.reshape(k, 1, 16))
         buf("_weight", weight.reshape(k, rows, 16))
+        block = np.zeros((rows, k, k, 16))  # [part, joint, joint', entry]: nonzero for joint == joint'
+        block[:, np.arange(k), np.arange(k)] = weight.reshape(k, rows, 16).transpose(1, 0, 2)
+        buf("_block", block.reshape(rows * k, k * 16))
+        buf("_const_flat", const.reshape(k * 16))
         buf("_tail", tail)
         buf("_origin_t", origins.transpose(0, 2, 1))  # O'_j^T, for the batch-last path
         buf("_tail_t", tail.T)
@@ -160,16 +165,16 @@ class CompiledChain(nn.Module):
         return self._const.dtype
 
     # ------------------------------------------------------------------ kinematics
-    def _local(self, q: Tensor) -> Tensor:
-        """Joint-local transforms ``(k, B, 4, 4)`` of ``q: (B, n)`` (joint-major: each joint's block is contiguous)."""
+    def _local(self, q: Tensor) -> tuple[Tensor, ...]:
+        """Joint-local transforms of ``q: (B, n)``: ``k`` tensors ``(B, 4, 4)`` (one addmm for all of them)."""
         theta = self._theta(q)
         parts = (torch.sin(theta), torch.cos(theta), theta) if self._has_prismatic else (torch.sin(theta), torch.cos(theta))
-        coef = torch.stack(parts, -1).transpose(0, 1)  # (k, B, rows)
-        return torch.baddbmm(self._const, coef, self._weight).view(self._k, -1, 4, 4)
+        flat = torch.addmm(self._const_flat, torch.cat(parts, -1), self._block)  # (B, k 16)
+        return flat.view(-1, self._k, 4, 4).unbind(1)
 
     def _prefix(self, q: Tensor) -> tuple[Tensor, Tensor]:
         """World transforms of every joint frame after its motion ``(k, B, 4, 4)`` and of the end link ``(B, 4, 4)``."""
-        local = self._local(q).unbind(0)
+        local = self._local(q)
         frames = [local[0]]
         for L in local[1:]:
             frames.append(torch.bmm(frames[-1], L))  # bmm: far less dispatch overhead than @ at B = 1
@@ -230,7 +235,7 @@ class CompiledChain(nn.Module):
         """End-link pose in the base-link frame: ``q: (B, n)`` -> ``(B, 4, 4)``."""
         if q.shape[0] >= self.wide_batch:
             return self._wide(q, jacobian=False)[0]
-        local = self._local(q).unbind(0)
+        local = self._local(q)
         T = local[0]
         for L in local[1:]:
             T = torch.bmm(T, L)

@@ -213,7 +213,7 @@ class EndPoseError(torch.nn.Module):
             "_A_map": A_map.reshape(13, d * d),
             "_c0": series[:1],
             "_c_rest": series[1:].unsqueeze(-1),  # (K - 1, 1)
-            "_powers": torch.arange(1, _SERIES_TERMS, dtype=torch.float64),
+            "_powers": 2.0 * torch.arange(1, _SERIES_TERMS, dtype=torch.float64),
         }
         for name, value in buffers.items():
             self.register_buffer(name, value.to(dtype), persistent=False)
@@ -282,7 +282,7 @@ class EndPoseError(torch.nn.Module):
         if J is None:
             return r, None
         two_h_cot_h = (cos + 1) / sinc
-        c = torch.addmm(self._c0, (theta * theta).pow(self._powers), self._c_rest)
+        c = torch.addmm(self._c0, theta.pow(self._powers), self._c_rest)  # powers theta^2 .. theta^(2K - 2)
         outer = ((c * e).unsqueeze(-1) * e.unsqueeze(-2)).view(B, 9)
         A = torch.addmm(self._A_const, torch.cat((two_h_cot_h, e, outer), -1), self._A_map)
         d = 3 + P

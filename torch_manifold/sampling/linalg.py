@@ -54,9 +54,9 @@ def step_and_null_direction(J: Tensor, r: Tensor, v_ref: Tensor) -> tuple[Tensor
     A = torch.cat((J, v_ref.unsqueeze(-2)), -2)  # (B, n, n)
     Ainv, info = torch.linalg.inv_ex(A)
     y = Ainv[..., -1]  # A^{-1} e_n
-    x = -(Ainv[..., :-1] @ r.unsqueeze(-1)).squeeze(-1)  # A^{-1} [-r; 0]
+    x = (Ainv[..., :-1] @ r.unsqueeze(-1)).squeeze(-1)  # A^{-1} [r; 0]
     v = y / torch.linalg.vector_norm(y, dim=-1, keepdim=True)
-    d = x - (x * v).sum(-1, keepdim=True) * v
+    d = ((x * v).sum(-1, keepdim=True) * v).sub_(x)  # -(x - (x . v) v)
     return d, v, info == 0
 
 
