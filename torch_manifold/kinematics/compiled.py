@@ -169,7 +169,8 @@ class CompiledChain(nn.Module):
         """Joint-local transforms of ``q: (B, n)``: ``k`` tensors ``(B, 4, 4)`` (one addmm for all of them)."""
         theta = self._theta(q)
         parts = (torch.sin(theta), torch.cos(theta), theta) if self._has_prismatic else (torch.sin(theta), torch.cos(theta))
-        flat = torch.addmm(self._const_flat, torch.cat(parts, -1), self._block)  # (B, k 16)
+        buf = self._buffers  # (dict lookups: cheaper than nn.Module.__getattr__ on this hot path)
+        flat = torch.addmm(buf["_const_flat"], torch.cat(parts, -1), buf["_block"])  # (B, k 16)
         return flat.view(-1, self._k, 4, 4).unbind(1)
 
     def _prefix(self, q: Tensor) -> tuple[Tensor, Tensor]:

@@ -137,11 +137,11 @@ def _c_series() -> list[float]:
     return [float(abs(B[2 * j + 2]) / factorial(2 * j + 2)) for j in range(_SERIES_TERMS)]
 
 
-def _maybe_any(mask: Tensor) -> bool:
-    """``bool(mask.any())``; True while tracing under ``torch.func`` (where ``bool()`` raises)."""
+def _maybe_below(x: Tensor, bound: float) -> bool:
+    """Whether some entry of ``x`` is below ``bound``; True under ``torch.func.vmap`` (where it cannot be read)."""
     try:
-        return bool(mask.any())
-    except RuntimeError:
+        return float(x.min()) < bound  # (one reduction and a read: cheaper than any() and bool())
+    except RuntimeError:  # batched tensors (and empty ones) cannot be read
         return True
 
 
@@ -262,6 +262,7 @@ class EndPoseError(torch.nn.Module):
             J: ``(B, 6, n)`` world-frame geometric Jacobian (rows: linear, angular).
         """
         B = T.shape[0]
+        buf = self._buffers  # (a dict lookup per buffer: cheaper than nn.Module.__getattr__ on this hot path)
         L, off = self.prepare(target)
         flat = T.reshape(B, 16)
         if L.dim() == 2:
@@ -273,7 +274,7 @@ class EndPoseError(torch.nn.Module):
             dp, sin_u, cos = y.split_with_sizes((P, 3, 1), -1)
         else:
             sin_u, cos = y.split_with_sizes((3, 1), -1)
-        if _maybe_any(cos < _FAST_MIN_COS):
+        if _maybe_below(cos, _FAST_MIN_COS):
             return self._general(T, target, J)
         theta = torch.atan2(torch.linalg.vector_norm(sin_u, dim=-1, keepdim=True), cos)
         sinc = torch.sinc(theta * (1.0 / math.pi))  # sin(theta) / theta, >= 0.16 here
@@ -282,9 +283,9 @@ class EndPoseError(torch.nn.Module):
         if J is None:
             return r, None
         two_h_cot_h = (cos + 1) / sinc
-        c = torch.addmm(self._c0, theta.pow(self._powers), self._c_rest)  # powers theta^2 .. theta^(2K - 2)
+        c = torch.addmm(buf["_c0"], theta.pow(buf["_powers"]), buf["_c_rest"])  # powers theta^2 .. theta^(2K - 2)
         outer = ((c * e).unsqueeze(-1) * e.unsqueeze(-2)).view(B, 9)
-        A = torch.addmm(self._A_const, torch.cat((two_h_cot_h, e, outer), -1), self._A_map)
+        A = torch.addmm(buf["_A_const"], torch.cat((two_h_cot_h, e, outer), -1), buf["_A_map"])
         d = 3 + P
         Jout = torch.bmm(A.view(B, d, d), J if P else J[:, 3:])
         return r, Jout

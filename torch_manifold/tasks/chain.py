@@ -321,8 +321,9 @@ class ChainTask(TaskMap):
     def _error(self, T: Tensor, J: Tensor | None, target: Tensor) -> tuple[Tensor, Tensor | None]:
         """Residual ``(B, 6 or fewer)`` (all rows of the kind) and optionally its Jacobian."""
         kind = self.kind
-        if self._end_error is not None:  # pose / orientation: one fused pass (kinematics.orientation)
-            r, Jout = self._end_error(T, target, J)
+        end_error = self._modules.get("_end_error")  # (dict lookup: cheaper than Module.__getattr__)
+        if end_error is not None:  # pose / orientation: one fused pass (kinematics.orientation)
+            r, Jout = end_error.forward(T, target, J)  # (no hooks: skip Module.__call__ on the hot path)
             if not self._all_rows:
                 r = r.index_select(-1, self._rows)
                 Jout = None if Jout is None else Jout.index_select(-2, self._rows)
@@ -353,7 +354,7 @@ class ChainTask(TaskMap):
         return self._error(self.chain.forward_kinematics(q), None, target)[0]
 
     def _residual_and_jacobian(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
-        T, J = self.chain.fk_and_jacobian(q)
+        T, J = self._modules["chain"].fk_and_jacobian(q)  # (dict lookup: cheaper than Module.__getattr__)
         return self._error(T, J, target)
 
     def end_pose(self, q: Tensor) -> Tensor:
