@@ -140,7 +140,8 @@ def _c_series() -> list[float]:
 def _maybe_below(x: Tensor, bound: float) -> bool:
     """Whether some entry of ``x`` is below ``bound``; True under ``torch.func.vmap`` (where it cannot be read)."""
     try:
-        return float(x.min()) < bound  # (one reduction and a read: cheaper than any() and bool())
+        low = x.min()  # (one reduction and a read: cheaper than any() and bool())
+        return float(low.detach() if low.requires_grad else low) < bound
     except RuntimeError:  # batched tensors (and empty ones) cannot be read
         return True
 
