@@ -148,6 +148,9 @@ def in_text(gp_rows: list[dict], proj_rows: list[dict], ode_rows: list[dict]) ->
         if key is not None:
             out.append([f"distance RMSE, 3-DoF arm ({r.get('kernel')}, {r.get('distance')} distance, {key[5:]})",
                         _f(IN_TEXT["distance_rmse"], ".2e"), _f(r[key], ".2e"), _ratio(r[key], IN_TEXT["distance_rmse"])])
+    for r in (r for r in gp_rows if r.get("table") == "latency"):
+        out.append([f"one field query (value, distance, gradient), single (n,) call: {r.get('case')}", IN_TEXT["projection_ms"],
+                    _f(r.get("ms")), _ratio(r.get("ms"), IN_TEXT["projection_ms"])])
     for r in (r for r in proj_rows if r.get("table") == "latency"):
         if r.get("op") in ("gp.query", "projection_step field (paper)", "projection_step mean_shift"):
             out.append([f"one projection, B = 1: {r['op']} ({r['robot']}, N = {r['samples N']})", IN_TEXT["projection_ms"],
