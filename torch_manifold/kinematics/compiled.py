@@ -173,18 +173,13 @@ class CompiledChain(nn.Module):
         flat = torch.addmm(buf["_const_flat"], torch.cat(parts, -1), buf["_block"])  # (B, k 16)
         return flat.view(-1, self._k, 4, 4).unbind(1)
 
-    def _chain(self, q: Tensor) -> tuple[list[Tensor], Tensor]:
-        """World transforms of every joint frame after its motion (``k`` tensors ``(B, 4, 4)``) and of the end link."""
+    def _prefix(self, q: Tensor) -> tuple[Tensor, Tensor]:
+        """World transforms of every joint frame after its motion ``(k, B, 4, 4)`` and of the end link ``(B, 4, 4)``."""
         local = self._local(q)
         frames = [local[0]]
         for L in local[1:]:
             frames.append(torch.bmm(frames[-1], L))  # bmm: far less dispatch overhead than @ at B = 1
-        return frames, self._apply_tail(frames[-1])
-
-    def _prefix(self, q: Tensor) -> tuple[Tensor, Tensor]:
-        """World transforms of every joint frame after its motion ``(k, B, 4, 4)`` and of the end link ``(B, 4, 4)``."""
-        frames, end = self._chain(q)
-        return torch.stack(frames, 0), end
+        return torch.stack(frames, 0), self._apply_tail(frames[-1])
 
     def _apply_tail(self, T: Tensor) -> Tensor:
         if self._tail_is_identity:
@@ -266,15 +261,13 @@ class CompiledChain(nn.Module):
         if q.shape[0] >= self.wide_batch:
             end, J = self._wide(q, jacobian=True)
         else:
-            frames, end = self._chain(q)
-            F = torch.stack(frames, -1)  # (B, 4, 4, k): joint-last, so J comes out (B, 6, k) with no permute
-            z, p = F[:, :3, 2], F[:, :3, 3]  # world joint axes and origins (B, 3, k)
-            lin = torch.linalg.cross(z, end[:, :3, 3:] - p, dim=1)
+            frames, end = self._prefix(q)
+            z, p = frames[..., :3, 2], frames[..., :3, 3]  # world joint axes and origins (k, B, 3)
+            lin = torch.linalg.cross(z, end[:, :3, 3] - p)
             if self._has_prismatic:
-                rev = self._revolute.view(-1)
-                lin = torch.where(rev, lin, z)
-                z = z * rev
-            J = torch.cat((lin, z), 1)  # (B, 6, k)
+                lin = torch.where(self._revolute, lin, z)
+                z = z * self._revolute
+            J = torch.cat((lin, z), -1).permute(1, 2, 0)  # (B, 6, k)
         if not self._direct:
             J = J @ self._select
         return end, J
