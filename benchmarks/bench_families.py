@@ -19,8 +19,6 @@ the manifold is reported as ``max |d_sparse - d_exact|`` over the recovered star
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 import warnings
 
 import torch
@@ -29,8 +27,10 @@ from torch_manifold import ManifoldGP, project, robots, sample_manifold
 from torch_manifold.sampling import paper_line_targets, paper_rectangle_targets
 
 try:
+    from benchmarks.bench_sampling import _median as _timed
     from benchmarks.paper import TABLE_III
 except ImportError:  # run as a script from benchmarks/
+    from bench_sampling import _median as _timed  # type: ignore
     from paper import TABLE_III  # type: ignore
 
 FAMILY_STEP = 0.1  # the sampling benchmark's Table III step (reproduces the paper's line count)
@@ -53,15 +53,6 @@ def _task_sets():
     line = lambda p: _segment_distance(p, torch.tensor([-0.5, 0.6, 0.3], **f64), torch.tensor([0.5, 0.6, 0.3], **f64))
     rect = lambda p: _box_distance(p, torch.tensor([0.4, -0.4, 0.3], **f64), torch.tensor([0.5, 0.4, 0.3], **f64))
     return {"line": (paper_line_targets(30), line), "rectangle": (paper_rectangle_targets(4, 15), rect)}
-
-
-def _timed(fn, repeats: int):
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return out, statistics.median(times)
 
 
 def run(quick: bool = False, offset: float = 0.5, steps: int = 3, seed: int = 0) -> list[dict]:
