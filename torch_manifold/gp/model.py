@@ -444,8 +444,8 @@ class ManifoldGP(nn.Module):
 
     def query(self, q: Tensor) -> FieldQuery:
         """``FieldQuery(phi, distance, gradient, distance_gradient)`` in one pass over the samples."""
-        if (isinstance(q, torch.Tensor) and q.dim() in (1, 2) and q.shape[0] == 1 or q.dim() == 1) and q.is_floating_point() \
-                and not (q.requires_grad and torch.is_grad_enabled()):
+        if isinstance(q, torch.Tensor) and (q.dim() == 1 or (q.dim() == 2 and q.shape[0] == 1)) \
+                and q.is_floating_point() and not (q.requires_grad and torch.is_grad_enabled()):
             if q.dim() == 1:
                 return self._query_single(q)
             return FieldQuery(*(x.unsqueeze(0) for x in self._query_single(q[0])))  # a batch of one: same path
