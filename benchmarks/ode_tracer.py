@@ -25,7 +25,7 @@ def unit_null_vector(task: TaskMap, q: Tensor, target: Tensor, reference: Tensor
 
     The sign is chosen so that ``v . reference > 0`` when a reference direction is given.
     """
-    _, J = task._residual_and_jacobian(q, target)
+    _, J = task.linearize(q, target)
     v = torch.linalg.svd(J, full_matrices=True).Vh[..., -1, :]
     if reference is not None:
         v = torch.where((v * reference).sum(-1, keepdim=True) < 0, -v, v)

@@ -68,12 +68,12 @@ def test_target_cache_follows_in_place_changes_and_dtype():
     g = torch.Generator().manual_seed(3)
     q = (torch.rand(4, 7, generator=g, dtype=torch.float64) - 0.5)
     target = task.check_target(task(torch.zeros(7, dtype=torch.float64)))
-    r1, _ = task._residual_and_jacobian(q, target)
+    r1, _ = task.linearize(q, target)
     target[0, 0] += 0.25  # same tensor, new content: the cached map must not be reused
-    r2, _ = task._residual_and_jacobian(q, target)
+    r2, _ = task.linearize(q, target)
     torch.testing.assert_close(r2[:, 0], r1[:, 0] - 0.25, atol=1e-14, rtol=0)
     task32 = robots.load("panda").to(torch.float32)
-    r32, J32 = task32._residual_and_jacobian(q.float(), task32.check_target(target))
+    r32, J32 = task32.linearize(q.float(), task32.check_target(target))
     assert r32.dtype == J32.dtype == torch.float32
     torch.testing.assert_close(r32.double(), r2, atol=1e-5, rtol=0)
 
@@ -84,7 +84,7 @@ def test_fused_path_gradcheck_and_double_backward_on_the_panda():
     q = ((torch.rand(3, 7, generator=g, dtype=torch.float64) - 0.5)).requires_grad_(True)
     for shift in (0.4, 1e-5):  # moderate and small orientation errors
         target = task.check_target(task(q.detach() + shift))
-        fn = lambda x: task._residual_and_jacobian(x, target)  # noqa: E731
+        fn = lambda x: task.linearize(x, target)  # noqa: E731
         assert torch.autograd.gradcheck(fn, (q,))
         assert torch.autograd.gradgradcheck(fn, (q,))
         # the returned Jacobian is the derivative of the returned residual

@@ -8,14 +8,24 @@ Layers, from bottom to top:
 * queries (:mod:`torch_manifold.projection`): projection onto the manifold;
 * integrations (:mod:`torch_manifold.integrations`): costs for torch optimisers and planners.
 """
-from . import robots
-from .tasks import ChainTask, FunctionTask, PlanarArm, TaskMap
-from . import kinematics
-from .sampling import ManifoldSamples, coverage_volume, random_ik_samples, sample_manifold, solve_ik
-from .gp import FieldQuery, ManifoldGP
-from .projection import ManifoldPath, ManifoldProjection, ManifoldSolutions, manifold_solutions, path_to_manifold, project
+from . import (
+           integrations,  # optional theseus / pytorch-mppi adapters load lazily on attribute access
+           kinematics,
+           robots,
+)
 from .costs import ManifoldDistanceCost, TrajectoryCost, manifold_distance, smoothness_cost
-from . import integrations  # optional theseus / pytorch-mppi adapters load lazily on attribute access
+from .field import FieldQuery
+from .gp import ManifoldGP
+from .projection import (
+           ManifoldPath,
+           ManifoldProjection,
+           ManifoldSolutions,
+           manifold_solutions,
+           path_to_manifold,
+           project,
+)
+from .sampling import ManifoldSamples, coverage_volume, random_ik_samples, sample_manifold, solve_ik
+from .tasks import ChainTask, FunctionTask, PlanarArm, TaskMap
 
 __version__ = "0.1.0"
 

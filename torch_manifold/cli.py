@@ -69,11 +69,10 @@ def run_demo(out: str | Path = "torch_manifold_demo", quick: bool = False, progr
     """
     import torch
 
-    from . import robots
+    from . import robots, viz
     from .gp import ManifoldGP
     from .projection import path_to_manifold, project
     from .sampling import sample_manifold
-    from . import viz
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

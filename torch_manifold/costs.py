@@ -12,8 +12,9 @@ from typing import Any
 import torch
 from torch import nn
 
-from ._validation import check_finite, check_positive
-from .projection._field import check_field, query_finite
+from .errors import ManifoldError, ManifoldTypeError
+from .field import check_field, query_finite
+from .validation import check_finite, check_positive
 
 Tensor = torch.Tensor
 
@@ -22,15 +23,15 @@ WAYPOINTS = ("terminal", "all")
 
 def _as_trajectories(traj: Tensor, n: int | None = None, name: str = "trajectory") -> tuple[Tensor, bool]:
     if not isinstance(traj, torch.Tensor):
-        raise TypeError(f"{name} must be a torch.Tensor, got {type(traj).__name__}")
+        raise ManifoldTypeError(f"{name} must be a torch.Tensor, got {type(traj).__name__}")
     if traj.dim() == 2:
         traj, single = traj.unsqueeze(0), True
     elif traj.dim() == 3:
         single = False
     else:
-        raise ValueError(f"{name} must have shape (B, H, n) or (H, n), got {tuple(traj.shape)}")
+        raise ManifoldError(f"{name} must have shape (B, H, n) or (H, n), got {tuple(traj.shape)}")
     if n is not None and traj.shape[-1] != n:
-        raise ValueError(f"{name} has {traj.shape[-1]} joints per waypoint but the field is defined on dimension {n}")
+        raise ManifoldError(f"{name} has {traj.shape[-1]} joints per waypoint but the field is defined on dimension {n}")
     check_finite(traj, name)
     return traj, single
 
@@ -44,13 +45,13 @@ def manifold_distance(field: Any, q: Tensor, squared: bool = False) -> Tensor:
     """
     n = check_field(field)
     if q.shape[-1] != n:
-        raise ValueError(f"q has {q.shape[-1]} columns but the field is defined on dimension {n}")
+        raise ManifoldError(f"q has {q.shape[-1]} columns but the field is defined on dimension {n}")
     flat = q.reshape(-1, n)
     with torch.no_grad():
         res = query_finite(field, flat.detach())
     d, gd = res.distance, res.distance_gradient
     if not bool(torch.isfinite(d).all()):
-        raise ValueError("some configurations are out of the field's reach (phi <= 0): no distance to penalise")
+        raise ManifoldError("some configurations are out of the field's reach (phi <= 0): no distance to penalise")
     if squared:
         value, grad = 0.5 * d * d, d.unsqueeze(-1) * gd
     else:
@@ -68,7 +69,7 @@ def smoothness_cost(traj: Tensor, start: Tensor | None = None, order: int = 1) -
     """
     traj, single = _as_trajectories(traj)
     if order not in (1, 2):
-        raise ValueError(f"order must be 1 or 2, got {order}")
+        raise ManifoldError(f"order must be 1 or 2, got {order}")
     if start is not None:
         s = start.reshape(-1, 1, traj.shape[-1]).to(traj.dtype).expand(traj.shape[0], 1, -1)
         traj = torch.cat((s, traj), dim=1)
@@ -88,7 +89,7 @@ class ManifoldDistanceCost(nn.Module):
     def __init__(self, field: Any, waypoints: str = "terminal", weight: float = 1.0, squared: bool = True) -> None:
         super().__init__()
         if waypoints not in WAYPOINTS:
-            raise ValueError(f"waypoints must be one of {WAYPOINTS}, got {waypoints!r}")
+            raise ManifoldError(f"waypoints must be one of {WAYPOINTS}, got {waypoints!r}")
         self.n = check_field(field)
         self.field = field
         self.waypoints = waypoints
@@ -123,7 +124,7 @@ class TrajectoryCost(nn.Module):
         self.manifold = ManifoldDistanceCost(field, waypoints=waypoints, weight=manifold_weight)
         self.smoothness_weight = float(smoothness_weight)
         if self.smoothness_weight < 0:
-            raise ValueError(f"smoothness_weight must be >= 0, got {smoothness_weight}")
+            raise ManifoldError(f"smoothness_weight must be >= 0, got {smoothness_weight}")
         self.order = int(order)
 
     def forward(self, traj: Tensor, start: Tensor | None = None) -> Tensor:

@@ -4,6 +4,8 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
+from .errors import ManifoldError
+
 _FILES = {
     "panda": "panda.urdf",
     "planar3": "planar3.urdf",
@@ -18,7 +20,7 @@ def available() -> list[str]:
 def urdf_path(name: str) -> Path:
     """Filesystem path of a shipped robot's URDF (works after a non-editable install)."""
     if name not in _FILES:
-        raise ValueError(f"unknown robot {name!r}; available: {available()}")
+        raise ManifoldError(f"unknown robot {name!r}; available: {available()}")
     path = Path(str(resources.files("torch_manifold.robot_files").joinpath(_FILES[name])))
     if not path.is_file():
         raise FileNotFoundError(f"robot file {path} is missing from the installation")
@@ -47,7 +49,7 @@ def load(name: str, kind: str | None = None, end_link: str | None = None, **kwar
     path = urdf_path(name)
     if name == "planar3":
         if kind is not None or end_link is not None:
-            raise ValueError("planar3 loads as a PlanarArm (tip position task): kind= and end_link= do not apply")
+            raise ManifoldError("planar3 loads as a PlanarArm (tip position task): kind= and end_link= do not apply")
         return PlanarArm(PLANAR3_LINK_LENGTHS, **kwargs)
     return ChainTask.from_urdf(path, end_link=end_link or PANDA_DEFAULT_END_LINK, kind=kind or "pose", **kwargs)
 

@@ -5,7 +5,6 @@ transforms and double backward) and use Taylor series near the identity so gradi
 """
 from __future__ import annotations
 
-
 import torch
 
 Tensor = torch.Tensor

@@ -28,7 +28,8 @@ import math
 import torch
 from torch import nn
 
-from .._validation import check_positive
+from ..errors import ManifoldError
+from ..validation import check_positive
 
 Tensor = torch.Tensor
 
@@ -64,7 +65,7 @@ class SEKernel(nn.Module):
         super().__init__()
         n = int(n)
         if n < 1:
-            raise ValueError(f"configuration dimension n must be >= 1, got {n}")
+            raise ManifoldError(f"configuration dimension n must be >= 1, got {n}")
         l = check_positive(lengthscale, "lengthscale")
         if periodic is None or periodic is False:
             mask = torch.zeros(n, dtype=torch.bool)
@@ -73,9 +74,9 @@ class SEKernel(nn.Module):
         else:
             mask = torch.as_tensor(periodic, dtype=torch.bool).reshape(-1)
             if mask.numel() != n:
-                raise ValueError(f"periodic mask must have {n} entries, got {mask.numel()}")
+                raise ManifoldError(f"periodic mask must have {n} entries, got {mask.numel()}")
         if mode not in ("chordal", "wrap"):
-            raise ValueError(f"periodic mode must be 'chordal' or 'wrap', got {mode!r}")
+            raise ManifoldError(f"periodic mode must be 'chordal' or 'wrap', got {mode!r}")
         self.register_buffer("lengthscale", torch.tensor(l, dtype=torch.float64))
         self.register_buffer("periodic", mask)
         self.register_buffer("wrap", torch.tensor(mode == "wrap"))

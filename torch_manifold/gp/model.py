@@ -30,12 +30,14 @@ gradient error ``~ eps_32 |x| / l^2`` (the ``x.q`` expansion), so their distance
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
+from typing import Any
 
 import torch
 from torch import nn
 
-from .._validation import as_batch, check_finite, check_positive
+from ..errors import ManifoldError, ManifoldTypeError, NotFittedError
+from ..field import FieldQuery
+from ..validation import as_batch, check_finite, check_positive
 from .dense import _folded_kernel, fit_dense, fit_dense_images, kernel_matrix
 from .field import FieldConstants, FieldFunction, make_constants, phi_and_grad
 from .hyper import (
@@ -61,16 +63,6 @@ WRAP_IMAGE_RADIUS_IN_LENGTHSCALES = 6.0
 MAX_DISTANCE_IN_LENGTHSCALES = 8.0
 
 
-class FieldQuery(NamedTuple):
-    """Result of :meth:`ManifoldGP.query`: ``phi (B,)``, ``distance (B,)``, ``gradient (B, n)`` of
-    ``phi`` and ``distance_gradient (B, n)`` of ``d`` (batch dim dropped for a single ``(n,)`` query)."""
-
-    phi: Tensor
-    distance: Tensor
-    gradient: Tensor
-    distance_gradient: Tensor
-
-
 def _samples_to_q(samples_or_q: Any) -> tuple[Tensor, float | None]:
     """Duck-type a ``(N, n)`` tensor or an object with ``.q`` (and optional ``.settings['step']``)."""
     step = None
@@ -82,13 +74,13 @@ def _samples_to_q(samples_or_q: Any) -> tuple[Tensor, float | None]:
         if isinstance(settings, dict) and settings.get("step") is not None:
             step = float(settings["step"])
     else:
-        raise TypeError(f"expected a (N, n) tensor or samples with a .q attribute, got {type(samples_or_q).__name__}")
+        raise ManifoldTypeError(f"expected a (N, n) tensor or samples with a .q attribute, got {type(samples_or_q).__name__}")
     if not isinstance(q, torch.Tensor):
-        raise TypeError(f"samples .q must be a torch.Tensor, got {type(q).__name__}")
+        raise ManifoldTypeError(f"samples .q must be a torch.Tensor, got {type(q).__name__}")
     if q.dim() != 2 or q.shape[1] < 1:
-        raise ValueError(f"samples must have shape (N, n), got {tuple(q.shape)}")
+        raise ManifoldError(f"samples must have shape (N, n), got {tuple(q.shape)}")
     if q.shape[0] == 0:
-        raise ValueError("cannot fit a GP to an empty sample set (N = 0)")
+        raise ManifoldError("cannot fit a GP to an empty sample set (N = 0)")
     check_finite(q, "samples")
     return q.to(torch.float64), step
 
@@ -138,7 +130,7 @@ class ManifoldGP(nn.Module):
         self.register_buffer("max_distance", torch.tensor(cap, dtype=f64))
         ratio = 0.0 if scale_ratio is None else check_positive(scale_ratio, "scale_ratio")
         if scale_ratio is not None and ratio <= 1.0:
-            raise ValueError(f"scale_ratio must be > 1 (second length-scale larger), got {scale_ratio!r}")
+            raise ManifoldError(f"scale_ratio must be > 1 (second length-scale larger), got {scale_ratio!r}")
         self.register_buffer("scale_ratio", torch.tensor(ratio, dtype=f64))
         self.register_buffer("alpha2", torch.zeros(0, dtype=f64))
         # wrap mode: X holds the samples followed by their periodic images; source maps rows to samples
@@ -195,7 +187,7 @@ class ManifoldGP(nn.Module):
         q, step = _samples_to_q(samples_or_q)
         n = q.shape[1]
         if distance not in ("paper", "two_scale"):
-            raise ValueError(f"distance must be 'paper' or 'two_scale', got {distance!r}")
+            raise ManifoldError(f"distance must be 'paper' or 'two_scale', got {distance!r}")
         two = distance == "two_scale"
         kernel = SEKernel(n, 1.0, periodic, periodic_mode)
         feats = kernel.features(q)
@@ -219,7 +211,7 @@ class ManifoldGP(nn.Module):
         Xc = feats - center
         if kernel.wraps:
             if method != "exact":
-                raise ValueError("periodic_mode='wrap' supports method='exact' only; use periodic_mode='chordal' to scale")
+                raise ManifoldError("periodic_mode='wrap' supports method='exact' only; use periodic_mode='chordal' to scale")
             radius = WRAP_IMAGE_RADIUS_IN_LENGTHSCALES * l * (scale_ratio if two else 1.0)
             images, source = periodic_images(feats, kernel.periodic, radius)
             Gc = images - center
@@ -235,7 +227,7 @@ class ManifoldGP(nn.Module):
             return gp
         if method == "exact":
             if solver_options:
-                raise TypeError(f"unexpected options for the exact fit: {sorted(solver_options)}")
+                raise ManifoldTypeError(f"unexpected options for the exact fit: {sorted(solver_options)}")
             alpha, L, jitter = fit_dense(Xc, l, s2)
             alpha2 = fit_dense(Xc, l * scale_ratio, s2)[0] if two else None
             info: dict[str, Any] = {}
@@ -246,7 +238,7 @@ class ManifoldGP(nn.Module):
             alpha2 = fit_sparse(Xc, l * scale_ratio, s2, **solver_options)[0] if two else None
             L = torch.zeros(0, 0, dtype=torch.float64, device=q.device)
         else:
-            raise ValueError(f"method must be 'exact', 'sparse' or 'auto', got {method!r}")
+            raise ManifoldError(f"method must be 'exact', 'sparse' or 'auto', got {method!r}")
         if not keep_factor:
             L = torch.zeros(0, 0, dtype=torch.float64, device=q.device)
         gp._set_data(Xc, center, alpha, L, jitter, method)
@@ -334,7 +326,7 @@ class ManifoldGP(nn.Module):
         c = self._cache.get(key)
         if c is None:
             if not self.is_fitted:
-                raise RuntimeError("ManifoldGP is not fitted: build it with ManifoldGP.fit(samples)")
+                raise NotFittedError("ManifoldGP is not fitted: build it with ManifoldGP.fit(samples)")
             l = self.lengthscale * (float(self.scale_ratio) if second else 1.0)
             il2 = 1.0 / l**2
             chunk = max(1, self.chunk_elements // max(1, self.X.shape[0]))
@@ -489,9 +481,9 @@ class ManifoldGP(nn.Module):
     def _query_single(self, q: Tensor) -> FieldQuery:
         """Latency path for one ``(n,)`` query without autograd: scalar math for the distance."""
         if q.shape[0] != self.n:
-            raise ValueError(f"q must have {self.n} columns (configuration dimension), got shape {tuple(q.shape)}")
+            raise ManifoldError(f"q must have {self.n} columns (configuration dimension), got shape {tuple(q.shape)}")
         if not math.isfinite(float(q.sum())):
-            raise ValueError("q contains NaN or inf")
+            raise ManifoldError("q contains NaN or inf")
         c, c2, center, l, cap, floor1, floor2, inv_c, periodic = self._single_setup(q.dtype, q.device)
         if periodic:
             qb = q.unsqueeze(0)
@@ -593,7 +585,7 @@ class ManifoldGP(nn.Module):
         ``jitter``, ``noise``, ``lengthscale``, ``n_samples``, ``method``. Eigenvalues are exact for
         ``N <= exact_up_to``, otherwise estimated by power / inverse-power iteration (``estimated=True``)."""
         if not self.is_fitted:
-            raise RuntimeError("ManifoldGP is not fitted")
+            raise NotFittedError("ManifoldGP is not fitted")
         N = self.num_samples
         s2 = float(self.noise) + float(self.jitter)
         if N > max(exact_up_to, 20000):

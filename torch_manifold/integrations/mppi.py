@@ -10,8 +10,8 @@ from typing import Any, Callable
 
 import torch
 
-from .._validation import check_positive
-from ..projection._field import check_field, query_finite
+from ..field import check_field, query_finite
+from ..validation import check_positive
 
 Tensor = torch.Tensor
 

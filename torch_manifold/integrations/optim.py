@@ -6,9 +6,10 @@ from typing import Any
 
 import torch
 
-from .._validation import check_positive
 from ..costs import ManifoldDistanceCost, manifold_distance, smoothness_cost
-from ..projection._field import field_batch
+from ..errors import ManifoldError
+from ..field import field_batch
+from ..validation import check_positive
 
 Tensor = torch.Tensor
 
@@ -56,12 +57,12 @@ def optimize_trajectory(
     q0, single, n = field_batch(field, start, "start")
     horizon = int(horizon)
     if horizon < 1:
-        raise ValueError(f"horizon must be >= 1, got {horizon}")
+        raise ManifoldError(f"horizon must be >= 1, got {horizon}")
     check_positive(manifold_weight, "manifold_weight")
     if init is None:
         init = q0.detach().unsqueeze(1).expand(-1, horizon, -1)
     elif init.shape != (q0.shape[0], horizon, n):
-        raise ValueError(f"init must have shape {(q0.shape[0], horizon, n)}, got {tuple(init.shape)}")
+        raise ManifoldError(f"init must have shape {(q0.shape[0], horizon, n)}, got {tuple(init.shape)}")
     traj = init.detach().clone().requires_grad_(True)
     cost_fn = ManifoldDistanceCost(field, waypoints=waypoints, weight=manifold_weight)
     q0 = q0.detach()
@@ -87,7 +88,7 @@ def optimize_trajectory(
             total().sum().backward()
             opt.step()
     else:
-        raise ValueError(f"optimizer must be 'lbfgs' or 'adam', got {optimizer!r}")
+        raise ManifoldError(f"optimizer must be 'lbfgs' or 'adam', got {optimizer!r}")
     with torch.no_grad():
         out = traj.detach()
         cost = total().detach()

@@ -9,7 +9,8 @@ from typing import Any, List, Optional, Tuple
 import theseus as th
 import torch
 
-from ..projection._field import check_field, query_finite
+from ..errors import ManifoldError
+from ..field import check_field, query_finite
 
 Tensor = torch.Tensor
 
@@ -27,7 +28,7 @@ class ManifoldDistanceCostFunction(th.CostFunction):
         super().__init__(cost_weight, name=name)
         n = check_field(field)
         if q.dof() != n:
-            raise ValueError(f"q has dof {q.dof()} but the field is defined on dimension {n}")
+            raise ManifoldError(f"q has dof {q.dof()} but the field is defined on dimension {n}")
         self.q = q
         self.field = field
         self.register_optim_vars(["q"])
@@ -81,7 +82,7 @@ def closest_point_layer(
     elif optimizer == "levenberg_marquardt":
         opt = th.LevenbergMarquardt(objective, max_iterations=max_iterations, step_size=step_size)
     else:
-        raise ValueError(f"optimizer must be 'gauss_newton' or 'levenberg_marquardt', got {optimizer!r}")
+        raise ManifoldError(f"optimizer must be 'gauss_newton' or 'levenberg_marquardt', got {optimizer!r}")
     return th.TheseusLayer(opt)
 
 

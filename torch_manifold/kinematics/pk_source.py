@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import ManifoldError, ManifoldTypeError
 from .spec import ChainSpec, joint_limits
 
 
@@ -26,23 +27,23 @@ def serial_chain(chain, end_link: str | None = None, base_link: str | None = Non
     import pytorch_kinematics as pk
 
     if not isinstance(chain, pk.Chain):
-        raise TypeError(f"expected a pytorch_kinematics Chain, got {type(chain).__name__}")
+        raise ManifoldTypeError(f"expected a pytorch_kinematics Chain, got {type(chain).__name__}")
     if end_link is None and base_link is None:
         if isinstance(chain, pk.SerialChain):
             return chain
-        raise ValueError(
+        raise ManifoldError(
             f"a branched pytorch-kinematics Chain needs end_link=; frames: {chain.get_frame_names(exclude_fixed=False)}"
         )
     frames = chain.get_frame_names(exclude_fixed=False)
     for role, link in (("end_link", end_link), ("base_link", base_link)):
         if link is not None and link not in frames:
-            raise ValueError(f"unknown {role} {link!r}; available links: {frames}")
+            raise ManifoldError(f"unknown {role} {link!r}; available links: {frames}")
     if end_link is None:
         end_link = chain._serial_frames[-1].name if isinstance(chain, pk.SerialChain) else None
     try:
         return pk.SerialChain(chain, end_link, base_link or "", dtype=chain.dtype, device=chain.device)
     except Exception as err:  # pk raises assorted errors for a bad pair of frames
-        raise ValueError(f"no serial chain from {base_link!r} to {end_link!r} ({err}); frames: {frames}") from None
+        raise ManifoldError(f"no serial chain from {base_link!r} to {end_link!r} ({err}); frames: {frames}") from None
 
 
 def spec_from_pk(chain, end_link: str | None = None, base_link: str | None = None) -> ChainSpec:

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ManifoldError
+
 JOINT_TYPES = ("revolute", "prismatic")
 
 
@@ -61,18 +63,18 @@ class ChainSpec:
     def __post_init__(self) -> None:
         k = len(self.joint_names)
         if k == 0:
-            raise ValueError(
+            raise ManifoldError(
                 f"the chain {self.base_link!r} -> {self.end_link!r} has no moving joint; "
                 "choose base and end links with at least one revolute or prismatic joint between them"
             )
         bad = [t for t in self.joint_types if t not in JOINT_TYPES]
         if bad:
-            raise ValueError(f"unsupported joint types {bad}; supported: {JOINT_TYPES}")
+            raise ManifoldError(f"unsupported joint types {bad}; supported: {JOINT_TYPES}")
         self.origins = np.asarray(self.origins, dtype=np.float64).reshape(k, 4, 4)
         axes = np.asarray(self.axes, dtype=np.float64).reshape(k, 3)
         norms = np.linalg.norm(axes, axis=1, keepdims=True)
         if np.any(norms < 1e-12):
-            raise ValueError(f"joint axes must be nonzero, got {axes.tolist()}")
+            raise ManifoldError(f"joint axes must be nonzero, got {axes.tolist()}")
         self.axes = axes / norms
         self.tail = np.asarray(self.tail, dtype=np.float64).reshape(4, 4)
         self.variable = np.asarray(self.variable, dtype=np.int64).reshape(k)

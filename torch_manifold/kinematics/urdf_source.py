@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import ManifoldError, ManifoldTypeError
 from .spec import ChainSpec, joint_limits
 
 _MOVING = ("revolute", "continuous", "prismatic")
@@ -28,7 +29,7 @@ def read_urdf_text(path_or_string: str | os.PathLike) -> str:
     if isinstance(path_or_string, bytes):
         return path_or_string.decode()
     if not isinstance(path_or_string, (str, os.PathLike)):
-        raise TypeError(f"expected a URDF path or XML string, got {type(path_or_string).__name__}")
+        raise ManifoldTypeError(f"expected a URDF path or XML string, got {type(path_or_string).__name__}")
     if isinstance(path_or_string, str) and path_or_string.lstrip().startswith("<"):
         return path_or_string
     path = Path(path_or_string)
@@ -42,20 +43,20 @@ def _check_xml(text: str) -> None:
     try:
         root = ET.fromstring(text)
     except ET.ParseError as err:
-        raise ValueError(f"malformed URDF: not well-formed XML ({err})") from None
+        raise ManifoldError(f"malformed URDF: not well-formed XML ({err})") from None
     if root.tag != "robot":
-        raise ValueError(f"malformed URDF: root element must be <robot>, got <{root.tag}>")
+        raise ManifoldError(f"malformed URDF: root element must be <robot>, got <{root.tag}>")
     links = {el.get("name") for el in root.findall("link")}
     if not links or None in links:
-        raise ValueError("malformed URDF: it needs at least one <link name=...>, and every link needs a name")
+        raise ManifoldError("malformed URDF: it needs at least one <link name=...>, and every link needs a name")
     for el in root.findall("joint"):
         name, jtype = el.get("name"), el.get("type")
         parent, child = el.find("parent"), el.find("child")
         if name is None or jtype is None or parent is None or child is None:
-            raise ValueError(f"malformed URDF: joint {name!r} needs name, type, <parent> and <child>")
+            raise ManifoldError(f"malformed URDF: joint {name!r} needs name, type, <parent> and <child>")
         for end in (parent.get("link"), child.get("link")):
             if end not in links:
-                raise ValueError(f"malformed URDF: joint {name!r} refers to unknown link {end!r}")
+                raise ManifoldError(f"malformed URDF: joint {name!r} refers to unknown link {end!r}")
 
 
 def load_urdf(path_or_string: str | os.PathLike):
@@ -87,24 +88,24 @@ def spec_from_urdf(path_or_string, end_link: str, base_link: str | None = None) 
     if base_link is None:
         roots = _root_links(robot)
         if len(roots) != 1:
-            raise ValueError(f"URDF must have exactly one root link, found {roots}; pass base_link=")
+            raise ManifoldError(f"URDF must have exactly one root link, found {roots}; pass base_link=")
         base_link = roots[0]
     for role, link in (("end_link", end_link), ("base_link", base_link)):
         if link not in names:
-            raise ValueError(f"unknown {role} {link!r}; available links: {names}")
+            raise ManifoldError(f"unknown {role} {link!r}; available links: {names}")
 
     path = []  # joints from base_link down to end_link
     link = end_link
     while link != base_link:
         joint = joint_of_child.get(link)
         if joint is None:
-            raise ValueError(
+            raise ManifoldError(
                 f"end_link {end_link!r} is not below base_link {base_link!r}; available links: {names}"
             )
         path.append(joint)
         link = joint.parent
         if len(path) > len(joints):
-            raise ValueError("malformed URDF: the joints form a cycle")
+            raise ManifoldError("malformed URDF: the joints form a cycle")
     path.reverse()
 
     origins, axes, types, jnames = [], [], [], []
@@ -126,7 +127,7 @@ def spec_from_urdf(path_or_string, end_link: str, base_link: str | None = None) 
     acc = np.eye(4)
     for joint in path:
         if joint.type not in _SUPPORTED:
-            raise ValueError(f"joint {joint.name!r} has unsupported type {joint.type!r}; supported: {_SUPPORTED}")
+            raise ManifoldError(f"joint {joint.name!r} has unsupported type {joint.type!r}; supported: {_SUPPORTED}")
         origin = np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=np.float64)
         acc = acc @ origin
         if joint.type == "fixed":
@@ -135,7 +136,7 @@ def spec_from_urdf(path_or_string, end_link: str, base_link: str | None = None) 
         mult, off, master, seen = 1.0, 0.0, joint, set()
         while master.mimic is not None:
             if master.name in seen or master.mimic.joint not in joints:
-                raise ValueError(f"joint {joint.name!r}: mimic refers to a missing or cyclic joint {master.mimic.joint!r}")
+                raise ManifoldError(f"joint {joint.name!r}: mimic refers to a missing or cyclic joint {master.mimic.joint!r}")
             seen.add(master.name)
             m = master.mimic
             mult, off = mult * float(m.multiplier if m.multiplier is not None else 1.0), \

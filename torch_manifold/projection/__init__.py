@@ -3,7 +3,7 @@
 Written against the field protocol (:mod:`torch_manifold.projection._field`): any object with ``n``
 and ``query(q) -> FieldQuery(phi, distance, gradient, distance_gradient)``, e.g. ``ManifoldGP``.
 """
-from ._field import Field, check_field
+from ..field import Field, check_field
 from .path import ManifoldPath, path_to_manifold
 from .refine import RefineResult, refine_to_task
 from .solutions import ManifoldSolutions, farthest_point_indices, manifold_solutions

@@ -6,9 +6,10 @@ from typing import Any, Iterator
 
 import torch
 
-from .._validation import check_positive
+from ..errors import ManifoldError
+from ..field import field_batch, query_finite, select_query
 from ..tasks.base import TaskMap
-from ._field import field_batch, query_finite, select_query
+from ..validation import check_positive
 
 Tensor = torch.Tensor
 _EPS = 1e-12
@@ -87,12 +88,12 @@ def path_to_manifold(
     tol = check_positive(tol, "tol")
     max_steps = int(max_steps)
     if max_steps < 1:
-        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        raise ManifoldError(f"max_steps must be >= 1, got {max_steps}")
     if (task is None) != (target is None):
-        raise ValueError("task and target must be given together")
+        raise ManifoldError("task and target must be given together")
     q, _, n = field_batch(field, q0, "q0")
     if task is not None and task.n != n:
-        raise ValueError(f"task has n={task.n} joints but the field is defined on dimension {n}")
+        raise ManifoldError(f"task has n={task.n} joints but the field is defined on dimension {n}")
     with torch.no_grad():
         q = q.detach()
         res = query_finite(field, q)

@@ -5,9 +5,10 @@ from dataclasses import dataclass
 
 import torch
 
-from .._validation import as_batch, check_positive
+from ..errors import ManifoldTypeError
 from ..sampling.linalg import damped_step
 from ..tasks.base import TaskMap
+from ..validation import as_batch, check_positive
 
 Tensor = torch.Tensor
 
@@ -59,14 +60,14 @@ def refine_to_task(
         damping: constant part of the Levenberg-Marquardt damping.
     """
     if not isinstance(task, TaskMap):
-        raise TypeError(f"task must be a TaskMap, got {type(task).__name__}")
+        raise ManifoldTypeError(f"task must be a TaskMap, got {type(task).__name__}")
     tol = check_positive(tol, "tol")
     q_in, single = as_batch(q, task.n)
     out_dtype = q_in.dtype
     with torch.no_grad():
         x = q_in.detach().to(device=task.device, dtype=task.dtype).clone()
         tgt = task.check_target(target, x.shape[0])
-        r, J = task._residual_and_jacobian(x, tgt)
+        r, J = task.linearize(x, tgt)
         rn = r.norm(dim=-1)
         scale = torch.ones_like(rn)
         # active set: only rows above tol are iterated (a few slow rows do not make the batch pay)
@@ -77,7 +78,7 @@ def refine_to_task(
             xa, ra, Ja, rna, sa = x[idx], r[idx], J[idx], rn[idx], scale[idx]
             ta = tgt if tgt.shape[0] == 1 else tgt[idx]
             x_try = xa + sa.unsqueeze(-1) * damped_step(Ja, ra, mu=1.0, min_damping=damping)
-            r_try, J_try = task._residual_and_jacobian(x_try, ta)
+            r_try, J_try = task.linearize(x_try, ta)
             rn_try = r_try.norm(dim=-1)
             ok = torch.isfinite(rn_try) & (rn_try < rna)
             x[idx] = torch.where(ok.unsqueeze(-1), x_try, xa)

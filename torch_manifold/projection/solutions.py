@@ -7,9 +7,10 @@ from typing import Any
 
 import torch
 
-from .._validation import check_positive
+from ..errors import ManifoldError
+from ..field import check_field
 from ..tasks.base import TaskMap
-from ._field import check_field
+from ..validation import check_positive
 from .refine import refine_to_task
 from .step import project
 
@@ -44,11 +45,11 @@ def farthest_point_indices(points: Tensor, k: int, first: int = 0) -> Tensor:
     Starts at ``first``; each next index maximises the distance to the chosen set. ``k`` is capped at ``N``.
     """
     if points.dim() != 2:
-        raise ValueError(f"points must have shape (N, n), got {tuple(points.shape)}")
+        raise ManifoldError(f"points must have shape (N, n), got {tuple(points.shape)}")
     N = points.shape[0]
     k = min(int(k), N)
     if k < 1:
-        raise ValueError("need k >= 1 and at least one point")
+        raise ManifoldError("need k >= 1 and at least one point")
     chosen = torch.empty(k, dtype=torch.long, device=points.device)
     chosen[0] = first
     nearest = (points - points[first]).square().sum(-1)
@@ -85,15 +86,15 @@ def manifold_solutions(
     n = check_field(field)
     n_solutions = int(n_solutions)
     if n_solutions < 1:
-        raise ValueError(f"n_solutions must be >= 1, got {n_solutions}")
+        raise ManifoldError(f"n_solutions must be >= 1, got {n_solutions}")
     n_candidates = 8 * n_solutions if n_candidates is None else int(n_candidates)
     if n_candidates < n_solutions:
-        raise ValueError(f"n_candidates ({n_candidates}) must be >= n_solutions ({n_solutions})")
+        raise ManifoldError(f"n_candidates ({n_candidates}) must be >= n_solutions ({n_solutions})")
     tol = check_positive(tol, "tol")
     if (task is None) != (target is None):
-        raise ValueError("task and target must be given together")
+        raise ManifoldError("task and target must be given together")
     if task is not None and task.n != n:
-        raise ValueError(f"task has n={task.n} joints but the field is defined on dimension {n}")
+        raise ManifoldError(f"task has n={task.n} joints but the field is defined on dimension {n}")
     if device is None:
         device = task.device if task is not None else "cpu"
     if lower is None:
@@ -103,7 +104,7 @@ def manifold_solutions(
     lower = torch.as_tensor(lower, dtype=dtype, device=device).expand(n)
     upper = torch.as_tensor(upper, dtype=dtype, device=device).expand(n)
     if bool((lower >= upper).any()):
-        raise ValueError("lower must be < upper in every joint")
+        raise ManifoldError("lower must be < upper in every joint")
     u = torch.rand(n_candidates, n, generator=generator, dtype=dtype, device="cpu").to(device)
     starts = lower + (upper - lower) * u
     with torch.no_grad():

@@ -44,9 +44,10 @@ from typing import Any
 import torch
 from torch import nn
 
-from .._validation import check_positive
+from ..errors import ManifoldError
+from ..field import check_field, field_batch, query_finite, select_query
 from ..tasks.base import TaskMap
-from ._field import check_field, field_batch, query_finite, select_query
+from ..validation import check_positive
 from .refine import refine_to_task
 
 Tensor = torch.Tensor
@@ -60,7 +61,7 @@ def _lengthscale(field: Any, method: str) -> float | None:
         return None
     l = getattr(field, "lengthscale", None)
     if l is None:
-        raise ValueError("method='mean_shift' needs a field with a .lengthscale (the SE kernel's l)")
+        raise ManifoldError("method='mean_shift' needs a field with a .lengthscale (the SE kernel's l)")
     return float(l)
 
 
@@ -110,7 +111,7 @@ def _step_from_query(res: Any, method: str, max_step: float | None, l: float | N
 
 def _check_method(method: str) -> str:
     if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        raise ManifoldError(f"method must be one of {METHODS}, got {method!r}")
     return method
 
 
@@ -227,15 +228,15 @@ def project(
         max_step = check_positive(max_step, "max_step")
     steps = int(steps)
     if steps < 0 or (steps == 0 and not refine):
-        raise ValueError(f"steps must be >= 1 (or 0 with refine=True), got {steps}")
+        raise ManifoldError(f"steps must be >= 1 (or 0 with refine=True), got {steps}")
     if (task is None) != (target is None):
-        raise ValueError("task and target must be given together")
+        raise ManifoldError("task and target must be given together")
     if refine and task is None:
-        raise ValueError("refine=True needs the task map and target (task=..., target=...)")
+        raise ManifoldError("refine=True needs the task map and target (task=..., target=...)")
     qb, single, n = field_batch(field, q)
     method = resolve_method(field, method)
     if task is not None and task.n != n:
-        raise ValueError(f"task has n={task.n} joints but the field is defined on dimension {n}")
+        raise ManifoldError(f"task has n={task.n} joints but the field is defined on dimension {n}")
     qp, d, n_steps, converged = _iterate(field, qb, steps, method, tol, max_step)
     residual_norm = None
     if refine:
@@ -284,9 +285,9 @@ class ManifoldProjection(nn.Module):
         self.tol = check_positive(tol, "tol")
         self.max_step = max_step
         if (task is None) != (target is None):
-            raise ValueError("task and target must be given together")
+            raise ManifoldError("task and target must be given together")
         if refine and task is None:
-            raise ValueError("refine=True needs task=... and target=...")
+            raise ManifoldError("refine=True needs task=... and target=...")
         self.task = task
         self.refine = bool(refine)
         if target is not None:

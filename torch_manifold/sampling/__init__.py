@@ -6,7 +6,14 @@
 * :func:`coverage_volume` - the paper's coverage metric;
 * :mod:`~torch_manifold.sampling.families` - line / grid target families (the paper's tasks).
 """
-from .families import DOWN_QUATERNION, grid_targets, line_targets, paper_line_targets, paper_rectangle_targets, pose_values
+from .families import (
+    DOWN_QUATERNION,
+    grid_targets,
+    line_targets,
+    paper_line_targets,
+    paper_rectangle_targets,
+    pose_values,
+)
 from .metrics import coverage_volume
 from .random_ik import random_ik_samples
 from .sampler import sample_manifold

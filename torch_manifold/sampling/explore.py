@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import torch
 
+from ..space import JointSpace, min_distance_within_groups
 from ..tasks.base import TaskMap
-from ._periodic import JointSpace, min_distance_within_groups
 from .linalg import damped_step, null_basis
 from .solve import gauss_newton
 
@@ -40,13 +40,13 @@ def zigzag_project(
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Batched zigzag correction: ``q_l = q_{l-1} + gamma d(q_{l-1})``, ``d = -J^+ r``, per row until
     ``d(q_{l-1}) . d(q_l) < 0`` or ``||r|| <= tol``. Returns ``q, ||r||, done`` (``(B, n), (B,), (B,)``)."""
-    r, J = task._residual_and_jacobian(q, target)
+    r, J = task.linearize(q, target)
     rn = torch.linalg.vector_norm(r, dim=-1)
     d = damped_step(J, r)
     done = rn <= tol
     for _ in range(max_iter):
         q_new = q + gamma * d
-        r, J = task._residual_and_jacobian(q_new, target)
+        r, J = task.linearize(q_new, target)
         rn_new = torch.linalg.vector_norm(r, dim=-1)
         d_new = damped_step(J, r)
         crossed = ((d * d_new).sum(-1) < 0) | (rn_new <= tol)
@@ -96,7 +96,7 @@ def explore_frontier(
     thr2 = (dedup * beta) ** 2
     multi = target.shape[0] > 1
 
-    r0, _ = task._residual_and_jacobian(q0, target)
+    r0, _ = task.linearize(q0, target)
     S = [q0]
     Srn = [torch.linalg.vector_norm(r0, dim=-1)]
     Sg = [torch.arange(G, device=dev)]
@@ -106,7 +106,7 @@ def explore_frontier(
     while frontier.shape[0] > 0 and count < max_samples:
         waves += 1
         tf = target[fg] if multi else target
-        _, J = task._residual_and_jacobian(frontier, tf)
+        _, J = task.linearize(frontier, tf)
         basis = null_basis(J, k)  # (F, n, k)
         dirs = torch.cat((basis, -basis), -1)  # (F, n, 2k)
         cand = (frontier.unsqueeze(-1) + beta * dirs).mT.reshape(-1, n)

@@ -5,6 +5,8 @@ from typing import Sequence
 
 import torch
 
+from ..errors import ManifoldError
+
 Tensor = torch.Tensor
 
 #: End effector pointing vertically down: rotation ``diag(1, -1, -1)`` (flange z-axis along -z
@@ -18,9 +20,9 @@ def line_targets(start: Sequence[float] | Tensor, end: Sequence[float] | Tensor,
     a = torch.as_tensor(start, dtype=dtype).reshape(-1)
     b = torch.as_tensor(end, dtype=dtype).reshape(-1)
     if a.shape != b.shape:
-        raise ValueError(f"start and end must have the same size, got {tuple(a.shape)} and {tuple(b.shape)}")
+        raise ManifoldError(f"start and end must have the same size, got {tuple(a.shape)} and {tuple(b.shape)}")
     if int(count) < 1:
-        raise ValueError(f"count must be >= 1, got {count!r}")
+        raise ManifoldError(f"count must be >= 1, got {count!r}")
     w = torch.linspace(0.0, 1.0, int(count), dtype=dtype).unsqueeze(-1)
     return a + w * (b - a)
 
@@ -32,9 +34,9 @@ def grid_targets(lower: Sequence[float] | Tensor, upper: Sequence[float] | Tenso
     lo = torch.as_tensor(lower, dtype=dtype).reshape(-1)
     hi = torch.as_tensor(upper, dtype=dtype).reshape(-1)
     if lo.shape != hi.shape or len(counts) != lo.numel():
-        raise ValueError("lower, upper and counts must have the same length")
+        raise ManifoldError("lower, upper and counts must have the same length")
     if any(int(c) < 1 for c in counts):
-        raise ValueError(f"counts must be >= 1, got {list(counts)}")
+        raise ManifoldError(f"counts must be >= 1, got {list(counts)}")
     axes = [torch.linspace(float(lo[i]), float(hi[i]), int(counts[i]), dtype=dtype) for i in range(lo.numel())]
     return torch.stack(torch.meshgrid(*axes, indexing="ij"), -1).reshape(-1, lo.numel())
 
@@ -44,10 +46,10 @@ def pose_values(positions: Tensor, quaternion: Sequence[float] | Tensor = DOWN_Q
     quaternion ``(4,)`` or one per row ``(T, 4)`` (normalised)."""
     p = torch.as_tensor(positions)
     if p.dim() != 2 or p.shape[-1] != 3:
-        raise ValueError(f"positions must have shape (T, 3), got {tuple(p.shape)}")
+        raise ManifoldError(f"positions must have shape (T, 3), got {tuple(p.shape)}")
     quat = torch.as_tensor(quaternion, dtype=p.dtype)
     if quat.shape[-1] != 4:
-        raise ValueError(f"quaternion must have 4 entries (w, x, y, z), got shape {tuple(quat.shape)}")
+        raise ManifoldError(f"quaternion must have 4 entries (w, x, y, z), got shape {tuple(quat.shape)}")
     quat = quat / torch.linalg.vector_norm(quat, dim=-1, keepdim=True)
     return torch.cat((p, quat.expand(p.shape[0], 4)), -1)
 

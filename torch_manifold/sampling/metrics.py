@@ -5,7 +5,8 @@ import math
 
 import torch
 
-from .._validation import check_finite, check_positive
+from ..errors import ManifoldError, ManifoldTypeError
+from ..validation import check_finite, check_positive
 from .samples import ManifoldSamples
 
 Tensor = torch.Tensor
@@ -53,9 +54,9 @@ def coverage_volume(
     """
     q = samples.q if isinstance(samples, ManifoldSamples) else samples
     if not isinstance(q, torch.Tensor):
-        raise TypeError(f"samples must be ManifoldSamples or a (N, n) tensor, got {type(q).__name__}")
+        raise ManifoldTypeError(f"samples must be ManifoldSamples or a (N, n) tensor, got {type(q).__name__}")
     if q.dim() != 2:
-        raise ValueError(f"samples must have shape (N, n), got {tuple(q.shape)}")
+        raise ManifoldError(f"samples must have shape (N, n), got {tuple(q.shape)}")
     check_finite(q, "samples")
     s = check_positive(spacing, "spacing")
     e = check_positive(eps, "eps")
@@ -69,7 +70,7 @@ def coverage_volume(
     hi = torch.full((n,), math.pi, dtype=torch.float64) if upper is None else torch.as_tensor(upper, dtype=torch.float64).cpu()
     per = torch.ones(n, dtype=torch.bool) if periodic is None else torch.as_tensor(periodic, dtype=torch.bool).cpu()
     if lo.shape != (n,) or hi.shape != (n,) or per.shape != (n,):
-        raise ValueError(f"lower, upper and periodic must have shape ({n},)")
+        raise ManifoldError(f"lower, upper and periodic must have shape ({n},)")
     if N == 0:
         return 0.0
     width = hi - lo
@@ -80,7 +81,7 @@ def coverage_volume(
     sizes = (2 * radius + 1).tolist()
     total = math.prod(sizes)
     if total > max_offsets:
-        raise ValueError(
+        raise ManifoldError(
             f"an eps-ball holds about {total} grid points in {n} dimensions (spacing {s:g}, eps {e:g}); "
             f"coarsen the spacing or raise max_offsets"
         )

@@ -6,8 +6,9 @@ import warnings
 
 import torch
 
-from .._validation import check_positive
+from ..errors import ManifoldError
 from ..tasks.base import TaskMap
+from ..validation import check_positive
 from .samples import ManifoldSamples
 from .solve import gauss_newton, random_configurations
 
@@ -49,7 +50,7 @@ def random_ik_samples(
     """
     t0 = time.perf_counter()
     if int(n_samples) < 1:
-        raise ValueError(f"n_samples must be >= 1, got {n_samples!r}")
+        raise ManifoldError(f"n_samples must be >= 1, got {n_samples!r}")
     check_positive(tol, "tol")
     n_samples = int(n_samples)
     targets = task.check_target(target)
@@ -86,7 +87,7 @@ def random_ik_samples(
         have = have + torch.bincount(ti[ok], minlength=T)
     if bool((have == 0).any()):
         bad = int((have == 0).nonzero()[0, 0])
-        raise ValueError(
+        raise ManifoldError(
             f"target {bad} looks unreachable: no random seed converged in {rounds} rounds; best residual "
             f"{float(best[bad]):.3g} (tol {tol:g})"
         )

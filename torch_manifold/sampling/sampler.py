@@ -7,9 +7,10 @@ from typing import Any
 
 import torch
 
-from .._validation import as_batch, check_positive
+from ..errors import ManifoldError, ManifoldTypeError
+from ..space import JointSpace, min_distance_within_groups, resolve_periodic
 from ..tasks.base import TaskMap
-from ._periodic import JointSpace, min_distance_within_groups, resolve_periodic
+from ..validation import as_batch, check_positive
 from .explore import explore_frontier
 from .samples import ManifoldSamples
 from .solve import IKResult, gauss_newton, random_configurations
@@ -63,7 +64,7 @@ def initial_search(
     if not bool(reached.all()) and not (skip_unreachable and bool(reached.any())):
         bad = int((~reached).nonzero()[0, 0])
         best = float(torch.nan_to_num(res.residual_norm.view(T, S)[bad], nan=float("inf")).min())
-        raise ValueError(
+        raise ManifoldError(
             f"target {bad} looks unreachable: best residual {best:.3g} (tol {tol:g}) after "
             f"{res.iterations} Gauss-Newton iterations from {S} seeds; check the target or raise "
             f"n_seeds / init_iter"
@@ -170,28 +171,28 @@ def sample_manifold(
     """
     t_start = time.perf_counter()
     if not isinstance(task, TaskMap):
-        raise TypeError(f"task must be a TaskMap, got {type(task).__name__}")
+        raise ManifoldTypeError(f"task must be a TaskMap, got {type(task).__name__}")
     if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        raise ManifoldError(f"method must be one of {METHODS}, got {method!r}")
     beta = check_positive(step, "step (beta)")
     check_positive(tol, "tol")
     if task.n <= task.m:
-        raise ValueError(
+        raise ManifoldError(
             f"the task has no redundancy (n={task.n} joints, m={task.m} task dimensions): the "
             f"solution set is not a manifold to traverse"
         )
     if method == "zigzag" and not float(gamma) > 1.0:
-        raise ValueError(f"gamma must be > 1 for the zigzag method, got {gamma!r}")
+        raise ManifoldError(f"gamma must be > 1 for the zigzag method, got {gamma!r}")
     if predictor not in ("secant", "tangent"):
-        raise ValueError(f"predictor must be 'secant' or 'tangent', got {predictor!r}")
+        raise ManifoldError(f"predictor must be 'secant' or 'tangent', got {predictor!r}")
     if on_unreachable not in ("raise", "skip"):
-        raise ValueError(f"on_unreachable must be 'raise' or 'skip', got {on_unreachable!r}")
+        raise ManifoldError(f"on_unreachable must be 'raise' or 'skip', got {on_unreachable!r}")
     if on_budget not in ("warn", "raise", "ignore"):
-        raise ValueError(f"on_budget must be 'warn', 'raise' or 'ignore', got {on_budget!r}")
+        raise ManifoldError(f"on_budget must be 'warn', 'raise' or 'ignore', got {on_budget!r}")
     for name, val in (("n_seeds", n_seeds), ("max_components", max_components), ("max_steps", max_steps),
                       ("max_samples", max_samples), ("n_starts", n_starts)):
         if int(val) < 1:
-            raise ValueError(f"{name} must be >= 1, got {val!r}")
+            raise ManifoldError(f"{name} must be >= 1, got {val!r}")
     targets = task.check_target(target)
     T = targets.shape[0]
     if q0 is not None:
@@ -222,7 +223,7 @@ def sample_manifold(
         conv = init.converged.view(T, S) & within
         if not bool((conv.any(1) | ~reached).all()):
             bad = int((~conv.any(1)).nonzero()[0, 0])
-            raise ValueError(f"target {bad}: no solution inside the joint limits was found from {S} seeds "
+            raise ManifoldError(f"target {bad}: no solution inside the joint limits was found from {S} seeds "
                              f"(respect_limits=True); raise n_seeds or check the target")
     starts, start_mask = _distinct_starts(init.q.view(T, S, task.n), conv, n_starts, 2.0 * beta, space)
 

@@ -5,8 +5,9 @@ from typing import NamedTuple
 
 import torch
 
-from .._validation import as_batch, check_positive
+from ..errors import ManifoldError
 from ..tasks.base import TaskMap
+from ..validation import as_batch, check_positive
 from .linalg import clamp_norm, damped_step
 
 Tensor = torch.Tensor
@@ -53,7 +54,7 @@ def gauss_newton(
     conv = None
     it = 0
     for it in range(max_iter + 1):
-        r, J = task._residual_and_jacobian(q, target)
+        r, J = task.linearize(q, target)
         rn = torch.linalg.vector_norm(r, dim=-1)
         conv = rn <= tol
         if groups is None:
@@ -105,7 +106,7 @@ def solve_ik(
     check_positive(tol, "tol")
     check_positive(max_step, "max_step")
     if int(max_iter) < 0:
-        raise ValueError(f"max_iter must be >= 0, got {max_iter}")
+        raise ManifoldError(f"max_iter must be >= 0, got {max_iter}")
     res = gauss_newton(task, q, t, tol, int(max_iter), float(damping), float(max_step))
     if single:
         return IKResult(res.q[0], res.residual_norm[0], res.converged[0], res.iterations)

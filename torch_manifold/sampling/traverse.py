@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import torch
 
+from ..space import JointSpace
 from ..tasks.base import TaskMap
-from ._periodic import JointSpace
 from .linalg import null_basis, step_and_null_direction, step_and_null_direction_svd
 
 Tensor = torch.Tensor
@@ -187,7 +187,7 @@ def trace_curves(
     tw = target if target.shape[0] == 1 else target.repeat_interleave(P, 0)
     t0 = target if target.shape[0] == 1 else target.repeat_interleave(S, 0)
     q0f = q0.reshape(G * S, n)
-    r0, J0 = task._residual_and_jacobian(q0f, t0)
+    r0, J0 = task.linearize(q0f, t0)
     v0 = null_basis(J0, 1)[..., 0]
     q = q0f.repeat_interleave(2, 0)
     v = torch.stack((v0, -v0), 1).reshape(W, n)
@@ -243,7 +243,7 @@ def trace_curves(
     # iterate (to test it) and a speculative next prediction from it (used if the iterate is
     # accepted), so a step costs one task evaluation per correction instead of one more.
     qt = predict(q, v, v_prev)
-    r, J = task._residual_and_jacobian(qt, tw)
+    r, J = task.linearize(qt, tw)
     k = 0
     for k in range(1, max_steps + 1):
         done = torch.zeros(W, dtype=torch.bool, device=dev) if zigzag else None
@@ -275,7 +275,7 @@ def trace_curves(
                 # is re-tested on the evaluation below, so every accepted iterate has ||r|| <= tol
                 q_c = qt + d
             q_s = predict(q_c, vn, v)
-            R, JJ = task._residual_and_jacobian(torch.cat((q_c, q_s)), tw2)
+            R, JJ = task.linearize(torch.cat((q_c, q_s)), tw2)
             r, r_s = R.chunk(2)
             J, J_s = JJ.chunk(2)
             qt = q_c
@@ -348,7 +348,7 @@ def trace_curves(
             qt, r, J = spec
         else:  # accepted at the prediction itself: evaluate the next prediction now
             qt = predict(q, v, v_prev)
-            r, J = task._residual_and_jacobian(qt, tw)
+            r, J = task.linearize(qt, tw)
 
     kk = k + 1
     # components: walkers of a group that met (or share a start) are connected

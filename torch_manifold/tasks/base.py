@@ -15,9 +15,17 @@ Conventions used throughout the library
 * ``periodic: (n,)`` bool buffer marks joints whose angle wraps to ``[-pi, pi]`` (revolute joints);
   ``lower``/``upper: (n,)`` are joint limits (``-pi, pi`` for unlimited revolute joints).
 
-Subclasses implement ``_value``, ``_residual_and_jacobian`` and optionally ``_residual`` on
-already-validated ``(B, n)`` input; the public methods add validation and the single-vector form.
-Internal hot loops (the samplers) call the underscored methods to skip validation.
+Two levels of API:
+
+* validated: ``forward``, ``residual``, ``jacobian``, ``residual_and_jacobian`` accept ``(B, n)`` or ``(n,)``
+  input of any floating dtype, check shapes, finiteness and targets, and raise
+  :class:`~torch_manifold.errors.ManifoldError` naming the problem;
+* hot path: :meth:`TaskMap.linearize` ``(q: (B, n), target: (1 or B, value_dim)) -> (r (B, m), J (B, m, n))``
+  does no checking at all. ``q`` must already be a ``(B, n)`` tensor in the task's dtype and device and
+  ``target`` the output of :meth:`check_target`. Solvers, the sampler and the projection call it once
+  per iteration, where validation would cost more than the kinematics.
+
+Subclasses implement ``_value`` (``(B, n) -> (B, value_dim)``), ``linearize`` and optionally ``_residual``.
 """
 from __future__ import annotations
 
@@ -26,7 +34,8 @@ import math
 import torch
 from torch import nn
 
-from .._validation import as_batch, check_finite
+from ..errors import ManifoldError
+from ..validation import as_batch, check_finite
 
 Tensor = torch.Tensor
 
@@ -55,7 +64,7 @@ class TaskMap(nn.Module):
     ) -> None:
         super().__init__()
         if int(n) < 1 or int(m) < 1:
-            raise ValueError(f"task dimensions must be >= 1, got n={n}, m={m}")
+            raise ManifoldError(f"task dimensions must be >= 1, got n={n}, m={m}")
         self._n, self._m = int(n), int(m)
         self._value_dim = int(value_dim) if value_dim is not None else int(m)
         lower = torch.full((n,), -math.pi, dtype=dtype) if lower is None else torch.as_tensor(lower, dtype=dtype)
@@ -63,9 +72,9 @@ class TaskMap(nn.Module):
         periodic = torch.ones(n, dtype=torch.bool) if periodic is None else torch.as_tensor(periodic, dtype=torch.bool)
         for name, t in (("lower", lower), ("upper", upper), ("periodic", periodic)):
             if t.shape != (n,):
-                raise ValueError(f"{name} must have shape ({n},), got {tuple(t.shape)}")
+                raise ManifoldError(f"{name} must have shape ({n},), got {tuple(t.shape)}")
         if bool((lower >= upper).any()):
-            raise ValueError("joint limits must satisfy lower < upper for every joint")
+            raise ManifoldError("joint limits must satisfy lower < upper for every joint")
         self.register_buffer("lower", lower)
         self.register_buffer("upper", upper)
         self.register_buffer("periodic", periodic)
@@ -98,8 +107,12 @@ class TaskMap(nn.Module):
     def _value(self, q: Tensor) -> Tensor:  # (B, n) -> (B, value_dim)
         raise NotImplementedError
 
-    def _residual_and_jacobian(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
-        """``q: (B, n)``, ``target: (B or 1, value_dim)`` -> ``r: (B, m)``, ``J: (B, m, n)``."""
+    def linearize(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
+        """Residual ``r: (B, m)`` and its Jacobian ``J: (B, m, n)``, unchecked (the hot path).
+
+        ``q: (B, n)`` in the task's dtype and device; ``target: (1 or B, value_dim)`` from
+        :meth:`check_target`. Nothing is validated: use :meth:`residual_and_jacobian` for user input.
+        """
         raise NotImplementedError
 
     def _residual(self, q: Tensor, target: Tensor) -> Tensor:
@@ -126,12 +139,12 @@ class TaskMap(nn.Module):
         if t.dim() == 1:
             t = t.unsqueeze(0)
         if t.dim() != 2 or t.shape[-1] != self.value_dim:
-            raise ValueError(
+            raise ManifoldError(
                 f"target must have shape ({self.value_dim},) or (B, {self.value_dim}) for this "
                 f"{type(self).__name__}, got {tuple(torch.as_tensor(target).shape)}"
             )
         if batch is not None and t.shape[0] not in (1, batch):
-            raise ValueError(f"target batch {t.shape[0]} does not match q batch {batch}")
+            raise ManifoldError(f"target batch {t.shape[0]} does not match q batch {batch}")
         check_finite(t, "target")
         return self._normalize_target(t)
 
@@ -160,13 +173,13 @@ class TaskMap(nn.Module):
         """
         q, single = self._batch(q)
         t = self._default_target(q) if target is None else self.check_target(target, q.shape[0])
-        J = self._residual_and_jacobian(q, t)[1]
+        J = self.linearize(q, t)[1]
         return J[0] if single else J
 
     def residual_and_jacobian(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
         """Residual ``(B, m)`` and its Jacobian ``(B, m, n)`` in one pass (what solvers call)."""
         q, single = self._batch(q)
-        r, J = self._residual_and_jacobian(q, self.check_target(target, q.shape[0]))
+        r, J = self.linearize(q, self.check_target(target, q.shape[0]))
         return (r[0], J[0]) if single else (r, J)
 
     def wrap(self, q: Tensor) -> Tensor:

@@ -39,9 +39,10 @@ from typing import Sequence
 import torch
 
 from .. import so3
-from .._validation import check_finite
+from ..errors import ManifoldError
 from ..kinematics import CompiledChain
 from ..kinematics.orientation import EndPoseError
+from ..validation import check_finite
 from .base import TaskMap
 
 Tensor = torch.Tensor
@@ -80,9 +81,9 @@ def _resolve_rows(kind: str, components: Sequence[str | int] | None) -> list[int
         elif isinstance(c, int) and not isinstance(c, bool) and 0 <= c < len(names):
             rows.append(c)
         else:
-            raise ValueError(f"unknown component {c!r} for kind {kind!r}; choose from {names} or indices 0..{len(names) - 1}")
+            raise ManifoldError(f"unknown component {c!r} for kind {kind!r}; choose from {names} or indices 0..{len(names) - 1}")
     if not rows or len(set(rows)) != len(rows):
-        raise ValueError(f"components must be a non-empty selection without repeats, got {tuple(components)}")
+        raise ManifoldError(f"components must be a non-empty selection without repeats, got {tuple(components)}")
     return rows
 
 
@@ -157,10 +158,10 @@ class ChainTask(TaskMap):
         dtype: torch.dtype = torch.float64,
     ) -> None:
         if kind not in KINDS:
-            raise ValueError(f"unknown kind {kind!r}; choose from {tuple(KINDS)}")
+            raise ManifoldError(f"unknown kind {kind!r}; choose from {tuple(KINDS)}")
         if isinstance(chain, CompiledChain):
             if end_link is not None and end_link != chain.end_link or base_link is not None and base_link != chain.base_link:
-                raise ValueError("end_link/base_link cannot re-select a compiled chain; compile the chain you need")
+                raise ManifoldError("end_link/base_link cannot re-select a compiled chain; compile the chain you need")
             compiled = chain.to(dtype)
         else:
             compiled = CompiledChain.from_pk(chain, end_link, base_link, dtype=dtype)
@@ -173,10 +174,10 @@ class ChainTask(TaskMap):
         self._all_rows = len(rows) == len(KINDS[kind][1])
         self.register_buffer("_rows", torch.tensor(rows, dtype=torch.long))
         if isinstance(tool_axis, str) and tool_axis not in _TOOL_AXES:
-            raise ValueError(f"tool_axis must be one of {tuple(_TOOL_AXES)} or a 3-vector, got {tool_axis!r}")
+            raise ManifoldError(f"tool_axis must be one of {tuple(_TOOL_AXES)} or a 3-vector, got {tool_axis!r}")
         u = torch.as_tensor(_TOOL_AXES[tool_axis] if isinstance(tool_axis, str) else tool_axis, dtype=dtype)
         if u.shape != (3,) or not bool(torch.isfinite(u).all()) or float(u.norm()) < 1e-12:
-            raise ValueError(f"tool_axis must be a finite nonzero 3-vector, got {u.tolist()}")
+            raise ManifoldError(f"tool_axis must be a finite nonzero 3-vector, got {u.tolist()}")
         self.register_buffer("tool_axis", u / u.norm())
         self._end_error = EndPoseError(kind == "pose", dtype) if kind in ("pose", "orientation") else None
 
@@ -244,9 +245,9 @@ class ChainTask(TaskMap):
             eye = torch.eye(3, dtype=H.dtype, device=H.device)
             tol = 1e-5 if H.dtype == torch.float32 else 1e-8
             if not bool(torch.allclose(H[:, 3], bottom.expand(H.shape[0], 4))):
-                raise ValueError("target matrix must be homogeneous: its last row must be [0, 0, 0, 1]")
+                raise ManifoldError("target matrix must be homogeneous: its last row must be [0, 0, 0, 1]")
             if float((R.transpose(-1, -2) @ R - eye).abs().max()) > tol or bool((torch.linalg.det(R) <= 0).any()):
-                raise ValueError("the rotation block of the target matrix is not a rotation (R^T R != I or det R <= 0)")
+                raise ManifoldError("the rotation block of the target matrix is not a rotation (R^T R != I or det R <= 0)")
             t = self._value_from_pose(H[:, :3, 3], R)
         return super().check_target(t, batch)
 
@@ -259,7 +260,7 @@ class ChainTask(TaskMap):
         norm = part.norm(dim=-1, keepdim=True)
         what = "quaternion" if kind in ("orientation", "pose") else "direction"
         if _any(norm < 1e-9):
-            raise ValueError(f"target {what} must be nonzero")
+            raise ManifoldError(f"target {what} must be nonzero")
         return torch.cat((target[:, :start], part / norm), -1)
 
     def pose_target(self, position: Tensor | None = None, rotation: Tensor | None = None) -> Tensor:
@@ -275,15 +276,15 @@ class ChainTask(TaskMap):
         needs_p = self.kind in ("position", "pose", "position+axis")
         needs_R = self.kind != "position"
         if needs_p and position is None:
-            raise ValueError(f"kind {self.kind!r} needs a position")
+            raise ManifoldError(f"kind {self.kind!r} needs a position")
         if needs_R and rotation is None:
-            raise ValueError(f"kind {self.kind!r} needs a rotation (3x3 matrix or wxyz quaternion)")
+            raise ManifoldError(f"kind {self.kind!r} needs a rotation (3x3 matrix or wxyz quaternion)")
         single = True
         p = R = None
         if position is not None:
             p = torch.as_tensor(position, dtype=self.dtype, device=self.device)
             if p.shape[-1:] != (3,) or p.dim() > 2:
-                raise ValueError(f"position must have shape (3,) or (B, 3), got {tuple(p.shape)}")
+                raise ManifoldError(f"position must have shape (3,) or (B, 3), got {tuple(p.shape)}")
             single = p.dim() == 1
             p = p.reshape(-1, 3)
         if rotation is not None:
@@ -295,17 +296,17 @@ class ChainTask(TaskMap):
                 single_r = rot.dim() == 1
                 norm = rot.norm(dim=-1)
                 if bool((norm < 1e-9).any()):
-                    raise ValueError("rotation quaternion must be nonzero")
+                    raise ManifoldError("rotation quaternion must be nonzero")
                 R = so3.from_quaternion(rot.reshape(-1, 4))
             else:
-                raise ValueError(f"rotation must be (3, 3)/(B, 3, 3) matrices or (4,)/(B, 4) quaternions, got {tuple(rot.shape)}")
+                raise ManifoldError(f"rotation must be (3, 3)/(B, 3, 3) matrices or (4,)/(B, 4) quaternions, got {tuple(rot.shape)}")
             single = single_r if p is None else (single and single_r)
         if p is None:
             p = torch.zeros(R.shape[0], 3, dtype=self.dtype, device=self.device)
         if R is None:
             R = torch.eye(3, dtype=self.dtype, device=self.device).expand(p.shape[0], 3, 3)
         if p.shape[0] != R.shape[0] and 1 not in (p.shape[0], R.shape[0]):
-            raise ValueError(f"position batch {p.shape[0]} and rotation batch {R.shape[0]} do not match")
+            raise ManifoldError(f"position batch {p.shape[0]} and rotation batch {R.shape[0]} do not match")
         B = max(p.shape[0], R.shape[0])
         check_finite(p, "position")
         check_finite(R, "rotation")
@@ -353,7 +354,7 @@ class ChainTask(TaskMap):
     def _residual(self, q: Tensor, target: Tensor) -> Tensor:
         return self._error(self.chain.forward_kinematics(q), None, target)[0]
 
-    def _residual_and_jacobian(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
+    def linearize(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
         T, J = self._modules["chain"].fk_and_jacobian(q)  # (dict lookup: cheaper than Module.__getattr__)
         return self._error(T, J, target)
 

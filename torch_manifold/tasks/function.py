@@ -6,6 +6,7 @@ from typing import Callable
 import torch
 from torch.func import jacfwd, jacrev, vmap
 
+from ..errors import ManifoldError, ManifoldTypeError
 from .base import TaskMap
 
 Tensor = torch.Tensor
@@ -40,7 +41,7 @@ class FunctionTask(TaskMap):
         dtype: torch.dtype = torch.float64,
     ) -> None:
         if not callable(fn):
-            raise TypeError("fn must be callable")
+            raise ManifoldTypeError("fn must be callable")
         super().__init__(n, m, lower=lower, upper=upper, periodic=periodic, dtype=dtype)
         self.fn = fn
         self.jacobian_fn = jacobian_fn
@@ -60,10 +61,10 @@ class FunctionTask(TaskMap):
         if p.dim() == 1 and self.m == 1:
             p = p.unsqueeze(-1)
         if p.shape != (q.shape[0], self.m):
-            raise ValueError(f"fn returned shape {tuple(p.shape)}, expected ({q.shape[0]}, {self.m})")
+            raise ManifoldError(f"fn returned shape {tuple(p.shape)}, expected ({q.shape[0]}, {self.m})")
         return p
 
-    def _residual_and_jacobian(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
+    def linearize(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
         J = self._jac(q).reshape(q.shape[0], self.m, self.n)
         return self._value(q) - target, J
 

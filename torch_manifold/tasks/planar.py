@@ -5,6 +5,7 @@ from typing import Sequence
 
 import torch
 
+from ..errors import ManifoldError
 from .base import TaskMap
 
 Tensor = torch.Tensor
@@ -36,10 +37,10 @@ class PlanarArm(TaskMap):
     ) -> None:
         lengths = torch.as_tensor(link_lengths, dtype=dtype).reshape(-1)
         if lengths.numel() < 1 or not bool((lengths > 0).all()) or not bool(torch.isfinite(lengths).all()):
-            raise ValueError(f"link_lengths must be finite and positive, got {lengths.tolist()}")
+            raise ManifoldError(f"link_lengths must be finite and positive, got {lengths.tolist()}")
         comps = tuple(components)
         if not comps or any(c not in _AXES for c in comps) or len(set(comps)) != len(comps):
-            raise ValueError(f"components must be distinct names from {tuple(_AXES)}, got {comps}")
+            raise ManifoldError(f"components must be distinct names from {tuple(_AXES)}, got {comps}")
         super().__init__(lengths.numel(), len(comps), lower=lower, upper=upper, dtype=dtype)
         self.components = comps
         self.register_buffer("link_lengths", lengths)
@@ -60,7 +61,7 @@ class PlanarArm(TaskMap):
         xy = torch.stack(((self.link_lengths * torch.cos(phi)).sum(-1), (self.link_lengths * torch.sin(phi)).sum(-1)), -1)
         return xy.index_select(-1, self._rows)
 
-    def _residual_and_jacobian(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
+    def linearize(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
         xy, J = self._xy_and_jacobian(q)
         return xy.index_select(-1, self._rows) - target, J.index_select(-2, self._rows)
 

@@ -14,6 +14,8 @@ from typing import Any
 
 import torch
 
+from ..errors import ManifoldError
+
 Tensor = torch.Tensor
 
 
@@ -42,7 +44,7 @@ def figure_and_axes(ax: Any = None, three_d: bool = True, size: float = 5.0):
     """Return ``(fig, ax)``: the axes given (and its figure) or a new single-axes figure."""
     if ax is not None:
         if three_d and getattr(ax, "name", "") != "3d":
-            raise ValueError("this plot needs a 3-D axes: create it with projection='3d'")
+            raise ManifoldError("this plot needs a 3-D axes: create it with projection='3d'")
         return ax.figure, ax
     fig, axes = new_figure(1, 1, three_d=three_d, size=size)
     return fig, axes[0]

@@ -20,6 +20,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
+from ..errors import ManifoldError
 from ._figure import figure_and_axes, finish, new_figure, style_joint_axes, to_numpy
 from .joint_space import check_joints, configurations
 
@@ -55,10 +56,10 @@ class FieldGrid:
     def values(self, quantity: str) -> Tensor:
         """The grid of ``quantity`` (``"phi"`` or ``"distance"``), raising if it was not computed."""
         if quantity not in QUANTITIES:
-            raise ValueError(f"quantity must be one of {QUANTITIES}, got {quantity!r}")
+            raise ManifoldError(f"quantity must be one of {QUANTITIES}, got {quantity!r}")
         v = getattr(self, quantity)
         if v is None:
-            raise ValueError(f"this FieldGrid was computed without {quantity!r}")
+            raise ManifoldError(f"this FieldGrid was computed without {quantity!r}")
         return v
 
     @property
@@ -73,7 +74,7 @@ def _field_dim(field: Any, others: Tensor | None, fixed: Tensor | None) -> int:
     if n is None and fixed is not None:
         n = fixed.shape[-1]
     if n is None:
-        raise ValueError("cannot tell the configuration dimension: give the field an `n` or pass others=/fixed=")
+        raise ManifoldError("cannot tell the configuration dimension: give the field an `n` or pass others=/fixed=")
     return int(n)
 
 
@@ -90,7 +91,7 @@ def evaluate_field(field: Any, q: Tensor, quantities: Sequence[str] = QUANTITIES
     out: dict[str, Tensor] = {}
     for name in quantities:
         if name not in QUANTITIES:
-            raise ValueError(f"quantity must be one of {QUANTITIES}, got {name!r}")
+            raise ManifoldError(f"quantity must be one of {QUANTITIES}, got {name!r}")
     with torch.no_grad():
         if "phi" in quantities and "distance" in quantities and hasattr(field, "query"):
             res = field.query(q)  # one kernel pass for both
@@ -103,7 +104,7 @@ def evaluate_field(field: Any, q: Tensor, quantities: Sequence[str] = QUANTITIES
             elif hasattr(field, "query"):
                 out["distance"] = field.query(q).distance.reshape(-1)
             else:
-                raise ValueError("this field has no distance(q); plot quantity='phi' instead")
+                raise ManifoldError("this field has no distance(q); plot quantity='phi' instead")
     return out
 
 
@@ -144,11 +145,11 @@ def field_grid(
     joints = check_joints(joints, n)
     k = len(joints)
     if int(resolution) < 2:
-        raise ValueError(f"resolution must be >= 2, got {resolution}")
+        raise ManifoldError(f"resolution must be >= 2, got {resolution}")
     dtype, device = _field_dtype(field)
     limits = list(limits) if limits is not None else [(-math.pi, math.pi)] * k
     if len(limits) != k:
-        raise ValueError(f"limits must give one (low, high) pair per chosen joint ({k}), got {len(limits)}")
+        raise ManifoldError(f"limits must give one (low, high) pair per chosen joint ({k}), got {len(limits)}")
     axes = [torch.linspace(float(lo), float(hi), int(resolution), dtype=dtype, device=device) for lo, hi in limits]
     rest = [j for j in range(n) if j not in joints]
 
@@ -157,20 +158,20 @@ def field_grid(
     elif fixed is not None:
         fixed = torch.as_tensor(fixed, dtype=dtype, device=device).reshape(-1)
         if fixed.shape[0] != n:
-            raise ValueError(f"fixed must be a ({n},) configuration, got {tuple(fixed.shape)}")
+            raise ManifoldError(f"fixed must be a ({n},) configuration, got {tuple(fixed.shape)}")
         cands = fixed[rest].unsqueeze(0)
     else:
         parts = []
         if others_q is not None:
             if others_q.shape[1] != n:
-                raise ValueError(f"others must have {n} columns, got {others_q.shape[1]}")
+                raise ManifoldError(f"others must have {n} columns, got {others_q.shape[1]}")
             stride = max(1, math.ceil(others_q.shape[0] / int(max_others)))
             parts.append(others_q.to(device, dtype)[::stride, rest])
         if n_random > 0:
             u = torch.rand(int(n_random), len(rest), generator=generator, dtype=torch.float64)
             parts.append((u * 2 * math.pi - math.pi).to(device, dtype))
         if not parts:
-            raise ValueError(
+            raise ManifoldError(
                 f"the field has {n} joints and only {k} are plotted: pass others= (e.g. the samples), "
                 "n_random= or fixed= to say what the other joints are"
             )
@@ -203,7 +204,7 @@ def _as_paths(paths: Any) -> list[Tensor]:
             return [paths]
         if paths.dim() == 3:
             return list(paths)
-        raise ValueError(f"paths must be (T, n), (B, T, n) or a list of (T, n), got {tuple(paths.shape)}")
+        raise ManifoldError(f"paths must be (T, n), (B, T, n) or a list of (T, n), got {tuple(paths.shape)}")
     return [torch.as_tensor(p) for p in paths]
 
 
@@ -214,7 +215,7 @@ def draw_paths(ax: Any, paths: Any, joints: Sequence[int], color: str = "red", l
     """
     for i, p in enumerate(_as_paths(paths)):
         if p.dim() != 2:
-            raise ValueError(f"each path must be (T, n), got {tuple(p.shape)}")
+            raise ManifoldError(f"each path must be (T, n), got {tuple(p.shape)}")
         pts = to_numpy(p[:, list(joints)])
         ax.plot(*pts.T, color=color, linewidth=1.6, label=label if i == 0 else None)
         ax.scatter(*pts[:1].T, s=22, facecolors="white", edgecolors=color, linewidths=1.2, zorder=5)
@@ -329,7 +330,7 @@ def plot_level_set(
     phi = grid.values("phi").reshape(-1)
     sel = phi > float(threshold)
     if not bool(sel.any()):
-        raise ValueError(
+        raise ManifoldError(
             f"no grid point has phi > {threshold} (max {float(phi.max()):.4f}): "
             "use a finer resolution or a lower threshold"
         )

@@ -6,6 +6,7 @@ from typing import Any, Mapping, Sequence
 
 import torch
 
+from ..errors import ManifoldError, ManifoldTypeError
 from ._figure import figure_and_axes, finish, new_figure, style_joint_axes, to_numpy
 
 Tensor = torch.Tensor
@@ -18,11 +19,11 @@ def configurations(samples: Any) -> Tensor:
     """``(N, n)`` configurations from a ``ManifoldSamples`` (its ``.q``) or a tensor."""
     q = getattr(samples, "q", samples)
     if not isinstance(q, torch.Tensor):
-        raise TypeError(f"expected ManifoldSamples or a (N, n) tensor, got {type(samples).__name__}")
+        raise ManifoldTypeError(f"expected ManifoldSamples or a (N, n) tensor, got {type(samples).__name__}")
     if q.dim() != 2 or q.shape[0] == 0:
-        raise ValueError(f"configurations must have shape (N, n) with N >= 1, got {tuple(q.shape)}")
+        raise ManifoldError(f"configurations must have shape (N, n) with N >= 1, got {tuple(q.shape)}")
     if not bool(torch.isfinite(q).all()):
-        raise ValueError("configurations contain NaN or inf")
+        raise ManifoldError("configurations contain NaN or inf")
     return q
 
 
@@ -67,13 +68,13 @@ def check_joints(joints: Sequence[int] | None, n: int, q: Tensor | None = None, 
     """Validate a choice of 2 or 3 distinct joint indices in ``[0, n)`` (default: :func:`pick_joints`)."""
     if joints is None:
         if n < 2:
-            raise ValueError("joint-space plots need at least 2 joints")
+            raise ManifoldError("joint-space plots need at least 2 joints")
         return pick_joints(q, k) if q is not None else tuple(range(min(n, k)))
     joints = tuple(int(j) for j in joints)
     if len(joints) not in (2, 3) or len(set(joints)) != len(joints):
-        raise ValueError(f"joints must be 2 or 3 distinct indices, got {joints}")
+        raise ManifoldError(f"joints must be 2 or 3 distinct indices, got {joints}")
     if any(j < 0 or j >= n for j in joints):
-        raise ValueError(f"joint indices must lie in [0, {n}), got {joints}")
+        raise ManifoldError(f"joint indices must lie in [0, {n}), got {joints}")
     return joints
 
 
@@ -89,13 +90,13 @@ def _color_values(samples: Any, color_by: Any, N: int):
             vals = getattr(samples, color_by, None)
             label, categorical = color_by.replace("_", " "), color_by == "component"
         else:
-            raise ValueError(f"color_by must be 'component', 'task_index', 'residual', a tensor or None, got {color_by!r}")
+            raise ManifoldError(f"color_by must be 'component', 'task_index', 'residual', a tensor or None, got {color_by!r}")
         if vals is None:
             return None, None, False  # plain tensors carry no labels: draw in one colour
         return to_numpy(vals), label, categorical
     vals = to_numpy(color_by).reshape(-1)
     if vals.shape[0] != N:
-        raise ValueError(f"color_by has {vals.shape[0]} values for {N} configurations")
+        raise ManifoldError(f"color_by has {vals.shape[0]} values for {N} configurations")
     return vals, "task parameter", False
 
 
@@ -179,9 +180,9 @@ def plot_sampling_comparison(
         panels = [panels]
     panels = list(panels)
     if not panels or any(not p for p in panels):
-        raise ValueError("plot_sampling_comparison needs at least one non-empty {method: samples} mapping")
+        raise ManifoldError("plot_sampling_comparison needs at least one non-empty {method: samples} mapping")
     if titles is not None and len(titles) != len(panels):
-        raise ValueError(f"got {len(titles)} titles for {len(panels)} panels")
+        raise ManifoldError(f"got {len(titles)} titles for {len(panels)} panels")
     first = configurations(next(iter(panels[0].values())))
     joints = check_joints(joints, first.shape[1], first)
     three_d = len(joints) == 3
@@ -193,7 +194,7 @@ def plot_sampling_comparison(
         for k, (name, samples) in enumerate(panel.items()):
             q = configurations(samples)
             if q.shape[1] != first.shape[1]:
-                raise ValueError(f"method {name!r} has {q.shape[1]} joints, expected {first.shape[1]}")
+                raise ManifoldError(f"method {name!r} has {q.shape[1]} joints, expected {first.shape[1]}")
             pts = to_numpy(q[:, list(joints)])
             kw = dict(depthshade=False) if three_d else {}
             ax.scatter(*pts.T, s=size, marker=_MARKERS[k % len(_MARKERS)], color=_COLORS[k % len(_COLORS)],

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import torch
 
+from .errors import ManifoldError, ManifoldTypeError
+
 Tensor = torch.Tensor
 
 
@@ -16,16 +18,16 @@ def as_batch(q: Tensor, n: int, name: str = "q") -> tuple[Tensor, bool]:
     Raises if ``q`` is not a tensor, has the wrong trailing size or holds NaN/inf.
     """
     if not isinstance(q, torch.Tensor):
-        raise TypeError(f"{name} must be a torch.Tensor, got {type(q).__name__}")
+        raise ManifoldTypeError(f"{name} must be a torch.Tensor, got {type(q).__name__}")
     if q.dim() == 1:
         single = True
         q = q.unsqueeze(0)
     elif q.dim() == 2:
         single = False
     else:
-        raise ValueError(f"{name} must have shape (B, {n}) or ({n},), got {tuple(q.shape)}")
+        raise ManifoldError(f"{name} must have shape (B, {n}) or ({n},), got {tuple(q.shape)}")
     if q.shape[-1] != n:
-        raise ValueError(f"{name} must have {n} columns (configuration dimension), got shape {tuple(q.shape)}")
+        raise ManifoldError(f"{name} must have {n} columns (configuration dimension), got shape {tuple(q.shape)}")
     check_finite(q, name)
     return q, single
 
@@ -37,12 +39,12 @@ def check_finite(x: Tensor, name: str) -> None:
     except RuntimeError:  # functorch transforms cannot call bool() on a batched tensor
         return
     if bad:
-        raise ValueError(f"{name} contains NaN or inf")
+        raise ManifoldError(f"{name} contains NaN or inf")
 
 
 def check_positive(value: float, name: str) -> float:
     """Return ``float(value)`` after checking that it is a finite number > 0."""
     v = float(value)
     if not (v > 0.0) or v != v or v == float("inf"):
-        raise ValueError(f"{name} must be a finite positive number, got {value!r}")
+        raise ManifoldError(f"{name} must be a finite positive number, got {value!r}")
     return v

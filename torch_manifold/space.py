@@ -5,6 +5,8 @@ import math
 
 import torch
 
+from .errors import ManifoldError
+
 Tensor = torch.Tensor
 
 _TWO_PI = 2.0 * math.pi
@@ -57,7 +59,7 @@ def resolve_periodic(task, periodic: Tensor | bool | None) -> JointSpace:
     else:
         mask = torch.as_tensor(periodic, dtype=torch.bool, device=task.device)
         if mask.shape != (task.n,):
-            raise ValueError(f"periodic must be a bool or have shape ({task.n},), got {tuple(mask.shape)}")
+            raise ManifoldError(f"periodic must be a bool or have shape ({task.n},), got {tuple(mask.shape)}")
     return JointSpace(mask)
 
 

@@ -1,32 +1,50 @@
-"""The "field" protocol that projection, paths, costs and adapters are written against.
+"""The field contract between the implicit model and everything that queries it.
 
-A field is any object with
+A *field* is any object with
 
 * ``n``: the configuration dimension it is defined on;
-* ``query(q: (B, n)) -> FieldQuery`` with attributes ``phi (B,)``, ``distance (B,)``,
-  ``gradient (B, n)`` (of ``phi``) and ``distance_gradient (B, n)`` (of ``distance``).
+* ``query(q: (B, n)) -> FieldQuery`` with ``phi (B,)``, ``distance (B,)``, ``gradient (B, n)`` (of ``phi``)
+  and ``distance_gradient (B, n)`` (of ``distance``).
 
-:class:`torch_manifold.ManifoldGP` is the intended field; a hand-written analytic field with the same
-attributes works too (the tests use one).
+:class:`torch_manifold.ManifoldGP` is the library's field; an analytic field with the same two members works
+too (the tests use one). Projection, paths, costs, planners and the optimiser adapters import this module
+only, never the model: :class:`Field` is the structural type, :func:`check_field` / :func:`field_batch`
+validate a field and its query batch, :func:`query_finite` answers rows the field cannot reach with
+``distance = inf`` and zero gradients instead of NaN, and :func:`select_query` merges two answers row-wise.
 """
 from __future__ import annotations
 
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import torch
 
-from .._validation import check_finite
+from .errors import ManifoldError, ManifoldTypeError, NotFittedError
+from .validation import check_finite
 
 Tensor = torch.Tensor
 
 
+class FieldQuery(NamedTuple):
+    """One answer of a field: ``phi (B,)``, ``distance (B,)``, ``gradient (B, n)`` of ``phi`` and
+    ``distance_gradient (B, n)`` of ``distance`` (the batch dimension is dropped for a single ``(n,)`` query)."""
+
+    phi: Tensor
+    distance: Tensor
+    gradient: Tensor
+    distance_gradient: Tensor
+
+
 @runtime_checkable
 class Field(Protocol):
-    """Structural type of a distance-like field over configuration space."""
+    """Structural type of a distance-like field over configuration space (see the module docstring)."""
 
-    n: int
+    @property
+    def n(self) -> int:
+        """Configuration dimension."""
+        ...
 
-    def query(self, q: Tensor) -> Any:  # -> FieldQuery(phi, distance, gradient, distance_gradient)
+    def query(self, q: Tensor) -> FieldQuery:
+        """``q: (B, n)`` -> :class:`FieldQuery`."""
         ...
 
 
@@ -37,20 +55,20 @@ def check_field(field: Any) -> int:
     that reports it has not been fitted yet.
     """
     if not callable(getattr(field, "query", None)):
-        raise TypeError(f"field must provide query(q) (e.g. a fitted ManifoldGP), got {type(field).__name__}")
+        raise ManifoldTypeError(f"field must provide query(q) (e.g. a fitted ManifoldGP), got {type(field).__name__}")
     fitted = getattr(field, "is_fitted", None)
     if fitted is None:
         fitted = getattr(field, "fitted", None)
     if callable(fitted):
         fitted = fitted()
     if fitted is False:
-        raise RuntimeError(f"{type(field).__name__} is not fitted: call fit(...) on samples before querying it")
+        raise NotFittedError(f"{type(field).__name__} is not fitted: call fit(...) on samples before querying it")
     try:
         n = getattr(field, "n")
     except (AttributeError, RuntimeError) as err:  # an unfitted model may not know its dimension
-        raise RuntimeError(f"{type(field).__name__} is not fitted (its dimension n is unknown): {err}") from err
+        raise NotFittedError(f"{type(field).__name__} is not fitted (its dimension n is unknown): {err}") from err
     if n is None:
-        raise RuntimeError(f"{type(field).__name__} is not fitted (its dimension n is unknown)")
+        raise NotFittedError(f"{type(field).__name__} is not fitted (its dimension n is unknown)")
     return int(n)
 
 
@@ -61,13 +79,13 @@ def field_batch(field: Any, q: Tensor, name: str = "q") -> tuple[Tensor, bool, i
     """
     n = check_field(field)
     if not isinstance(q, torch.Tensor):
-        raise TypeError(f"{name} must be a torch.Tensor, got {type(q).__name__}")
+        raise ManifoldTypeError(f"{name} must be a torch.Tensor, got {type(q).__name__}")
     if not q.is_floating_point():
-        raise TypeError(f"{name} must be a floating-point tensor, got dtype {q.dtype}")
+        raise ManifoldTypeError(f"{name} must be a floating-point tensor, got dtype {q.dtype}")
     if q.dim() not in (1, 2):
-        raise ValueError(f"{name} must have shape (B, {n}) or ({n},), got {tuple(q.shape)}")
+        raise ManifoldError(f"{name} must have shape (B, {n}) or ({n},), got {tuple(q.shape)}")
     if q.shape[-1] != n:
-        raise ValueError(
+        raise ManifoldError(
             f"{name} has {q.shape[-1]} columns but the field is defined on configurations of dimension {n}"
         )
     check_finite(q, name)
@@ -75,7 +93,7 @@ def field_batch(field: Any, q: Tensor, name: str = "q") -> tuple[Tensor, bool, i
     return (q.unsqueeze(0) if single else q), single, n
 
 
-def query_finite(field: Any, q: Tensor):
+def query_finite(field: Any, q: Tensor) -> FieldQuery:
     """``field.query(q)`` whose distance and gradients are NaN-free: rows the field cannot answer
     (``phi <= 0`` far from every sample) get ``distance = inf`` and zero gradients, so callers treat
     them as out of reach instead of propagating NaN."""
@@ -85,32 +103,22 @@ def query_finite(field: Any, q: Tensor):
     gd = res.distance_gradient
     # fast path: one reduction tells whether anything needs cleaning (NaN/inf anywhere -> non-finite sum)
     if bool(torch.isfinite(d.sum() + g.sum() + gd.sum())):
-        return _Query(res.phi, d, g, gd)
+        return FieldQuery(res.phi, d, g, gd)
     bad = ~torch.isfinite(d)
     ok_rows = (~bad).unsqueeze(-1)
     g = torch.where(ok_rows & torch.isfinite(g), g, torch.zeros_like(g))
     gd = torch.where(ok_rows & torch.isfinite(gd), gd, torch.zeros_like(gd))
     d = torch.where(bad, torch.full_like(d, float("inf")), d)
-    return _Query(res.phi, d, g, gd)
+    return FieldQuery(res.phi, d, g, gd)
 
 
-class _Query(tuple):
-    """``(phi, distance, gradient, distance_gradient)`` as returned by :func:`query_finite`."""
-
-    def __new__(cls, phi: Tensor, distance: Tensor, gradient: Tensor, distance_gradient: Tensor):
-        return super().__new__(cls, (phi, distance, gradient, distance_gradient))
-
-    phi = property(lambda self: self[0])
-    distance = property(lambda self: self[1])
-    gradient = property(lambda self: self[2])
-    distance_gradient = property(lambda self: self[3])
 
 
-def select_query(mask: Tensor, new: Any, old: Any):
+def select_query(mask: Tensor, new: FieldQuery, old: FieldQuery) -> FieldQuery:
     """Row-wise ``where(mask, new, old)`` over the four fields of two queries (differentiable)."""
     m1 = mask
     m2 = mask.unsqueeze(-1)
-    return _Query(
+    return FieldQuery(
         torch.where(m1, new.phi, old.phi),
         torch.where(m1, new.distance, old.distance),
         torch.where(m2, new.gradient, old.gradient),
