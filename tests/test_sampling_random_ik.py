@@ -6,7 +6,7 @@ import torch
 
 from torch_manifold import PlanarArm
 from torch_manifold.sampling import coverage_volume, random_ik_samples, sample_manifold, solve_ik
-from torch_manifold.sampling.linalg import damped_step, step_and_null_direction
+from torch_manifold.solvers.linalg import damped_step, step_and_null_direction
 
 ARM = PlanarArm((0.3, 0.25, 0.2))
 TARGET = torch.tensor([0.3, 0.4])

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import torch
 
 from ..errors import ManifoldTypeError
-from ..sampling.linalg import damped_step
+from ..solvers import DampedStep, solve
 from ..tasks.base import TaskMap
 from ..validation import as_batch, check_positive
 
@@ -63,32 +63,13 @@ def refine_to_task(
         raise ManifoldTypeError(f"task must be a TaskMap, got {type(task).__name__}")
     tol = check_positive(tol, "tol")
     q_in, single = as_batch(q, task.n)
-    out_dtype = q_in.dtype
     with torch.no_grad():
-        x = q_in.detach().to(device=task.device, dtype=task.dtype).clone()
+        x = q_in.detach().to(device=task.device, dtype=task.dtype)
         tgt = task.check_target(target, x.shape[0])
-        r, J = task.linearize(x, tgt)
-        rn = r.norm(dim=-1)
-        scale = torch.ones_like(rn)
-        # active set: only rows above tol are iterated (a few slow rows do not make the batch pay)
-        idx = torch.nonzero(rn > tol).reshape(-1)
-        it = 0
-        while idx.numel() > 0 and it < max_iterations:
-            it += 1
-            xa, ra, Ja, rna, sa = x[idx], r[idx], J[idx], rn[idx], scale[idx]
-            ta = tgt if tgt.shape[0] == 1 else tgt[idx]
-            x_try = xa + sa.unsqueeze(-1) * damped_step(Ja, ra, mu=1.0, min_damping=damping)
-            r_try, J_try = task.linearize(x_try, ta)
-            rn_try = r_try.norm(dim=-1)
-            ok = torch.isfinite(rn_try) & (rn_try < rna)
-            x[idx] = torch.where(ok.unsqueeze(-1), x_try, xa)
-            r[idx] = torch.where(ok.unsqueeze(-1), r_try, ra)
-            J[idx] = torch.where(ok.view(-1, 1, 1), J_try, Ja)
-            rn[idx] = torch.where(ok, rn_try, rna)
-            scale[idx] = torch.where(ok, torch.clamp(sa * 2.0, max=1.0), sa * 0.5)
-            idx = idx[rn[idx] > tol]
-        x = x.to(out_dtype)
-        conv = rn <= tol
+        # step-halving Gauss-Newton with error-proportional damping; only rows above tol are evaluated
+        res = solve(task, x, tgt, tol, int(max_iterations), DampedStep(damping=1.0, damping_floor=damping),
+                    rule="halving", active_set=True)
+    out = RefineResult(res.q.to(q_in.dtype), res.residual, res.residual_norm, res.converged, res.iterations)
     if single:
-        return RefineResult(x[0], r[0], rn[0], conv[0], it)
-    return RefineResult(x, r, rn, conv, it)
+        return RefineResult(out.q[0], out.residual[0], out.residual_norm[0], out.converged[0], out.iterations)
+    return out

@@ -16,7 +16,7 @@ import torch
 
 from ..space import JointSpace, min_distance_within_groups
 from ..tasks.base import TaskMap
-from .linalg import damped_step, null_basis
+from ..solvers.linalg import damped_step, null_basis
 from .solve import gauss_newton
 
 Tensor = torch.Tensor

@@ -8,7 +8,7 @@ import torch
 from ..errors import ManifoldError
 from ..tasks.base import TaskMap
 from ..validation import as_batch, check_positive
-from .linalg import clamp_norm, damped_step
+from ..solvers.linalg import clamp_norm, damped_step
 
 Tensor = torch.Tensor
 

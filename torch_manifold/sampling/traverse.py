@@ -31,7 +31,7 @@ import torch
 
 from ..space import JointSpace
 from ..tasks.base import TaskMap
-from .linalg import null_basis, step_and_null_direction, step_and_null_direction_svd
+from ..solvers.linalg import null_basis, step_and_null_direction, step_and_null_direction_svd
 
 Tensor = torch.Tensor
 

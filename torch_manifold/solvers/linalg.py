@@ -1,4 +1,9 @@
-"""Small batched linear-algebra kernels of the samplers: damped Gauss-Newton steps and null spaces.
+"""Small batched linear-algebra kernels of the solvers and the tracer: damped steps and null spaces.
+
+Damping has two parts, named apart: ``damping`` scales the squared residual (``lam = damping ||r||^2``,
+Levenberg-Marquardt damping that vanishes at a solution, so the step becomes ``-J^+ r`` and converges
+quadratically) and ``damping_floor`` is a constant added to ``lam`` that keeps ``J J^T + lam I`` solvable
+at singular configurations.
 
 All functions take already-validated tensors and are written to use few torch ops, because the
 traversal calls them once per step on small batches where op overhead dominates.
@@ -10,15 +15,15 @@ import torch
 Tensor = torch.Tensor
 
 
-def damped_step(J: Tensor, r: Tensor, mu: float = 1e-3, min_damping: float = 1e-12) -> Tensor:
-    """Levenberg-Marquardt step ``dq = -J^T (J J^T + lam I)^{-1} r`` with ``lam = mu ||r||^2 + min_damping``.
+def damped_step(J: Tensor, r: Tensor, damping: float = 1e-3, damping_floor: float = 1e-12) -> Tensor:
+    """Levenberg-Marquardt step ``dq = -J^T (J J^T + lam I)^{-1} r`` with ``lam = damping ||r||^2 + damping_floor``.
 
     ``J: (B, m, n)``, ``r: (B, m)`` -> ``dq: (B, n)``. The damping vanishes as ``r -> 0`` (so the
     step becomes the minimum-norm Gauss-Newton step ``-J^+ r`` and converges quadratically) and
     keeps the system solvable near singular configurations.
     """
     m = J.shape[-2]
-    lam = mu * (r * r).sum(-1) + min_damping  # (B,)
+    lam = damping * (r * r).sum(-1) + damping_floor  # (B,)
     A = J @ J.mT + lam[:, None, None] * torch.eye(m, dtype=J.dtype, device=J.device)
     x = torch.linalg.solve_ex(A, r.unsqueeze(-1))[0]
     return -(J.mT @ x).squeeze(-1)
@@ -60,11 +65,13 @@ def step_and_null_direction(J: Tensor, r: Tensor, v_ref: Tensor) -> tuple[Tensor
     return d, v, info == 0
 
 
-def step_and_null_direction_svd(J: Tensor, r: Tensor, v_ref: Tensor, mu: float = 1e-3) -> tuple[Tensor, Tensor]:
+def step_and_null_direction_svd(
+    J: Tensor, r: Tensor, v_ref: Tensor, damping: float = 1e-3
+) -> tuple[Tensor, Tensor]:
     """Robust (slower) version of :func:`step_and_null_direction` for rows near a singularity:
     null direction from the SVD (the right singular vector of the smallest singular value, sign
     aligned with ``v_ref``) and a damped Gauss-Newton correction."""
     Vh = torch.linalg.svd(J, full_matrices=True)[2]
     v = Vh[:, -1, :]
     v = v * torch.where((v * v_ref).sum(-1, keepdim=True) < 0, -1.0, 1.0)
-    return damped_step(J, r, mu), v
+    return damped_step(J, r, damping), v

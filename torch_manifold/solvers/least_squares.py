@@ -1,0 +1,190 @@
+"""The library's one least-squares loop for ``f(q) = p*``, with a pluggable step and acceptance rule.
+
+Every iterative solve of a task equation (initial search, random IK, refinement, frontier projection,
+the tracer's corrector) runs :func:`solve`. One iteration evaluates the task at the current rows, asks
+the *step* for a displacement and the *rule* which rows take it and which are finished:
+
+* step (:class:`DampedStep`): the Levenberg-Marquardt displacement ``-gain J^T (J J^T + lam I)^{-1} r``,
+  ``lam = damping ||r||^2 + damping_floor``, clipped to ``max_step``. ``gain = 1`` is Gauss-Newton;
+  ``gain > 1`` is the zigzag overshoot.
+* rule:
+
+  - ``"freeze"``: rows with ``||r|| <= tol`` are finished and frozen; the others always step;
+  - ``"halving"``: a step that does not reduce ``||r||`` is not taken and the row's step scale halves (it
+    doubles back, up to 1, after a success); finished at ``||r|| <= tol``;
+  - ``"crossing"``: every step is taken; a row is finished at ``||r|| <= tol`` or at the first iterate whose
+    step points against the previous one (``d_prev . d < 0``: the manifold was crossed, the zigzag test).
+
+The loop ends when every row is finished (or an ``enough`` test on the finished mask says so) or after
+``max_iter`` steps. ``active_set=True`` evaluates only unfinished rows (worth it for large batches where
+most rows finish early); otherwise rows are masked, which costs fewer ops on small batches. Both give the
+same rows.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import torch
+
+from ..errors import ManifoldError
+from .linalg import clamp_norm, damped_step
+
+Tensor = torch.Tensor
+
+RULES = ("freeze", "halving", "crossing")
+
+
+@dataclass(frozen=True)
+class DampedStep:
+    """The displacement of one iteration: ``-gain J^T (J J^T + lam I)^{-1} r``, ``lam = damping ||r||^2 + damping_floor``.
+
+    Args:
+        damping: factor of ``||r||^2`` in ``lam`` (Levenberg-Marquardt; vanishes at a solution).
+        damping_floor: constant part of ``lam`` (keeps singular configurations solvable).
+        max_step: largest joint-space norm of a displacement (``None``: unclipped).
+        gain: ``1`` for Gauss-Newton, ``gamma > 1`` for the zigzag overshoot.
+    """
+
+    damping: float = 1e-3
+    damping_floor: float = 1e-12
+    max_step: float | None = None
+    gain: float = 1.0
+
+    def __call__(self, J: Tensor, r: Tensor) -> Tensor:
+        """``J: (B, m, n)``, ``r: (B, m)`` -> displacement ``(B, n)``."""
+        dq = damped_step(J, r, self.damping, self.damping_floor)
+        if self.max_step is not None:
+            dq = clamp_norm(dq, self.max_step)
+        return dq if self.gain == 1.0 else dq * self.gain
+
+
+@dataclass
+class SolveResult:
+    """Outcome of :func:`solve`.
+
+    Attributes:
+        q: ``(B, n)`` final configurations.
+        residual: ``(B, m)`` task residual at ``q``.
+        residual_norm: ``(B,)`` its norm.
+        converged: ``(B,)`` bool, ``residual_norm <= tol`` (and finite).
+        finished: ``(B,)`` bool, the rule's stopping test was met (``converged``, or crossed for ``"crossing"``).
+        iterations: iterations run.
+    """
+
+    q: Tensor
+    residual: Tensor
+    residual_norm: Tensor
+    converged: Tensor
+    finished: Tensor
+    iterations: int
+
+
+def _identity(q: Tensor) -> Tensor:
+    return q
+
+
+def _all(finished: Tensor) -> bool:
+    return bool(finished.all())
+
+
+def _rows(x: Tensor | None, idx: Tensor | None) -> Tensor | None:
+    return x if x is None or idx is None else x[idx]
+
+
+def solve(
+    task,
+    q: Tensor,
+    target: Tensor,
+    tol: float,
+    max_iter: int,
+    step: DampedStep = DampedStep(),
+    rule: str = "freeze",
+    wrap: Callable[[Tensor], Tensor] | None = None,
+    enough: Callable[[Tensor], bool] = _all,
+    active_set: bool = False,
+) -> SolveResult:
+    """Solve ``task.linearize(q, target)`` residuals to ``tol`` from every row of ``q`` at once (unchecked).
+
+    Args:
+        task: a :class:`~torch_manifold.TaskMap` (only its hot path ``linearize`` is called).
+        q: ``(B, n)`` starting rows in the task's dtype and device (not modified).
+        target: ``(1 or B, value_dim)`` from ``task.check_target``.
+        tol: residual norm at which a row has converged.
+        max_iter: most steps per row.
+        step: the displacement (see :class:`DampedStep`).
+        rule: ``"freeze"``, ``"halving"`` or ``"crossing"`` (module docstring).
+        wrap: applied to every new iterate (e.g. ``JointSpace.wrap``); default none.
+        enough: ``finished (B,) -> bool``, ends the loop early (default: every row finished).
+        active_set: evaluate only unfinished rows.
+    """
+    if rule not in RULES:
+        raise ManifoldError(f"rule must be one of {RULES}, got {rule!r}")
+    wrap = _identity if wrap is None else wrap
+    per_row_target = target.shape[0] > 1
+    r, J = task.linearize(q, target)
+    st = _State(q, r, J, tol, step if rule == "crossing" else None)
+    it = 0
+    while it < max_iter and not enough(st.finished):
+        it += 1
+        idx = (~st.finished).nonzero().squeeze(-1) if active_set else None
+        d = _rows(st.d, idx)
+        if d is None:
+            d = step(_rows(st.J, idx), _rows(st.r, idx))
+        q_try = wrap(_rows(st.q, idx) + _rows(st.scale, idx).unsqueeze(-1) * d)
+        r_try, J_try = task.linearize(q_try, _rows(target, idx) if per_row_target else target)
+        st.update(idx, rule, q_try, r_try, J_try, d, step)
+    converged = (st.rn <= tol) & torch.isfinite(st.rn)
+    return SolveResult(st.q, st.r, st.rn, converged, st.finished & torch.isfinite(st.rn), it)
+
+
+class _State:
+    """Rows of the loop: ``q, r, J, rn, finished, scale`` and, for the crossing rule, the last step ``d``."""
+
+    def __init__(self, q: Tensor, r: Tensor, J: Tensor, tol: float, crossing_step: DampedStep | None) -> None:
+        self.q, self.r, self.J = q, r, J
+        self.rn = torch.linalg.vector_norm(r, dim=-1)
+        self.tol = tol
+        self.finished = self.rn <= tol
+        self.scale = torch.ones_like(self.rn)
+        self.d = None if crossing_step is None else crossing_step(J, r)
+        self._owned = False
+
+    def update(self, idx: Tensor | None, rule: str, q: Tensor, r: Tensor, J: Tensor, d: Tensor,
+               step: DampedStep) -> None:
+        """Apply the rule to the trial rows ``idx`` (all rows when None) evaluated at ``q``."""
+        rn = torch.linalg.vector_norm(r, dim=-1)
+        old_rn, old_scale = _rows(self.rn, idx), _rows(self.scale, idx)
+        d_try = None
+        if rule == "freeze":
+            take, stop = torch.ones_like(rn, dtype=torch.bool), rn <= self.tol
+        elif rule == "halving":
+            take = torch.isfinite(rn) & (rn < old_rn)
+            stop = take & (rn <= self.tol)
+            self._set("scale", idx, torch.where(take, (old_scale * 2.0).clamp(max=1.0), old_scale * 0.5))
+        else:
+            d_try = step(J, r)
+            take = torch.ones_like(rn, dtype=torch.bool)
+            stop = (rn <= self.tol) | ((d * d_try).sum(-1) < 0)
+        if idx is None:  # masked rows: finished rows keep their values
+            take = take & ~self.finished
+        t1 = take.unsqueeze(-1)
+        self._set("q", idx, torch.where(t1, q, _rows(self.q, idx)))
+        self._set("r", idx, torch.where(t1, r, _rows(self.r, idx)))
+        self._set("J", idx, torch.where(t1.unsqueeze(-1), J, _rows(self.J, idx)))
+        self._set("rn", idx, torch.where(take, rn, old_rn))
+        if d_try is not None:
+            self._set("d", idx, torch.where(t1, d_try, _rows(self.d, idx)))
+        self._set("finished", idx, _rows(self.finished, idx) | stop)
+
+    def _set(self, name: str, idx: Tensor | None, value: Tensor) -> None:
+        if idx is None:
+            setattr(self, name, value)
+            return
+        if not self._owned:  # first in-place write: copy the caller's tensors once
+            for key in ("q", "r", "J", "rn", "finished", "scale", "d"):
+                t = getattr(self, key)
+                if t is not None:
+                    setattr(self, key, t.clone())
+            self._owned = True
+        getattr(self, name)[idx] = value
