@@ -31,7 +31,7 @@ def test_linear_algebra_kernels_match_the_pseudo_inverse():
     assert torch.allclose(d, pinv_step, atol=1e-10)
     assert torch.allclose((J @ v.unsqueeze(-1)).squeeze(-1), torch.zeros(5, 2, dtype=torch.float64), atol=1e-12)
     assert bool(((v * v_ref).sum(-1) > 0).all()) and torch.allclose(v.norm(dim=-1), torch.ones(5, dtype=torch.float64))
-    assert torch.allclose(damped_step(J, r, mu=0.0, min_damping=0.0), pinv_step, atol=1e-10)
+    assert torch.allclose(damped_step(J, r, damping=0.0, damping_floor=0.0), pinv_step, atol=1e-10)
 
 
 @pytest.mark.parametrize("sequential", [False, True])
