@@ -130,7 +130,7 @@ def _table_ii(quick: bool, repeats: int) -> list[dict]:
     ptarget = panda(torch.tensor(PANDA_Q, dtype=torch.float64))
     variants = [("beta 0.5, periodic", dict())]
     if not quick:
-        variants.append(("beta 0.5, periodic, max_components=8", dict(max_components=8, n_restarts=32)))
+        variants.append(("beta 0.5, periodic, max_components=8", dict(max_components=8, n_component_guesses=32)))
     for label, extra in variants:
         count = len(sample_manifold(panda, ptarget, step=0.5, periodic=True, seed=0, **extra))
         s, t, _, t_eq = _median_pair(

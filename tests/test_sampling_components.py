@@ -22,7 +22,7 @@ def _two_circles() -> FunctionTask:
 
 def test_two_circles_give_two_components():
     task = _two_circles()
-    s = sample_manifold(task, torch.tensor([0.0]), step=0.2, max_components=4, n_restarts=16, init_iter=40, seed=0)
+    s = sample_manifold(task, torch.tensor([0.0]), step=0.2, max_components=4, n_component_guesses=16, init_iter=40, seed=0)
     assert s.n_components == 2
     assert int(s.components_per_target[0]) == 2
     centres = torch.tensor([[-1.0, 0.0], [1.0, 0.0]], dtype=torch.float64)
@@ -51,7 +51,7 @@ def test_joint_limits_split_the_loop_into_two_arcs():
     runs = int((inside & ~torch.roll(inside, 1)).sum())  # circular runs of inside points
     arm = PlanarArm(LINKS, lower=lower, upper=upper)
     s = sample_manifold(arm, torch.tensor([0.3, 0.4]), step=0.1, respect_limits=True, max_components=6,
-                        n_restarts=64, seed=0)
+                        n_component_guesses=64, seed=0)
     assert runs == 2
     assert s.n_components == runs
     assert float(nearest_distance(truth[inside], s.q).max()) <= 0.1
@@ -59,7 +59,7 @@ def test_joint_limits_split_the_loop_into_two_arcs():
 
 
 def test_several_starts_find_both_circles_without_restarts():
-    s = sample_manifold(_two_circles(), torch.tensor([0.0]), step=0.2, n_starts=6, n_seeds=32, seed=0)
+    s = sample_manifold(_two_circles(), torch.tensor([0.0]), step=0.2, n_walk_starts=6, n_guesses=32, seed=0)
     assert s.n_components == 2
     for c in range(2):
         q = s.q[s.component == c]

@@ -6,7 +6,7 @@ import torch
 
 from torch_manifold import PlanarArm
 from torch_manifold.sampling import coverage_volume, random_ik_samples, sample_manifold, solve_ik
-from torch_manifold.solvers.linalg import damped_step, step_and_null_direction
+from torch_manifold.solvers.linalg import canonical_null_direction, damped_step, null_direction
 
 ARM = PlanarArm((0.3, 0.25, 0.2))
 TARGET = torch.tensor([0.3, 0.4])
@@ -21,17 +21,29 @@ def test_solve_ik_batched_reaches_the_target():
     assert single.q.shape == (3,) and bool(single.converged)
 
 
-def test_linear_algebra_kernels_match_the_pseudo_inverse():
+@pytest.mark.parametrize("as_numpy", [False, True])
+def test_linear_algebra_kernels_match_the_pseudo_inverse(as_numpy):
     J = torch.randn(5, 2, 3, dtype=torch.float64)
     r = torch.randn(5, 2, dtype=torch.float64)
     v_ref = torch.randn(5, 3, dtype=torch.float64)
     pinv_step = -(torch.linalg.pinv(J) @ r.unsqueeze(-1)).squeeze(-1)
-    d, v, ok = step_and_null_direction(J, r, v_ref)
-    assert bool(ok.all())
-    assert torch.allclose(d, pinv_step, atol=1e-10)
+    arr = (lambda t: t.numpy()) if as_numpy else (lambda t: t)
+    back = torch.as_tensor
+    v = back(null_direction(arr(J), arr(v_ref)))
     assert torch.allclose((J @ v.unsqueeze(-1)).squeeze(-1), torch.zeros(5, 2, dtype=torch.float64), atol=1e-12)
     assert bool(((v * v_ref).sum(-1) > 0).all()) and torch.allclose(v.norm(dim=-1), torch.ones(5, dtype=torch.float64))
-    assert torch.allclose(damped_step(J, r, damping=0.0, damping_floor=0.0), pinv_step, atol=1e-10)
+    # the null direction is the last right singular vector up to sign (an independent SVD in the test)
+    ref = torch.linalg.svd(J, full_matrices=True)[2][:, -1]
+    assert torch.allclose((v * ref).sum(-1).abs(), torch.ones(5, dtype=torch.float64), atol=1e-12)
+    c = back(canonical_null_direction(arr(J)))
+    assert torch.allclose(c.abs().max(-1).values, c.max(-1).values)  # largest entry positive
+    step = back(damped_step(arr(J), arr(r), damping=0.0, damping_floor=0.0))
+    assert torch.allclose(step, pinv_step, atol=1e-10)
+    # a rank-deficient row (J's rows parallel) falls back to the SVD and stays a unit null direction
+    Js = J.clone()
+    Js[0, 1] = 2.0 * Js[0, 0]
+    vs = back(null_direction(arr(Js), arr(v_ref)))
+    assert torch.isfinite(vs).all() and torch.allclose(vs.norm(dim=-1), torch.ones(5, dtype=torch.float64))
 
 
 @pytest.mark.parametrize("sequential", [False, True])

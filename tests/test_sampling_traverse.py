@@ -102,7 +102,7 @@ def test_budget_warns_or_raises():
 def test_several_starts_cover_the_loop_as_one_component(truth):
     arm = PlanarArm(LINKS)
     one = sample_manifold(arm, torch.tensor(TARGET), step=0.1, seed=0)
-    four = sample_manifold(arm, torch.tensor(TARGET), step=0.1, n_starts=4, seed=0)
+    four = sample_manifold(arm, torch.tensor(TARGET), step=0.1, n_walk_starts=4, seed=0)
     assert four.n_components == 1 and bool((four.component == 0).all())
     assert four.settings["traversals"][0]["steps"] < 0.6 * one.settings["traversals"][0]["steps"]
     assert float(nearest_distance(truth, four.q).max()) <= 0.065

@@ -1,10 +1,19 @@
-"""Differences, distances and wrapping on the configuration space with periodic joints."""
+"""The configuration space: which joints wrap, which limits are enforced, and distances on it.
+
+One rule for every solver and sampler (``respect_limits``): the limits of a joint are *enforceable* when
+they are finite and either the joint does not wrap or its range is narrower than a full turn.
+``respect_limits=None`` (the default everywhere) enforces them exactly when some joint with finite limits
+does not wrap (e.g. the Panda's limited revolute joints); ``True`` enforces them always, ``False`` never. Solvers keep enforced joints inside their limits by clipping
+every iterate (projected Gauss-Newton); the tracer stops a walk that leaves them.
+"""
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import torch
 
+from .arrays import Ops, TorchOps
 from .errors import ManifoldError
 
 Tensor = torch.Tensor
@@ -24,30 +33,85 @@ def wrap_difference(diff: Tensor, periodic: Tensor | None) -> Tensor:
 
 
 class JointSpace:
-    """Which joints wrap, resolved once so the hot loops do the fewest ops.
+    """Which joints wrap and which limits are enforced, resolved once so the hot loops do the fewest ops.
 
-    ``periodic``: ``(n,)`` bool mask. ``mask`` is ``None`` when every joint wraps and
-    ``wrap`` is then a single remainder; when no joint wraps ``wrap`` is the identity.
+    Args:
+        periodic: ``(n,)`` bool mask of joints that wrap to ``[-pi, pi)``.
+        lower, upper: ``(n,)`` limits of the enforced joints (``None``: nothing enforced).
+        limited: ``(n,)`` bool mask of the joints whose limits are enforced.
+
+    ``mask`` is ``None`` when every joint wraps and ``wrap`` is then a single remainder; when no joint
+    wraps ``wrap`` is the identity. ``constrain`` wraps and clips (the solvers' projection).
     """
 
-    def __init__(self, periodic: Tensor) -> None:
+    def __init__(self, periodic: Tensor, lower: Tensor | None = None, upper: Tensor | None = None,
+                 limited: Tensor | None = None, xp: Ops = TorchOps) -> None:
+        self.xp = xp
         self.periodic = periodic
         self.all = bool(periodic.all())
         self.none = not bool(periodic.any())
         self.mask = None if self.all else periodic
+        self.limited = limited if limited is not None and bool(limited.any()) else None
+        if self.limited is not None:
+            assert lower is not None and upper is not None
+            self.lower = xp.where(self.limited, lower, -math.inf)
+            self.upper = xp.where(self.limited, upper, math.inf)
+
+    def for_arrays(self, xp: Ops) -> "JointSpace":
+        """The same space for arrays of another vocabulary (:mod:`torch_manifold.arrays`)."""
+        if xp is self.xp:
+            return self
+        conv: Any = (lambda t: None if t is None else xp.from_torch(t)) if self.xp is TorchOps else (
+            lambda t: None)
+        if self.limited is None:
+            return JointSpace(conv(self.periodic), xp=xp)
+        return JointSpace(conv(self.periodic), conv(self.lower), conv(self.upper), conv(self.limited), xp=xp)
+
+    @property
+    def enforces_limits(self) -> bool:
+        """Whether some joint's limits are enforced."""
+        return self.limited is not None
+
+    def inside(self, q: Tensor) -> Tensor:
+        """``(...,)`` bool: ``q: (..., n)`` is within every enforced limit."""
+        if self.limited is None:
+            return self.xp.flags(q.shape[:-1], q, True)
+        return ((q >= self.lower) & (q <= self.upper)).all(-1)
+
+    def constrain(self, q: Tensor) -> Tensor:
+        """Wrap periodic joints and clip enforced joints to their limits."""
+        q = self.wrap(q)
+        if self.limited is None:
+            return q
+        return self.xp.clip(q, self.lower, self.upper)
 
     def wrap(self, q: Tensor) -> Tensor:
         """``q: (..., n)`` with periodic joints wrapped to ``[-pi, pi)``."""
         if self.none:
             return q
-        return wrap_difference(q, self.mask)
+        wrapped = self.xp.remainder(q + math.pi, _TWO_PI) - math.pi
+        return wrapped if self.mask is None else self.xp.where(self.mask, wrapped, q)
 
     def sqdist(self, a: Tensor, b: Tensor) -> Tensor:
         """Squared periodic distance with broadcasting over leading dims."""
-        d = a - b
-        if not self.none:
-            d = wrap_difference(d, self.mask)
+        d = self.wrap(a - b)
         return (d * d).sum(-1)
+
+
+def resolve_space(task, periodic: Tensor | bool | None = None, respect_limits: bool | None = None) -> JointSpace:
+    """The :class:`JointSpace` of ``task`` under the library's rules (module docstring).
+
+    ``periodic``: ``None`` the task's ``periodic`` buffer, ``True``/``False`` all/no joints, or a ``(n,)`` mask.
+    ``respect_limits``: ``None`` (auto), ``True`` or ``False``.
+    """
+    mask = resolve_periodic(task, periodic).periodic
+    finite = torch.isfinite(task.lower) & torch.isfinite(task.upper)
+    narrow = (task.upper - task.lower) < _TWO_PI - 1e-9
+    enforce = finite & (~mask | narrow)
+    on = bool((finite & ~mask).any()) if respect_limits is None else bool(respect_limits)
+    if not on or not bool(enforce.any()):
+        return JointSpace(mask)
+    return JointSpace(mask, task.lower, task.upper, enforce)
 
 
 def resolve_periodic(task, periodic: Tensor | bool | None) -> JointSpace:

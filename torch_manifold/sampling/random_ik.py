@@ -6,13 +6,34 @@ import warnings
 
 import torch
 
-from ..errors import ManifoldError
+from ..arrays import Kernel, kernel_for
+from ..errors import ManifoldError, ManifoldWarning, UnreachableTargetError
+from ..solvers import DampedStep, solve
+from ..space import resolve_space
 from ..tasks.base import TaskMap
 from ..validation import check_positive
 from .samples import ManifoldSamples
-from .solve import gauss_newton, random_configurations
+from .seeds import random_configurations
 
 Tensor = torch.Tensor
+
+
+def _solve_round(kernel: Kernel, q: Tensor, t: Tensor, per_target: bool, tol: float, step: DampedStep,
+                 max_iter: int, space, sequential: bool) -> tuple[Tensor, Tensor, Tensor]:
+    """Solve the guesses ``q: (R, n)`` of one round (torch in and out): configurations, residual norms and
+    the converged mask."""
+    xp = kernel.xp
+    sp = space.for_arrays(xp)
+    qa, ta = kernel.array(q), kernel.array(t)
+    if sequential:
+        outs = [solve(kernel, qa[i:i + 1], ta[i:i + 1] if per_target else ta, tol, max_iter, step, "freeze",
+                      wrap=sp.constrain) for i in range(q.shape[0])]
+        parts = [xp.concat([getattr(o, k) for o in outs]) for k in ("q", "residual_norm", "converged")]
+    else:
+        res = solve(kernel, qa, ta, tol, max_iter, step, "freeze", wrap=sp.constrain)
+        parts = [res.q, res.residual_norm, res.converged]
+    rq, rn, ok = (kernel.tensor(x, q) for x in parts)
+    return rq, rn, ok
 
 
 def random_ik_samples(
@@ -26,27 +47,34 @@ def random_ik_samples(
     max_step: float = 0.5,
     max_rounds: int = 10,
     sequential: bool = False,
+    respect_limits: bool | None = None,
+    periodic: Tensor | bool | None = None,
     seed: int | None = None,
+    backend: str = "auto",
 ) -> ManifoldSamples:
-    """``n_samples`` IK solutions per target from seeds uniform in the joint limits.
+    """``n_samples`` IK solutions per target from guesses uniform in the joint limits.
 
-    Seeds are solved by the same damped Gauss-Newton as :func:`solve_ik`; seeds that do not
+    Guesses are solved by the same damped Gauss-Newton as :func:`solve_ik` (the shared solver), inside the
+    enforced joint limits (the ``respect_limits`` rule of :mod:`torch_manifold.space`); guesses that do not
     converge are replaced by fresh ones for up to ``max_rounds`` rounds.
 
     Args:
         task: the task map.
         target: ``(value_dim,)`` or ``(T, value_dim)``.
         n_samples: solutions wanted per target.
-        sequential: solve the seeds one at a time in a Python loop (mirrors the per-solve cost of
-            a non-batched IK as in the paper's timing); default is one batch per round.
-        seed: seed of the random seeds.
+        sequential: solve the guesses one at a time in a Python loop (mirrors the per-solve cost of a
+            non-batched IK as in the paper's timing); default is one batch per round.
+        respect_limits, periodic: the configuration space (see :func:`~torch_manifold.sample_manifold`).
+        seed: seed of the random number generator.
+        backend: the array type of the solver loop, as in :func:`~torch_manifold.sample_manifold` (the same
+            kernels as the traversal, so timings compare like with like).
 
     Returns:
-        :class:`ManifoldSamples` with ``method="random_ik"`` (component ids are all 0: random
-        IK does not know connectivity). Warns if fewer than ``n_samples`` converged.
+        :class:`ManifoldSamples` with ``method="random_ik"`` (component ids are all 0: random IK does not
+        know connectivity). Warns if fewer than ``n_samples`` converged.
 
     Raises:
-        ValueError: bad ``n_samples`` / target, or no seed converged for some target.
+        ManifoldError: bad ``n_samples`` / target; UnreachableTargetError: no guess converged for a target.
     """
     t0 = time.perf_counter()
     if int(n_samples) < 1:
@@ -55,10 +83,15 @@ def random_ik_samples(
     n_samples = int(n_samples)
     targets = task.check_target(target)
     T = targets.shape[0]
+    if T == 0:
+        raise ManifoldError("target holds no rows: pass at least one target (value_dim,) or (T, value_dim)")
+    space = resolve_space(task, periodic, respect_limits)
+    kernel = kernel_for(task, backend)
     gen = None
     if seed is not None:
         gen = torch.Generator(device=task.device)
         gen.manual_seed(int(seed))
+    step = DampedStep(damping=float(damping), max_step=float(max_step))
     have = torch.zeros(T, dtype=torch.long, device=task.device)
     qs, rns, tis = [], [], []
     best = torch.full((T,), float("inf"), dtype=task.dtype, device=task.device)
@@ -69,17 +102,9 @@ def random_ik_samples(
         if total == 0:
             break
         ti = torch.repeat_interleave(torch.arange(T, device=task.device), need)
-        q = task.wrap(random_configurations(task, total, gen))
+        q = space.constrain(random_configurations(task, total, gen))
         t = targets if T == 1 else targets[ti]
-        if sequential:
-            outs = [gauss_newton(task, q[i:i + 1], t if T == 1 else t[i:i + 1], tol, max_iter, damping, max_step)
-                    for i in range(total)]
-            rq = torch.cat([o.q for o in outs])
-            rn = torch.cat([o.residual_norm for o in outs])
-            ok = torch.cat([o.converged for o in outs])
-        else:
-            res = gauss_newton(task, q, t, tol, max_iter, damping, max_step)
-            rq, rn, ok = res.q, res.residual_norm, res.converged
+        rq, rn, ok = _solve_round(kernel, q, t, T > 1, tol, step, int(max_iter), space, sequential)
         best = best.scatter_reduce(0, ti, torch.nan_to_num(rn, nan=float("inf")), "amin")
         qs.append(rq[ok])
         rns.append(rn[ok])
@@ -87,13 +112,13 @@ def random_ik_samples(
         have = have + torch.bincount(ti[ok], minlength=T)
     if bool((have == 0).any()):
         bad = int((have == 0).nonzero()[0, 0])
-        raise ManifoldError(
-            f"target {bad} looks unreachable: no random seed converged in {rounds} rounds; best residual "
+        raise UnreachableTargetError(
+            f"target {bad} looks unreachable: no random guess converged in {rounds} rounds; best residual "
             f"{float(best[bad]):.3g} (tol {tol:g})"
         )
     if bool((have < n_samples).any()):
-        warnings.warn(f"random_ik_samples: only {int(have.min())} of {n_samples} seeds converged for some target",
-                      RuntimeWarning, stacklevel=2)
+        warnings.warn(f"random_ik_samples: only {int(have.min())} of {n_samples} guesses converged for some target",
+                      ManifoldWarning, stacklevel=2)
     ti = torch.cat(tis)
     return ManifoldSamples(
         q=torch.cat(qs),
@@ -104,7 +129,8 @@ def random_ik_samples(
         n_components=1,
         method="random_ik",
         settings=dict(n_samples=n_samples, tol=tol, max_iter=max_iter, damping=damping, max_step=max_step,
-                      max_rounds=max_rounds, sequential=sequential, seed=seed, rounds=rounds),
+                      max_rounds=max_rounds, sequential=sequential, seed=seed, rounds=rounds,
+                      periodic=space.periodic, respect_limits=space.enforces_limits),
         elapsed=time.perf_counter() - t0,
         components_per_target=torch.ones(T, dtype=torch.long, device=task.device),
     )

@@ -4,10 +4,10 @@
   (``"freeze"``, ``"halving"``, ``"crossing"``), used by the initial search, random IK, refinement, the
   frontier projection and the tracer's corrector;
 * :class:`DampedStep` - the displacement of one iteration (damping, damping floor, step cap, gain);
-* :mod:`.linalg` - damped steps, null-space bases and the tracer's bordered null-direction solve.
+* :mod:`.linalg` - damped steps, null-space bases and the tracer's sign-continuous null direction.
 """
 from .least_squares import RULES, DampedStep, SolveResult, solve
-from .linalg import clamp_norm, damped_step, null_basis, step_and_null_direction, step_and_null_direction_svd
+from .linalg import canonical_null_direction, clamp_norm, damped_step, null_basis, null_direction
 
 __all__ = [
     "solve",
@@ -17,6 +17,6 @@ __all__ = [
     "damped_step",
     "clamp_norm",
     "null_basis",
-    "step_and_null_direction",
-    "step_and_null_direction_svd",
+    "null_direction",
+    "canonical_null_direction",
 ]

@@ -23,14 +23,13 @@ same rows.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
-import torch
-
+from ..arrays import Array, namespace
 from ..errors import ManifoldError
 from .linalg import clamp_norm, damped_step
 
-Tensor = torch.Tensor
+Tensor = Array  # torch tensors or numpy arrays (torch_manifold.arrays)
 
 RULES = ("freeze", "halving", "crossing")
 
@@ -66,18 +65,22 @@ class SolveResult:
     Attributes:
         q: ``(B, n)`` final configurations.
         residual: ``(B, m)`` task residual at ``q``.
+        jacobian: ``(B, m, n)`` its Jacobian at ``q``.
         residual_norm: ``(B,)`` its norm.
         converged: ``(B,)`` bool, ``residual_norm <= tol`` (and finite).
         finished: ``(B,)`` bool, the rule's stopping test was met (``converged``, or crossed for ``"crossing"``).
         iterations: iterations run.
+        start_residual_norm: ``(B,)`` ``||r||`` at the starting rows.
     """
 
     q: Tensor
     residual: Tensor
+    jacobian: Tensor
     residual_norm: Tensor
     converged: Tensor
     finished: Tensor
     iterations: int
+    start_residual_norm: Tensor
 
 
 def _identity(q: Tensor) -> Tensor:
@@ -93,7 +96,7 @@ def _rows(x: Tensor | None, idx: Tensor | None) -> Tensor | None:
 
 
 def solve(
-    task,
+    task: Any,
     q: Tensor,
     target: Tensor,
     tol: float,
@@ -107,7 +110,9 @@ def solve(
     """Solve ``task.linearize(q, target)`` residuals to ``tol`` from every row of ``q`` at once (unchecked).
 
     Args:
-        task: a :class:`~torch_manifold.TaskMap` (only its hot path ``linearize`` is called).
+        task: a :class:`~torch_manifold.TaskMap` (only its hot path ``linearize`` is called), or any object
+            with ``linearize(q, target) -> (r, J)``, e.g. a :class:`~torch_manifold.arrays.Kernel` whose
+            arrays are numpy (the whole loop then runs on numpy).
         q: ``(B, n)`` starting rows in the task's dtype and device (not modified).
         target: ``(1 or B, value_dim)`` from ``task.check_target``.
         tol: residual norm at which a row has converged.
@@ -124,58 +129,71 @@ def solve(
     per_row_target = target.shape[0] > 1
     r, J = task.linearize(q, target)
     st = _State(q, r, J, tol, step if rule == "crossing" else None)
+    rn0 = st.rn
     it = 0
     while it < max_iter and not enough(st.finished):
         it += 1
-        idx = (~st.finished).nonzero().squeeze(-1) if active_set else None
+        idx = st.xp.nonzero(~st.finished) if active_set else None
         d = _rows(st.d, idx)
         if d is None:
             d = step(_rows(st.J, idx), _rows(st.r, idx))
-        q_try = wrap(_rows(st.q, idx) + _rows(st.scale, idx).unsqueeze(-1) * d)
+        q_try = wrap(_rows(st.q, idx) + _rows(st.scale, idx)[..., None] * d)
         r_try, J_try = task.linearize(q_try, _rows(target, idx) if per_row_target else target)
         st.update(idx, rule, q_try, r_try, J_try, d, step)
-    converged = (st.rn <= tol) & torch.isfinite(st.rn)
-    return SolveResult(st.q, st.r, st.rn, converged, st.finished & torch.isfinite(st.rn), it)
+    finite = st.xp.isfinite(st.rn)
+    return SolveResult(st.q, st.r, st.J, st.rn, (st.rn <= tol) & finite, st.finished & finite, it, rn0)
 
 
 class _State:
     """Rows of the loop: ``q, r, J, rn, finished, scale`` and, for the crossing rule, the last step ``d``."""
 
     def __init__(self, q: Tensor, r: Tensor, J: Tensor, tol: float, crossing_step: DampedStep | None) -> None:
+        self.xp = xp = namespace(q)
         self.q, self.r, self.J = q, r, J
-        self.rn = torch.linalg.vector_norm(r, dim=-1)
+        self.rn = xp.norm(r)
         self.tol = tol
         self.finished = self.rn <= tol
-        self.scale = torch.ones_like(self.rn)
+        self.scale = xp.zeros(self.rn.shape, self.rn) + 1.0
         self.d = None if crossing_step is None else crossing_step(J, r)
         self._owned = False
 
     def update(self, idx: Tensor | None, rule: str, q: Tensor, r: Tensor, J: Tensor, d: Tensor,
                step: DampedStep) -> None:
         """Apply the rule to the trial rows ``idx`` (all rows when None) evaluated at ``q``."""
-        rn = torch.linalg.vector_norm(r, dim=-1)
+        xp = self.xp
+        rn = xp.norm(r)
         old_rn, old_scale = _rows(self.rn, idx), _rows(self.scale, idx)
         d_try = None
         if rule == "freeze":
-            take, stop = torch.ones_like(rn, dtype=torch.bool), rn <= self.tol
+            take, stop = None, rn <= self.tol
         elif rule == "halving":
-            take = torch.isfinite(rn) & (rn < old_rn)
+            take = xp.isfinite(rn) & (rn < old_rn)
             stop = take & (rn <= self.tol)
-            self._set("scale", idx, torch.where(take, (old_scale * 2.0).clamp(max=1.0), old_scale * 0.5))
+            self._set("scale", idx, xp.where(take, xp.clip(old_scale * 2.0, None, 1.0), old_scale * 0.5))
         else:
             d_try = step(J, r)
-            take = torch.ones_like(rn, dtype=torch.bool)
-            stop = (rn <= self.tol) | ((d * d_try).sum(-1) < 0)
+            take, stop = None, (rn <= self.tol) | ((d * d_try).sum(-1) < 0)
         if idx is None:  # masked rows: finished rows keep their values
-            take = take & ~self.finished
-        t1 = take.unsqueeze(-1)
-        self._set("q", idx, torch.where(t1, q, _rows(self.q, idx)))
-        self._set("r", idx, torch.where(t1, r, _rows(self.r, idx)))
-        self._set("J", idx, torch.where(t1.unsqueeze(-1), J, _rows(self.J, idx)))
-        self._set("rn", idx, torch.where(take, rn, old_rn))
-        if d_try is not None:
-            self._set("d", idx, torch.where(t1, d_try, _rows(self.d, idx)))
+            if take is not None:
+                take = take & ~self.finished
+            elif bool(self.finished.any()):
+                take = ~self.finished
+        if take is None:  # every trial row is taken
+            self._take_all(idx, q, r, J, rn, d_try)
+        else:
+            t1 = take[..., None]
+            self._set("q", idx, xp.where(t1, q, _rows(self.q, idx)))
+            self._set("r", idx, xp.where(t1, r, _rows(self.r, idx)))
+            self._set("J", idx, xp.where(t1[..., None], J, _rows(self.J, idx)))
+            self._set("rn", idx, xp.where(take, rn, old_rn))
+            if d_try is not None:
+                self._set("d", idx, xp.where(t1, d_try, _rows(self.d, idx)))
         self._set("finished", idx, _rows(self.finished, idx) | stop)
+
+    def _take_all(self, idx, q, r, J, rn, d) -> None:
+        for name, value in (("q", q), ("r", r), ("J", J), ("rn", rn), ("d", d)):
+            if value is not None:
+                self._set(name, idx, value)
 
     def _set(self, name: str, idx: Tensor | None, value: Tensor) -> None:
         if idx is None:
@@ -185,6 +203,6 @@ class _State:
             for key in ("q", "r", "J", "rn", "finished", "scale", "d"):
                 t = getattr(self, key)
                 if t is not None:
-                    setattr(self, key, t.clone())
+                    setattr(self, key, self.xp.copy(t))
             self._owned = True
         getattr(self, name)[idx] = value

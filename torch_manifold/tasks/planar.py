@@ -65,6 +65,25 @@ class PlanarArm(TaskMap):
         xy, J = self._xy_and_jacobian(q)
         return xy.index_select(-1, self._rows) - target, J.index_select(-2, self._rows)
 
+    def numpy_kernel(self):
+        """The same ``linearize`` on numpy arrays (the samplers' small-batch fast path, see
+        :mod:`torch_manifold.arrays`): ``(q (B, n), target (1 or B, m)) -> (r (B, m), J (B, m, n))``."""
+        import numpy as np
+
+        lengths = self.link_lengths.detach().cpu().numpy()
+        rows = self._rows.cpu().numpy()
+
+        def linearize(q, target):
+            phi = np.cumsum(q, -1)
+            lc, ls = lengths * np.cos(phi), lengths * np.sin(phi)
+            xy = np.stack((lc.sum(-1), ls.sum(-1)), -1)
+            tail_c = np.cumsum(lc[..., ::-1], -1)[..., ::-1]
+            tail_s = np.cumsum(ls[..., ::-1], -1)[..., ::-1]
+            J = np.stack((-tail_s, tail_c), -2)
+            return xy[..., rows] - target, J[:, rows]
+
+        return linearize
+
     def joint_positions(self, q: Tensor) -> Tensor:
         """Base, joint and tip positions ``(B, n + 1, 2)`` for drawing the arm."""
         q, _ = self._batch(q)

@@ -1,0 +1,130 @@
+"""Where traversals start: random initial guesses, the batched initial search and restart pools.
+
+All of them solve with the shared least-squares loop (:func:`torch_manifold.solvers.solve`) in the
+configuration space of the run (:class:`~torch_manifold.space.JointSpace`: periodic joints wrapped,
+enforced limits clipped), so every start they return is a solution inside the enforced limits.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from ..arrays import Kernel
+from ..errors import UnreachableTargetError
+from ..solvers import DampedStep, solve
+from ..space import JointSpace
+
+Tensor = torch.Tensor
+
+
+def seed_bounds(task) -> tuple[Tensor, Tensor]:
+    """Finite ``(lower, upper)`` boxes ``(n,)`` to draw guesses from (``task.seed_bounds()`` when it exists)."""
+    bounds = getattr(task, "seed_bounds", None)
+    if callable(bounds):
+        return bounds()
+    return task.lower, task.upper
+
+
+def random_configurations(task, count: int, generator: torch.Generator | None = None) -> Tensor:
+    """``(count, n)`` configurations uniform in the task's seed box (its joint limits where finite)."""
+    lower, upper = seed_bounds(task)
+    device = generator.device if generator is not None else task.device
+    u = torch.rand(count, task.n, dtype=task.dtype, device=device, generator=generator).to(task.device)
+    return lower + (upper - lower) * u
+
+
+@dataclass
+class Guesses:
+    """Solved guesses of ``T`` targets: ``q (T, S, n)``, ``converged (T, S)``, best ``residual_norm (T,)``."""
+
+    q: Tensor
+    converged: Tensor
+    best_residual: Tensor
+    iterations: int
+
+    @property
+    def reached(self) -> Tensor:
+        """``(T,)`` bool: some guess of the target converged."""
+        return self.converged.any(1)
+
+
+def solve_guesses(kernel: Kernel, targets: Tensor, q: Tensor, tol: float, max_iter: int, damping: float,
+                  space: JointSpace, need: int | None = None) -> Guesses:
+    """Solve ``q: (T, S, n)`` guesses of ``targets: (T, value_dim)`` (torch in and out, the loop in the kernel's
+    arrays); with ``need`` stop once every target has that many converged guesses."""
+    T, S, n = q.shape
+    t = targets if T == 1 else targets.repeat_interleave(S, 0)
+    sp = space.for_arrays(kernel.xp)
+
+    def enough(finished) -> bool:
+        counts = finished.reshape(T, S).sum(1)
+        return bool((counts >= (S if need is None else need)).all())
+
+    res = solve(kernel, sp.constrain(kernel.array(q.reshape(T * S, n))), kernel.array(t), tol, max_iter,
+                DampedStep(damping=damping, max_step=0.5), "freeze", wrap=sp.constrain, enough=enough)
+    qs, conv, rn = (kernel.tensor(x, q) for x in (res.q, res.converged, res.residual_norm))
+    rn = torch.nan_to_num(rn, nan=float("inf")).view(T, S)
+    return Guesses(qs.view(T, S, n), conv.view(T, S), rn.min(1).values, res.iterations)
+
+
+def initial_search(task, kernel: Kernel, targets: Tensor, n_guesses: int, q0: Tensor | None, tol: float,
+                   max_iter: int, damping: float, space: JointSpace, generator: torch.Generator | None,
+                   need: int = 1, skip_unreachable: bool = False) -> Guesses:
+    """Batched Gauss-Newton from ``S`` guesses per target (the rows of ``q0`` first, then random ones),
+    stopping as soon as every target has ``need`` converged guesses.
+
+    Raises :class:`~torch_manifold.errors.UnreachableTargetError` naming the best residual for a target no
+    guess reached (with ``skip_unreachable``, only when no target at all was reached).
+    """
+    T = targets.shape[0]
+    guesses = random_configurations(task, T * n_guesses, generator).view(T, n_guesses, task.n)
+    if q0 is not None:
+        guesses = torch.cat((q0.unsqueeze(0).expand(T, -1, -1), guesses), 1)
+    found = solve_guesses(kernel, targets, guesses, tol, max_iter, damping, space, need)
+    reached = found.reached
+    if not bool(reached.all()) and not (skip_unreachable and bool(reached.any())):
+        bad = int((~reached).nonzero()[0, 0])
+        limits = " inside the enforced joint limits" if space.enforces_limits else ""
+        raise UnreachableTargetError(
+            f"target {bad} looks unreachable{limits}: best residual {float(found.best_residual[bad]):.3g} "
+            f"(tol {tol:g}) after {found.iterations} Gauss-Newton iterations from {guesses.shape[1]} guesses; "
+            f"check the target, raise n_guesses / init_iter, or loosen tol"
+        )
+    return found
+
+
+def distinct_starts(found: Guesses, count: int, min_distance: float, space: JointSpace) -> tuple[Tensor, Tensor]:
+    """Up to ``count`` converged guesses per target, pairwise farther than ``min_distance``.
+
+    Returns starts ``(T, count, n)`` and a ``(T, count)`` mask of the slots that found a guess (the first slot
+    of every reached target does).
+    """
+    cand, ok = found.q, found.converged
+    T = cand.shape[0]
+    rows = torch.arange(T, device=cand.device)
+    first = ok.to(torch.int8).argmax(1)
+    chosen, have = [first], [ok.any(1)]
+    free = ok.clone()
+    for _ in range(1, count):
+        last = cand[rows, chosen[-1]]
+        free = free & (space.sqdist(cand, last.unsqueeze(1)) > min_distance**2)
+        has = free.any(1)
+        pick = torch.where(has, free.to(torch.int8).argmax(1), first)
+        chosen.append(pick)
+        have.append(has & have[-1])
+        free[rows, pick] = False
+    idx = torch.stack(chosen, 1)
+    return cand[rows[:, None], idx], torch.stack(have, 1)
+
+
+def restart_pool(task, kernel: Kernel, targets: Tensor, n_guesses: int, tol: float, max_iter: int,
+                 damping: float, space: JointSpace, generator: torch.Generator | None) -> tuple[Tensor, Tensor]:
+    """Solve ``n_guesses`` random guesses per target to convergence; the converged configurations ``(Q, n)``
+    and their target index ``(Q,)`` (candidates for further components)."""
+    T = targets.shape[0]
+    guesses = random_configurations(task, T * n_guesses, generator).view(T, n_guesses, task.n)
+    found = solve_guesses(kernel, targets, guesses, tol, max_iter, damping, space)
+    ti = torch.arange(T, device=task.device).repeat_interleave(n_guesses)
+    ok = found.converged.reshape(-1)
+    return found.q.reshape(-1, task.n)[ok], ti[ok]

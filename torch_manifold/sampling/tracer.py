@@ -1,0 +1,257 @@
+"""Batched traversal of 1-D solution manifolds (``m = n - 1``): predict, correct, close, join, assemble.
+
+Every start configuration is walked in both directions at once, so ``G`` groups of ``S`` starts make
+``W = 2 G S`` walkers (walker ``p = 2 s + side`` of its group; side 0 along ``+v``, side 1 along ``-v``).
+One Python iteration advances every walker by one step:
+
+1. *predict*: ``q~ = q_k + beta v_k`` (the paper's tangent step) or the secant
+   ``q~ = q_k + beta (1.5 v_k - 0.5 v_{k-1})`` (a second-order Adams-Bashforth step that follows the
+   curvature, so the corrector usually needs one iteration less);
+2. *correct*: back onto the manifold with the shared solver (:func:`torch_manifold.solvers.solve`):
+   Newton (minimum-norm Gauss-Newton ``-J^+ r`` to ``tol``, rule ``"freeze"``) or zigzag (the same step
+   times ``gamma > 1`` until the step direction reverses, rule ``"crossing"``);
+3. *tangent*: the unit null direction at the new sample, sign-continuous (``v_{k+1} . v_k > 0``);
+4. *close*: a walker stops when its new sample comes within ``beta`` of an eligible stored sample of its
+   group (:class:`~torch_manifold.sampling.closure.ClosureBank`): the loop has closed or two walks met.
+   It also stops when it leaves the joint limits (``respect_limits``), when its correction fails, or when
+   the step budget runs out; the partner keeps going, so an open arc is covered in both directions.
+5. *join* the walks of a group that met into components, and *assemble* the samples in path order.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from ..arrays import Array, Kernel
+from ..solvers import DampedStep, solve
+from ..solvers.linalg import canonical_null_direction, null_direction
+from ..space import JointSpace
+from .closure import ClosureBank
+
+Tensor = torch.Tensor
+
+METHODS = ("newton", "zigzag")
+PREDICTORS = ("secant", "tangent")
+
+
+@dataclass(frozen=True)
+class TraceOptions:
+    """Settings of one traversal (validated by :func:`~torch_manifold.sample_manifold`).
+
+    Attributes:
+        step: the tangent step ``beta`` (radians).
+        method: ``"newton"`` or ``"zigzag"``.
+        tol: residual norm a Newton correction must reach (and a zigzag correction may stop at).
+        max_steps: steps per walker (the budget).
+        newton_iter: Gauss-Newton corrections per step before the walker is stopped as failed.
+        gamma: zigzag overshoot gain (``1 < gamma < 2``).
+        zigzag_iter: zigzag corrections per step.
+        respect_limits: stop a walker that leaves the enforced joint limits of the run's space.
+        closure_skip: samples within this many steps along the path never count for closure.
+        predictor: ``"secant"`` or ``"tangent"``.
+        damping: Levenberg-Marquardt damping of the k-D frontier's projection (the 1-D corrector is undamped).
+    """
+
+    step: float
+    method: str = "newton"
+    tol: float = 1e-6
+    max_steps: int = 1000
+    newton_iter: int = 10
+    gamma: float = 1.05
+    zigzag_iter: int = 10
+    respect_limits: bool = False
+    closure_skip: int = 3
+    predictor: str = "secant"
+    damping: float = 1e-3
+
+    def corrector(self) -> tuple[DampedStep, str, int]:
+        """The solver step, rule and iteration budget of the *correct* stage."""
+        if self.method == "zigzag":
+            return DampedStep(damping=0.0, gain=self.gamma), "crossing", self.zigzag_iter
+        return DampedStep(damping=0.0), "freeze", self.newton_iter
+
+
+@dataclass
+class CurveTrace:
+    """Raw output of :func:`trace_curves` (``G`` groups).
+
+    Attributes:
+        q: ``(N, n)`` samples in path order per start; residual_norm: ``(N,)``; start: ``(N,)`` group index.
+        piece: ``(N,)`` component of the sample within its group (``0 .. n_pieces[g] - 1``).
+        n_pieces: ``(G,)`` components traced in each group (walks that met are one).
+        closed: ``(G,)`` some walker of the group met earlier samples.
+        budget_hit: ``(G,)`` a walker was still moving when ``max_steps`` ran out.
+        failed: ``(G,)`` walkers stopped by a failed correction.
+        at_limit: ``(G,)`` walkers stopped by a joint limit.
+        steps: Python iterations run.
+    """
+
+    q: Tensor
+    residual_norm: Tensor
+    start: Tensor
+    piece: Tensor
+    n_pieces: Tensor
+    closed: Tensor
+    budget_hit: Tensor
+    failed: Tensor
+    at_limit: Tensor
+    steps: int
+
+
+class _Walkers:
+    """State of every walker: sample ``q``, tangents ``v`` / ``v_prev`` and why it stopped (arrays of the kernel)."""
+
+    def __init__(self, kernel: Kernel, q0: Array, target: Array, use: Array) -> None:
+        xp = kernel.xp
+        G, S, n = q0.shape
+        self.xp, self.G, self.P = xp, G, 2 * S
+        start = q0.reshape(G * S, n)
+        t0 = target if target.shape[0] == 1 else xp.repeat(target, S, 0)
+        r0, J0 = kernel.linearize(start, t0)
+        v0 = canonical_null_direction(J0)
+        self.q = xp.repeat(start, 2, 0)
+        self.v = xp.stack((v0, -v0), 1).reshape(-1, n)
+        self.v_prev = self.v
+        self.rn0 = xp.repeat(xp.norm(r0), 2, 0)
+        self.target = target if target.shape[0] == 1 else xp.repeat(target, self.P, 0)
+        self.used = xp.repeat(use, 2, 1).reshape(-1)
+        self.active = xp.copy(self.used)
+        W = self.q.shape[0]
+        self.closed = xp.flags((W,), q0)
+        self.at_limit = xp.flags((W,), q0)
+        self.met = xp.flags((G, self.P, self.P), q0)
+
+
+def predict(w: _Walkers, opts: TraceOptions) -> Array:
+    """The predicted iterate of every walker ``(W, n)``."""
+    if opts.predictor == "secant":
+        return w.q + (1.5 * opts.step) * w.v - (0.5 * opts.step) * w.v_prev
+    return w.q + opts.step * w.v
+
+
+def correct(kernel: Kernel, q_pred: Array, w: _Walkers, opts: TraceOptions, space: JointSpace):
+    """Project the predictions back onto the manifold; only active walkers decide when to stop."""
+    step, rule, iters = opts.corrector()
+    inactive = ~w.active
+    return solve(kernel, q_pred, w.target, opts.tol, iters, step, rule, wrap=space.wrap,
+                 enough=lambda finished: bool((finished | inactive).all()))
+
+
+def accept(w: _Walkers, res, opts: TraceOptions, space: JointSpace) -> Array:
+    """Walkers whose new sample is kept ``(W,)``; those that left the enforced joint limits are marked.
+
+    A zigzag correction must end nearer the manifold than its prediction (an overshoot that grows the
+    residual is a failed step, not a sample).
+    """
+    ok = w.active & res.finished  # NaN rows are never finished
+    if opts.method == "zigzag":
+        ok = ok & (res.residual_norm <= res.start_residual_norm)
+    if opts.respect_limits:
+        inside = space.inside(res.q)
+        w.at_limit |= ok & ~inside
+        ok = ok & inside
+    return ok
+
+
+def close(bank: ClosureBank, w: _Walkers, emb: Array, k: int, accepted: Array, beta: float) -> Array:
+    """Walkers whose accepted sample of step ``k`` closes ``(W,)``; records which walks met."""
+    hits = bank.hits(emb, k, beta)  # (G, P, k, P)
+    pair = hits.any(2) & accepted.reshape(w.G, w.P, 1)
+    w.met |= pair
+    return pair.any(-1).reshape(-1)
+
+
+def join_components(w: _Walkers) -> tuple[Array, Array]:
+    """Component of each walker within its group ``(G, P)`` and components per group ``(G,)``."""
+    xp, G, P = w.xp, w.G, w.P
+    p = xp.arange(P, w.q)
+    pairs = (p[:, None] == p[None, :]) | ((p[:, None] ^ 1) == p[None, :])  # same start: connected
+    reach = xp.astype_like(w.met | xp.mT(w.met) | pairs, w.q)
+    for _ in range(max(1, (P - 1).bit_length())):  # transitive closure by repeated squaring
+        reach = xp.astype_like((reach @ reach) > 0, w.q)
+    label = xp.argmax(reach, -1)  # lowest connected walker
+    root = (label == p) & w.used.reshape(G, P)
+    rank = xp.cumsum(xp.astype_like(root, label), -1) - 1
+    return xp.take(rank, label, 1), root.sum(-1)
+
+
+@dataclass
+class _History:
+    """Samples ``(W, n)``, residual norms and validity of every step (one entry per step)."""
+
+    q: list
+    rn: list
+    valid: list
+
+
+def assemble(h: _History, w: _Walkers, steps: int, space: JointSpace, like: Tensor) -> CurveTrace:
+    """Samples in path order per start (side 1 reversed, then side 0) and the per-group diagnostics (torch)."""
+    xp, G, P = w.xp, w.G, w.P
+    S = P // 2
+    kk = len(h.q)
+
+    def along_path(x):  # (kk, W, ...) -> (G, S, 2 kk, ...)
+        x = xp.stack(x, 1).reshape(G, S, 2, kk, *x[0].shape[1:])
+        return xp.concat((xp.flip(x[:, :, 1], 2), x[:, :, 0]), 2)
+
+    mask = along_path(h.valid)
+    piece_w, n_pieces = join_components(w)
+    start = xp.repeat(xp.repeat(xp.arange(G, w.q).reshape(G, 1, 1), S, 1), 2 * kk, 2)
+    piece = xp.repeat(piece_w.reshape(G, S, 2)[:, :, :1], 2 * kk, 2)
+    closed, active = w.closed.reshape(G, P), w.active.reshape(G, P)
+    failed = ~w.closed & ~w.active & ~w.at_limit & w.used
+    out = dict(q=along_path(h.q)[mask], residual_norm=along_path(h.rn)[mask], start=start[mask], piece=piece[mask],
+               n_pieces=n_pieces, closed=closed.any(-1), budget_hit=active.any(-1), failed=failed.reshape(G, P).sum(-1),
+               at_limit=w.at_limit.reshape(G, P).sum(-1))
+    t = {k: xp.to_torch(v, like) for k, v in out.items()}
+    return CurveTrace(q=space.wrap(t["q"]), residual_norm=t["residual_norm"], start=t["start"].long(),
+                      piece=t["piece"].long(), n_pieces=t["n_pieces"].long(), closed=t["closed"],
+                      budget_hit=t["budget_hit"], failed=t["failed"].long(), at_limit=t["at_limit"].long(), steps=steps)
+
+
+def trace_curves(kernel: Kernel, q0: Tensor, target: Tensor, opts: TraceOptions, space: JointSpace,
+                 start_mask: Tensor | None = None) -> CurveTrace:
+    """Trace the 1-D manifolds through ``G`` groups of starts in one batched loop (module docstring).
+
+    Args:
+        kernel: the task's residual-and-Jacobian kernel (:func:`torch_manifold.arrays.kernel_for`); the loop runs
+            in its array type (numpy on the small-batch fast path).
+        q0: ``(G, n)`` or ``(G, S, n)`` starts on the manifold (torch); the ``S`` starts of a group share a target
+            and close on each other's samples, so starts spread over a loop cut the steps about ``S``-fold.
+        target: ``(1 or G, value_dim)`` validated targets (torch).
+        opts: the traversal settings.
+        space: which joints wrap and which limits are enforced.
+        start_mask: ``(G, S)`` bool, starts to use (the others are padding and never walk).
+
+    Returns a :class:`CurveTrace` of torch tensors.
+    """
+    like = q0
+    q0 = q0.unsqueeze(1) if q0.dim() == 2 else q0
+    G, S, n = q0.shape
+    use_t = torch.ones(G, S, dtype=torch.bool, device=q0.device) if start_mask is None else start_mask
+    xp = kernel.xp
+    sp = space.for_arrays(xp)
+    w = _Walkers(kernel, kernel.array(q0), kernel.array(target), kernel.array(use_t))
+    bank = ClosureBank(xp, kernel.array(space.periodic), G, w.P, opts.max_steps, opts.closure_skip, w.q)
+    first = xp.flags((G, w.P), w.q)
+    first[:, 0::2] = w.used.reshape(G, w.P)[:, 0::2]  # each start is stored once (side 0)
+    h = _History([w.q], [w.rn0], [first.reshape(-1)])
+    bank.store(0, bank.embed(w.q.reshape(G, w.P, n)), first)
+    k = 0
+    for k in range(1, opts.max_steps + 1):
+        res = correct(kernel, predict(w, opts), w, opts, sp)
+        ok = accept(w, res, opts, sp)
+        emb = bank.embed(res.q.reshape(G, w.P, n))
+        closes = close(bank, w, emb, k, ok, opts.step)
+        bank.store(k, emb, ok.reshape(G, w.P))
+        h.q.append(res.q)
+        h.rn.append(res.residual_norm)
+        h.valid.append(ok)
+        w.closed |= closes
+        w.active = ok & ~closes
+        w.v_prev, w.v = w.v, null_direction(res.jacobian, w.v, w.active)
+        w.q = res.q
+        if not bool(w.active.any()):
+            break
+    return assemble(h, w, k, space, like)
