@@ -6,7 +6,11 @@ is quadratic in memory; here the stored samples are kept sorted by one *key* coo
 largest spread, periodic distance aware) and the candidates, sorted the same way, are processed in small
 blocks: a block whose keys span ``[a, b]`` only meets the stored samples whose key lies in
 ``[a - r, b + r]`` (plus the wrapped-around stretch for a periodic key), one contiguous slice of the
-sorted set. Memory is ``O(block * slice * n)``, bounded by ``chunk``; time shrinks with the key's spread.
+sorted set. Memory is ``O(block * slice)``, bounded by ``chunk``; time shrinks with the key's spread.
+
+Distances are chordal on wrapped joints (``4 sin^2(dq / 2)`` per joint, as in the tracer's closure test;
+never larger than the wrapped distance): samples are embedded once as ``(cos q, sin q)`` on wrapped joints,
+so a block of squared distances is one matmul.
 """
 from __future__ import annotations
 
@@ -24,7 +28,7 @@ _GROUP_STRIDE = 64.0  # key offset between groups: far beyond any key span (wrap
 class SortedSamples:
     """Samples ``(N, n)`` with group ids ``(N,)``, kept sorted by ``group * stride + q[:, key]``."""
 
-    def __init__(self, space: JointSpace, radius: float, block: int = 256, chunk: int = 1 << 21) -> None:
+    def __init__(self, space: JointSpace, radius: float, block: int = 64, chunk: int = 1 << 22) -> None:
         self.space = space
         self.radius = float(radius)
         self.block = int(block)
@@ -40,6 +44,8 @@ class SortedSamples:
         self.key_dim = _widest_coordinate(q_all, self.space)
         order = torch.argsort(self._keys(q_all, g_all), stable=True)
         self.q, self.g = q_all[order], g_all[order]
+        self.emb = embed(self.q, self.space)
+        self.sq = (self.emb * self.emb).sum(-1)
         self.sorted_keys = self._keys(self.q, self.g)
 
     def _keys(self, q: Tensor, g: Tensor) -> Tensor:
@@ -81,21 +87,29 @@ class SortedSamples:
             kb = keys[rows]
             cand = self._candidates_for(kb, int(gx[rows].min()), int(gx[rows].max()))
             if cand.numel():
-                out[rows] = _close_any(x[rows], gx[rows], self.q, self.g, cand, self.radius, self.space, self.chunk)
+                out[rows] = self._close_any(embed(x[rows], self.space), gx[rows], cand)
         return out
 
+    def _close_any(self, xe: Tensor, gx: Tensor, cand: Tensor) -> Tensor:
+        """``(b,)`` bool: any stored row ``cand`` within ``radius`` of the embedded rows ``xe`` (same group)."""
+        assert self.g is not None
+        hit = torch.zeros(xe.shape[0], dtype=torch.bool, device=xe.device)
+        step = max(1, self.chunk // max(1, xe.shape[0]))
+        x_sq = (xe * xe).sum(-1, keepdim=True)
+        r2 = self.radius * self.radius
+        for a in range(0, cand.numel(), step):
+            c = cand[a:a + step]
+            d2 = torch.addmm(x_sq + self.sq[c], xe, self.emb[c].t(), alpha=-2.0)
+            hit |= ((d2 < r2) & (gx[:, None] == self.g[c][None, :])).any(1)
+        return hit
 
-def _close_any(x: Tensor, gx: Tensor, q: Tensor, g: Tensor, cand: Tensor, radius: float, space: JointSpace,
-               chunk: int) -> Tensor:
-    """``(b,)`` bool: any of the stored rows ``cand`` of ``q``/``g`` within ``radius`` of ``x`` (same group)."""
-    hit = torch.zeros(x.shape[0], dtype=torch.bool, device=x.device)
-    step = max(1, chunk // max(1, x.shape[0] * x.shape[1]))
-    r2 = radius * radius
-    for a in range(0, cand.numel(), step):
-        c = cand[a:a + step]
-        d2 = space.sqdist(x[:, None, :], q[c][None, :, :])
-        hit |= ((d2 < r2) & (gx[:, None] == g[c][None, :])).any(1)
-    return hit
+
+def embed(q: Tensor, space: JointSpace) -> Tensor:
+    """``(cos q, sin q)`` on wrapped joints, ``q`` elsewhere: ``(B, n) -> (B, E)`` (chordal distances)."""
+    if space.none:
+        return q
+    per = space.periodic.to(q.device)
+    return torch.cat((torch.cos(q[:, per]), torch.sin(q[:, per]), q[:, ~per]), -1)
 
 
 def _widest_coordinate(q: Tensor, space: JointSpace) -> int:
@@ -109,7 +123,7 @@ def _widest_coordinate(q: Tensor, space: JointSpace) -> int:
     return int(torch.argmax(spread))
 
 
-def first_of_close_pairs(x: Tensor, g: Tensor, radius: float, space: JointSpace, block: int = 256) -> Tensor:
+def first_of_close_pairs(x: Tensor, g: Tensor, radius: float, space: JointSpace, block: int = 64) -> Tensor:
     """``keep: (C,)`` bool: drop a row when an earlier row (lower index) of the same group lies within ``radius``.
 
     Rows are compared in blocks against the rows near them in the widest coordinate, so memory stays
@@ -130,7 +144,8 @@ def first_of_close_pairs(x: Tensor, g: Tensor, radius: float, space: JointSpace,
         if cand.numel() == 0:
             continue
         other = order[cand]  # rows of x in the window
-        d2 = space.sqdist(x[rows][:, None, :], x[other][None, :, :])
+        xe, oe = embed(x[rows], space), index.emb[cand]
+        d2 = torch.addmm((xe * xe).sum(-1, keepdim=True) + index.sq[cand], xe, oe.t(), alpha=-2.0)
         close = (d2 < r2) & (g[rows][:, None] == g[other][None, :]) & (other[None, :] < rows[:, None])
         keep[rows] = ~close.any(1)
     return keep
