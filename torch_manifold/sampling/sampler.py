@@ -9,6 +9,7 @@ import torch
 
 from ..space import min_distance_within_groups
 from .diagnostics import budget_message, degeneracy_warnings, emit
+from .free_arcs import mark_free
 from .frontier import explore_frontier
 from .progress import progress_bar
 from .samples import ManifoldSamples
@@ -39,7 +40,8 @@ def sample_manifold(task, target: Tensor, method: str = "newton", step: float = 
                     max_samples: int = 20000, newton_iter: int = 10, gamma: float = 1.05, zigzag_iter: int = 10,
                     closure_skip: int = 3, dedup: float = 0.5, damping: float = 1e-3, on_budget: str = "warn",
                     on_unreachable: str = "raise", seed: int | None = None, progress: bool = False,
-                    backend: str = "auto", **deprecated: Any) -> ManifoldSamples:
+                    backend: str = "auto", collision: Any = None, collision_margin: float = 0.0,
+                    **deprecated: Any) -> ManifoldSamples:
     """Sample the solution manifold(s) ``{q : f(q) = p*}`` by Jacobian-guided traversal.
 
     1. Initial search: batched damped Gauss-Newton from ``n_guesses`` random guesses per target (plus the
@@ -92,6 +94,11 @@ def sample_manifold(task, target: Tensor, method: str = "newton", step: float = 
             reached (warned; ``settings["unreachable"]`` lists them). A single unreachable target always raises.
         seed: seed of the random number generator (``None``: the global torch RNG).
         progress: show a progress bar (tqdm, if installed) for runs longer than a second.
+        collision: a :class:`~torch_manifold.collision.CollisionModel` or any callable ``q -> (B,)`` (bools:
+            free; floats: signed distance in metres). The walk goes on through collisions so the free arcs
+            beyond are found; every sample is then marked (``free``, ``clearance``) and the free arcs become
+            ``free_component`` (see :mod:`torch_manifold.sampling.free_arcs`).
+        collision_margin: a sample is free when its signed distance is above this (metres).
         backend: ``"auto"`` (default: the small-batch loops run on numpy when the task offers a numpy kernel
             and lives on the CPU in float64, see :mod:`torch_manifold.arrays`), ``"torch"`` or ``"numpy"``.
             Both give the same samples.
@@ -127,7 +134,12 @@ def sample_manifold(task, target: Tensor, method: str = "newton", step: float = 
                            run.space, run.generator, need=min(run.n_walk_starts, run.n_guesses),
                            skip_unreachable=run.on_unreachable == "skip")
     pieces, counts, budget = _trace_components(run, found)
-    return _assemble(run, found, pieces, counts, budget, t_start)
+    samples = _assemble(run, found, pieces, counts, budget, t_start)
+    if collision is not None:
+        by_path = run.manifold_dim == 1 and run.n_walk_starts == 1  # one path per component: split into runs
+        samples = mark_free(samples, collision, run.space, float(collision_margin), by_path=by_path)
+        samples.elapsed = time.perf_counter() - t_start
+    return samples
 
 
 _KEYWORDS = ("tol", "q0", "n_guesses", "init_iter", "max_components", "n_component_guesses", "n_walk_starts",

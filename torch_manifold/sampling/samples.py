@@ -25,6 +25,12 @@ class ManifoldSamples:
         settings: the parameters used plus diagnostics (closure, budget, failures).
         elapsed: wall-clock seconds spent sampling.
         components_per_target: ``(T,)`` long, number of components found for each target.
+        free: ``(N,)`` bool, the sample touches nothing (only when sampled with ``collision=``).
+        clearance: ``(N,)`` signed distance to the nearest obstacle or self contact in metres (negative:
+            penetration), when the collision checker reports distances.
+        free_component: ``(N,)`` long, free arc / free region of the sample within its target (``-1`` in
+            collision); ``settings["free_components_per_target"]`` counts them and ``settings["blocked"]``
+            lists the blocked stretches.
     """
 
     q: Tensor
@@ -37,6 +43,9 @@ class ManifoldSamples:
     settings: dict[str, Any] = field(default_factory=dict)
     elapsed: float = 0.0
     components_per_target: Tensor | None = None
+    free: Tensor | None = None
+    clearance: Tensor | None = None
+    free_component: Tensor | None = None
 
     def __len__(self) -> int:
         return int(self.q.shape[0])
@@ -51,7 +60,7 @@ class ManifoldSamples:
         index tensors move device only."""
         q = self.q.to(*args, **kwargs)
         dev = q.device
-        cpt = None if self.components_per_target is None else self.components_per_target.to(dev)
+        move = lambda t: None if t is None else t.to(dev)  # noqa: E731
         return replace(
             self,
             q=q,
@@ -59,18 +68,29 @@ class ManifoldSamples:
             targets=self.targets.to(*args, **kwargs),
             component=self.component.to(dev),
             task_index=self.task_index.to(dev),
-            components_per_target=cpt,
+            components_per_target=move(self.components_per_target),
+            free=move(self.free),
+            clearance=None if self.clearance is None else self.clearance.to(*args, **kwargs),
+            free_component=move(self.free_component),
         )
 
     def select(self, mask: Tensor) -> "ManifoldSamples":
         """Subset of the samples by a boolean ``(N,)`` mask or an index tensor (targets kept)."""
+        pick = lambda t: None if t is None else t[mask]  # noqa: E731
         return replace(
             self,
             q=self.q[mask],
             residual_norm=self.residual_norm[mask],
             component=self.component[mask],
             task_index=self.task_index[mask],
+            free=pick(self.free),
+            clearance=pick(self.clearance),
+            free_component=pick(self.free_component),
         )
+
+    def free_samples(self) -> "ManifoldSamples":
+        """The samples that touch nothing (all of them when sampled without a collision checker)."""
+        return self if self.free is None else self.select(self.free)
 
     def for_target(self, index: int) -> "ManifoldSamples":
         """Samples of target ``index`` only."""

@@ -1,0 +1,64 @@
+"""Collision-aware sampling with plain callables (the CollisionModel tests live in test_collision_*.py)."""
+import pytest
+import torch
+
+from torch_manifold import PlanarArm
+from torch_manifold.errors import ManifoldTypeError
+from torch_manifold.sampling import sample_manifold
+
+from _sampling_truth import LINKS, wrap
+
+ARM = PlanarArm(LINKS)
+TARGET = torch.tensor([0.3, 0.4], dtype=torch.float64)
+
+
+def _band(q):
+    """'Obstacle' in joint space: the elbow angle inside (0.5, 1.5) rad is blocked."""
+    return ~((q[:, 1] > 0.5) & (q[:, 1] < 1.5))
+
+
+def test_the_walk_goes_through_collisions_and_splits_the_loop_into_free_arcs():
+    plain = sample_manifold(ARM, TARGET, step=0.1, seed=0)
+    s = sample_manifold(ARM, TARGET, step=0.1, seed=0, collision=_band)
+    assert torch.equal(s.q, plain.q)  # geometry never changes the walk
+    assert torch.equal(s.free, _band(s.q))
+    assert s.clearance is None
+    blocked = s.settings["blocked"]
+    n_free = int(s.settings["free_components_per_target"][0])
+    assert len(blocked) == 2 and n_free == 2  # a closed loop cut twice: two free arcs
+    assert bool((s.free_component[~s.free] == -1).all()) and bool((s.free_component[s.free] >= 0).all())
+    # every free arc is connected: consecutive samples of an arc (in path order) are one step apart
+    for c in range(n_free):
+        arc = s.q[s.free_component == c]
+        gaps = wrap(arc.diff(dim=0)).norm(dim=-1)
+        assert float(gaps.max()) <= 0.16 or int((gaps > 0.16).sum()) == 1  # the loop's seam joins two ends
+    # free_samples() keeps exactly the free ones
+    assert len(s.free_samples()) == int(s.free.sum())
+
+
+def test_signed_distances_give_clearance_and_a_margin():
+    clearance = lambda q: q[:, 1] - 1.0  # noqa: E731  (free where the elbow angle exceeds 1 rad)
+    s = sample_manifold(ARM, TARGET, step=0.2, seed=0, collision=clearance, collision_margin=0.25)
+    assert torch.allclose(s.clearance, s.q[:, 1] - 1.0)
+    assert torch.equal(s.free, s.q[:, 1] - 1.0 > 0.25)
+
+
+def test_k_dimensional_free_regions_are_graph_components():
+    task = PlanarArm(LINKS, components=("x",))
+    wall = lambda q: (q[:, 2].abs() > 0.6) & (q[:, 2].abs() < 2.5)  # noqa: E731  (two walls cut q3 into two bands)
+    s = sample_manifold(task, torch.tensor([0.05]), step=0.4, seed=0, collision=wall)
+    assert s.settings["manifold_dim"] == 2
+    labels = s.free_component[s.free]
+    assert int(s.settings["free_components_per_target"][0]) == int(labels.max()) + 1 >= 2
+    # samples of different free regions are never linked (farther than the link length 1.5 step)
+    q = s.q[s.free]
+    d = wrap(q[:, None] - q[None]).norm(dim=-1)
+    cross = labels[:, None] != labels[None, :]
+    assert float(d[cross].min()) >= 1.5 * 0.4 - 1e-9
+
+
+def test_a_bad_checker_is_refused_clearly():
+    with pytest.raises(ManifoldTypeError, match="collision"):
+        sample_manifold(ARM, TARGET, step=0.5, seed=0, collision="box")
+    with pytest.raises(ManifoldTypeError, match=r"\(B,\) tensor"):
+        sample_manifold(ARM, TARGET, step=0.5, seed=0, collision=lambda q: q)
