@@ -4,10 +4,9 @@ import pytest
 import torch
 import trimesh
 import yourdfpy
+from _viz_ground_truth import TARGET, planar_manifold
 
 from torch_manifold.viz import link_positions, plot_planar_arm, plot_robot, robot_scene
-
-from _viz_ground_truth import TARGET, planar_manifold
 
 PANDA = __import__("pathlib").Path(__file__).resolve().parents[1] / "robots" / "panda.urdf"
 
@@ -83,3 +82,30 @@ def test_robot_scene_needs_geometry_and_matching_columns():
         robot_scene(chain, _poses(1))
     with pytest.raises(ValueError, match="7 columns"):
         robot_scene(str(PANDA), torch.zeros(1, 5, dtype=torch.float64))
+
+
+def test_obstacles_and_collision_spheres_are_drawn(tmp_path):
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from torch_manifold.collision import Box, CollisionModel, Sphere
+
+    q = _poses(2)
+    world = [Sphere([0.5, 0.0, 0.4], 0.1), Box([0.0, 0.5, 0.3], [0.1, 0.05, 0.2])]
+    model = CollisionModel.from_urdf(PANDA, end_link="panda_link8", obstacles=world)
+    fig = plot_robot(str(PANDA), q, collision=model, save=tmp_path / "spheres.png")
+    polys = [c for c in fig.axes[0].collections if isinstance(c, Poly3DCollection)]
+    assert len(polys) == 2 + 1 + 2  # robot per pose, the obstacles, the spheres per pose
+    only = plot_robot(str(PANDA), q, geometry=False, obstacles=world)
+    assert len([c for c in only.axes[0].collections if isinstance(c, Poly3DCollection)]) == 1
+    scene = robot_scene(str(PANDA), q, collision=model, save=tmp_path / "spheres.glb")
+    names = set(scene.geometry)
+    assert {"obstacle0", "obstacle1", "pose0_spheres", "pose1_spheres"} <= names
+    X = model.sphere_centres(q)[1].numpy()
+    spheres = scene.geometry["pose1_spheres"]
+    r = model.radii.numpy()[:, None]
+    assert np.allclose(spheres.bounds, [(X - r).min(0), (X + r).max(0)], atol=2e-2)
+    assert np.allclose(scene.geometry["obstacle0"].centroid, [0.5, 0.0, 0.4], atol=1e-3)
+    back = trimesh.load(tmp_path / "spheres.glb")
+    assert len(back.geometry) == len(scene.geometry)
+    with pytest.raises(ValueError, match=r"shape \(B, 4\)"):
+        robot_scene(str(PANDA), q, collision=CollisionModel.from_urdf(PANDA, end_link="panda_link4"))

@@ -7,10 +7,14 @@
 * :func:`robot_scene` - the same geometry as a :class:`trimesh.Scene` (``.export("poses.glb")``)
   for an interactive viewer.
 
+Both take ``obstacles=`` (world objects of :mod:`torch_manifold.collision`, drawn grey) and
+``collision=`` (a :class:`~torch_manifold.collision.CollisionModel`: its conservative spheres are
+drawn per pose, and its obstacles when ``obstacles`` is not given).
+
 A *robot* argument may be a shipped robot name (``"panda"``), a URDF path, a
 ``CompiledChain`` or a task map holding one (``ChainTask``). For a chain or task the geometry
-comes from ``urdf=``, else from the shipped robot whose links the chain runs between. Configurations ``q: (B, n)`` follow
-the chain's variable order (``variable_names``); joints of the URDF outside the chain (the
+comes from ``urdf=``, else from the shipped robot whose links the chain runs between. Configurations
+``q: (B, n)`` follow the chain's variable order (``variable_names``); joints of the URDF outside the chain (the
 gripper) are drawn at ``0``.
 """
 from __future__ import annotations
@@ -219,6 +223,35 @@ def _shade(normals: np.ndarray, rgb: np.ndarray) -> np.ndarray:
     return np.clip(rgb[None, :3] * lam[:, None], 0.0, 1.0)
 
 
+# ---------------------------------------------------------------------------------------- collision geometry
+def _world_meshes(obstacles: Any, collision: Any) -> list:
+    """Trimesh meshes of the obstacles (``obstacles``, else the collision model's)."""
+    from ..collision.meshes import obstacle_meshes
+
+    return obstacle_meshes(obstacles if obstacles is not None or collision is None else collision.obstacles)
+
+
+def _sphere_meshes(collision: Any, q: Tensor) -> list:
+    """One trimesh per configuration: the collision model's spheres at ``q: (B, n)``."""
+    from ..collision.meshes import sphere_meshes
+
+    return [] if collision is None else sphere_meshes(collision, q)
+
+
+def _add_meshes(ax: Any, meshes: list, rgb: np.ndarray, alpha: float, all_pts: list) -> None:
+    """Shaded, translucent meshes in a 3-D axes (one collection)."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    if not meshes:
+        return
+    tri = np.concatenate([np.asarray(m.vertices)[np.asarray(m.faces)] for m in meshes])
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True) + 1e-12
+    fc = _shade(nrm, np.asarray(rgb, dtype=float))
+    ax.add_collection3d(Poly3DCollection(tri, facecolors=np.c_[fc, np.full(len(fc), alpha)], edgecolors="none"))
+    all_pts.append(tri.reshape(-1, 3))
+
+
 def plot_robot(
     robot: Any,
     q: Any,
@@ -233,6 +266,9 @@ def plot_robot(
     view: tuple[float, float] = (15.0, -100.0),
     title: str | None = None,
     save: str | Path | None = None,
+    obstacles: Any = None,
+    collision: Any = None,
+    sphere_alpha: float = 0.2,
 ):
     """Draw a URDF robot at configurations ``q: (B, n)`` in one 3-D matplotlib axes.
 
@@ -246,6 +282,9 @@ def plot_robot(
         urdf: URDF file for the geometry when ``robot`` is a chain or task that does not know it.
         alpha: opacity of the geometry (default shrinks with ``B`` so overlapping poses stay readable).
         view: ``(elevation, azimuth)`` of the camera in degrees.
+        obstacles: world objects (:mod:`torch_manifold.collision` shapes) drawn in grey.
+        collision: a ``CollisionModel`` whose spheres are drawn per pose (opacity ``sphere_alpha``);
+            its obstacles are drawn when ``obstacles`` is not given.
     """
     from matplotlib import colormaps
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
@@ -285,6 +324,9 @@ def plot_robot(
             for axis, c in zip(range(3), ("red", "green", "blue")):
                 tip = E[:3, 3] + 0.08 * E[:3, axis]
                 ax.plot(*np.stack([E[:3, 3], tip]).T, color=c, linewidth=1.4)
+    _add_meshes(ax, _world_meshes(obstacles, collision), np.array([0.55, 0.55, 0.6]), 0.35, all_pts)
+    for b, mesh in enumerate(_sphere_meshes(collision, q)):
+        _add_meshes(ax, [mesh], colors[b][:3], sphere_alpha, all_pts)
     if target is not None:
         t = to_numpy(torch.as_tensor(target)).reshape(-1)[:3]
         ax.scatter(*t[:, None], s=60, color="red", depthshade=False, label="target", zorder=10)
@@ -313,12 +355,16 @@ def robot_scene(
     urdf: str | Path | None = None,
     cmap: str = "viridis",
     save: str | Path | None = None,
+    obstacles: Any = None,
+    collision: Any = None,
 ):
     """The robot's URDF geometry at configurations ``q: (B, n)`` as one :class:`trimesh.Scene`.
 
     Each pose is tinted by its index; ``target`` adds a small red sphere. ``save`` exports the
     scene (``.glb`` for a web viewer, or any format trimesh supports). Raises ``ValueError``
-    when the URDF file is unknown (pass ``urdf=``).
+    when the URDF file is unknown (pass ``urdf=``). ``obstacles`` adds grey meshes
+    ``obstacle{i}``; ``collision`` (a ``CollisionModel``) adds each pose's spheres as
+    ``pose{b}_spheres`` (translucent) and its obstacles when ``obstacles`` is not given.
     """
     import trimesh
     from matplotlib import colormaps
@@ -335,8 +381,16 @@ def robot_scene(
     for b, row in enumerate(to_numpy(q)):
         for i, (V, F, _) in enumerate(_posed_meshes(model, row)):
             mesh = trimesh.Trimesh(vertices=V, faces=F, process=False)
-            mesh.visual.face_colors = (np.asarray(colors[b]) * 255).astype(np.uint8)
+            mesh.visual.face_colors = (np.asarray(colors[b]) * 255).astype(np.uint8)  # type: ignore[union-attr]
             scene.add_geometry(mesh, geom_name=f"pose{b}_part{i}")
+    for i, mesh in enumerate(_world_meshes(obstacles, collision)):
+        mesh.visual.face_colors = [140, 140, 150, 160]
+        scene.add_geometry(mesh, geom_name=f"obstacle{i}")
+    for b, mesh in enumerate(_sphere_meshes(collision, q)):
+        rgba = (np.asarray(colors[b]) * 255).astype(np.uint8)
+        rgba[3] = 70
+        mesh.visual.face_colors = rgba
+        scene.add_geometry(mesh, geom_name=f"pose{b}_spheres")
     if target is not None:
         t = to_numpy(torch.as_tensor(target)).reshape(-1)[:3]
         ball = trimesh.creation.icosphere(radius=0.02)

@@ -1,0 +1,361 @@
+"""CollisionModel: the robot as spheres, the world as shapes, signed clearance as one batched torch op.
+
+``forward(q) -> (B,)`` is the smallest signed distance in metres (negative = penetration) over every
+robot-sphere / world-object pair and every checkable self-collision sphere pair. Conservative: the
+spheres contain the URDF's collision geometry (see :mod:`.spheres`), so ``forward(q) > 0`` implies the
+true geometry is free; the value is at most ``overshoot`` (per link, ``model.overshoot``) below the
+true robot-world distance and ``2 * max overshoot`` below a true link-link distance.
+
+Hot path, per chunk of configurations: one :meth:`CompiledChain.joint_frames`, one small GEMM per
+joint frame that carries spheres for every sphere centre (component-major ``(3, S, B)``), then for the
+hard min a pass over every (sphere, object) and self pair without autograd, in place; when a gradient
+is wanted, the closest pair of each configuration is evaluated again with autograd (its gradient is
+the hard min's gradient). ``smooth=t`` evaluates every pair with autograd and returns ``-t logsumexp(-d / t)``,
+never above the hard min. Pure torch: autograd, CUDA and ``.to(dtype)`` work; no host sync except
+the input check.
+"""
+from __future__ import annotations
+
+import copy
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from ..validation import as_batch
+from ._kernels import closest_world, self_min, self_pair, self_rows, world_pair, world_rows
+from .errors import CollisionError
+from .robot import RobotSpheres, build_robot_spheres, checkable_pairs
+from .shapes import Obstacle, check_obstacles, pack_obstacles, positive
+from .srdf import disabled_pairs
+from .urdf_geometry import PackageDirs
+
+Tensor = torch.Tensor
+
+
+@dataclass
+class CollisionDistances:
+    """Clearances of a batch, split by kind (``+inf`` where there is nothing to check).
+
+    ``world (B,)``, ``self_ (B,)`` signed distances; ``world_link (B,)``, ``world_obstacle (B,)``: the link
+    index (into ``model.link_names``) and obstacle index (into ``model.obstacles``) of the closest
+    robot-world pair; ``self_links (B, 2)``: link indices of the closest self pair (``-1`` when none).
+    """
+
+    world: Tensor
+    self_: Tensor
+    world_link: Tensor
+    world_obstacle: Tensor
+    self_links: Tensor
+
+    @property
+    def total(self) -> Tensor:
+        """``min(world, self_)`` ``(B,)``."""
+        return torch.minimum(self.world, self.self_)
+
+
+def _softmin(d: Tensor, temperature: float, dim: int = 0) -> Tensor:
+    """``-t logsumexp(-d / t)`` over ``dim`` (a lower bound of the min, within ``t log(count)``)."""
+    return -temperature * torch.logsumexp(-d / temperature, dim=dim)
+
+
+def _sibling_srdf(urdf: Path) -> Path | None:
+    """``<stem>.srdf`` beside the URDF, or in ``../srdf/`` (ROS layout), if either exists."""
+    for path in (urdf.with_suffix(".srdf"), urdf.parent.parent / "srdf" / f"{urdf.stem}.srdf"):
+        if path.is_file():
+            return path
+    return None
+
+
+class CollisionModel(nn.Module):
+    """Signed clearance of a robot chain against a world of obstacles and against itself.
+
+    Build it with :meth:`from_task` or :meth:`from_urdf`. Args (keywords of both):
+        obstacles: a list of :class:`Sphere`, :class:`Box`, :class:`Capsule`, :class:`PointCloud`
+            (replace later with :meth:`set_obstacles`).
+        self_collision: check link pairs (default True; see :mod:`.robot` for the excluded pairs).
+        srdf: SRDF path or XML text whose ``<disable_collisions>`` pairs are not checked; ``"auto"``
+            (default) uses ``<stem>.srdf`` next to a URDF file ``<stem>.urdf`` or in ``../srdf/`` (the ROS
+            package layout) when there is one (the shipped Panda has ``robots/panda.srdf``), ``None`` none.
+        allowed_collisions: more ``(link_a, link_b)`` pairs never checked.
+        max_overshoot: how far (m) the spheres may reach past the true geometry (default 0.03).
+        joint_values: values of joints outside the chain (the fingers), see :mod:`.robot`.
+        links: only these links (default: all with geometry below the base).
+        package_dirs: where ``package://`` meshes live (``{"pkg": path}`` or a list of folders).
+        smooth: default temperature (m) of the smooth min, ``None`` for the hard min.
+        chunk: configurations per chunk of the batch (bounds memory).
+
+    Attributes: ``chain`` (a private copy of the compiled chain), ``link_names``, ``skipped_links``,
+    ``overshoot`` (per link), ``max_overshoot`` (the bound met), ``self_pairs`` (link-name pairs checked),
+    ``excluded_pairs`` (``{pair: reason}``), ``held_joints``, ``obstacles``, buffers ``radii (S,)``,
+    ``sphere_link (S,)``.
+    """
+
+    radii: Tensor
+    sphere_link: Tensor
+    _W: Tensor
+    _link_anchor: Tensor
+    _link_offset: Tensor
+    _self_i: Tensor
+    _self_j: Tensor
+    _self_rsum: Tensor
+    _ob_owner: Tensor
+
+    def __init__(self, chain, urdf: str | os.PathLike, obstacles: Sequence[Obstacle] | None = None,
+                 self_collision: bool = True, srdf: str | os.PathLike | None = "auto",
+                 allowed_collisions: Sequence[tuple[str, str]] = (), max_overshoot: float = 0.03,
+                 joint_values: Mapping[str, float] | None = None, links: Sequence[str] | None = None,
+                 package_dirs: PackageDirs = None, smooth: float | None = None, chunk: int = 1024,
+                 max_spheres: int = 64) -> None:
+        super().__init__()
+        from ..kinematics.urdf_source import read_urdf_text
+
+        if not hasattr(chain, "joint_frames"):
+            raise CollisionError(f"chain must be a CompiledChain, got {type(chain).__name__}")
+        tol = positive(max_overshoot, "max_overshoot")
+        self.chunk = int(positive(chunk, "chunk"))
+        self.smooth = None if smooth is None else positive(smooth, "smooth")
+        text = read_urdf_text(urdf)
+        urdf_dir = None if text is urdf else Path(urdf).resolve().parent
+        self.chain = copy.deepcopy(chain)
+        self.urdf_source = urdf  # path or XML text, and where its meshes live (for references and pictures)
+        self.package_dirs = package_dirs
+        geo = build_robot_spheres(text, urdf_dir, self.chain, tol, joint_values, links, package_dirs, max_spheres)
+        self.geometry: RobotSpheres = geo
+        self.link_names = list(geo.link_names)
+        self.skipped_links = list(geo.skipped)
+        self.overshoot = dict(geo.overshoot)
+        self.max_overshoot = max(self.overshoot.values())
+        self.held_joints = dict(geo.held)
+        self.notes = list(geo.notes)
+        if isinstance(srdf, str) and srdf == "auto":
+            srdf = _sibling_srdf(Path(urdf)) if urdf_dir is not None else None
+        self.srdf = srdf
+        disabled = list(disabled_pairs(srdf)) if srdf is not None else []
+        for pair in allowed_collisions:
+            if len(pair) != 2 or any(name not in self.link_names for name in pair):
+                raise CollisionError(
+                    f"allowed_collisions pair {pair!r} must name two of the model's links {self.link_names}")
+            disabled.append((pair[0], pair[1], "allowed"))
+        pairs, self.excluded_pairs = checkable_pairs(geo, [(a, b) for a, b, _ in disabled])
+        if not self_collision:
+            pairs = []
+        self.self_pairs = [(self.link_names[i], self.link_names[j]) for i, j in pairs]
+        self._register_spheres(geo, pairs)
+        self.obstacles: list[Obstacle] = []
+        self.set_obstacles(obstacles)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_task(cls, task, obstacles: Sequence[Obstacle] | None = None, urdf: str | os.PathLike | None = None,
+                  **kwargs: Any) -> CollisionModel:
+        """Model of a :class:`~torch_manifold.ChainTask`'s chain (its URDF file, or ``urdf=`` for text/pk chains)."""
+        chain = getattr(task, "chain", task)
+        urdf = urdf if urdf is not None else getattr(chain, "urdf_path", None)
+        if urdf is None:
+            raise CollisionError(
+                "this task's chain was not compiled from a URDF file: pass urdf= (a path or the XML text)")
+        return cls(chain, urdf, obstacles=obstacles, **kwargs)
+
+    @classmethod
+    def from_urdf(cls, path_or_string: str | os.PathLike, end_link: str, base_link: str | None = None,
+                  obstacles: Sequence[Obstacle] | None = None, dtype: torch.dtype = torch.float64,
+                  **kwargs: Any) -> CollisionModel:
+        """Model of the chain ``base_link -> end_link`` of a URDF path or XML string."""
+        from ..kinematics import CompiledChain
+        from ..kinematics.urdf_source import read_urdf_text
+        from .robot import kinematic_text
+
+        text = read_urdf_text(path_or_string)  # geometry stripped: the kinematics never need it
+        chain = CompiledChain.from_urdf(kinematic_text(text), end_link, base_link, dtype=dtype)
+        if text is not path_or_string:
+            chain.urdf_path = Path(path_or_string)
+        return cls(chain, path_or_string, obstacles=obstacles, **kwargs)
+
+    def _register_spheres(self, geo: RobotSpheres, pairs: list[tuple[int, int]]) -> None:
+        dtype, device = self.chain.dtype, self.chain.lower.device
+        S = len(geo.radii)
+        used = sorted({int(a) for a in geo.anchors})  # joint frames that carry spheres
+        slot = {a: k for k, a in enumerate(used)}
+        # X[i, s] = sum_c F_anchor(s)[i, c] p_s[c]: per used frame k, X += W_k (3 S, 16) @ F_k^T (16, B)
+        W = np.zeros((len(used), 3, S, 4, 4))
+        for s in range(S):
+            link = int(geo.sphere_link[s])
+            p = geo.offsets[link] @ np.append(geo.centres[s], 1.0)  # centre in the anchor frame
+            for i in range(3):
+                W[slot[int(geo.anchors[link])], i, s, i] = p
+        self.register_buffer("_W", torch.as_tensor(W.reshape(len(used), 3 * S, 16), dtype=dtype, device=device))
+        self._frames_used = used
+        self.register_buffer("radii", torch.as_tensor(geo.radii, dtype=dtype, device=device))
+        self.register_buffer("_link_anchor", torch.as_tensor(geo.anchors, dtype=torch.long, device=device))
+        self.register_buffer("_link_offset", torch.as_tensor(geo.offsets, dtype=dtype, device=device))
+        self.register_buffer("sphere_link", torch.as_tensor(geo.sphere_link, dtype=torch.long, device=device))
+        si, sj = [], []
+        for a, b in pairs:
+            ia = torch.nonzero(self.sphere_link == a).flatten()
+            ib = torch.nonzero(self.sphere_link == b).flatten()
+            si.append(ia.repeat_interleave(len(ib)))
+            sj.append(ib.repeat(len(ia)))
+        empty = torch.zeros(0, dtype=torch.long, device=device)
+        self.register_buffer("_self_i", torch.cat(si) if si else empty)
+        self.register_buffer("_self_j", torch.cat(sj) if sj else empty)
+        self.register_buffer("_self_rsum", self.radii[self._self_i] + self.radii[self._self_j])
+
+    def set_obstacles(self, obstacles: Sequence[Obstacle] | Obstacle | None) -> CollisionModel:
+        """Replace the world (a list of shapes, or ``None`` for none); the robot spheres are kept. Returns self."""
+        obstacles = check_obstacles(obstacles)
+        packed = pack_obstacles(obstacles, self.radii.dtype, self.radii.device)
+        packed["sphere_rsum"] = packed["sphere_r"].unsqueeze(-1) + self.radii  # (Ns, S): r_o + rho_s
+        packed["capsule_rsum"] = packed["capsule_r"].unsqueeze(-1) + self.radii
+        for name, value in packed.items():
+            self.register_buffer(f"_ob_{name}", value)
+        self.obstacles = obstacles
+        return self
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def n(self) -> int:
+        """Columns of ``q`` (the chain's variables)."""
+        return self.chain.n
+
+    @property
+    def num_spheres(self) -> int:
+        return int(self.radii.shape[0])
+
+    @property
+    def num_self_pairs(self) -> int:
+        """Sphere pairs checked for self-collision."""
+        return int(self._self_i.shape[0])
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.radii.dtype
+
+    # ------------------------------------------------------------------ hot path
+    def _tensors(self) -> dict[str, Tensor]:
+        """The buffers by name (a plain dict lookup: cheaper than module attribute access in the hot path)."""
+        return self._buffers  # type: ignore[return-value]
+
+    def _centres(self, q: Tensor) -> Tensor:
+        """Sphere centres ``(3, S, B)`` (component-major) at ``q: (B, n)`` in the model's dtype (unchecked)."""
+        F = self.chain.joint_frames(q).transpose(0, 1).reshape(-1, q.shape[0], 16)  # (K, B, 16), no copy
+        W = self._W
+        X = torch.mm(W[0], F[self._frames_used[0]].T)
+        for k, frame in enumerate(self._frames_used[1:], 1):
+            X = torch.addmm(X, W[k], F[frame].T)
+        return X.view(3, -1, q.shape[0])
+
+    def link_poses(self, q: Tensor) -> Tensor:
+        """Base-frame poses ``(B, L, 4, 4)`` of the model's links (``link_names``) at ``q: (B, n)`` or ``(n,)``."""
+        q, single = as_batch(q, self.n)
+        F = self.chain.joint_frames(q.to(device=self.radii.device, dtype=self.dtype))
+        T = F.index_select(1, self._link_anchor) @ self._link_offset
+        return T[0] if single else T
+
+    def sphere_centres(self, q: Tensor) -> Tensor:
+        """Base-frame centres ``(B, S, 3)`` of every sphere at ``q: (B, n)`` or ``(n,)`` (-> ``(S, 3)``)."""
+        q, single = as_batch(q, self.n)
+        X = self._centres(q.to(device=self.radii.device, dtype=self.dtype)).permute(2, 1, 0)
+        return X[0] if single else X
+
+    def _chunk(self, q: Tensor, smooth: float | None, detail: bool) -> tuple[Tensor, ...]:
+        """``(world, self)`` minima ``(B,)`` of one chunk, plus the argmin indices when ``detail``.
+
+        Hard min: an argmin pass without autograd, then the closest pair's exact distance (its gradient is
+        the hard min's gradient). Smooth min: every pair with autograd.
+        """
+        X = self._centres(q)
+        B = X.shape[-1]
+        inf = X.new_full((B,), float("inf"))
+        none = torch.full((B,), -1, dtype=torch.long, device=X.device)
+        world, self_d, wi, si = inf, inf, none, none
+        grad = X.requires_grad
+        if self._ob_owner.shape[0]:
+            if smooth is None:
+                world, wi = closest_world(self._tensors(), X)
+                world = world_pair(self._tensors(), X, wi) if grad else world
+            else:
+                Dw = world_rows(self._tensors(), X).reshape(-1, B)  # row = element * S + sphere
+                world = _softmin(Dw, smooth)
+                wi = Dw.detach().argmin(0) if detail else wi
+        if self._self_i.shape[0]:
+            if smooth is None:
+                self_d, si = self_min(X.detach(), self._self_i, self._self_j, self._self_rsum)
+                self_d = self_pair(X, self._self_i, self._self_j, self._self_rsum, si) if grad else self_d
+            else:
+                Ds = self_rows(X, self._self_i, self._self_j, self._self_rsum)
+                self_d = _softmin(Ds, smooth)
+                si = Ds.detach().argmin(0) if detail else si
+        return (world, self_d, wi, si) if detail else (world, self_d)
+
+    def _batched(self, q: Tensor, smooth: float | None, detail: bool) -> tuple[tuple[Tensor, ...], bool]:
+        q, single = as_batch(q, self.n)
+        q = q.to(device=self.radii.device, dtype=self.dtype)
+        outs = [self._chunk(q[i:i + self.chunk], smooth, detail) for i in range(0, q.shape[0], self.chunk)]
+        return tuple(torch.cat(parts) if len(outs) > 1 else parts[0] for parts in zip(*outs)), single
+
+    # ------------------------------------------------------------------ public API
+    def forward(self, q: Tensor, smooth: Any = ...) -> Tensor:
+        """Signed clearance ``(B,)`` (``()`` for a single ``(n,)``) in metres: min over world and self pairs.
+
+        ``smooth``: temperature of the smooth min (default: the model's ``smooth``; ``None`` = hard min).
+        ``+inf`` when there is nothing to check (no obstacles and no self pairs).
+        """
+        t = self.smooth if smooth is ... else (None if smooth is None else positive(smooth, "smooth"))
+        (world, self_d), single = self._batched(q, t, False)
+        out = torch.minimum(world, self_d) if t is None else _softmin(torch.stack((world, self_d)), t)
+        return out[0] if single else out
+
+    def distances(self, q: Tensor, smooth: float | None = None) -> CollisionDistances:
+        """World and self clearances separately, with which pair is closest (see :class:`CollisionDistances`)."""
+        t = None if smooth is None else positive(smooth, "smooth")
+        (world, self_d, wi, si), _ = self._batched(q, t, True)
+        S = self.num_spheres
+        has_world = wi >= 0
+        element = torch.div(wi.clamp_min(0), S, rounding_mode="floor")
+        sphere = wi.clamp_min(0) % S
+        world_link = torch.where(has_world, self.sphere_link[sphere], -1)
+        world_ob = torch.where(has_world, self._ob_owner[element] if self._ob_owner.shape[0] else element, -1)
+        if self._self_i.shape[0]:
+            pair = si.clamp_min(0)
+            links = torch.stack((self.sphere_link[self._self_i[pair]], self.sphere_link[self._self_j[pair]]), -1)
+            links = torch.where((si >= 0).unsqueeze(-1), links, -1)
+        else:
+            links = torch.full((world.shape[0], 2), -1, dtype=torch.long, device=world.device)
+        return CollisionDistances(world, self_d, world_link, world_ob, links)
+
+    @torch.no_grad()
+    def is_free(self, q: Tensor, margin: float = 0.0) -> Tensor:
+        """``(B,)`` bool: clearance ``> margin`` (hard min; conservative, see the module docstring)."""
+        return self.forward(q, smooth=None) > float(margin)
+
+    def free_fn(self, margin: float = 0.0) -> Callable[[Tensor], Tensor]:
+        """A plain callable ``q (B, n) -> (B,) bool`` (:meth:`is_free` at ``margin``) for samplers and planners."""
+        return lambda q: self.is_free(q, margin)
+
+    def explain(self, q: Tensor) -> list[str]:
+        """One line per configuration naming the closest world pair and self pair (for diagnostics)."""
+        d = self.distances(q)
+        lines = []
+        for b in range(d.world.shape[0]):
+            parts = []
+            if int(d.world_link[b]) >= 0:
+                ob = self.obstacles[int(d.world_obstacle[b])]
+                parts.append(f"world {float(d.world[b]):+.4f} m ({self.link_names[int(d.world_link[b])]} - {ob!r})")
+            if int(d.self_links[b, 0]) >= 0:
+                a, c = (self.link_names[int(i)] for i in d.self_links[b])
+                parts.append(f"self {float(d.self_[b]):+.4f} m ({a} - {c})")
+            lines.append("; ".join(parts) or "nothing to check")
+        return lines
+
+    def extra_repr(self) -> str:
+        return (f"links={len(self.link_names)}, spheres={self.num_spheres}, self_pairs={self.num_self_pairs}, "
+                f"obstacles={len(self.obstacles)}, max_overshoot={self.max_overshoot:.4f} m")
+
+
+__all__ = ["CollisionModel", "CollisionDistances"]
