@@ -69,3 +69,23 @@ def x_task_surface(x: float = 0.05, links=LINKS, count: int = 120) -> torch.Tens
     phi = torch.atan2(B, A)
     pts = [torch.stack((wrap(-phi + s * torch.acos(x / R)), q2, q3), -1) for s in (1.0, -1.0)]
     return torch.cat(pts)
+
+
+def x_task_area(x: float = 0.05, links=LINKS, grid: int = 1200) -> float:
+    """Area (rad^2) of ``{q : tip x = x}`` by the midpoint rule over ``(q1, q2)``: ``q3`` solves the task
+    on two branches and the area element is ``|grad x| / |dx/dq3|``."""
+    l1, l2, l3 = links
+    h = 2 * math.pi / grid
+    g = -math.pi + h * (torch.arange(grid, dtype=torch.float64) + 0.5)
+    q1, q2 = torch.meshgrid(g, g, indexing="ij")
+    c = (x - l1 * torch.cos(q1) - l2 * torch.cos(q1 + q2)) / l3
+    ok = c.abs() < 1
+    area = 0.0
+    for sign in (1.0, -1.0):
+        a = sign * torch.acos(c.clamp(-1, 1))  # q1 + q2 + q3
+        d3 = -l3 * torch.sin(a)
+        d2 = -l2 * torch.sin(q1 + q2) + d3
+        d1 = -l1 * torch.sin(q1) + d2
+        element = torch.sqrt(d1**2 + d2**2 + d3**2) / d3.abs().clamp_min(1e-30)
+        area += float((element * ok).sum()) * h * h
+    return area

@@ -5,7 +5,7 @@ import torch
 from torch_manifold import PlanarArm
 from torch_manifold.sampling import sample_manifold
 
-from _sampling_truth import LINKS, nearest_distance, wrap, x_task_surface
+from _sampling_truth import LINKS, nearest_distance, wrap, x_task_area, x_task_surface
 
 BETA = 0.6
 
@@ -25,6 +25,17 @@ def test_frontier_covers_the_surface_without_holes():
     assert float(d.min()) >= 0.5 * BETA - 1e-9
     # sample count ~ area / beta^2 (a lattice of spacing between beta/2 and beta)
     assert 100 < len(s) < 4000
+
+
+def test_the_paper_2d_example_is_covered_with_one_sample_per_step_squared():
+    task = PlanarArm(LINKS, components=("x",))
+    beta = 0.25
+    s = sample_manifold(task, torch.tensor([0.05]), step=beta, max_samples=100000, seed=0)
+    assert not bool(s.settings["budget_hit"].any())
+    expected = x_task_area(0.05) / beta**2  # area by quadrature, independent of the sampler
+    assert expected / 1.5 <= len(s) <= 1.5 * expected
+    gap = nearest_distance(x_task_surface(0.05, count=100), s.q)
+    assert float(gap.max()) <= beta  # every point of the manifold within a step of a sample
 
 
 def test_frontier_zigzag_projection_stays_near():

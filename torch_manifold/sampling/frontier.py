@@ -63,7 +63,7 @@ def _neighbours(task, frontier: Tensor, fg: Tensor, targets: Tensor, beta: float
 
 
 def explore_frontier(task, q0: Tensor, targets: Tensor, opts: TraceOptions, max_samples: int = 20000,
-                     dedup: float = 0.5, space: JointSpace | None = None,
+                     dedup: float = 0.7, space: JointSpace | None = None,
                      progress: Callable[[int], None] | None = None) -> FrontierTrace:
     """Explore the ``k = n - m`` dimensional manifolds through ``G`` starts ``q0: (G, n)`` (targets
     ``(1 or G, value_dim)``) with spacing ``opts.step``; see the module docstring. ``progress(count)`` is

@@ -38,7 +38,7 @@ def sample_manifold(task, target: Tensor, method: str = "newton", step: float = 
                     n_component_guesses: int = 32, n_walk_starts: int = 1, respect_limits: bool | None = None,
                     periodic: Tensor | bool | None = None, predictor: str = "secant", max_steps: int = 1000,
                     max_samples: int = 20000, newton_iter: int = 10, gamma: float = 1.05, zigzag_iter: int = 10,
-                    closure_skip: int = 3, dedup: float = 0.5, damping: float = 1e-3, on_budget: str = "warn",
+                    closure_skip: int = 3, dedup: float = 0.7, damping: float = 1e-3, on_budget: str = "warn",
                     on_unreachable: str = "raise", seed: int | None = None, progress: bool = False,
                     backend: str = "auto", collision: Any = None, collision_margin: float = 0.0,
                     **deprecated: Any) -> ManifoldSamples:
@@ -87,7 +87,9 @@ def sample_manifold(task, target: Tensor, method: str = "newton", step: float = 
             crosses the manifold at once and leaves ``|1 - gamma|`` of the residual.
         zigzag_iter: zigzag corrections allowed per step.
         closure_skip: samples this many steps along the walk never count for closure.
-        dedup: k-D exploration keeps a sample only if it is ``>= dedup * beta`` from the others.
+        dedup: k-D exploration keeps a sample only if it is ``>= dedup * beta`` from the others. The default
+            0.7 grows about one sample per ``beta^k`` of manifold volume with every point of the manifold
+            within ``beta`` of a sample; smaller values pack samples denser (0.5: about twice as many).
         damping: Levenberg-Marquardt damping (``lam = damping ||r||^2``) of the initial search and frontier.
         on_budget: ``"warn"``, ``"raise"`` or ``"ignore"`` when a budget ends a traversal early.
         on_unreachable: ``"raise"`` (default) or ``"skip"``: leave out the targets of a family that no guess
