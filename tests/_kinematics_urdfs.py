@@ -1,4 +1,10 @@
-"""Small URDF strings for the kinematics tests (not a test module)."""
+"""URDF strings, third-party URDF paths and independent SO(3) references for the kinematics tests
+(not a test module). The SO(3) references come from scipy, not from the library."""
+import sysconfig
+from pathlib import Path
+
+import numpy as np
+import torch
 
 # A branched robot with what real files contain: package:// meshes (never loaded), a fixed world
 # joint, non-z and unnormalised axes, a prismatic joint, a continuous joint, two fingers (the
@@ -8,7 +14,9 @@ BRANCHED = """<?xml version="1.0"?>
   <link name="world"/>
   <link name="base">
     <visual><geometry><mesh filename="package://fake_description/meshes/base.dae"/></geometry></visual>
-    <collision><geometry><mesh filename="package://fake_description/meshes/base.stl" scale="0.001 0.001 0.001"/></geometry></collision>
+    <collision><geometry>
+      <mesh filename="package://fake_description/meshes/base.stl" scale="0.001 0.001 0.001"/>
+    </geometry></collision>
   </link>
   <link name="l1"/>
   <link name="l2"><visual><geometry><mesh filename="package://fake_description/meshes/l2.obj"/></geometry></visual></link>
@@ -71,3 +79,85 @@ TRUNCATED = """<robot name="r"><link name="a"/><link name="b"/><joint name="j" t
 
 FLOATING = """<robot name="r"><link name="a"/><link name="b"/>
 <joint name="j" type="floating"><parent link="a"/><child link="b"/></joint></robot>"""
+
+# A prismatic joint without <limit>, one with a <limit> but no range, and a continuous joint: the
+# joints whose seeds need defaults. urdfdom (pinocchio) refuses this file; yourdfpy reads it.
+UNLIMITED = """<robot name="r"><link name="a"/><link name="b"/><link name="c"/><link name="d"/>
+<joint name="slide" type="prismatic"><parent link="a"/><child link="b"/><axis xyz="1 0 0"/></joint>
+<joint name="lift" type="prismatic"><parent link="b"/><child link="c"/><axis xyz="0 0 1"/>
+  <limit effort="1" velocity="1"/></joint>
+<joint name="turn" type="continuous"><parent link="c"/><child link="d"/><origin xyz="0 0.2 0"/>
+  <axis xyz="0 0 1"/></joint>
+</robot>"""
+
+INVERTED = """<robot name="r"><link name="a"/><link name="b"/><link name="c"/>
+<joint name="ok" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/>
+  <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+<joint name="elbow" type="{type}"><parent link="b"/><child link="c"/><origin xyz="0.3 0 0"/><axis xyz="0 1 0"/>
+  <limit lower="{lower}" upper="{upper}" effort="1" velocity="1"/></joint>
+</robot>"""
+
+# one tip (the flange), reached through a fixed joint; a second root-side leaf without moving joints
+ONE_TIP = """<robot name="r">
+<link name="base"/><link name="l1"/><link name="l2"/><link name="flange"/><link name="mount"/>
+<joint name="m" type="fixed"><parent link="base"/><child link="mount"/></joint>
+<joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+  <limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
+<joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0 0 0.3"/><axis xyz="0 1 0"/>
+  <limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
+<joint name="f" type="fixed"><parent link="l2"/><child link="flange"/><origin xyz="0 0 0.2"/></joint>
+</robot>"""
+
+_ERD = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
+THIRD_PARTY = {  # name -> (URDF path, base link, end link); installed with PyPI example-robot-data
+    "erd_panda": (_ERD / "panda_description" / "urdf" / "panda.urdf", "panda_link0", "panda_link8"),
+    "ur5": (_ERD / "ur_description" / "urdf" / "ur5_robot.urdf", "base_link", "tool0"),
+    "kinova": (_ERD / "kinova_description" / "robots" / "kinova.urdf", "j2s6s200_link_base", "j2s6s200_end_effector"),
+}
+
+
+def third_party(name):
+    """``(path, base, end)`` of a third-party URDF, or None when example-robot-data is not installed."""
+    path, base, end = THIRD_PARTY[name]
+    return (path, base, end) if path.is_file() else None
+
+
+def rotation_matrix(rotvec):
+    """Rotation matrices ``(..., 3, 3)`` of rotation vectors ``(..., 3)`` (scipy)."""
+    from scipy.spatial.transform import Rotation
+
+    w = np.asarray(torch.as_tensor(rotvec, dtype=torch.float64))
+    R = Rotation.from_rotvec(w.reshape(-1, 3)).as_matrix()
+    return torch.from_numpy(R.reshape(*w.shape[:-1], 3, 3))
+
+
+def rotation_vector(R):
+    """Rotation vectors ``(..., 3)`` of rotation matrices ``(..., 3, 3)`` (scipy)."""
+    from scipy.spatial.transform import Rotation
+
+    M = np.asarray(torch.as_tensor(R, dtype=torch.float64))
+    return torch.from_numpy(Rotation.from_matrix(M.reshape(-1, 3, 3)).as_rotvec().reshape(*M.shape[:-2], 3))
+
+
+def quaternion_wxyz(R):
+    """Unit quaternions ``(..., 4)`` ``(w, x, y, z)`` with ``w >= 0`` of rotation matrices (scipy)."""
+    from scipy.spatial.transform import Rotation
+
+    M = np.asarray(torch.as_tensor(R, dtype=torch.float64))
+    xyzw = Rotation.from_matrix(M.reshape(-1, 3, 3)).as_quat()
+    wxyz = np.concatenate((xyzw[:, 3:], xyzw[:, :3]), -1)
+    wxyz = np.where(wxyz[:, :1] < 0, -wxyz, wxyz)
+    return torch.from_numpy(wxyz.reshape(*M.shape[:-2], 4))
+
+
+def left_jacobian_inverse(w):
+    """Inverse left Jacobian of SO(3) ``(..., 3, 3)`` at rotation vectors ``w (..., 3)``, by its textbook
+    closed form ``I - W/2 + (1/t^2 - (1 + cos t) / (2 t sin t)) W^2`` with ``(1 + cos t) / sin t`` written
+    ``sin t / (1 - cos t)`` (no cancellation near pi; meant for t >= 1e-3)."""
+    w = torch.as_tensor(w, dtype=torch.float64)
+    t = w.norm(dim=-1, keepdim=True).unsqueeze(-1)
+    x, y, z = w.unbind(-1)
+    o = torch.zeros_like(x)
+    W = torch.stack((torch.stack((o, -z, y), -1), torch.stack((z, o, -x), -1), torch.stack((-y, x, o), -1)), -2)
+    coef = 1 / t**2 - torch.sin(t) / (2 * t * (1 - torch.cos(t)))
+    return torch.eye(3, dtype=torch.float64) - 0.5 * W + coef * (W @ W)

@@ -6,12 +6,11 @@ import numpy as np
 import pytest
 import torch
 import yourdfpy
+from _kinematics_urdfs import BRANCHED, FLOATING, NO_MOVING_JOINT, NOT_A_ROBOT, TRUNCATED, UNKNOWN_LINK
 from torch.autograd import gradcheck
 
 from torch_manifold import robots
 from torch_manifold.kinematics import CompiledChain, spec_from_urdf
-
-from _kinematics_urdfs import BRANCHED, FLOATING, NO_MOVING_JOINT, NOT_A_ROBOT, TRUNCATED, UNKNOWN_LINK
 
 pk = pytest.importorskip("pytorch_kinematics")
 

@@ -3,14 +3,15 @@ import math
 
 import pytest
 import torch
+from _kinematics_urdfs import left_jacobian_inverse, quaternion_wxyz, rotation_matrix
 
-from torch_manifold import robots, so3
+from torch_manifold import robots
 from torch_manifold.kinematics.orientation import EndPoseError
 
 
 def _poses(B, seed):
     g = torch.Generator().manual_seed(seed)
-    R = so3.exp(torch.randn(B, 3, generator=g, dtype=torch.float64))
+    R = rotation_matrix(torch.randn(B, 3, generator=g, dtype=torch.float64))
     T = torch.eye(4, dtype=torch.float64).repeat(B, 1, 1)
     T[:, :3, :3] = R
     T[:, :3, 3] = torch.randn(B, 3, generator=g, dtype=torch.float64)
@@ -21,9 +22,9 @@ def _poses(B, seed):
 def _targets_at_angles(T, angles, g):
     """Pose targets whose rotation error against ``T`` has the given angles."""
     axis = torch.nn.functional.normalize(torch.randn(angles.shape[0], 3, generator=g, dtype=torch.float64), dim=-1)
-    R_star = so3.exp(axis * angles.unsqueeze(-1)).transpose(-1, -2) @ T[:, :3, :3]  # R R*^T = exp(angle axis)
+    R_star = rotation_matrix(axis * angles.unsqueeze(-1)).transpose(-1, -2) @ T[:, :3, :3]  # R R*^T = exp(angle axis)
     p_star = T[:, :3, 3] + 0.1 * torch.randn(angles.shape[0], 3, generator=g, dtype=torch.float64)
-    return torch.cat((p_star, so3.to_quaternion(R_star)), -1), axis * angles.unsqueeze(-1)
+    return torch.cat((p_star, quaternion_wxyz(R_star)), -1), axis * angles.unsqueeze(-1)
 
 
 @pytest.mark.parametrize("with_position", [True, False])
@@ -60,7 +61,7 @@ def test_one_target_broadcasts_and_a_near_half_turn_row_takes_the_general_path()
     r, Jr = module(T, target, J)
     torch.testing.assert_close(r[:, 3:], w, atol=1e-8, rtol=0)
     e = r[:, 3:]
-    torch.testing.assert_close(Jr[:, 3:], so3.left_jacobian_inverse(e) @ J[:, 3:], atol=1e-9, rtol=0)
+    torch.testing.assert_close(Jr[:, 3:], left_jacobian_inverse(e) @ J[:, 3:], atol=1e-9, rtol=0)
 
 
 def test_target_cache_follows_in_place_changes_and_dtype():
@@ -81,12 +82,13 @@ def test_target_cache_follows_in_place_changes_and_dtype():
 def test_fused_path_gradcheck_and_double_backward_on_the_panda():
     task = robots.load("panda")
     g = torch.Generator().manual_seed(4)
-    q = ((torch.rand(3, 7, generator=g, dtype=torch.float64) - 0.5)).requires_grad_(True)
+    q = (torch.rand(3, 7, generator=g, dtype=torch.float64) - 0.5).requires_grad_(True)
     for shift in (0.4, 1e-5):  # moderate and small orientation errors
         target = task.check_target(task(q.detach() + shift))
-        fn = lambda x: task.linearize(x, target)  # noqa: E731
+        fn = lambda x, target=target: task.linearize(x, target)  # noqa: E731
         assert torch.autograd.gradcheck(fn, (q,))
         assert torch.autograd.gradgradcheck(fn, (q,))
         # the returned Jacobian is the derivative of the returned residual
-        J_auto = torch.autograd.functional.jacobian(lambda x: task._residual(x, target).sum(0), q.detach())
+        residual_sum = lambda x, target=target: task._residual(x, target).sum(0)  # noqa: E731
+        J_auto = torch.autograd.functional.jacobian(residual_sum, q.detach())
         torch.testing.assert_close(fn(q.detach())[1], J_auto.transpose(0, 1), atol=1e-10, rtol=0)

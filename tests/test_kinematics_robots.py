@@ -75,4 +75,4 @@ def test_urdf_path_is_remembered_for_files_only():
     task = robots.load("panda")
     assert task.urdf_path == robots.urdf_path("panda")
     text = robots.urdf_path("panda").read_text()
-    assert ChainTask.from_urdf(text).urdf_path is None
+    assert ChainTask.from_urdf(text, "panda_link8").urdf_path is None

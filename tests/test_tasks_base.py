@@ -72,7 +72,8 @@ def test_function_task_non_kinematic_jacobian():
     q = torch.randn(6, 3, dtype=torch.float64)
     J = task.jacobian(q)
     eps = 1e-6
-    fd = torch.stack([(task(q + eps * e) - task(q - eps * e)) / (2 * eps) for e in torch.eye(3, dtype=torch.float64)], -1)
+    fd = torch.stack([(task(q + eps * e) - task(q - eps * e)) / (2 * eps) for e in torch.eye(3, dtype=torch.float64)],
+                     -1)
     torch.testing.assert_close(J, fd, atol=1e-8, rtol=0)
     assert gradcheck(lambda x: task.residual(x, torch.zeros(2)), (q.clone().requires_grad_(),))
 
@@ -111,3 +112,78 @@ def test_bad_inputs_are_named():
     bad = FunctionTask(lambda x: x, n=3, m=2)
     with pytest.raises(ValueError, match="fn returned shape"):
         bad(torch.zeros(1, 3))
+
+
+# ---------------------------------------------------------------------------- planar small-batch kernel
+@pytest.mark.parametrize("components", [("x", "y"), ("y",), ("y", "x")])
+def test_planar_small_batch_kernel_equals_the_torch_path(components):
+    from torch_manifold.tasks.planar import PLANAR_MAX_BATCH
+
+    fast, ref = PlanarArm(LENGTHS, components=components), PlanarArm(LENGTHS, components=components, backend="torch")
+    g = torch.Generator().manual_seed(0)
+    for B in (1, 5, PLANAR_MAX_BATCH):
+        q = (torch.rand(B, 3, generator=g, dtype=torch.float64) * 2 - 1) * 4  # angles beyond +-pi too
+        for target in (fast.check_target(torch.rand(len(components), generator=g)),
+                       fast.check_target(torch.rand(B, len(components), generator=g, dtype=torch.float64))):
+            r, J = fast.linearize(q, target)
+            r_ref, J_ref = ref.linearize(q, target)
+            assert r.shape == r_ref.shape and J.shape == J_ref.shape and r.dtype == J.dtype == torch.float64
+            torch.testing.assert_close(r, r_ref, atol=1e-12, rtol=0)
+            torch.testing.assert_close(J, J_ref, atol=1e-12, rtol=0)
+
+
+def test_planar_small_batch_kernel_is_used_only_where_it_may_be(monkeypatch):
+    from torch_manifold.tasks.planar import PLANAR_MAX_BATCH
+
+    arm = PlanarArm(LENGTHS)
+    calls = []
+    original = arm._numpy_linearize
+    monkeypatch.setattr(arm, "_numpy_linearize", lambda: calls.append(1) or original())
+    target = arm.check_target(torch.tensor([0.3, 0.4]))
+    q = torch.zeros(2, 3, dtype=torch.float64)
+    arm.linearize(q, target)
+    arm.linearize(torch.zeros(PLANAR_MAX_BATCH + 1, 3, dtype=torch.float64), target)  # big batch: torch
+    r, _ = arm.linearize(q.clone().requires_grad_(), target)  # autograd: torch
+    assert r.requires_grad
+    torch.func.vmap(lambda x: arm.linearize(x[None], target)[0])(q)  # torch.func: torch
+    arm.float()
+    arm.linearize(q.float(), arm.check_target(torch.tensor([0.3, 0.4])))  # float32: torch
+    assert calls == [1]
+
+
+def test_planar_small_batch_kernel_follows_new_link_lengths():
+    arm, ref = PlanarArm((1.0, 1.0, 1.0)), PlanarArm((1.0, 1.0, 1.0), backend="torch")
+    q = torch.tensor([[0.3, -0.2, 0.9]], dtype=torch.float64)
+    target = arm.check_target(torch.zeros(2))
+    arm.linearize(q, target)
+    for task in (arm, ref):
+        task.load_state_dict(PlanarArm(LENGTHS).state_dict())  # in-place copy into the buffer
+    torch.testing.assert_close(arm.linearize(q, target)[1], ref.linearize(q, target)[1], atol=1e-15, rtol=0)
+    for task in (arm, ref):
+        task.float().double()  # new buffers, rounded to float32 on the way
+    torch.testing.assert_close(arm.linearize(q, target)[0], ref.linearize(q, target)[0], atol=1e-15, rtol=0)
+    with pytest.raises(ValueError, match="unknown backend"):
+        PlanarArm(LENGTHS, backend="numpy")
+
+
+def test_check_target_remembers_a_tensor_and_sees_in_place_changes():
+    arm = PlanarArm(LENGTHS)
+    target = torch.tensor([0.3, 0.4], dtype=torch.float64)
+    first = arm.check_target(target)
+    assert arm.check_target(target) is first  # the same tensor again: the remembered result
+    target[0] = 0.5  # the caller changes it in place
+    second = arm.check_target(target)
+    assert second is not first and second.tolist() == [[0.5, 0.4]]
+    given = torch.tensor([0.25, 0.5], dtype=torch.float32)  # converted: the result is a copy, not a view
+    checked = arm.check_target(given)
+    checked[0, 1] = 9.0  # the caller changes the checked result in place: it is not served again
+    assert arm.check_target(given).tolist() == [[0.25, 0.5]]
+    with pytest.raises(ValueError, match="does not match q batch"):  # the batch check runs on every call
+        arm.check_target(target.expand(3, 2), 2)
+    target[1] = float("nan")
+    with pytest.raises(ValueError, match="target contains NaN"):
+        arm.check_target(target)
+    fresh = torch.tensor([0.3, 0.4], dtype=torch.float64)
+    assert arm.check_target(fresh).dtype == torch.float64
+    arm.float()  # a move forgets: the same tensor now gives a float32 result
+    assert arm.check_target(fresh).dtype == torch.float32

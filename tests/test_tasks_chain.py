@@ -4,15 +4,15 @@ import math
 
 import pytest
 import torch
+from _kinematics_urdfs import BRANCHED, quaternion_wxyz, rotation_matrix
 from torch.autograd import gradcheck
 
-from torch_manifold import ChainTask, PlanarArm, robots, so3
+from torch_manifold import ChainTask, PlanarArm, robots
 from torch_manifold.kinematics import CompiledChain
-
-from _kinematics_urdfs import BRANCHED
 
 KINDS = {"position": (3, 3), "orientation": (4, 3), "pose": (7, 6), "axis": (3, 2), "position+axis": (6, 5)}
 PANDA = robots.urdf_path("panda")
+LINK8 = "panda_link8"
 
 
 def _q(B, n=7):
@@ -67,7 +67,7 @@ def test_pose_residual_is_world_position_error_and_rotation_log():
     q = _q(3)
     T = task.end_pose(q)
     shift = torch.tensor([0.01, -0.02, 0.03], dtype=torch.float64)
-    turn = so3.exp(torch.tensor([0.1, 0.2, -0.3], dtype=torch.float64))
+    turn = rotation_matrix(torch.tensor([0.1, 0.2, -0.3], dtype=torch.float64))
     target = task.pose_target(T[:, :3, 3] - shift, turn.T @ T[:, :3, :3])
     r = task.residual(q, target)
     torch.testing.assert_close(r[:, :3], shift.expand(3, 3), atol=1e-14, rtol=0)
@@ -103,7 +103,7 @@ def test_position_plus_axis_is_the_5d_downward_task():
     down = torch.tensor([0.0, 0.0, -1.0], dtype=torch.float64).expand(4, 3)
     r = task.residual(q, torch.cat((p, down), -1))
     torch.testing.assert_close(r[:, :3], torch.zeros(4, 3, dtype=torch.float64), atol=1e-15, rtol=0)
-    axis_only = ChainTask.from_urdf(PANDA, kind="axis").residual(q, down)
+    axis_only = ChainTask.from_urdf(PANDA, "panda_link8", kind="axis").residual(q, down)
     torch.testing.assert_close(r[:, 3:], axis_only, atol=1e-15, rtol=0)
     # the null space of the 5-D task at a solution is 2-D (7 - 5) for a generic configuration
     J = task.jacobian(q)
@@ -117,20 +117,20 @@ def test_position_plus_axis_is_the_5d_downward_task():
     ("position+axis", ("x", "a2"), [0, 4]),
 ])
 def test_component_selection(kind, components, rows):
-    full = ChainTask.from_urdf(PANDA, kind=kind)
-    part = ChainTask.from_urdf(PANDA, kind=kind, components=components)
+    full = ChainTask.from_urdf(PANDA, "panda_link8", kind=kind)
+    part = ChainTask.from_urdf(PANDA, "panda_link8", kind=kind, components=components)
     assert part.m == len(rows) and part.value_dim == full.value_dim
     q, target = _q(3), full(_q(1))[0]
     r_full, J_full = full.residual_and_jacobian(q, target)
     r, J = part.residual_and_jacobian(q, target)
     torch.testing.assert_close(r, r_full[:, rows], atol=0, rtol=0)
     torch.testing.assert_close(J, J_full[:, rows], atol=0, rtol=0)
-    torch.testing.assert_close(part.residual(q, target), r, atol=0, rtol=0)
+    torch.testing.assert_close(part.residual(q, target), r, atol=1e-14, rtol=0)  # torch vs pinocchio backend
 
 
 @pytest.mark.parametrize("kind", list(KINDS))
 def test_matrix_targets_equal_value_targets(kind):
-    task = ChainTask.from_urdf(PANDA, kind=kind)
+    task = ChainTask.from_urdf(PANDA, "panda_link8", kind=kind)
     q = _q(3)
     H = task.end_pose(_q(3))
     by_matrix = task.residual(q, H)
@@ -141,23 +141,24 @@ def test_matrix_targets_equal_value_targets(kind):
 
 
 def test_pose_target_accepts_quaternions_and_broadcasts():
-    task = ChainTask.from_urdf(PANDA, kind="pose")
-    R = so3.exp(torch.tensor([0.3, -0.2, 0.5], dtype=torch.float64))
-    quat = so3.to_quaternion(R)
+    task = ChainTask.from_urdf(PANDA, "panda_link8", kind="pose")
+    R = rotation_matrix(torch.tensor([0.3, -0.2, 0.5], dtype=torch.float64))
+    quat = quaternion_wxyz(R)
     p = torch.tensor([0.4, 0.1, 0.5], dtype=torch.float64)
     t1, t2 = task.pose_target(p, R), task.pose_target(p, 3.0 * quat)  # quaternions get normalised
     assert t1.shape == (7,)
     torch.testing.assert_close(t1, t2, atol=1e-15, rtol=0)
     batch = task.pose_target(p.expand(4, 3), R)
     assert batch.shape == (4, 7)
-    assert ChainTask.from_urdf(PANDA, kind="position").pose_target(p).shape == (3,)
+    assert ChainTask.from_urdf(PANDA, "panda_link8", kind="position").pose_target(p).shape == (3,)
 
 
 def test_unnormalised_target_quaternion_is_normalised():
-    task = ChainTask.from_urdf(PANDA, kind="orientation")
+    task = ChainTask.from_urdf(PANDA, "panda_link8", kind="orientation")
     q = _q(2)
     value = task(q)
-    torch.testing.assert_close(task.residual(q, 2.5 * value), torch.zeros(2, 3, dtype=torch.float64), atol=1e-12, rtol=0)
+    zero = torch.zeros(2, 3, dtype=torch.float64)
+    torch.testing.assert_close(task.residual(q, 2.5 * value), zero, atol=1e-12, rtol=0)
 
 
 def test_chain_task_on_planar3_matches_planar_arm():
@@ -177,7 +178,7 @@ def test_from_pk_chain_and_branched_urdf():
     import pytorch_kinematics as pk
 
     pk_chain = pk.build_serial_chain_from_urdf(PANDA.read_bytes(), "panda_link8").to(dtype=torch.float64)
-    a, b = ChainTask(pk_chain, kind="pose"), ChainTask.from_urdf(PANDA, kind="pose")
+    a, b = ChainTask(pk_chain, kind="pose"), ChainTask.from_urdf(PANDA, "panda_link8", kind="pose")
     q = _q(4)
     torch.testing.assert_close(a(q), b(q), atol=1e-6, rtol=0)
     full = pk.build_chain_from_urdf(PANDA.read_bytes()).to(dtype=torch.float64)
@@ -222,11 +223,11 @@ def test_vmap_and_double_backward_through_task():
 
 
 @pytest.mark.parametrize("make,error,match", [
-    (lambda: ChainTask.from_urdf(PANDA, kind="twist"), ValueError, "unknown kind 'twist'"),
-    (lambda: ChainTask.from_urdf(PANDA, kind="position", components=("rx",)), ValueError, "unknown component 'rx'"),
-    (lambda: ChainTask.from_urdf(PANDA, kind="pose", components=("x", "x")), ValueError, "without repeats"),
-    (lambda: ChainTask.from_urdf(PANDA, kind="axis", tool_axis="w"), ValueError, "tool_axis must be one of"),
-    (lambda: ChainTask.from_urdf(PANDA, kind="axis", tool_axis=(0.0, 0.0, 0.0)), ValueError, "nonzero 3-vector"),
+    (lambda: ChainTask.from_urdf(PANDA, "panda_link8", kind="twist"), ValueError, "unknown kind 'twist'"),
+    (lambda: ChainTask.from_urdf(PANDA, LINK8, kind="position", components=("rx",)), ValueError, "unknown component"),
+    (lambda: ChainTask.from_urdf(PANDA, LINK8, kind="pose", components=("x", "x")), ValueError, "without repeats"),
+    (lambda: ChainTask.from_urdf(PANDA, LINK8, kind="axis", tool_axis="w"), ValueError, "tool_axis must be one of"),
+    (lambda: ChainTask.from_urdf(PANDA, LINK8, kind="axis", tool_axis=(0.0, 0.0, 0.0)), ValueError, "nonzero 3-vector"),
     (lambda: ChainTask.from_urdf(PANDA, end_link="hand"), ValueError, "unknown end_link 'hand'; available links"),
     (lambda: ChainTask.from_urdf("missing.urdf"), FileNotFoundError, "URDF file not found"),
     (lambda: ChainTask.from_urdf("<robot name='x'><link name='a'/>"), ValueError, "malformed URDF"),
@@ -251,7 +252,7 @@ def test_bad_construction(make, error, match):
     ("pose", torch.diag(torch.tensor([1.0, 1, -1, 1])), "not a rotation"),
 ])
 def test_bad_targets(kind, target, match):
-    task = ChainTask.from_urdf(PANDA, kind=kind)
+    task = ChainTask.from_urdf(PANDA, "panda_link8", kind=kind)
     with pytest.raises(ValueError, match=match):
         task.residual(_q(2), target)
 

@@ -39,9 +39,10 @@ def load(name: str, kind: str | None = None, end_link: str | None = None, **kwar
 
     * ``"panda"``: :class:`~torch_manifold.ChainTask` from ``panda_link0`` to ``end_link``
       (default ``panda_link8``, the flange), ``kind`` default ``"pose"``; ``kwargs`` go to
-      :meth:`ChainTask.from_urdf` (``components``, ``tool_axis``, ``base_link``, ``dtype``).
+      :meth:`ChainTask.from_urdf` (``components``, ``tool_axis``, ``base_link``, ``dtype``, ``backend``).
     * ``"planar3"``: :class:`~torch_manifold.PlanarArm` with link lengths
-      :data:`PLANAR3_LINK_LENGTHS`; ``kwargs`` go to its constructor (e.g. ``components=("x",)``).
+      :data:`PLANAR3_LINK_LENGTHS`; ``kwargs`` go to its constructor (e.g. ``components=("x",)``,
+      ``backend``).
       It has no ``kind``/``end_link``: the task is the tip position.
     """
     from .tasks import ChainTask, PlanarArm

@@ -1,37 +1,22 @@
-"""SO(3) helpers used by orientation residuals: hat, Rodrigues, log and the inverse left Jacobian.
+"""SO(3) helpers of the orientation targets and values: ``log``, and quaternion conversions.
 
-All functions are batched over leading dimensions, out of place (safe under ``torch.func``
-transforms and double backward) and use Taylor series near the identity so gradients stay finite.
+Batched over leading dimensions and out of place (safe under ``torch.func`` transforms and double
+backward). ``log`` is valid on the whole of SO(3), reading the axis from the symmetric part near
+``pi``. The task error's fused log and inverse left Jacobian live in
+:mod:`torch_manifold.kinematics.orientation`.
+
+``hat``, ``exp`` and ``left_jacobian_inverse`` are deprecated (nothing in the library uses them; they
+are kept for one release and warn on use).
 """
 from __future__ import annotations
+
+import warnings
 
 import torch
 
 Tensor = torch.Tensor
 
 _SMALL = 1e-4  # below this rotation angle the series expansions are used
-
-
-def hat(w: Tensor) -> Tensor:
-    """Skew matrix ``[w]x`` of ``w: (..., 3)`` -> ``(..., 3, 3)``."""
-    x, y, z = w.unbind(-1)
-    o = torch.zeros_like(x)
-    return torch.stack(
-        (torch.stack((o, -z, y), -1), torch.stack((z, o, -x), -1), torch.stack((-y, x, o), -1)), -2
-    )
-
-
-def exp(w: Tensor) -> Tensor:
-    """Rotation matrix ``exp([w]x)`` for rotation vectors ``w: (..., 3)`` -> ``(..., 3, 3)``."""
-    theta2 = (w * w).sum(-1, keepdim=True).unsqueeze(-1)
-    small = theta2 < _SMALL**2
-    theta2_safe = torch.where(small, torch.ones_like(theta2), theta2)
-    theta = theta2_safe.sqrt()
-    a = torch.where(small, 1 - theta2 / 6, torch.sin(theta) / theta)
-    b = torch.where(small, 0.5 - theta2 / 24, (1 - torch.cos(theta)) / theta2_safe)
-    K = hat(w)
-    eye = torch.eye(3, dtype=w.dtype, device=w.device).expand(K.shape)
-    return eye + a * K + b * (K @ K)
 
 
 def log(R: Tensor) -> Tensor:
@@ -67,25 +52,6 @@ def log(R: Tensor) -> Tensor:
     return torch.where(near_pi.unsqueeze(-1), w_pi, w_generic)
 
 
-def left_jacobian_inverse(w: Tensor) -> Tensor:
-    """Inverse left Jacobian of SO(3) at ``w: (..., 3)`` -> ``(..., 3, 3)``.
-
-    For ``e(q) = log(R(q) R*^T)`` and world-frame angular velocity ``omega``,
-    ``de/dt = J_l^{-1}(e) omega``.
-    """
-    theta2 = (w * w).sum(-1, keepdim=True).unsqueeze(-1)
-    small = theta2 < _SMALL**2
-    theta2_safe = torch.where(small, torch.ones_like(theta2), theta2)
-    theta = theta2_safe.sqrt()
-    half = theta / 2
-    # c = 1/theta^2 - (1 + cos theta) / (2 theta sin theta) = (1 - half cot half) / theta^2
-    cot_half = torch.cos(half) / torch.sin(half).clamp_min(1e-300)
-    c = torch.where(small, 1.0 / 12 + theta2 / 720, (1 - half * cot_half) / theta2_safe)
-    K = hat(w)
-    eye = torch.eye(3, dtype=w.dtype, device=w.device).expand(K.shape)
-    return eye - 0.5 * K + c * (K @ K)
-
-
 def from_quaternion(quat: Tensor) -> Tensor:
     """Rotation matrices from quaternions ``(..., 4)`` in ``(w, x, y, z)`` order (normalised first)."""
     q = quat / quat.norm(dim=-1, keepdim=True)
@@ -106,9 +72,63 @@ def to_quaternion(R: Tensor) -> Tensor:
     theta = w.norm(dim=-1, keepdim=True)
     half = theta / 2
     small = theta < _SMALL
-    s = torch.where(small, 0.5 - theta * theta / 48, torch.sin(half) / torch.where(small, torch.ones_like(theta), theta))
+    theta_safe = torch.where(small, torch.ones_like(theta), theta)
+    s = torch.where(small, 0.5 - theta * theta / 48, torch.sin(half) / theta_safe)
     quat = torch.cat((torch.cos(half), s * w), -1)
     return torch.where(quat[..., :1] < 0, -quat, quat)
 
 
-__all__ = ["hat", "exp", "log", "left_jacobian_inverse", "from_quaternion", "to_quaternion"]
+# ---------------------------------------------------------------- deprecated (one release)
+def _hat(w: Tensor) -> Tensor:
+    """Skew matrix ``[w]x`` of ``w: (..., 3)`` -> ``(..., 3, 3)``."""
+    x, y, z = w.unbind(-1)
+    o = torch.zeros_like(x)
+    return torch.stack(
+        (torch.stack((o, -z, y), -1), torch.stack((z, o, -x), -1), torch.stack((-y, x, o), -1)), -2
+    )
+
+
+def _exp(w: Tensor) -> Tensor:
+    """Rotation matrix ``exp([w]x)`` for rotation vectors ``w: (..., 3)`` -> ``(..., 3, 3)``."""
+    theta2 = (w * w).sum(-1, keepdim=True).unsqueeze(-1)
+    small = theta2 < _SMALL**2
+    theta2_safe = torch.where(small, torch.ones_like(theta2), theta2)
+    theta = theta2_safe.sqrt()
+    a = torch.where(small, 1 - theta2 / 6, torch.sin(theta) / theta)
+    b = torch.where(small, 0.5 - theta2 / 24, (1 - torch.cos(theta)) / theta2_safe)
+    K = _hat(w)
+    eye = torch.eye(3, dtype=w.dtype, device=w.device).expand(K.shape)
+    return eye + a * K + b * (K @ K)
+
+
+def _left_jacobian_inverse(w: Tensor) -> Tensor:
+    """Inverse left Jacobian of SO(3) at ``w: (..., 3)`` -> ``(..., 3, 3)``.
+
+    For ``e(q) = log(R(q) R*^T)`` and world-frame angular velocity ``omega``,
+    ``de/dt = J_l^{-1}(e) omega``.
+    """
+    theta2 = (w * w).sum(-1, keepdim=True).unsqueeze(-1)
+    small = theta2 < _SMALL**2
+    theta2_safe = torch.where(small, torch.ones_like(theta2), theta2)
+    theta = theta2_safe.sqrt()
+    half = theta / 2
+    # c = 1/theta^2 - (1 + cos theta) / (2 theta sin theta) = (1 - half cot half) / theta^2
+    cot_half = torch.cos(half) / torch.sin(half).clamp_min(1e-300)
+    c = torch.where(small, 1.0 / 12 + theta2 / 720, (1 - half * cot_half) / theta2_safe)
+    K = _hat(w)
+    eye = torch.eye(3, dtype=w.dtype, device=w.device).expand(K.shape)
+    return eye - 0.5 * K + c * (K @ K)
+
+
+_DEPRECATED = {"hat": _hat, "exp": _exp, "left_jacobian_inverse": _left_jacobian_inverse}
+
+
+def __getattr__(name: str):
+    if name in _DEPRECATED:
+        warnings.warn(f"torch_manifold.so3.{name} is deprecated and will be removed in the next release",
+                      DeprecationWarning, stacklevel=2)
+        return _DEPRECATED[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = ["log", "from_quaternion", "to_quaternion"]

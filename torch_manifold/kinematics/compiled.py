@@ -9,6 +9,7 @@ buffers that follow ``.to(device, dtype)``.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -42,6 +43,38 @@ def _homogeneous(R: np.ndarray) -> np.ndarray:
     return T
 
 
+def _local_transform_terms(spec: ChainSpec, revolute: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``local_j = const_j + [sin t, cos t(, t)] @ weight_j`` for every joint, as arrays.
+
+    Returns ``block (rows k, 16 k)`` (every joint's weights on the block diagonal, ``rows = 2``, or
+    3 with a prismatic joint), ``const (k, 4, 4)``, the re-expressed origins ``O'_j (k, 4, 4)`` and
+    the tail ``(4, 4)``.
+    """
+    k = len(spec.joint_names)
+    rows = 2 if revolute.all() else 3
+    weight = np.zeros((k, rows, 4, 4))
+    const = np.zeros((k, 4, 4))
+    origins = np.zeros((k, 4, 4))
+    Q_prev = np.eye(4)
+    for j in range(k):
+        Q = _homogeneous(_z_to(spec.axes[j]))
+        O = Q_prev.T @ spec.origins[j] @ Q  # origin with z along the joint axis
+        origins[j] = O
+        if revolute[j]:
+            # O Rz(t) = O diag(0, 0, 1, 1) + cos(t) O [e_x e_x^T + e_y e_y^T] + sin(t) O [e_y e_x^T - e_x e_y^T]
+            const[j][:, 2:] = O[:, 2:]
+            weight[j, 1][:, :2] = O[:, :2]
+            weight[j, 0][:, 0] = O[:, 1]
+            weight[j, 0][:, 1] = -O[:, 0]
+        else:
+            const[j] = O
+            weight[j, 2][:, 3] = O[:, 2]
+        Q_prev = Q
+    block = np.zeros((rows, k, k, 16))  # [part, joint, joint', entry]: nonzero for joint == joint'
+    block[:, np.arange(k), np.arange(k)] = weight.reshape(k, rows, 16).transpose(1, 0, 2)
+    return block.reshape(rows * k, k * 16), const, origins, Q_prev.T @ spec.tail
+
+
 WIDE_BATCH = 512
 """From this batch size on, :class:`CompiledChain` uses the batch-last path (see its docstring)."""
 
@@ -55,58 +88,49 @@ class CompiledChain(nn.Module):
     Each joint frame is re-expressed with its z axis along the joint axis (``O'_j = Q_{j-1}^T O_j
     Q_j`` with ``Q_j e_z = a_j``), so a joint's motion is ``Rz(t)`` or ``Tz(t)`` and its world
     axis and origin are columns 2 and 3 of its world frame. Then every local transform is
-    ``O'_j Rz(t)``, linear in ``(sin t, cos t, t)``: all of them come out of one ``baddbmm``
-    ``(k, B, 3) @ (k, 3, 16)`` (joint-major, so each joint's ``(B, 4, 4)`` block is contiguous) followed by ``k - 1`` batched ``(4, 4)`` matmuls.
+    ``O'_j Rz(t)``, linear in ``(sin t, cos t, t)``: all ``k`` of them come out of one ``addmm``
+    of ``[sin t, cos t(, t)] (B, 2k or 3k)`` with a block-diagonal ``(2k or 3k, 16 k)`` matrix,
+    followed by ``k - 1`` batched ``(4, 4)`` matmuls. From :data:`WIDE_BATCH` on, a batch-last
+    layout (:meth:`_wide`) runs the same recursion as dense GEMMs.
 
     Attributes: ``n`` (variables, the columns of ``q``), ``num_joints`` (moving joints),
-    ``joint_names``, ``variable_names``, ``base_link``, ``end_link``, ``urdf_path`` (the file it
-    was compiled from, or None), buffers ``lower``,
-    ``upper`` ``(n,)`` and ``periodic`` ``(n,)`` bool.
+    ``joint_names``, ``variable_names``, ``base_link``, ``end_link``, ``spec``, ``urdf_path`` (the
+    file it was compiled from, or None), ``urdf_text`` (the URDF XML, or None for other sources),
+    buffers ``lower``, ``upper`` ``(n,)`` and ``periodic`` ``(n,)`` bool.
     """
+
+    _block: Tensor
+    _const_flat: Tensor
+    _tail: Tensor
+    _origin_t: Tensor
+    _tail_t: Tensor
+    _revolute: Tensor
+    _variable: Tensor
+    _multiplier: Tensor
+    _offset: Tensor
+    _select: Tensor
+    lower: Tensor
+    upper: Tensor
+    periodic: Tensor
 
     def __init__(self, spec: ChainSpec, dtype: torch.dtype = torch.float64) -> None:
         super().__init__()
         self.spec = spec
-        self.urdf_path = None  # set by from_urdf when compiled from a file (used for drawing meshes)
+        self.urdf_path: Path | None = None  # set by from_urdf when compiled from a file (used for drawing meshes)
+        self.urdf_text: str | None = None  # set by from_urdf: the XML the spec was read from
         self.base_link, self.end_link = spec.base_link, spec.end_link
         self.joint_names = list(spec.joint_names)
         self.variable_names = list(spec.variable_names)
         k = len(spec.joint_names)
         rev = np.array([t == "revolute" for t in spec.joint_types])
-        has_prismatic = bool((~rev).any())
-        # per joint, local = const + [sin t, cos t(, t)] @ weight: (16,) + (rows,) @ (rows, 16); `_block`
-        # holds every joint's weights as one (rows k, k 16) matrix, so the small-batch path is one addmm
-        rows = 3 if has_prismatic else 2
-        weight = np.zeros((k, rows, 4, 4))
-        const = np.zeros((k, 4, 4))
-        origins = np.zeros((k, 4, 4))
-        Q_prev = np.eye(4)
-        for j in range(k):
-            Q = _homogeneous(_z_to(spec.axes[j]))
-            O = Q_prev.T @ spec.origins[j] @ Q  # origin with z along the joint axis
-            origins[j] = O
-            if rev[j]:
-                # O Rz(t) = O diag(0, 0, 1, 1) + cos(t) O [e_x e_x^T + e_y e_y^T] + sin(t) O [e_y e_x^T - e_x e_y^T]
-                const[j][:, 2:] = O[:, 2:]
-                weight[j, 1][:, :2] = O[:, :2]
-                weight[j, 0][:, 0] = O[:, 1]
-                weight[j, 0][:, 1] = -O[:, 0]
-            else:
-                const[j] = O
-                weight[j, 2][:, 3] = O[:, 2]
-            Q_prev = Q
-        tail = Q_prev.T @ spec.tail
+        block, const, origins, tail = _local_transform_terms(spec, rev)
         select = np.zeros((k, spec.n))
         select[np.arange(k), spec.variable] = spec.multiplier
 
         def buf(name: str, value: np.ndarray, as_dtype: torch.dtype = dtype) -> None:
             self.register_buffer(name, torch.as_tensor(np.ascontiguousarray(value), dtype=as_dtype))
 
-        buf("_const", const.reshape(k, 1, 16))
-        buf("_weight", weight.reshape(k, rows, 16))
-        block = np.zeros((rows, k, k, 16))  # [part, joint, joint', entry]: nonzero for joint == joint'
-        block[:, np.arange(k), np.arange(k)] = weight.reshape(k, rows, 16).transpose(1, 0, 2)
-        buf("_block", block.reshape(rows * k, k * 16))
+        buf("_block", block)
         buf("_const_flat", const.reshape(k * 16))
         buf("_tail", tail)
         buf("_origin_t", origins.transpose(0, 2, 1))  # O'_j^T, for the batch-last path
@@ -122,28 +146,27 @@ class CompiledChain(nn.Module):
         self._k = k
         self._prismatic = [not r for r in rev]
         self.wide_batch = WIDE_BATCH
-        self._has_prismatic = has_prismatic
+        self._has_prismatic = bool((~rev).any())
         self._direct = spec.is_direct
         self._tail_is_identity = bool(np.array_equal(tail, np.eye(4)))
 
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_urdf(cls, path_or_string: str | os.PathLike, end_link: str, base_link: str | None = None,
-                  dtype: torch.dtype = torch.float64) -> "CompiledChain":
+                  dtype: torch.dtype = torch.float64) -> CompiledChain:
         """Compile ``base_link -> end_link`` of a URDF path or XML string (float64-exact origins)."""
-        from pathlib import Path
-
         from .urdf_source import read_urdf_text, spec_from_urdf
 
-        chain = cls(spec_from_urdf(path_or_string, end_link, base_link), dtype=dtype)
-        is_text = isinstance(path_or_string, bytes) or (
-            isinstance(path_or_string, str) and read_urdf_text(path_or_string) is path_or_string)
+        text = read_urdf_text(path_or_string)
+        chain = cls(spec_from_urdf(text, end_link, base_link), dtype=dtype)
+        is_text = isinstance(path_or_string, bytes) or (isinstance(path_or_string, str) and text is path_or_string)
         chain.urdf_path = None if is_text else Path(path_or_string)
+        chain.urdf_text = text
         return chain
 
     @classmethod
     def from_pk(cls, chain, end_link: str | None = None, base_link: str | None = None,
-                dtype: torch.dtype = torch.float64) -> "CompiledChain":
+                dtype: torch.dtype = torch.float64) -> CompiledChain:
         """Compile a pytorch-kinematics ``SerialChain`` (or a ``Chain`` plus ``end_link``)."""
         from .pk_source import spec_from_pk
 
@@ -162,15 +185,16 @@ class CompiledChain(nn.Module):
 
     @property
     def dtype(self) -> torch.dtype:
-        return self._const.dtype
+        return self._const_flat.dtype
 
     # ------------------------------------------------------------------ kinematics
     def _local(self, q: Tensor) -> tuple[Tensor, ...]:
         """Joint-local transforms of ``q: (B, n)``: ``k`` tensors ``(B, 4, 4)`` (one addmm for all of them)."""
         theta = self._theta(q)
-        parts = (torch.sin(theta), torch.cos(theta), theta) if self._has_prismatic else (torch.sin(theta), torch.cos(theta))
-        buf = self._buffers  # (dict lookups: cheaper than nn.Module.__getattr__ on this hot path)
-        flat = torch.addmm(buf["_const_flat"], torch.cat(parts, -1), buf["_block"])  # (B, k 16)
+        parts: tuple[Tensor, ...] = (torch.sin(theta), torch.cos(theta))
+        if self._has_prismatic:
+            parts = (*parts, theta)
+        flat = torch.addmm(self._const_flat, torch.cat(parts, -1), self._block)  # (B, k 16)
         return flat.view(-1, self._k, 4, 4).unbind(1)
 
     def _prefix(self, q: Tensor) -> tuple[Tensor, Tensor]:
@@ -200,11 +224,11 @@ class CompiledChain(nn.Module):
         theta = self._theta(q).t()  # (k, B)
         cos, sin = torch.cos(theta), torch.sin(theta)
         B = theta.shape[1]
-        C = None
+        C = self._origin_t[0].unsqueeze(-1).expand(4, 4, B)  # placeholder until joint 0 sets it
         axes, origins = [], []
         for j in range(self._k):
-            if C is None:  # P_0 O'_0 = O'_0 for every sample
-                X = self._origin_t[j].unsqueeze(-1).expand(4, 4, B)
+            if j == 0:  # P_0 O'_0 = O'_0 for every sample
+                X = self._origin_t[0].unsqueeze(-1).expand(4, 4, B)
             else:
                 X = torch.mm(self._origin_t[j], C.view(4, 4 * B)).view(4, 4, B)
             x0, x1, x2, x3 = X.unbind(0)  # columns of P_{j-1} O'_j, (4, B) each
@@ -247,7 +271,10 @@ class CompiledChain(nn.Module):
         return self.forward_kinematics(q)
 
     def joint_frames(self, q: Tensor) -> Tensor:
-        """World transforms ``(B, k + 2, 4, 4)`` of the base, each moving joint (z along its axis) and the end link (for drawing)."""
+        """World transforms ``(B, k + 2, 4, 4)`` of the base, each moving joint (z along its axis) and the end link.
+
+        For drawing the chain.
+        """
         frames, end = self._prefix(q)
         base = torch.eye(4, dtype=frames.dtype, device=frames.device).expand(1, frames.shape[1], 4, 4)
         return torch.cat((base, frames, end.unsqueeze(0)), 0).transpose(0, 1)
@@ -259,7 +286,9 @@ class CompiledChain(nn.Module):
         ``multiplier *`` their column to their master variable's column.
         """
         if q.shape[0] >= self.wide_batch:
-            end, J = self._wide(q, jacobian=True)
+            end, J_wide = self._wide(q, jacobian=True)
+            assert J_wide is not None
+            J = J_wide
         else:
             frames, end = self._prefix(q)
             z, p = frames[..., :3, 2], frames[..., :3, 3]  # world joint axes and origins (k, B, 3)

@@ -1,7 +1,7 @@
 """Orientation error ``e = log(R R*^T)`` and its Jacobian ``J_l^{-1}(e) J_omega`` in few ops.
 
-The same quantities as :func:`torch_manifold.so3.log` and
-:func:`torch_manifold.so3.left_jacobian_inverse`, fused for the task-map hot path: the target
+The same quantities as :func:`torch_manifold.so3.log` and the inverse left Jacobian of SO(3)
+``J_l^{-1}(e) = I - [e]x / 2 + c(theta) [e]x^2``, fused for the task-map hot path: the target
 rotation comes from its unit quaternion by one GEMM of the quaternion's outer product, the
 trace and the skew part of ``R R*^T`` by another, and the near-``pi`` branch reads the axis
 from the symmetric part (as ``so3.log`` does) without index gathers. Out of place and branch
@@ -19,8 +19,8 @@ _SMALL = 1e-4  # rotation angle below which series expansions are used (as in so
 _NEAR_PI_COS = -0.9  # below this cos(theta) the axis comes from the symmetric part
 
 
-def _constants(dtype: torch.dtype, device: torch.device) -> tuple[Tensor, Tensor, Tensor]:
-    """``quat_outer (16, 9)``: ``vec(q q^T) -> vec(R(q)^T)`` for unit ``q = (w, x, y, z)``;
+def _constants() -> tuple[Tensor, Tensor, Tensor]:
+    """float64 ``quat_outer (16, 9)``: ``vec(q q^T) -> vec(R(q)^T)`` for unit ``q = (w, x, y, z)``;
     ``vee_trace (9, 4)``: ``vec(M) -> (M32 - M23, M13 - M31, M21 - M12, tr M)``;
     ``hat (3, 9)``: ``e -> vec([e]x)``."""
     Q = torch.zeros(4, 4, 3, 3, dtype=torch.float64)
@@ -46,7 +46,7 @@ def _constants(dtype: torch.dtype, device: torch.device) -> tuple[Tensor, Tensor
     H[0, 2, 1], H[0, 1, 2] = 1, -1
     H[1, 0, 2], H[1, 2, 0] = 1, -1
     H[2, 1, 0], H[2, 0, 1] = 1, -1
-    return tuple(t.to(dtype=dtype, device=device) for t in (quat_outer, V.reshape(9, 4), H.reshape(3, 9)))
+    return quat_outer, V.reshape(9, 4), H.reshape(3, 9)
 
 
 class OrientationError(torch.nn.Module):
@@ -61,12 +61,18 @@ class OrientationError(torch.nn.Module):
     Constants are buffers, so the module follows ``.to(device, dtype)``.
     """
 
+    _quat_outer: Tensor
+    _vee_trace: Tensor
+    _hat: Tensor
+    _eye: Tensor
+    _arange: Tensor
+
     def __init__(self, dtype: torch.dtype = torch.float64) -> None:
         super().__init__()
-        quat_outer, vee_trace, hat = _constants(dtype, torch.device("cpu"))
-        self.register_buffer("_quat_outer", quat_outer)
-        self.register_buffer("_vee_trace", vee_trace)
-        self.register_buffer("_hat", hat)
+        quat_outer, vee_trace, hat = _constants()
+        self.register_buffer("_quat_outer", quat_outer.to(dtype))
+        self.register_buffer("_vee_trace", vee_trace.to(dtype))
+        self.register_buffer("_hat", hat.to(dtype))
         self.register_buffer("_eye", torch.eye(3, dtype=dtype).reshape(9))
         self.register_buffer("_arange", torch.arange(3))
 
@@ -133,7 +139,7 @@ def _c_series() -> list[float]:
     count = 2 * _SERIES_TERMS + 3
     B = [Fraction(1)]
     for n in range(1, count):
-        B.append(-sum(comb(n + 1, k) * B[k] for k in range(n)) / (n + 1))
+        B.append(-sum((comb(n + 1, k) * B[k] for k in range(n)), Fraction(0)) / (n + 1))
     return [float(abs(B[2 * j + 2]) / factorial(2 * j + 2)) for j in range(_SERIES_TERMS)]
 
 
@@ -165,6 +171,16 @@ class EndPoseError(torch.nn.Module):
     solver that passes the same target every iteration builds it once.
     """
 
+    _L_quat: Tensor
+    _L_const: Tensor
+    _target_map: Tensor
+    _offset: Tensor
+    _A_const: Tensor
+    _A_map: Tensor
+    _c0: Tensor
+    _c_rest: Tensor
+    _powers: Tensor
+
     def __init__(self, with_position: bool, dtype: torch.dtype = torch.float64) -> None:
         super().__init__()
         self.with_position = with_position
@@ -174,7 +190,8 @@ class EndPoseError(torch.nn.Module):
         self._cols = cols
         d = 3 + P  # rows of the error block
         # rotation R(q) of a unit quaternion from vec(q q^T): (16, 9) row-major
-        rot = _constants(torch.float64, torch.device("cpu"))[0].view(16, 3, 3).transpose(1, 2).reshape(16, 9)
+        quat_outer, _, hat = _constants()
+        rot = quat_outer.view(16, 3, 3).transpose(1, 2).reshape(16, 9)
         # G[(b, k), (a, k'), col]: coefficient of R*_bk R_ak' in column col (only k == k')
         G = torch.zeros(3, 3, 4, 4, cols, dtype=torch.float64)
         vee = ((2, 1), (0, 2), (1, 0))  # vee_i = (M_ab - M_ba) / 2 with M = R R*^T, M_ab = sum_k R_ak R*_bk
@@ -199,8 +216,7 @@ class EndPoseError(torch.nn.Module):
         A_map = torch.zeros(13, d, d, dtype=torch.float64)
         for i in range(3):
             A_map[0, P + i, P + i] = 0.5
-        hat = _constants(torch.float64, torch.device("cpu"))[2].view(3, 3, 3)
-        A_map[1:4, P:, P:] = -0.5 * hat
+        A_map[1:4, P:, P:] = -0.5 * hat.view(3, 3, 3)
         for i in range(3):
             for j in range(3):
                 A_map[4 + 3 * i + j, P + i, P + j] = 1.0
@@ -263,7 +279,6 @@ class EndPoseError(torch.nn.Module):
             J: ``(B, 6, n)`` world-frame geometric Jacobian (rows: linear, angular).
         """
         B = T.shape[0]
-        buf = self._buffers  # (a dict lookup per buffer: cheaper than nn.Module.__getattr__ on this hot path)
         L, off = self.prepare(target)
         flat = T.reshape(B, 16)
         if L.dim() == 2:
@@ -284,9 +299,9 @@ class EndPoseError(torch.nn.Module):
         if J is None:
             return r, None
         two_h_cot_h = (cos + 1) / sinc
-        c = torch.addmm(buf["_c0"], theta.pow(buf["_powers"]), buf["_c_rest"])  # powers theta^2 .. theta^(2K - 2)
+        c = torch.addmm(self._c0, theta.pow(self._powers), self._c_rest)  # powers theta^2 .. theta^(2K - 2)
         outer = ((c * e).unsqueeze(-1) * e.unsqueeze(-2)).view(B, 9)
-        A = torch.addmm(buf["_A_const"], torch.cat((two_h_cot_h, e, outer), -1), buf["_A_map"])
+        A = torch.addmm(self._A_const, torch.cat((two_h_cot_h, e, outer), -1), self._A_map)
         d = 3 + P
         Jout = torch.bmm(A.view(B, d, d), J if P else J[:, 3:])
         return r, Jout

@@ -65,7 +65,8 @@ def spec_from_pk(chain, end_link: str | None = None, base_link: str | None = Non
         types.append(joint.joint_type)
         names.append(joint.name)
         lim = joint.limits
-        lo, hi, per = joint_limits(joint.joint_type, *(lim if lim is not None else (None, None)))
+        lim_lower, lim_upper = lim if lim is not None else (None, None)
+        lo, hi, per = joint_limits(joint.joint_type, lim_lower, lim_upper, joint.name)
         lower.append(lo)
         upper.append(hi)
         periodic.append(per)

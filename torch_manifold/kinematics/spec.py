@@ -94,7 +94,7 @@ class ChainSpec:
     def is_direct(self) -> bool:
         """True when joint ``j`` is driven by variable ``j`` with no mimic coefficients."""
         k = len(self.joint_names)
-        return (
+        return bool(
             k == self.n
             and np.array_equal(self.variable, np.arange(k))
             and np.all(self.multiplier == 1.0)
@@ -102,21 +102,34 @@ class ChainSpec:
         )
 
 
-def joint_limits(joint_type: str, lower: float | None, upper: float | None) -> tuple[float, float, bool]:
+def joint_limits(joint_type: str, lower: float | None, upper: float | None,
+                 name: str = "?") -> tuple[float, float, bool]:
     """Limits and periodicity of one variable: ``(lower, upper, periodic)``.
 
-    * continuous joints, and revolute joints without a usable limit (missing or ``lower >= upper``,
-      e.g. pytorch-kinematics' ``(0, 0)`` for continuous joints): ``[-pi, pi]``, periodic;
+    * continuous joints, and revolute joints without limits (missing, or pytorch-kinematics'
+      ``lower == upper == 0``, its encoding of a continuous joint): ``[-pi, pi]``, periodic;
     * revolute joints whose range spans at least ``2 pi``: ``[-pi, pi]``, periodic (every angle is
       reachable, so wrapping loses nothing);
     * other revolute joints: their URDF limits, not periodic;
-    * prismatic joints: their limits, or ``(-inf, inf)`` when none are given; never periodic.
+    * prismatic joints: their limits, or ``(-inf, inf)`` when none are given (``lower == upper == 0``
+      included); never periodic. Random seeds for unlimited joints come from
+      :meth:`~torch_manifold.TaskMap.seed_bounds`.
+
+    Raises :class:`~torch_manifold.errors.ManifoldError` naming joint ``name`` when a revolute or
+    prismatic joint has ``lower > upper``, or ``lower == upper`` other than ``0, 0`` (no motion range).
     """
-    has_range = lower is not None and upper is not None and float(lower) < float(upper)
-    if joint_type in ("continuous", "revolute"):
-        if joint_type == "continuous" or not has_range or float(upper) - float(lower) >= 2 * math.pi - 1e-9:
-            return -math.pi, math.pi, True
-        return float(lower), float(upper), False
-    if not has_range:
-        return -math.inf, math.inf, False
-    return float(lower), float(upper), False
+    if joint_type not in ("continuous", "revolute", "prismatic"):
+        raise ManifoldError(f"joint {name!r}: no limits for joint type {joint_type!r}")
+    if lower is None or upper is None or joint_type == "continuous":
+        return (-math.pi, math.pi, True) if joint_type != "prismatic" else (-math.inf, math.inf, False)
+    lo, hi = float(lower), float(upper)
+    if lo > hi or (lo == hi and lo != 0.0):
+        raise ManifoldError(
+            f"joint {name!r} has inverted or empty limits lower={lo} >= upper={hi}; "
+            "fix the URDF (a continuous joint has no limits, a fixed joint has type 'fixed')"
+        )
+    if lo == hi:  # (0, 0): no range given (pytorch-kinematics' continuous joints)
+        return (-math.pi, math.pi, True) if joint_type == "revolute" else (-math.inf, math.inf, False)
+    if joint_type == "revolute" and hi - lo >= 2 * math.pi - 1e-9:
+        return -math.pi, math.pi, True
+    return lo, hi, False

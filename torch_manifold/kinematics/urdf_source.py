@@ -17,6 +17,11 @@ from ..errors import ManifoldError, ManifoldTypeError
 from .spec import ChainSpec, joint_limits
 
 _MOVING = ("revolute", "continuous", "prismatic")
+
+
+class URDFNotFoundError(ManifoldError, FileNotFoundError):
+    """A URDF path that names no file (the library's own error, and a ``FileNotFoundError`` too)."""
+
 _SUPPORTED = _MOVING + ("fixed",)
 
 
@@ -24,7 +29,8 @@ def read_urdf_text(path_or_string: str | os.PathLike) -> str:
     """Return URDF XML text from a file path or an XML string.
 
     A ``str`` whose first non-blank character is ``<`` is taken as XML, anything else as a path.
-    Raises ``FileNotFoundError`` for a missing file and ``TypeError`` for other argument types.
+    Raises :class:`URDFNotFoundError` (a ``ManifoldError`` and a ``FileNotFoundError``) for a missing file
+    and ``ManifoldTypeError`` for other argument types.
     """
     if isinstance(path_or_string, bytes):
         return path_or_string.decode()
@@ -34,7 +40,7 @@ def read_urdf_text(path_or_string: str | os.PathLike) -> str:
         return path_or_string
     path = Path(path_or_string)
     if not path.is_file():
-        raise FileNotFoundError(f"URDF file not found: {str(path)!r}")
+        raise URDFNotFoundError(f"URDF file not found: {str(path)!r}")
     return path.read_text()
 
 
@@ -74,75 +80,118 @@ def _root_links(robot) -> list[str]:
     return [link.name for link in robot.links if link.name not in children]
 
 
-def spec_from_urdf(path_or_string, end_link: str, base_link: str | None = None) -> ChainSpec:
-    """Chain ``base_link -> end_link`` of a URDF as a :class:`ChainSpec` (float64 origins).
+def _resolve_base(robot, base_link: str | None) -> str:
+    if base_link is not None:
+        return base_link
+    roots = _root_links(robot)
+    if len(roots) != 1:
+        raise ManifoldError(f"URDF must have exactly one root link, found {roots}; pass base_link=")
+    return roots[0]
 
-    ``base_link`` defaults to the URDF's root link. Raises ``ValueError`` naming the available
-    links when either link is unknown or ``end_link`` does not hang below ``base_link``.
-    """
-    urdf = load_urdf(path_or_string)
-    robot = urdf.robot
+
+def _joint_path(robot, base_link: str, end_link: str) -> list:
+    """Joints from ``base_link`` down to ``end_link`` (raises naming the links when there is no such path)."""
     names = [link.name for link in robot.links]
-    joint_of_child = {j.child: j for j in robot.joints}
-    joints = {j.name: j for j in robot.joints}
-    if base_link is None:
-        roots = _root_links(robot)
-        if len(roots) != 1:
-            raise ManifoldError(f"URDF must have exactly one root link, found {roots}; pass base_link=")
-        base_link = roots[0]
     for role, link in (("end_link", end_link), ("base_link", base_link)):
         if link not in names:
             raise ManifoldError(f"unknown {role} {link!r}; available links: {names}")
-
-    path = []  # joints from base_link down to end_link
+    joint_of_child = {j.child: j for j in robot.joints}
+    path: list = []
     link = end_link
     while link != base_link:
         joint = joint_of_child.get(link)
         if joint is None:
-            raise ManifoldError(
-                f"end_link {end_link!r} is not below base_link {base_link!r}; available links: {names}"
-            )
+            raise ManifoldError(f"end_link {end_link!r} is not below base_link {base_link!r}; available links: {names}")
         path.append(joint)
         link = joint.parent
-        if len(path) > len(joints):
+        if len(path) > len(robot.joints):
             raise ManifoldError("malformed URDF: the joints form a cycle")
     path.reverse()
+    return path
 
+
+def tip_links(path_or_string, base_link: str | None = None) -> list[str]:
+    """Leaf links below ``base_link`` (default: the root) with at least one moving joint above them.
+
+    These are the candidate end links of a chain; a URDF of one arm with one flange has exactly one.
+    """
+    robot = load_urdf(path_or_string).robot
+    base_link = _resolve_base(robot, base_link)
+    parents = {j.parent for j in robot.joints}
+    tips = []
+    for link in robot.links:
+        if link.name in parents or link.name == base_link:
+            continue
+        try:
+            path = _joint_path(robot, base_link, link.name)
+        except ManifoldError:  # not below base_link
+            continue
+        if any(j.type in _MOVING for j in path):
+            tips.append(link.name)
+    return tips
+
+
+def _mimic_master(joint, joints: dict) -> tuple:
+    """The commanded joint a (possibly mimic) joint follows and ``(multiplier, offset)`` of the follow."""
+    mult, off, master, seen = 1.0, 0.0, joint, set()
+    while master.mimic is not None:
+        if master.name in seen or master.mimic.joint not in joints:
+            raise ManifoldError(
+                f"joint {joint.name!r}: mimic refers to a missing or cyclic joint {master.mimic.joint!r}")
+        seen.add(master.name)
+        m = master.mimic
+        m_mult = float(m.multiplier if m.multiplier is not None else 1.0)
+        m_off = float(m.offset if m.offset is not None else 0.0)
+        mult, off = mult * m_mult, mult * m_off + off
+        master = joints[m.joint]
+    return master, mult, off
+
+
+class _Variables:
+    """The independent variables met along a path, with their limits."""
+
+    def __init__(self) -> None:
+        self.index: dict[str, int] = {}
+        self.names: list[str] = []
+        self.lower: list[float] = []
+        self.upper: list[float] = []
+        self.periodic: list[bool] = []
+
+    def of(self, joint) -> int:
+        if joint.name not in self.index:
+            lim = joint.limit
+            lo, hi, per = joint_limits(joint.type, getattr(lim, "lower", None), getattr(lim, "upper", None), joint.name)
+            self.index[joint.name] = len(self.names)
+            self.names.append(joint.name)
+            self.lower.append(lo)
+            self.upper.append(hi)
+            self.periodic.append(per)
+        return self.index[joint.name]
+
+
+def spec_from_urdf(path_or_string, end_link: str, base_link: str | None = None) -> ChainSpec:
+    """Chain ``base_link -> end_link`` of a URDF as a :class:`ChainSpec` (float64 origins).
+
+    ``base_link`` defaults to the URDF's root link. Raises ``ValueError`` naming the available
+    links when either link is unknown or ``end_link`` does not hang below ``base_link``, and
+    naming the joint when a joint's limits are inverted.
+    """
+    robot = load_urdf(path_or_string).robot
+    base_link = _resolve_base(robot, base_link)
+    path = _joint_path(robot, base_link, end_link)
+    joints = {j.name: j for j in robot.joints}
     origins, axes, types, jnames = [], [], [], []
     variable, multiplier, offset = [], [], []
-    var_index: dict[str, int] = {}
-    var_names, lower, upper, periodic = [], [], [], []
-
-    def add_variable(joint) -> int:
-        if joint.name not in var_index:
-            lim = joint.limit
-            lo, hi, per = joint_limits(joint.type, getattr(lim, "lower", None), getattr(lim, "upper", None))
-            var_index[joint.name] = len(var_names)
-            var_names.append(joint.name)
-            lower.append(lo)
-            upper.append(hi)
-            periodic.append(per)
-        return var_index[joint.name]
-
+    variables = _Variables()
     acc = np.eye(4)
     for joint in path:
         if joint.type not in _SUPPORTED:
             raise ManifoldError(f"joint {joint.name!r} has unsupported type {joint.type!r}; supported: {_SUPPORTED}")
-        origin = np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=np.float64)
-        acc = acc @ origin
+        acc = acc @ (np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=np.float64))
         if joint.type == "fixed":
             continue
-        # follow mimic links to the joint that is actually commanded
-        mult, off, master, seen = 1.0, 0.0, joint, set()
-        while master.mimic is not None:
-            if master.name in seen or master.mimic.joint not in joints:
-                raise ManifoldError(f"joint {joint.name!r}: mimic refers to a missing or cyclic joint {master.mimic.joint!r}")
-            seen.add(master.name)
-            m = master.mimic
-            mult, off = mult * float(m.multiplier if m.multiplier is not None else 1.0), \
-                mult * float(m.offset if m.offset is not None else 0.0) + off
-            master = joints[m.joint]
-        variable.append(add_variable(master))
+        master, mult, off = _mimic_master(joint, joints)  # mimic joints follow the commanded joint
+        variable.append(variables.of(master))
         multiplier.append(mult)
         offset.append(off)
         origins.append(acc)
@@ -150,12 +199,12 @@ def spec_from_urdf(path_or_string, end_link: str, base_link: str | None = None) 
         axes.append(np.asarray(joint.axis if joint.axis is not None else (1.0, 0.0, 0.0), dtype=np.float64))
         types.append("prismatic" if joint.type == "prismatic" else "revolute")
         jnames.append(joint.name)
-
     return ChainSpec(
         base_link=base_link, end_link=end_link, joint_names=jnames, joint_types=types,
         origins=np.array(origins).reshape(-1, 4, 4), axes=np.array(axes).reshape(-1, 3), tail=acc,
         variable=np.array(variable, dtype=np.int64), multiplier=np.array(multiplier), offset=np.array(offset),
-        variable_names=var_names, lower=np.array(lower), upper=np.array(upper), periodic=np.array(periodic),
+        variable_names=variables.names, lower=np.array(variables.lower), upper=np.array(variables.upper),
+        periodic=np.array(variables.periodic),
     )
 
 

@@ -11,9 +11,16 @@ Conventions used throughout the library
   residual (the tangent-space task error). They differ for orientation tasks, whose value holds a
   quaternion (4 numbers) but whose error is a rotation vector (3 numbers).
 * ``target: (value_dim,)`` or ``(B, value_dim)``; ``task.residual(q, task(q0))`` is zero at ``q0``.
-* Computation happens in the module's dtype and device; ``q`` of another floating dtype is cast.
+* Computation happens in the module's dtype and device; ``q`` of another dtype (another floating
+  dtype, or integers and bools) is converted to it. A task moved to float16/bfloat16 (``task.half()``)
+  is refused at use with a :class:`~torch_manifold.errors.ManifoldError`: kinematics in half
+  precision (origins rounded to 3 significant digits, angles to ~1e-3 rad) are not answers; keep the
+  task in float32 or float64 and pass half-precision ``q`` if you have it (it is converted).
 * ``periodic: (n,)`` bool buffer marks joints whose angle wraps to ``[-pi, pi]`` (revolute joints);
-  ``lower``/``upper: (n,)`` are joint limits (``-pi, pi`` for unlimited revolute joints).
+  ``lower``/``upper: (n,)`` are joint limits (``-pi, pi`` for unlimited revolute joints, possibly
+  infinite for unlimited prismatic joints). :meth:`TaskMap.seed_bounds` gives finite bounds for
+  drawing random configurations: the limits where finite, else :data:`SEED_RANGE_REVOLUTE` (rad) or
+  :data:`SEED_RANGE_PRISMATIC` (m) about zero.
 
 Two levels of API:
 
@@ -39,6 +46,48 @@ from ..validation import as_batch, check_finite
 
 Tensor = torch.Tensor
 
+SEED_RANGE_REVOLUTE = math.pi
+"""Half-width (rad) of the seed range of a variable without finite limits (revolute and generic tasks)."""
+SEED_RANGE_PRISMATIC = 1.0
+"""Half-width (m) of the seed range of a prismatic joint without finite limits."""
+_HALF_DTYPES = (torch.float16, torch.bfloat16)
+
+
+def _version(t: Tensor) -> int | None:
+    try:
+        return t._version
+    except RuntimeError:  # inference tensors and torch.func wrappers have no version counter
+        return None
+
+
+class _TargetMemo:
+    """The last few validated targets, by tensor identity and version (input and output unchanged)."""
+
+    def __init__(self, size: int = 4) -> None:
+        self._size = size
+        self._entries: dict[int, tuple[Tensor, int, Tensor, int]] = {}
+
+    def get(self, target) -> Tensor | None:
+        if not isinstance(target, torch.Tensor):
+            return None
+        hit = self._entries.get(id(target))
+        if hit is None or hit[0] is not target or hit[1] != _version(target) or hit[3] != _version(hit[2]):
+            return None
+        return hit[2]
+
+    def put(self, target, checked: Tensor) -> None:
+        if not isinstance(target, torch.Tensor) or target.requires_grad or checked.requires_grad:
+            return
+        version, checked_version = _version(target), _version(checked)
+        if version is None or checked_version is None:
+            return
+        if len(self._entries) >= self._size:
+            self._entries.pop(next(iter(self._entries)))
+        self._entries[id(target)] = (target, version, checked, checked_version)
+
+    def __getstate__(self) -> dict:  # copies and pickles start empty
+        return {"_size": self._size, "_entries": {}}
+
 
 class TaskMap(nn.Module):
     """Base class of differentiable task maps ``f: R^n -> task space``.
@@ -51,6 +100,10 @@ class TaskMap(nn.Module):
         periodic: ``(n,)`` bools, joints whose angle wraps; default all ``True``.
         dtype: dtype of the buffers (float64 by default: kinematics are cheap and exactness matters).
     """
+
+    lower: Tensor
+    upper: Tensor
+    periodic: Tensor
 
     def __init__(
         self,
@@ -78,6 +131,11 @@ class TaskMap(nn.Module):
         self.register_buffer("lower", lower)
         self.register_buffer("upper", upper)
         self.register_buffer("periodic", periodic)
+        self._target_cache = _TargetMemo()
+
+    def _apply(self, fn, *args, **kwargs):
+        self._target_cache = _TargetMemo()  # checked targets live in the old dtype/device
+        return super()._apply(fn, *args, **kwargs)
 
     # ------------------------------------------------------------------ sizes and placement
     @property
@@ -115,6 +173,15 @@ class TaskMap(nn.Module):
         """
         raise NotImplementedError
 
+    def numpy_kernel(self):
+        """``linearize`` on float64 numpy arrays, or None (the default: the task has none).
+
+        A task that returns ``f(q (B, n), target (1 or B, value_dim)) -> (r (B, m), J (B, m, n))`` here
+        lets the samplers run their small-batch loops on numpy (:mod:`torch_manifold.arrays`); it
+        must give the same numbers as :meth:`linearize`.
+        """
+        return None
+
     def _residual(self, q: Tensor, target: Tensor) -> Tensor:
         """Residual only; default is the value difference (override for non-Euclidean tasks)."""
         return self._value(q) - target
@@ -123,17 +190,63 @@ class TaskMap(nn.Module):
         """Target used by ``jacobian(q)`` without one: the current value (zero residual)."""
         return self._value(q)
 
+    def _unbounded_seed_range(self) -> Tensor:
+        """Half-width ``(n,)`` of the seed range of variables without finite limits (subclasses refine it)."""
+        return torch.full((self.n,), SEED_RANGE_REVOLUTE, dtype=self.dtype, device=self.device)
+
+    def seed_bounds(self) -> tuple[Tensor, Tensor]:
+        """Finite bounds ``(lower (n,), upper (n,))`` for drawing random seed configurations.
+
+        The joint limits where they are finite; a variable unlimited on both sides gets
+        ``[-w, w]`` with ``w`` from :data:`SEED_RANGE_REVOLUTE` / :data:`SEED_RANGE_PRISMATIC`
+        (by joint type where the task knows it); one limited on one side only gets ``2 w`` from
+        its finite limit.
+        """
+        width = self._unbounded_seed_range()
+        lo, hi = self.lower, self.upper
+        lo_ok, hi_ok = torch.isfinite(lo), torch.isfinite(hi)
+        lower = torch.where(lo_ok, lo, torch.where(hi_ok, hi - 2 * width, -width))
+        upper = torch.where(hi_ok, hi, torch.where(lo_ok, lo + 2 * width, width))
+        return lower, upper
+
     # ------------------------------------------------------------------ validation
+    def _check_usable_dtype(self) -> torch.dtype:
+        """The task's dtype; refuses a task whose buffers were moved to half precision (see the module docstring)."""
+        dtype = self.lower.dtype
+        if dtype in _HALF_DTYPES:
+            raise ManifoldError(
+                f"this {type(self).__name__} is {dtype}: task maps compute in float32 or float64 only "
+                "(half-precision kinematics are not accurate answers); call .float() or .double() on the task"
+            )
+        return dtype
+
     def _batch(self, q: Tensor) -> tuple[Tensor, bool]:
+        dtype = self._check_usable_dtype()
+        if isinstance(q, torch.Tensor) and q.device != self.lower.device:
+            raise ManifoldError(f"q is on {q.device} but the {type(self).__name__} is on {self.lower.device}; "
+                                "move one with .to()")
         q, single = as_batch(q, self.n)
-        return q.to(self.dtype), single
+        return (q if q.dtype == dtype else q.to(dtype)), single
 
     def check_target(self, target: Tensor | float, batch: int | None = None) -> Tensor:
         """Validate a target and return it as ``(1 or B, value_dim)`` in the module's dtype and device.
 
-        Raises ``ValueError`` for a wrong size, a batch that does not broadcast, or NaN/inf.
+        Raises ``ValueError`` for a wrong size, a batch that does not broadcast, or NaN/inf. The
+        result for a tensor is remembered (by identity and version, so an in-place change is seen):
+        passing the same target again costs a dictionary lookup.
         """
-        t = torch.as_tensor(target, dtype=self.dtype, device=self.device)
+        checked = self._target_cache.get(target)
+        if checked is None:
+            checked = self._validate_target(target)
+            self._target_cache.put(target, checked)
+        if batch is not None and checked.shape[0] not in (1, batch):
+            raise ManifoldError(f"target batch {checked.shape[0]} does not match q batch {batch}")
+        return checked
+
+    def _validate_target(self, target: Tensor | float) -> Tensor:
+        """:meth:`check_target` without the batch check and the memo (subclasses extend this one)."""
+        dtype = self._check_usable_dtype()
+        t = torch.as_tensor(target, dtype=dtype, device=self.device)
         if t.dim() == 0 and self.value_dim == 1:
             t = t.reshape(1)
         if t.dim() == 1:
@@ -143,8 +256,6 @@ class TaskMap(nn.Module):
                 f"target must have shape ({self.value_dim},) or (B, {self.value_dim}) for this "
                 f"{type(self).__name__}, got {tuple(torch.as_tensor(target).shape)}"
             )
-        if batch is not None and t.shape[0] not in (1, batch):
-            raise ManifoldError(f"target batch {t.shape[0]} does not match q batch {batch}")
         check_finite(t, "target")
         return self._normalize_target(t)
 

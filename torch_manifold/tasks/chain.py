@@ -12,15 +12,16 @@ kind                value                                  m     residual
 ``position+axis``   ``p`` and ``a`` (6)                    5     position error and axis error
 ==================  =====================================  ====  ===================================
 
+"World" is the base link's frame. The Jacobian of ``log(R R*^T)`` is ``J_l^{-1}(e) J_omega`` with
+``J_omega`` the world-frame angular Jacobian and ``J_l^{-1}`` the inverse left Jacobian of SO(3).
+
 Axis alignment ("the tool z axis points along ``d``"): ``u`` is the tool axis in the end-link
 frame (``tool_axis=``, default ``"z"``), ``a = R(q) u`` its world direction and ``d`` the target
-direction. The error is the rotation vector of the shortest rotation from ``d`` to ``a``,
-``w = angle(d, a) * (d x a) / |d x a|``, which is perpendicular to ``d``; the residual is its two
-coordinates in a fixed orthonormal basis ``(b1, b2)`` of the plane perpendicular to ``d``
-(``b1 = normalize(h x d)`` with ``h`` the world x axis, or y when ``d`` is close to x;
-``b2 = d x b1``). Its norm is the angle between ``a`` and ``d`` in radians, it is zero only
-for ``a = d`` and smooth there; rotations about ``d`` leave it unchanged (the 1-DoF freedom a
-5-D task leaves). Like ``log`` at ``pi`` it has no well-defined gradient at ``a = -d``.
+direction. The error is the rotation vector of the shortest rotation from ``d`` to ``a`` in a
+fixed basis of the plane perpendicular to ``d`` (:mod:`torch_manifold.tasks.axis`): its norm is
+the angle between ``a`` and ``d``, it is zero only for ``a = d`` and smooth there; rotations about
+``d`` leave it unchanged (the 1-DoF freedom a 5-D task leaves). Like ``log`` at ``pi`` it has no
+well-defined gradient at ``a = -d``.
 
 ``components=`` keeps a subset of residual rows by name (``x y z`` position, ``rx ry rz``
 orientation, ``a1 a2`` axis) or by index; the value and the target keep their full size.
@@ -28,13 +29,20 @@ orientation, ``a1 a2`` axis) or by index; the value and the target keep their fu
 Targets may also be homogeneous ``(4, 4)`` or ``(B, 4, 4)`` matrices of the end-link pose (for
 kind ``orientation`` a 2-D ``(4, 4)`` input means four quaternions, so pass matrices as
 ``(B, 4, 4)`` there); :meth:`ChainTask.pose_target` builds a target from a position and a
-rotation matrix or quaternion.
+rotation matrix or quaternion. Rotation matrices are checked (:mod:`torch_manifold.tasks.targets`).
+
+Backends of :meth:`ChainTask.linearize` (``backend=``): ``"torch"``, the batched
+:class:`~torch_manifold.kinematics.CompiledChain` path (the reference; the only one for autograd,
+``torch.func``, CUDA and float32); ``"pinocchio"`` (the ``[fast]`` extra), CPU float64 calls without
+grad row by row with pinocchio and the error in Python floats (:mod:`torch_manifold.tasks.small_batch`,
+the same values to round-off); ``"auto"`` (default), pinocchio for those calls up to
+:data:`~torch_manifold.tasks.small_batch.PINOCCHIO_MAX_BATCH` rows when it can, else torch.
 """
 from __future__ import annotations
 
-import math
 import os
-from typing import Sequence
+import warnings
+from collections.abc import Sequence
 
 import torch
 
@@ -42,8 +50,11 @@ from .. import so3
 from ..errors import ManifoldError
 from ..kinematics import CompiledChain
 from ..kinematics.orientation import EndPoseError
-from ..validation import check_finite
-from .base import TaskMap
+from . import targets
+from .axis import axis_alignment_error
+from .base import SEED_RANGE_PRISMATIC, TaskMap
+from .end_error_numpy import NumpyEndError
+from .small_batch import PinocchioLinearize, dtype_and_device_ok, numpy_linearize, pinocchio_kernel
 
 Tensor = torch.Tensor
 
@@ -55,9 +66,10 @@ KINDS: dict[str, tuple[int, tuple[str, ...]]] = {
     "axis": (3, ("a1", "a2")),
     "position+axis": (6, ("x", "y", "z", "a1", "a2")),
 }
+BACKENDS = ("auto", "torch", "pinocchio")
 _TOOL_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0),
               "-x": (-1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0)}
-_SMALL = 1e-4
+LEGACY_END_LINK = "panda_link8"  # from_urdf's old default; kept for one release on ambiguous URDFs
 
 
 def _any(mask: Tensor) -> bool:
@@ -81,52 +93,43 @@ def _resolve_rows(kind: str, components: Sequence[str | int] | None) -> list[int
         elif isinstance(c, int) and not isinstance(c, bool) and 0 <= c < len(names):
             rows.append(c)
         else:
-            raise ManifoldError(f"unknown component {c!r} for kind {kind!r}; choose from {names} or indices 0..{len(names) - 1}")
+            raise ManifoldError(
+                f"unknown component {c!r} for kind {kind!r}; choose from {names} or indices 0..{len(names) - 1}")
     if not rows or len(set(rows)) != len(rows):
         raise ManifoldError(f"components must be a non-empty selection without repeats, got {tuple(components)}")
     return rows
 
 
-def _perpendicular_basis(d: Tensor) -> Tensor:
-    """Orthonormal rows ``(b1, b2)`` spanning the plane perpendicular to unit ``d: (B, 3)`` -> ``(B, 2, 3)``."""
-    use_y = d[:, :1].abs() > 0.9
-    helper = torch.cat((~use_y, use_y, torch.zeros_like(use_y)), -1).to(d.dtype)
-    b1 = torch.linalg.cross(helper, d)
-    b1 = b1 / b1.norm(dim=-1, keepdim=True)
-    return torch.stack((b1, torch.linalg.cross(d, b1)), -2)
+def _tool_axis(tool_axis: str | Sequence[float] | Tensor, dtype: torch.dtype) -> Tensor:
+    if isinstance(tool_axis, str) and tool_axis not in _TOOL_AXES:
+        raise ManifoldError(f"tool_axis must be one of {tuple(_TOOL_AXES)} or a 3-vector, got {tool_axis!r}")
+    u = torch.as_tensor(_TOOL_AXES[tool_axis] if isinstance(tool_axis, str) else tool_axis, dtype=dtype)
+    if u.shape != (3,) or not bool(torch.isfinite(u).all()) or float(u.norm()) < 1e-12:
+        raise ManifoldError(f"tool_axis must be a finite nonzero 3-vector, got {u.tolist()}")
+    return u / u.norm()
 
 
-def axis_alignment_error(a: Tensor, d: Tensor, da: Tensor | None = None) -> tuple[Tensor, Tensor | None]:
-    """Axis-alignment residual ``(B, 2)`` of unit axes ``a`` against unit directions ``d`` (both ``(B, 3)``).
+def default_end_link(path_or_string: str | os.PathLike, base_link: str | None = None) -> str:
+    """The URDF's unique tip below ``base_link`` (see :func:`~torch_manifold.kinematics.urdf_source.tip_links`).
 
-    ``da: (B, 3, n)`` is ``d a / d q``; returns the residual and, when ``da`` is given, its
-    Jacobian ``(B, 2, n)``. See the module docstring for the definition.
+    Raises naming the candidate tips when there are several; for one release, a URDF with
+    ``panda_link8`` then gives ``panda_link8`` with a ``DeprecationWarning`` (the old default).
     """
-    basis = _perpendicular_basis(d)
-    cross = torch.linalg.cross(d, a)
-    s = cross.norm(dim=-1, keepdim=True)
-    c = (d * a).sum(-1, keepdim=True)
-    phi = torch.atan2(s, c)
-    small = phi < _SMALL
-    s_safe = torch.where(small, torch.ones_like(s), s).clamp_min(1e-300)
-    g = torch.where(small, 1 + phi * phi / 6, phi / s_safe)  # phi / sin(phi)
-    w = g * cross
-    # a = -d exactly: every perpendicular axis is a shortest rotation; report angle pi along b1
-    antipodal = (s < 1e-12) & (c < 0)
-    w = torch.where(antipodal, math.pi * basis[:, 0], w)
-    r = (basis @ w.unsqueeze(-1)).squeeze(-1)
-    if da is None:
-        return r, None
-    # dg/dc with c = cos(phi): -(sin phi - phi cos phi) / sin^3 phi  (-> -1/3 - 2 phi^2 / 15 at 0)
-    dg = torch.where(small, -(1.0 / 3 + 2 * phi * phi / 15), -(s - phi * c) / s_safe**3)
-    dcross = torch.linalg.cross(d.unsqueeze(-1).expand_as(da), da, dim=-2)  # (B, 3, n)
-    dc = (d.unsqueeze(-1) * da).sum(-2, keepdim=True)  # (B, 1, n)
-    dw = g.unsqueeze(-1) * dcross + cross.unsqueeze(-1) * (dg.unsqueeze(-1) * dc)
-    return r, basis @ dw
+    from ..kinematics.urdf_source import link_names, tip_links
+
+    tips = tip_links(path_or_string, base_link)
+    if len(tips) == 1:
+        return tips[0]
+    if LEGACY_END_LINK in link_names(path_or_string):
+        warnings.warn(
+            f"ChainTask.from_urdf without end_link= used {LEGACY_END_LINK!r} on a URDF with several tips {tips}; "
+            "this fallback will be removed: pass end_link= explicitly", DeprecationWarning, stacklevel=3)
+        return LEGACY_END_LINK
+    raise ManifoldError(f"the URDF has {len(tips)} candidate end links {tips}; pass end_link= to choose one")
 
 
 class ChainTask(TaskMap):
-    """End-link task of a serial chain (see the module docstring for kinds and residuals).
+    """End-link task of a serial chain (see the module docstring for kinds, residuals and backends).
 
     Args:
         chain: a :class:`~torch_manifold.kinematics.CompiledChain`, or a pytorch-kinematics
@@ -138,6 +141,9 @@ class ChainTask(TaskMap):
             ``"z"`` (default), ``"-x"``, ... or a 3-vector.
         end_link, base_link: pick the chain out of a pytorch-kinematics ``Chain``.
         dtype: dtype of all buffers (float64 by default).
+        backend: ``"auto"`` (default), ``"torch"`` or ``"pinocchio"`` for :meth:`linearize`.
+            ``"pinocchio"`` needs pinocchio and a chain read from a URDF (raises otherwise) and
+            takes every eligible call whatever its batch size.
 
     Joint limits come from the chain (:func:`~torch_manifold.kinematics.joint_limits`): continuous
     joints and revolute joints with a range of at least ``2 pi`` are periodic on ``[-pi, pi]``;
@@ -146,6 +152,11 @@ class ChainTask(TaskMap):
 
     ``forward(q): (B, n) -> (B, value_dim)``; ``residual``: ``(B, m)``; ``jacobian``: ``(B, m, n)``.
     """
+
+    chain: CompiledChain
+    tool_axis: Tensor
+    _rows: Tensor
+    _end_error: EndPoseError | None
 
     def __init__(
         self,
@@ -156,11 +167,14 @@ class ChainTask(TaskMap):
         end_link: str | None = None,
         base_link: str | None = None,
         dtype: torch.dtype = torch.float64,
+        backend: str = "auto",
     ) -> None:
         if kind not in KINDS:
             raise ManifoldError(f"unknown kind {kind!r}; choose from {tuple(KINDS)}")
+        if backend not in BACKENDS:
+            raise ManifoldError(f"unknown backend {backend!r}; choose from {BACKENDS}")
         if isinstance(chain, CompiledChain):
-            if end_link is not None and end_link != chain.end_link or base_link is not None and base_link != chain.base_link:
+            if end_link not in (None, chain.end_link) or base_link not in (None, chain.base_link):
                 raise ManifoldError("end_link/base_link cannot re-select a compiled chain; compile the chain you need")
             compiled = chain.to(dtype)
         else:
@@ -173,28 +187,35 @@ class ChainTask(TaskMap):
         self.components = tuple(KINDS[kind][1][i] for i in rows)
         self._all_rows = len(rows) == len(KINDS[kind][1])
         self.register_buffer("_rows", torch.tensor(rows, dtype=torch.long))
-        if isinstance(tool_axis, str) and tool_axis not in _TOOL_AXES:
-            raise ManifoldError(f"tool_axis must be one of {tuple(_TOOL_AXES)} or a 3-vector, got {tool_axis!r}")
-        u = torch.as_tensor(_TOOL_AXES[tool_axis] if isinstance(tool_axis, str) else tool_axis, dtype=dtype)
-        if u.shape != (3,) or not bool(torch.isfinite(u).all()) or float(u.norm()) < 1e-12:
-            raise ManifoldError(f"tool_axis must be a finite nonzero 3-vector, got {u.tolist()}")
-        self.register_buffer("tool_axis", u / u.norm())
+        self.register_buffer("tool_axis", _tool_axis(tool_axis, dtype))
         self._end_error = EndPoseError(kind == "pose", dtype) if kind in ("pose", "orientation") else None
+        self.backend = backend
+        self._small_batch = self._make_small_batch(backend, rows)
+
+    def _make_small_batch(self, backend: str, rows: list[int]) -> PinocchioLinearize | None:
+        """The pinocchio kernel for ``backend`` (None when the torch path is the only one)."""
+        if backend == "torch":
+            return None
+        error = NumpyEndError(self.kind, rows, self.tool_axis.tolist())
+        return pinocchio_kernel(self.chain, error, backend, usable=dtype_and_device_ok(self))
 
     @classmethod
     def from_urdf(
         cls,
         path_or_string: str | os.PathLike,
-        end_link: str = "panda_link8",
+        end_link: str | None = None,
         kind: str = "pose",
         base_link: str | None = None,
         **kwargs,
-    ) -> "ChainTask":
+    ) -> ChainTask:
         """Task of ``base_link -> end_link`` in a URDF path or XML string (exact float64 origins).
 
-        ``base_link`` defaults to the URDF's root; ``kwargs`` go to the constructor
-        (``components``, ``tool_axis``, ``dtype``).
+        ``end_link`` defaults to the URDF's unique tip (:func:`default_end_link`; an error lists the
+        candidates when there are several); ``base_link`` to the URDF's root; ``kwargs`` go to the
+        constructor (``components``, ``tool_axis``, ``dtype``, ``backend``).
         """
+        if end_link is None:
+            end_link = default_end_link(path_or_string, base_link)
         dtype = kwargs.get("dtype", torch.float64)
         return cls(CompiledChain.from_urdf(path_or_string, end_link, base_link, dtype=dtype), kind=kind, **kwargs)
 
@@ -217,6 +238,13 @@ class ChainTask(TaskMap):
     def base_link(self) -> str:
         return self.chain.base_link
 
+    def _unbounded_seed_range(self) -> Tensor:
+        """Prismatic variables draw unlimited seeds within ``SEED_RANGE_PRISMATIC`` metres."""
+        spec, base = self.chain.spec, super()._unbounded_seed_range()
+        prismatic = {int(v) for v, kind in zip(spec.variable, spec.joint_types) if kind == "prismatic"}
+        mask = torch.tensor([j in prismatic for j in range(self.n)], device=base.device)
+        return torch.where(mask, torch.full_like(base, SEED_RANGE_PRISMATIC), base)
+
     # ------------------------------------------------------------------ targets
     def _value_from_pose(self, p: Tensor, R: Tensor) -> Tensor:
         """Task value of end-link poses ``p: (B, 3)``, ``R: (B, 3, 3)`` -> ``(B, value_dim)``."""
@@ -234,22 +262,14 @@ class ChainTask(TaskMap):
             return True
         return t.dim() == 2 and t.shape == (4, 4) and self.value_dim != 4
 
-    def check_target(self, target: Tensor | float, batch: int | None = None) -> Tensor:
-        """Validate a target (value-shaped, or ``(4, 4)``/``(B, 4, 4)`` homogeneous matrices) -> ``(1 or B, value_dim)``."""
-        t = torch.as_tensor(target, dtype=self.dtype, device=self.device)
+    def _validate_target(self, target: Tensor | float) -> Tensor:
+        """Value-shaped targets, or ``(4, 4)``/``(B, 4, 4)`` homogeneous matrices -> ``(1 or B, value_dim)``."""
+        dtype = self._check_usable_dtype()
+        t = torch.as_tensor(target, dtype=dtype, device=self.device)
         if self._is_matrix_target(t):
-            H = t.reshape(-1, 4, 4)
-            check_finite(H, "target")
-            bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=H.dtype, device=H.device)
-            R = H[:, :3, :3]
-            eye = torch.eye(3, dtype=H.dtype, device=H.device)
-            tol = 1e-5 if H.dtype == torch.float32 else 1e-8
-            if not bool(torch.allclose(H[:, 3], bottom.expand(H.shape[0], 4))):
-                raise ManifoldError("target matrix must be homogeneous: its last row must be [0, 0, 0, 1]")
-            if float((R.transpose(-1, -2) @ R - eye).abs().max()) > tol or bool((torch.linalg.det(R) <= 0).any()):
-                raise ManifoldError("the rotation block of the target matrix is not a rotation (R^T R != I or det R <= 0)")
-            t = self._value_from_pose(H[:, :3, 3], R)
-        return super().check_target(t, batch)
+            p, R = targets.split_homogeneous(t.reshape(-1, 4, 4), "target", targets.input_dtype(target, dtype))
+            t = self._value_from_pose(p, R)
+        return super()._validate_target(t)
 
     def _normalize_target(self, target: Tensor) -> Tensor:
         kind = self.kind
@@ -268,95 +288,103 @@ class ChainTask(TaskMap):
 
         Args:
             position: ``(3,)`` or ``(B, 3)``; needed by the kinds with a position.
-            rotation: ``(3, 3)``/``(B, 3, 3)`` rotation matrices or ``(4,)``/``(B, 4)``
-                quaternions ``(w, x, y, z)``; needed by every kind but ``position``.
+            rotation: ``(3, 3)``/``(B, 3, 3)`` rotation matrices (checked: orthonormal with det +1,
+                to :data:`~torch_manifold.tasks.targets.ROTATION_TOLERANCE`) or ``(4,)``/``(B, 4)``
+                nonzero quaternions ``(w, x, y, z)``; needed by every kind but ``position``.
 
         Returns ``(value_dim,)`` for unbatched input, else ``(B, value_dim)``.
         """
-        needs_p = self.kind in ("position", "pose", "position+axis")
-        needs_R = self.kind != "position"
-        if needs_p and position is None:
+        self._check_usable_dtype()
+        if self.kind in ("position", "pose", "position+axis") and position is None:
             raise ManifoldError(f"kind {self.kind!r} needs a position")
-        if needs_R and rotation is None:
+        if self.kind != "position" and rotation is None:
             raise ManifoldError(f"kind {self.kind!r} needs a rotation (3x3 matrix or wxyz quaternion)")
-        single = True
-        p = R = None
-        if position is not None:
-            p = torch.as_tensor(position, dtype=self.dtype, device=self.device)
-            if p.shape[-1:] != (3,) or p.dim() > 2:
-                raise ManifoldError(f"position must have shape (3,) or (B, 3), got {tuple(p.shape)}")
-            single = p.dim() == 1
-            p = p.reshape(-1, 3)
-        if rotation is not None:
-            rot = torch.as_tensor(rotation, dtype=self.dtype, device=self.device)
-            if rot.shape[-2:] == (3, 3) and rot.dim() <= 3:
-                single_r = rot.dim() == 2
-                R = rot.reshape(-1, 3, 3)
-            elif rot.shape[-1:] == (4,) and rot.dim() <= 2:
-                single_r = rot.dim() == 1
-                norm = rot.norm(dim=-1)
-                if bool((norm < 1e-9).any()):
-                    raise ManifoldError("rotation quaternion must be nonzero")
-                R = so3.from_quaternion(rot.reshape(-1, 4))
-            else:
-                raise ManifoldError(f"rotation must be (3, 3)/(B, 3, 3) matrices or (4,)/(B, 4) quaternions, got {tuple(rot.shape)}")
-            single = single_r if p is None else (single and single_r)
-        if p is None:
-            p = torch.zeros(R.shape[0], 3, dtype=self.dtype, device=self.device)
+        dtype, device = self.dtype, self.device
+        p, single_p = targets.as_positions(position, dtype, device) if position is not None else (None, True)
+        R, single_r = targets.as_rotations(rotation, dtype, device) if rotation is not None else (None, True)
         if R is None:
-            R = torch.eye(3, dtype=self.dtype, device=self.device).expand(p.shape[0], 3, 3)
+            assert p is not None
+            R = torch.eye(3, dtype=dtype, device=device).expand(p.shape[0], 3, 3)
+        if p is None:
+            p = torch.zeros(R.shape[0], 3, dtype=dtype, device=device)
         if p.shape[0] != R.shape[0] and 1 not in (p.shape[0], R.shape[0]):
             raise ManifoldError(f"position batch {p.shape[0]} and rotation batch {R.shape[0]} do not match")
         B = max(p.shape[0], R.shape[0])
-        check_finite(p, "position")
-        check_finite(R, "rotation")
-        value = self._value_from_pose(p.expand(B, 3), R.expand(B, 3, 3))
-        value = self._normalize_target(value) if self.kind != "position" else value
-        return value[0] if single else value
+        value = self._normalize_target(self._value_from_pose(p.expand(B, 3), R.expand(B, 3, 3)))
+        return value[0] if single_p and single_r else value
 
     # ------------------------------------------------------------------ task map hooks
     def _value(self, q: Tensor) -> Tensor:
         T = self.chain.forward_kinematics(q)
         return self._value_from_pose(T[:, :3, 3], T[:, :3, :3])
 
+    def _axis_error(self, T: Tensor, J: Tensor | None, target: Tensor) -> tuple[Tensor, Tensor | None]:
+        """Axis residual ``(B, 2)`` and Jacobian of end poses ``T`` against target directions."""
+        a = T[:, :3, :3] @ self.tool_axis
+        da = None
+        if J is not None:  # d a / d q_j = omega_j x a
+            da = torch.linalg.cross(J[:, 3:], a.unsqueeze(-1).expand_as(J[:, 3:]), dim=-2)
+        return axis_alignment_error(a, target[:, -3:].expand_as(a), da)
+
     def _error(self, T: Tensor, J: Tensor | None, target: Tensor) -> tuple[Tensor, Tensor | None]:
-        """Residual ``(B, 6 or fewer)`` (all rows of the kind) and optionally its Jacobian."""
-        kind = self.kind
-        end_error = self._modules.get("_end_error")  # (dict lookup: cheaper than Module.__getattr__)
-        if end_error is not None:  # pose / orientation: one fused pass (kinematics.orientation)
-            r, Jout = end_error.forward(T, target, J)  # (no hooks: skip Module.__call__ on the hot path)
-            if not self._all_rows:
-                r = r.index_select(-1, self._rows)
-                Jout = None if Jout is None else Jout.index_select(-2, self._rows)
-            return r, Jout
-        parts, jacs = [], []
-        if kind in ("position", "position+axis"):
-            parts.append(T[:, :3, 3] - target[:, :3])
-            if J is not None:
-                jacs.append(J[:, :3])
-        if kind in ("axis", "position+axis"):
-            a = T[:, :3, :3] @ self.tool_axis
-            da = None
-            if J is not None:  # d a / d q_j = omega_j x a
-                da = torch.linalg.cross(J[:, 3:], a.unsqueeze(-1).expand_as(J[:, 3:]), dim=-2)
-            r, Jr = axis_alignment_error(a, target[:, -3:].expand_as(a), da)
-            parts.append(r)
-            jacs.append(Jr)
-        r = parts[0] if len(parts) == 1 else torch.cat(parts, -1)
-        Jout = None
-        if J is not None:
-            Jout = jacs[0] if len(jacs) == 1 else torch.cat(jacs, -2)
+        """Residual ``(B, m)`` of end poses ``T: (B, 4, 4)`` and, given ``J: (B, 6, n)``, its Jacobian ``(B, m, n)``."""
+        if self._end_error is not None:  # pose / orientation: one fused pass (kinematics.orientation)
+            r, Jr = self._end_error(T, target, J)
+        elif self.kind == "position":
+            r, Jr = T[:, :3, 3] - target[:, :3], None if J is None else J[:, :3]
+        elif self.kind == "axis":
+            r, Jr = self._axis_error(T, J, target)
+        else:  # position+axis
+            ra, Ja = self._axis_error(T, J, target)
+            r = torch.cat((T[:, :3, 3] - target[:, :3], ra), -1)
+            Jr = None if J is None or Ja is None else torch.cat((J[:, :3], Ja), -2)
         if not self._all_rows:
             r = r.index_select(-1, self._rows)
-            Jout = None if Jout is None else Jout.index_select(-2, self._rows)
-        return r, Jout
+            Jr = None if Jr is None else Jr.index_select(-2, self._rows)
+        return r, Jr
 
     def _residual(self, q: Tensor, target: Tensor) -> Tensor:
         return self._error(self.chain.forward_kinematics(q), None, target)[0]
 
     def linearize(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
-        T, J = self._modules["chain"].fk_and_jacobian(q)  # (dict lookup: cheaper than Module.__getattr__)
-        return self._error(T, J, target)
+        """Residual ``(B, m)`` and Jacobian ``(B, m, n)``, unchecked (:meth:`TaskMap.linearize`; backends above)."""
+        small_batch = self._small_batch
+        if small_batch is not None and small_batch.accepts(q, target):
+            return small_batch(q, target)
+        return self._torch_linearize(q, target)
+
+    def _torch_linearize(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
+        T, J = self.chain.fk_and_jacobian(q)
+        r, Jr = self._error(T, J, target)
+        assert Jr is not None
+        return r, Jr
+
+    def numpy_kernel(self):
+        """``linearize`` on float64 numpy arrays (the samplers' small-batch loops, :mod:`torch_manifold.arrays`).
+
+        ``(q (B, n), target (1 or B, value_dim)) -> (r (B, m), J (B, m, n))``: pinocchio rows up to the
+        backend's batch limit, the torch path beyond it. None when the pinocchio backend cannot serve
+        this task (``backend="torch"``, no pinocchio, no URDF, float32, CUDA, a URDF pinocchio reads
+        differently).
+        """
+        small_batch = self._small_batch
+        if small_batch is None or not small_batch.ready():
+            return None
+        return numpy_linearize(small_batch, self._torch_linearize)
+
+    def backend_for(self, q: Tensor, target: Tensor) -> str:
+        """``"pinocchio"`` or ``"torch"``: the backend :meth:`linearize` would use for this call."""
+        small_batch = self._small_batch
+        return "pinocchio" if small_batch is not None and small_batch.accepts(q, target) else "torch"
+
+    def _apply(self, fn, *args, **kwargs):
+        out = super()._apply(fn, *args, **kwargs)
+        small_batch = getattr(self, "_small_batch", None)
+        if small_batch is not None:  # the torch reference changed: rebuild and re-check on first use
+            small_batch.reset()
+            if not dtype_and_device_ok(self):
+                small_batch.failure = f"the task is {self.dtype} on {self.device}"
+        return out
 
     def end_pose(self, q: Tensor) -> Tensor:
         """End-link pose ``(B, 4, 4)`` in the base-link frame."""
@@ -366,4 +394,4 @@ class ChainTask(TaskMap):
 
     def extra_repr(self) -> str:
         return (f"kind={self.kind!r}, {self.chain.base_link!r} -> {self.chain.end_link!r}, n={self.n}, m={self.m}, "
-                f"components={self.components}")
+                f"components={self.components}, backend={self.backend!r}")

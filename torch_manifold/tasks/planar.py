@@ -1,16 +1,22 @@
 """Analytic n-link planar arm: the paper's 3-DoF benchmark robot."""
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
+import numpy as np
 import torch
 
 from ..errors import ManifoldError
-from .base import TaskMap
+from .base import TaskMap, _version
+from .small_batch import small_batch_eligible
 
 Tensor = torch.Tensor
 
 _AXES = {"x": 0, "y": 1}
+PLANAR_MAX_BATCH = 512
+"""Largest batch that ``PlanarArm(backend="auto")`` sends through its numpy kernel in ``linearize`` (above
+it the torch path is faster; measured in ``benchmarks/bench_kinematics.py``)."""
+BACKENDS = ("auto", "torch")
 
 
 class PlanarArm(TaskMap):
@@ -23,9 +29,15 @@ class PlanarArm(TaskMap):
         components: which position components form the task, e.g. ``("x", "y")`` (2-D task,
             1-D manifold for 3 links) or ``("x",)`` (the paper's 1-D task, 2-D manifold).
         lower, upper: joint limits (default ``[-pi, pi]``, all joints periodic).
+        backend: ``"auto"`` (default: :meth:`linearize` of a plain CPU float64 batch of at most
+            :data:`PLANAR_MAX_BATCH` rows runs on numpy, the same numbers to round-off) or
+            ``"torch"`` (always the batched torch path, the reference).
 
     ``forward(q): (B, n) -> (B, len(components))``.
     """
+
+    link_lengths: Tensor
+    _rows: Tensor
 
     def __init__(
         self,
@@ -34,7 +46,10 @@ class PlanarArm(TaskMap):
         lower: Tensor | None = None,
         upper: Tensor | None = None,
         dtype: torch.dtype = torch.float64,
+        backend: str = "auto",
     ) -> None:
+        if backend not in BACKENDS:
+            raise ManifoldError(f"unknown backend {backend!r}; choose from {BACKENDS}")
         lengths = torch.as_tensor(link_lengths, dtype=dtype).reshape(-1)
         if lengths.numel() < 1 or not bool((lengths > 0).all()) or not bool(torch.isfinite(lengths).all()):
             raise ManifoldError(f"link_lengths must be finite and positive, got {lengths.tolist()}")
@@ -45,6 +60,8 @@ class PlanarArm(TaskMap):
         self.components = comps
         self.register_buffer("link_lengths", lengths)
         self.register_buffer("_rows", torch.tensor([_AXES[c] for c in comps]))
+        self.backend = backend
+        self._numpy_memo: tuple | None = None  # (link_lengths buffer, its version, numpy kernel)
 
     def _xy_and_jacobian(self, q: Tensor) -> tuple[Tensor, Tensor]:
         phi = torch.cumsum(q, dim=-1)  # absolute link angles (B, n)
@@ -58,29 +75,47 @@ class PlanarArm(TaskMap):
 
     def _value(self, q: Tensor) -> Tensor:
         phi = torch.cumsum(q, dim=-1)
-        xy = torch.stack(((self.link_lengths * torch.cos(phi)).sum(-1), (self.link_lengths * torch.sin(phi)).sum(-1)), -1)
+        lengths = self.link_lengths
+        xy = torch.stack(((lengths * torch.cos(phi)).sum(-1), (lengths * torch.sin(phi)).sum(-1)), -1)
         return xy.index_select(-1, self._rows)
 
     def linearize(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
+        """Residual ``(B, m)`` and Jacobian ``(B, m, n)``, unchecked (see :meth:`TaskMap.linearize`).
+
+        ``backend="auto"``: a plain CPU float64 batch of at most :data:`PLANAR_MAX_BATCH` rows goes
+        through :meth:`numpy_kernel` (the same numbers to round-off), everything else through torch.
+        """
+        if self.backend == "auto" and small_batch_eligible(q, target, PLANAR_MAX_BATCH):
+            r, J = self._numpy_linearize()(q.numpy(), target.numpy())
+            return torch.from_numpy(r), torch.from_numpy(J)
         xy, J = self._xy_and_jacobian(q)
         return xy.index_select(-1, self._rows) - target, J.index_select(-2, self._rows)
+
+    def _numpy_linearize(self):
+        """:meth:`numpy_kernel`, rebuilt when the link lengths change (``load_state_dict``, ``.to``)."""
+        lengths = self.link_lengths
+        version = _version(lengths)
+        memo = self._numpy_memo
+        if memo is None or memo[0] is not lengths or memo[1] != version or version is None:
+            memo = self._numpy_memo = (lengths, version, self.numpy_kernel())
+        return memo[2]
 
     def numpy_kernel(self):
         """The same ``linearize`` on numpy arrays (the samplers' small-batch fast path, see
         :mod:`torch_manifold.arrays`): ``(q (B, n), target (1 or B, m)) -> (r (B, m), J (B, m, n))``."""
-        import numpy as np
-
         lengths = self.link_lengths.detach().cpu().numpy()
         rows = self._rows.cpu().numpy()
+        add = np.add
 
         def linearize(q, target):
-            phi = np.cumsum(q, -1)
+            phi = add.accumulate(q, -1)
             lc, ls = lengths * np.cos(phi), lengths * np.sin(phi)
-            xy = np.stack((lc.sum(-1), ls.sum(-1)), -1)
-            tail_c = np.cumsum(lc[..., ::-1], -1)[..., ::-1]
-            tail_s = np.cumsum(ls[..., ::-1], -1)[..., ::-1]
-            J = np.stack((-tail_s, tail_c), -2)
-            return xy[..., rows] - target, J[:, rows]
+            J = np.empty((q.shape[0], 2, q.shape[1]))
+            J[:, 1] = add.accumulate(lc[:, ::-1], -1)[:, ::-1]  # d y / d q_j = sum_{i >= j} l_i cos(phi_i)
+            J[:, 0] = -add.accumulate(ls[:, ::-1], -1)[:, ::-1]
+            xy = np.empty((q.shape[0], 2))
+            xy[:, 0], xy[:, 1] = J[:, 1, 0], -J[:, 0, 0]  # the full tails are the tip position
+            return xy[:, rows] - target, J[:, rows]
 
         return linearize
 

@@ -1,0 +1,214 @@
+"""The small-batch fast path of ``ChainTask.linearize``: pinocchio kinematics and the task error in numpy.
+
+At a batch of one, the torch path costs tens of kernel launches for a few hundred flops.
+:class:`PinocchioLinearize` instead computes each row's pose and frame Jacobian with pinocchio
+(:class:`~torch_manifold.kinematics.pinocchio_chain.PinocchioChain`) and its task error with
+:class:`~torch_manifold.tasks.end_error_numpy.NumpyEndError`, and returns torch tensors of the same
+shapes, dtype and values (to round-off) as the torch path, which stays the reference twin.
+
+It takes a call only when nothing the torch path offers is needed (:meth:`PinocchioLinearize.accepts`):
+CPU float64 tensors that do not require grad, outside ``torch.func`` transforms and forward-mode
+AD, a batch between 1 and ``max_batch``. On its first call it builds the pinocchio model and checks
+its kinematics against the torch chain at a few configurations; a URDF that pinocchio reads
+differently (or cannot read) disables it for good, so answers never depend on the backend.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import torch
+import torch.autograd.forward_ad as _forward_ad
+
+from ..errors import ManifoldError
+from ..kinematics.pinocchio_chain import PinocchioChain, pinocchio_available
+from ..kinematics.spec import ChainSpec
+from .end_error_numpy import NumpyEndError
+
+Tensor = torch.Tensor
+
+PINOCCHIO_MAX_BATCH = 24
+"""Largest batch that ``backend="auto"`` sends to pinocchio (above it the batched torch path is faster;
+measured in ``benchmarks/bench_kinematics.py``)."""
+
+_SELF_CHECK_TOL = 1e-9
+_is_wrapped = getattr(getattr(torch._C, "_functorch", None), "is_functorch_wrapped_tensor", None)
+
+
+def small_batch_eligible(q: Tensor, target: Tensor, max_batch: int | None) -> bool:
+    """Whether a ``linearize`` call may skip torch: plain CPU float64 ``q`` and ``target`` (no grad, no
+    ``torch.func`` wrapper, no forward-mode AD level open) and ``1 <= B <= max_batch``."""
+    if not _plain(q) or not _plain(target) or _forward_ad._current_level >= 0:
+        return False
+    B = q.shape[0]
+    return B >= 1 and (max_batch is None or B <= max_batch)
+
+
+def _plain(t: Tensor) -> bool:
+    """A CPU float64 tensor without autograd history or ``torch.func`` wrapper."""
+    if t.dtype is not torch.float64 or t.requires_grad or not t.is_cpu:
+        return False
+    if _is_wrapped is not None:
+        return not _is_wrapped(t)
+    try:  # without the functorch query: wrapped tensors have no storage
+        t.numpy()
+    except RuntimeError:
+        return False
+    return True
+
+
+class PinocchioLinearize:
+    """``(q (B, n), target (1 or B, value_dim)) -> (r (B, m), J (B, m, n))`` through pinocchio.
+
+    Args:
+        urdf_text, spec: the URDF and the chain read from it.
+        error: the numpy task error of the task's kind and components.
+        reference: the torch path's ``fk_and_jacobian`` (for the first-call check).
+        max_batch: largest batch taken (``None``: any).
+    """
+
+    def __init__(self, urdf_text: str, spec: ChainSpec, error: NumpyEndError,
+                 reference: Callable[[Tensor], tuple[Tensor, Tensor]], max_batch: int | None) -> None:
+        self._urdf_text, self._spec, self._error = urdf_text, spec, error
+        self._reference = reference
+        self.max_batch = max_batch
+        self.failure: str | None = None  # why the backend is off, once it is
+        self._chain: PinocchioChain | None = None
+        self._targets: dict[int, tuple] = {}  # id -> (target, version or copy, constants)
+
+    # ------------------------------------------------------------------ lifecycle
+    def build(self) -> None:
+        """Build the pinocchio model and check it against the torch path; raises ManifoldError on failure."""
+        chain = PinocchioChain(self._urdf_text, self._spec)
+        rng = np.random.default_rng(0)
+        q = rng.uniform(-2.0, 2.0, size=(3, self._spec.n))
+        T, J = chain.fk_and_jacobian(q)
+        T_ref, J_ref = self._reference(torch.from_numpy(q))
+        gap = max(float(np.abs(T - T_ref.numpy()).max()), float(np.abs(J - J_ref.numpy()).max()))
+        if gap > _SELF_CHECK_TOL:
+            raise ManifoldError(f"pinocchio's kinematics of this URDF differ from the torch path by {gap:.1e}")
+        self._chain = chain
+
+    def reset(self) -> None:
+        """Forget the built model (after ``.to()``: the torch reference may have changed)."""
+        self._chain, self.failure, self._targets = None, None, {}
+
+    def __getstate__(self) -> dict:  # pinocchio objects are rebuilt on first use after copy/pickle
+        state = self.__dict__.copy()
+        state.update(_chain=None, _targets={})
+        return state
+
+    # ------------------------------------------------------------------ dispatch
+    def ready(self) -> bool:
+        """Whether the backend can serve this task (builds the model on first use; False once it failed)."""
+        if self.failure is not None:
+            return False
+        if self._chain is None:
+            try:
+                self.build()
+            except (ManifoldError, ImportError) as err:
+                self.failure = str(err)
+                return False
+        return True
+
+    def accepts(self, q: Tensor, target: Tensor) -> bool:
+        """Whether this call can go through pinocchio (see the module docstring)."""
+        if not small_batch_eligible(q, target, self.max_batch):
+            return False
+        return self._chain is not None or self.ready()  # a built model means no failure (reset() unbuilds)
+
+    def _target_constants(self, target: Tensor) -> list:
+        """Per-row target constants, cached by tensor identity and version (solvers pass one target)."""
+        try:
+            version = target._version
+        except RuntimeError:  # inference tensors have no version counter: no caching
+            return self._error.prepare(target.numpy())
+        hit = self._targets.get(id(target))
+        if hit is not None and hit[0] is target and hit[1] == version:
+            return hit[2]
+        const = self._error.prepare(target.numpy())
+        self._remember(target, version, const)
+        return const
+
+    def _array_target_constants(self, target: np.ndarray) -> list:
+        """Per-row target constants of a numpy target, cached by identity and content."""
+        hit = self._targets.get(id(target))
+        if hit is not None and hit[0] is target and np.array_equal(hit[1], target):
+            return hit[2]
+        const = self._error.prepare(target)
+        self._remember(target, target.copy(), const)
+        return const
+
+    def _remember(self, target, stamp, const: list) -> None:
+        if len(self._targets) >= 4:
+            self._targets.pop(next(iter(self._targets)))
+        self._targets[id(target)] = (target, stamp, const)
+
+    def _linearize_rows(self, q_pin: np.ndarray, const: list) -> tuple[np.ndarray, np.ndarray]:
+        """The loop: ``r (B, m)`` and ``J (B, m, n)`` of pinocchio configurations ``q_pin (B, nq)``."""
+        chain, error = self._chain, self._error
+        assert chain is not None, "the model is built by ready() / accepts()"
+        B, m = q_pin.shape[0], len(error.rows)
+        r, J = np.empty((B, m)), np.empty((B, m, chain.n))
+        frame, row, one = chain.frame, error.row, const[0] if len(const) == 1 else None
+        for i in range(B):
+            H, Jg = frame(q_pin[i])
+            r[i], A = row(H, const[i] if one is None else one)
+            np.dot(A, Jg, out=J[i])
+        return r, J
+
+    def __call__(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
+        """``r (B, m)``, ``J (B, m, n)`` of a call :meth:`accepts` took."""
+        assert self._chain is not None, "call accepts() first"
+        const = self._target_constants(target)
+        r, J = self._linearize_rows(self._chain.configurations(q.numpy()), const)
+        return torch.from_numpy(r), torch.from_numpy(J)
+
+    def linearize_numpy(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The same on float64 numpy arrays ``q (B, n)``, ``target (1 or B, value_dim)`` (after :meth:`ready`)."""
+        assert self._chain is not None, "call ready() first"
+        const = self._array_target_constants(target)
+        return self._linearize_rows(self._chain.configurations(np.ascontiguousarray(q, dtype=np.float64)), const)
+
+
+def dtype_and_device_ok(task) -> bool:
+    """Whether the pinocchio backend can serve ``task`` at all (float64 buffers on the CPU)."""
+    return task.dtype == torch.float64 and task.device.type == "cpu"
+
+
+def pinocchio_kernel(chain, error: NumpyEndError, backend: str, usable: bool) -> PinocchioLinearize | None:
+    """The kernel of ``backend`` (``"auto"`` or ``"pinocchio"``) for a ``CompiledChain``, or None.
+
+    ``"auto"``: None without pinocchio or URDF text, else a kernel limited to :data:`PINOCCHIO_MAX_BATCH`
+    rows. ``"pinocchio"``: raises when pinocchio or the URDF is missing, builds (and checks) the model
+    now when ``usable`` (float64 on the CPU), and takes any batch.
+    """
+    text = chain.urdf_text
+    if backend == "auto" and (text is None or not pinocchio_available()):
+        return None
+    if text is None:
+        raise ManifoldError("backend='pinocchio' needs a chain read from a URDF (ChainTask.from_urdf)")
+    if not pinocchio_available():
+        raise ManifoldError("backend='pinocchio' needs pinocchio: pip install 'torch-manifold[fast]' (PyPI 'pin')")
+    kernel = PinocchioLinearize(text, chain.spec, error, chain.fk_and_jacobian,
+                                PINOCCHIO_MAX_BATCH if backend == "auto" else None)
+    if not usable:
+        kernel.failure = f"the chain is {chain.dtype}, not float64 on the CPU"
+    elif backend == "pinocchio":
+        kernel.build()  # fail now, not at the first call
+    return kernel
+
+
+def numpy_linearize(kernel: PinocchioLinearize, torch_linearize: Callable[[Tensor, Tensor], tuple[Tensor, Tensor]]):
+    """``(q (B, n), target) -> (r, J)`` on float64 numpy arrays: ``kernel``'s rows up to its batch limit,
+    ``torch_linearize`` (the task's torch path) beyond it."""
+    limit = kernel.max_batch
+
+    def linearize(q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if limit is None or q.shape[0] <= limit:
+            return kernel.linearize_numpy(q, target)
+        r, J = torch_linearize(torch.from_numpy(np.ascontiguousarray(q, dtype=np.float64)),
+                               torch.from_numpy(np.ascontiguousarray(target, dtype=np.float64)))
+        return r.numpy(), J.numpy()
+
+    return linearize
