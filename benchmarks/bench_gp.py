@@ -160,14 +160,14 @@ def construction_rows(quick: bool) -> list[dict]:
         fit_input = X if fit_input is None else fit_input
         N = X.shape[0]
         repeats = 5 if N < 100 else (1 if quick else 3)  # median of repeats: the machine is shared
-        t_exact = _median_seconds(lambda: ManifoldGP.fit(fit_input), 0.02 if quick else 0.2, repeats)
-        exact = ManifoldGP.fit(fit_input)
+        t_exact = _median_seconds(lambda: ManifoldGP.fit(fit_input, periodic=False), 0.02 if quick else 0.2, repeats)
+        exact = ManifoldGP.fit(fit_input, periodic=False)
         core = lambda: fit_dense(exact.X, exact.lengthscale, float(exact.noise))  # noqa: E731 - K, Cholesky, alpha only
         t_core = _median_seconds(core, 0.02 if quick else 0.2, repeats) if N < 1000 else None
         row = dict(case=name, N=N, lengthscale=exact.lengthscale, paper_s=paper_s, exact_s=t_exact, exact_core_s=t_core)
         if N >= 500:
-            t_sparse = _median_seconds(lambda: ManifoldGP.fit(fit_input, method="sparse"), 0.0, repeats)
-            sparse = ManifoldGP.fit(fit_input, method="sparse")
+            t_sparse = _median_seconds(lambda: ManifoldGP.fit(fit_input, method="sparse", periodic=False), 0.0, repeats)
+            sparse = ManifoldGP.fit(fit_input, method="sparse", periodic=False)
             q = near_manifold_queries(X, 2000, 2 * exact.lengthscale, seed=1)
             de, ds = exact.distance(q), sparse.distance(q)
             near = de < 0.25
@@ -232,7 +232,7 @@ def latency_rows(quick: bool) -> list[dict]:
     rows = []
     planar = planar_samples()
     for mode in ("paper", "two_scale"):
-        gp = ManifoldGP.fit(planar, distance=mode)
+        gp = ManifoldGP.fit(planar, distance=mode, periodic=False)  # the Euclidean kernel (the samples wrap)
         q = planar.q[3] + 0.05
         t = _median_seconds(lambda: gp.query(q), 0.01 if quick else 0.3, 1 if quick else 7)
         rows.append(dict(case=f"planar3 N={gp.num_samples}, {mode}", ms=t * 1e3, paper_ms=IN_TEXT["projection_ms"]))
@@ -245,9 +245,9 @@ def accuracy_rows(quick: bool) -> list[dict]:
     q = _wrap(near_manifold_queries(dense, 400 if quick else 20000, 0.6, seed=3))
     rows = []
     truths = {False: nearest_distance(q, dense, periodic=False), True: nearest_distance(q, dense, periodic=True)}
-    for kernel, kw in (("euclidean", {}), ("periodic chordal", dict(periodic=True)),
+    for kernel, kw in (("euclidean", dict(periodic=False)), ("periodic chordal", dict(periodic=True)),
                        ("periodic wrap", dict(periodic=True, periodic_mode="wrap"))):
-        truth = truths[bool(kw)]
+        truth = truths[kernel != "euclidean"]
         for mode in ("paper", "two_scale"):
             gp = ManifoldGP.fit(samples, distance=mode, **kw)
             err = gp.distance(q) - truth

@@ -1,10 +1,9 @@
 """Bad input gives a clear error naming the problem."""
 import pytest
 import torch
+from _gp_data import F64, helix_samples
 
 from torch_manifold import ManifoldGP
-
-from _gp_data import F64, helix_samples
 
 
 def test_empty_and_nan_samples():
@@ -43,3 +42,20 @@ def test_bad_queries():
         gp.distance(torch.tensor([0.0, float("nan"), 0.0], dtype=F64))
     with pytest.raises(RuntimeError, match="not fitted"):
         ManifoldGP(3)(torch.zeros(1, 3, dtype=F64))
+
+
+def test_bad_options_and_unfitted_diagnostics():
+    X = helix_samples(8)
+    gp = ManifoldGP.fit(X, lengthscale=0.3)
+    with pytest.raises(ValueError, match="neighbours"):
+        gp.variance(X[:2], neighbours=0)
+    with pytest.raises(TypeError, match="unexpected options"):
+        ManifoldGP.fit(X, tol=1e-6)  # a sparse-solver option given to the exact fit
+    with pytest.raises(ValueError, match="distance must be"):
+        ManifoldGP.fit(X, distance="geodesic")
+    with pytest.raises(ValueError, match="scale_ratio"):
+        ManifoldGP.fit(X, distance="two_scale", scale_ratio=0.8)
+    unfitted = ManifoldGP(3)
+    for call in (lambda: unfitted.variance(X[:2]), lambda: unfitted.conditioning(), lambda: unfitted.query(X[0])):
+        with pytest.raises(RuntimeError, match="not fitted"):
+            call()

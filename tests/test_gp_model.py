@@ -4,11 +4,10 @@ import math
 
 import pytest
 import torch
+from _gp_data import F64, helix_samples, line_samples, surface_samples
 
 from torch_manifold import ManifoldGP
 from torch_manifold.gp import DEFAULT_NOISE, LENGTHSCALE_PER_STEP, FieldQuery
-
-from _gp_data import F64, helix_samples, line_samples, surface_samples
 
 
 def test_phi_is_one_on_samples_and_vanishes_far_away():
@@ -55,13 +54,20 @@ def test_no_nan_from_manifold_to_far_field():
 
 def test_phi_above_one_gives_zero_distance_and_zero_gradient():
     X = line_samples(0.2)
-    gp = ManifoldGP.fit(X, lengthscale=0.3, noise=1e-6)  # l > spacing: phi overshoots 1 between samples? clamp anyway
-    q = X[8:12].clone().requires_grad_()
+    gp = ManifoldGP.fit(X, lengthscale=0.3, noise=1e-6)
+    q = torch.cat((X[8:12], X[8:12] + torch.tensor([0.0, 0.05, 0.0], dtype=F64))).requires_grad_()
+    before = gp(q.detach())
+    gp.alpha.mul_(1.01)  # lift phi above 1 around the samples (the cached query constants follow in-place edits)
     out = gp.query(q)
+    assert torch.allclose(out.phi, 1.01 * before, rtol=1e-12)
     above = out.phi >= 1.0
+    assert 0 < int(above.sum()) < len(q)  # both kinds of rows are present
     assert torch.equal(out.distance[above], torch.zeros_like(out.distance[above]))
+    assert torch.equal(out.distance_gradient[above], torch.zeros_like(out.distance_gradient[above]))
     out.distance.sum().backward()
     assert bool(torch.isfinite(q.grad).all())
+    assert torch.equal(q.grad[above], torch.zeros_like(q.grad[above]))  # the sub-gradient at the manifold
+    assert float(q.grad[~above].abs().max()) > 0.5  # and a real gradient off it
 
 
 def test_duplicate_samples_and_single_sample():
@@ -124,7 +130,6 @@ def test_chunked_queries_match_one_block():
     q = X[::3] + 0.05 * torch.randn(48, 5, dtype=F64)
     ref = gp.query(q)
     gp.chunk_elements = 7 * gp.num_samples  # 7 rows per block
-    gp._cache.clear()
     out = gp.query(q)
     for a, b in zip(out, ref):
         assert torch.allclose(a, b, atol=1e-12)
@@ -146,25 +151,60 @@ def test_default_hyper_parameters_follow_the_sampling_step():
     assert ManifoldGP.fit(X).lengthscale == pytest.approx(LENGTHSCALE_PER_STEP * spacing, rel=1e-6)
 
 
+def _dense_posterior(X, q, lengthscale, noise):
+    """``phi(q)`` and ``var phi(q)`` of the GP by a dense solve in plain torch (independent of the library)."""
+    K = torch.exp(-torch.cdist(X, X) ** 2 / (2 * lengthscale**2)) + noise * torch.eye(len(X), dtype=F64)
+    k = torch.exp(-torch.cdist(q, X) ** 2 / (2 * lengthscale**2))
+    phi = k @ torch.linalg.solve(K, torch.ones(len(X), dtype=F64))
+    return phi, 1 - (k * torch.linalg.solve(K, k.T).T).sum(1)
+
+
 def test_variance_small_on_samples_one_far_and_conditioning_report():
     X = helix_samples()
     gp = ManifoldGP.fit(X, lengthscale=0.2, noise=1e-4)
     v_on, v_far = gp.variance(X), gp.variance(X + 4.0)
     assert float(v_on.max()) < 1e-3 and torch.allclose(v_far, torch.ones_like(v_far), atol=1e-9)
-    K = torch.exp(-torch.cdist(X, X) ** 2 / (2 * 0.2**2)) + 1e-4 * torch.eye(len(X), dtype=F64)
     q = X[:5] + 0.07
-    k = torch.exp(-torch.cdist(q, X) ** 2 / (2 * 0.2**2))
-    direct = 1 - (k * torch.linalg.solve(K, k.T).T).sum(1)
+    _, direct = _dense_posterior(X, q, 0.2, 1e-4)
     assert torch.allclose(gp.variance(q), direct, atol=1e-9)
-    dv = gp.distance_variance(q)
-    assert bool((dv > 0).all())
     rep = gp.conditioning()
+    K = torch.exp(-torch.cdist(X, X) ** 2 / (2 * 0.2**2)) + 1e-4 * torch.eye(len(X), dtype=F64)
     ev = torch.linalg.eigvalsh(K)
     assert rep["cond"] == pytest.approx(float(ev[-1] / ev[0]), rel=1e-6)
-    assert rep["jitter"] == 0.0 and rep["n_samples"] == 40
+    assert rep["jitter"] == 0.0 and rep["n_samples"] == 40 and not rep["estimated"]
+    est = gp.conditioning(exact_up_to=10)  # power / inverse-power iteration
+    assert est["estimated"] and est["cond"] == pytest.approx(rep["cond"], rel=0.05)  # 50 iterations each
     lean = ManifoldGP.fit(X, lengthscale=0.2, noise=1e-4, keep_factor=False)
     assert lean.L.numel() == 0  # variance then conditions on the 64 nearest samples (all 40 here)
     assert torch.allclose(lean.variance(q), direct, atol=1e-9)
+
+
+def test_distance_variance_is_the_delta_method_through_the_inversion():
+    """Reference: var(d^2) ~ (d d^2 / d phi)^2 var(phi), the slope by central differences of the inversion
+    d^2(phi) = -2 l^2 log phi, phi and var(phi) by a dense solve; var(d) = v2 / (4 d^2 + 2 sqrt(v2))."""
+    l, noise = 0.2, 1e-4
+    X = helix_samples()
+    gp = ManifoldGP.fit(X, lengthscale=l, noise=noise)
+    up = torch.tensor([0.0, 0.0, 1.0], dtype=F64)
+    q = torch.cat((X[10] + torch.tensor([0.01, 0.03, 0.06, 0.1, 0.2, 0.3], dtype=F64)[:, None] * up, X[3:5]))
+    phi, var = _dense_posterior(X, q, l, noise)
+    assert bool((phi < 1).any()) and bool((phi >= 1).any())  # off the manifold and on it
+    p = phi.clamp(max=1.0)
+    h = 1e-7
+    slope = ((-2 * l * l * torch.log(p + h)) - (-2 * l * l * torch.log(p - h))) / (2 * h)
+    d2 = -2 * l * l * torch.log(p)
+    v2 = slope**2 * var
+    expected = v2 / (4 * d2 + 2 * v2.sqrt())
+    out = gp.distance_variance(q)
+    assert torch.allclose(out, expected, rtol=1e-5)
+    # the two regimes: (dd/dphi)^2 var(phi) bounds it where d > 0 (dd/dphi by differences of d(phi)),
+    # and on the manifold it is the spread sqrt(var(d^2)) / 2
+    dd = (torch.sqrt(-2 * l * l * torch.log(p + h)) - torch.sqrt(-2 * l * l * torch.log(p - h))) / (2 * h)
+    off = phi < 1 - 1e-3
+    assert bool((out[off] <= dd[off] ** 2 * var[off]).all())
+    assert torch.allclose(out[~off & (phi >= 1)], (v2.sqrt() / 2)[~off & (phi >= 1)], rtol=1e-5)
+    two = ManifoldGP.fit(X, lengthscale=l, noise=noise, distance="two_scale")
+    assert torch.allclose(two.distance_variance(q), expected, rtol=1e-5)  # the same posterior phi
 
 
 @pytest.mark.parametrize("distance", ["paper", "two_scale"])
@@ -173,9 +213,11 @@ def test_single_query_latency_path_matches_batched_path(distance, periodic):
     X = helix_samples(34)
     gp = ManifoldGP.fit(X, lengthscale=0.3, distance=distance, periodic=periodic)
     for q in (X[3] + 0.05, X[3], X[3] + 1.0, X[3] + 50.0):
-        one, batch = gp.query(q), gp.query(q.unsqueeze(0))
-        for a, b in zip(one, batch):
-            assert torch.allclose(a, b[0], atol=1e-12)
+        one, of_one = gp.query(q), gp.query(q.unsqueeze(0))  # the latency path
+        batch = gp.query(torch.stack((q, X[5])))  # the batched path
+        for a, b, c in zip(one, of_one, batch):
+            assert b.shape == (1,) + a.shape
+            assert torch.allclose(a, c[0], atol=1e-12) and torch.allclose(b[0], c[0], atol=1e-12)
     with pytest.raises(ValueError, match="NaN"):
         gp.query(torch.tensor([0.0, float("inf"), 0.0], dtype=F64))
     with pytest.raises(ValueError, match="3 columns"):

@@ -2,12 +2,10 @@
 
 import pytest
 import torch
+from _gp_data import F64, surface_samples
 
 from torch_manifold import ManifoldGP
 from torch_manifold.gp.sparse import kd_leaves, truncated_kernel
-
-from _gp_data import F64, surface_samples
-
 
 
 @pytest.fixture(scope="module")
@@ -27,9 +25,26 @@ def test_sparse_fit_matches_exact_distance_near_the_manifold(fits):
     assert int(near.sum()) > 100
     assert float((a.distance - b.distance)[near].abs().max()) < 1e-4
     assert torch.allclose(a.gradient, b.gradient, atol=1e-4)
-    info = sparse.fit_info
-    assert info["relative_residual"] <= 1e-8 and info["cg_iterations"] > 0
     assert sparse.method == "sparse" and sparse.L.numel() == 0
+
+
+def _dense_residual(X, alpha, lengthscale, noise):
+    """``||K alpha - 1|| / ||1||`` with ``K`` built densely by plain torch (not the library's kernel code)."""
+    K = torch.exp(-torch.cdist(X, X).square() / (2 * lengthscale**2)) + noise * torch.eye(len(X), dtype=F64)
+    return float((K @ alpha - 1.0).norm() / len(X) ** 0.5)
+
+
+def test_sparse_fit_solves_the_dense_system_with_few_cg_iterations(fits):
+    X, exact, sparse = fits
+    info = sparse.fit_info
+    # the truncated kernel drops entries below exp(-cutoff^2 / 2) ~ 3.7e-6 (cutoff 5): that bounds the residual
+    assert _dense_residual(X, sparse.alpha, 0.15, 1e-4) < 2e-5
+    assert _dense_residual(X, exact.alpha, 0.15, 1e-4) < 1e-10
+    wide = ManifoldGP.fit(X, lengthscale=0.15, noise=1e-4, method="sparse", leaf_size=64, tol=1e-8, cutoff=8.0)
+    assert _dense_residual(X, wide.alpha, 0.15, 1e-4) < 5e-8  # nothing left to truncate: CG's own accuracy
+    # the additive-Schwarz preconditioner: plain CG needs ~40 iterations here, block Jacobi ~21, it ~15
+    assert 0 < info["cg_iterations"] <= 18 and 0 < wide.fit_info["cg_iterations"] <= 18
+    assert info["relative_residual"] <= 1e-8
 
 
 def test_sparse_variance_is_a_tight_upper_bound(fits):
@@ -73,3 +88,12 @@ def test_local_queries_match_the_dense_sum():
     dense = gp.query(q)
     for a, b in zip(local, dense):
         assert torch.allclose(a, b, atol=1e-10)
+
+
+def test_local_index_is_bypassed_under_vmap():
+    X = surface_samples(33, 0.2)  # N >= 1024: batched queries of 64 or more rows use the k-d leaf index
+    gp = ManifoldGP.fit(X, lengthscale=0.15, noise=1e-4, keep_factor=False)
+    g = torch.Generator().manual_seed(4)
+    q = X[torch.randint(0, len(X), (2, 80), generator=g)] + 0.05 * torch.randn(2, 80, 5, generator=g, dtype=F64)
+    out = torch.func.vmap(gp.distance)(q)  # each vmapped call sees an (80, 5) batch
+    assert torch.allclose(out, gp.distance(q.reshape(-1, 5)).reshape(2, 80), atol=1e-10)

@@ -2,11 +2,10 @@
 import math
 
 import torch
+from _gp_data import F64, central_difference, line_samples
 from torch.autograd import gradcheck, gradgradcheck
 
 from torch_manifold import ManifoldGP
-
-from _gp_data import F64, line_samples
 
 
 def _circle(radius=1.0, count=64):
@@ -43,8 +42,9 @@ def test_two_scale_derivatives_and_round_trip():
     q = (X[::6] * 1.1 + 0.02).requires_grad_()
     assert gradcheck(lambda x: gp.query(x).distance, (q,))
     assert gradgradcheck(lambda x: gp.distance(x), (q,))
-    auto = torch.autograd.grad(gp.distance(q).sum(), q)[0]
-    assert torch.allclose(gp.query(q.detach()).distance_gradient, auto, atol=1e-10)
+    fd = central_difference(gp.distance, q.detach())  # independent of the analytic and autograd paths
+    assert torch.allclose(gp.query(q.detach()).distance_gradient, fd, atol=1e-7)
+    assert torch.allclose(torch.autograd.grad(gp.distance(q).sum(), q)[0], fd, atol=1e-7)
     again = ManifoldGP.from_state_dict(gp.state_dict())
     assert again.two_scale and torch.equal(again.distance(q.detach()), gp.distance(q.detach()))
     far = gp.query(X[:1] * 100)

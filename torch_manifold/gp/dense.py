@@ -68,7 +68,7 @@ def fit_dense(features: Tensor, lengthscale: float, noise: float) -> tuple[Tenso
     return alpha, L, jitter
 
 
-def _folded_kernel(Xc: Tensor, images: Tensor, source: Tensor, lengthscale: float, noise: float) -> Tensor:
+def folded_kernel_matrix(Xc: Tensor, images: Tensor, source: Tensor, lengthscale: float, noise: float) -> Tensor:
     """Periodised ``K (N, N)``: kernel of the samples ``Xc (N, D)`` against their images ``(N', D)``,
     summed onto each image's ``source`` sample, symmetrised, plus ``noise`` on the diagonal."""
     Ki = squared_distance(Xc, images).mul_(-0.5 / lengthscale**2).exp_()
@@ -78,9 +78,11 @@ def _folded_kernel(Xc: Tensor, images: Tensor, source: Tensor, lengthscale: floa
     return K
 
 
-def fit_dense_images(Xc: Tensor, images: Tensor, source: Tensor, lengthscale: float, noise: float) -> tuple[Tensor, Tensor, float]:
+def fit_dense_images(
+    Xc: Tensor, images: Tensor, source: Tensor, lengthscale: float, noise: float
+) -> tuple[Tensor, Tensor, float]:
     """Exact fit with the periodised kernel (wrap mode): ``alpha (N,)`` per sample, ``L (N, N)``, jitter."""
-    K = _folded_kernel(Xc, images, source, lengthscale, noise)
+    K = folded_kernel_matrix(Xc, images, source, lengthscale, noise)
     L, jitter = cholesky_with_jitter(K)
     y = torch.ones(Xc.shape[0], 1, dtype=Xc.dtype, device=Xc.device)
     return torch.cholesky_solve(y, L).reshape(-1), L, jitter

@@ -1,25 +1,25 @@
 """Default hyper-parameters of the manifold GP, tied to the sampling step.
 
-Rule (documented and used by :meth:`ManifoldGP.fit` when ``lengthscale`` / ``noise`` are omitted):
+Rule (used by :meth:`ManifoldGP.fit` when ``lengthscale`` / ``noise`` are omitted):
 
-* ``l = LENGTHSCALE_PER_STEP * h`` (paper distance) or ``TWO_SCALE_LENGTHSCALE_PER_STEP * h`` with
-  ``l_2 = TWO_SCALE_RATIO * l`` (two-scale distance, see :mod:`torch_manifold.gp.model`), where ``h`` is the sampler's step ``beta`` (``samples.settings["step"]``)
-  or, without one, the median nearest-neighbour spacing of the samples. Neighbouring samples must
-  overlap for the sum of kernels to be flat along the manifold: the ripple of a row of SE bumps with
-  spacing ``h`` is ``~ 2 exp(-2 pi^2 l^2 / h^2)`` (1e-8 at ``l = h``, 1.4e-2 at ``l = h / 2``), while a
-  larger ``l`` blurs curvature (distance error ``~ l^2 / R`` for curvature radius ``R``) and makes
-  ``K`` ill-conditioned (``cond ~ exp(pi^2 l^2 / (2 h^2))``). ``l ~ h`` balances the three. The
-  two-scale distance cancels the curvature bias, so it can afford the larger, ripple-free ``l = 0.8 h``;
-  the single-scale (paper) distance trades ripple against curvature bias at ``l = 0.6 h``. With a periodic
-  kernel other sheets of the manifold come closer (across the seam), so the two-scale rule is tighter:
-  ``l = 0.7 h``, ``l_2 = 1.25 l`` (``PERIODIC_TWO_SCALE_*``).
+* ``l = LENGTHSCALE_PER_STEP * h`` (single-scale distance), or ``l = TWO_SCALE_LENGTHSCALE_PER_STEP * h`` with
+  ``l_2 = TWO_SCALE_RATIO * l`` (two-scale distance, see :mod:`torch_manifold.gp.distance`), where ``h`` is the
+  sampler's step ``beta`` (``samples.settings["step"]``) or, without one, the median nearest-neighbour
+  spacing of the samples. Three effects set ``l / h``: neighbouring samples must overlap for the sum of
+  kernels to be flat along the manifold (the ripple of a row of SE bumps at spacing ``h`` decays as
+  ``exp(-2 pi^2 l^2 / h^2)``); a larger ``l`` blurs curvature (distance bias ``~ l^2 / R`` for a curvature
+  radius ``R``) and makes ``K`` ill-conditioned (``cond ~ exp(pi^2 l^2 / (2 h^2))``). ``l`` of the order of
+  ``h`` balances them. The two-scale distance cancels the curvature bias, so its rule affords a larger,
+  ripple-free ``l`` than the single-scale rule, which trades ripple against curvature bias. With a periodic
+  kernel other sheets of the manifold come closer (across the seam), so the periodic two-scale rule is
+  tighter (``PERIODIC_TWO_SCALE_LENGTHSCALE_PER_STEP``, ``PERIODIC_TWO_SCALE_RATIO``).
 * ``noise = DEFAULT_NOISE`` (the variance ``sigma^2`` added to ``K``'s diagonal, GPyTorch's convention):
   samples are on the manifold to solver tolerance, so the noise is a regulariser that keeps
   ``cond(K) <~ 1 / sigma^2`` while lowering ``phi`` on the samples by only ``~ sigma^2 * alpha``.
 
-The constants were chosen on the 3-link planar arm (links 0.3, 0.25, 0.2; Newton samples at
-``beta = 0.5``) for the tuning target ``p* = (0.35, 0.25)`` by distance RMSE against dense analytic IK over
-``d < 0.5``; ``benchmarks/bench_gp.py`` reports the RMSE on a different target, ``(0.1, -0.4)``.
+Where the constants were tuned: the 3-link planar arm (links 0.3, 0.25, 0.2; Newton samples), target
+``p* = (0.35, 0.25)``, by distance RMSE against dense analytic IK near the manifold. ``benchmarks/bench_gp.py``
+measures them on a different target (figures in ``benchmarks/RESULTS.md``).
 """
 from __future__ import annotations
 

@@ -24,6 +24,7 @@ one-matmul expansion applies. Images farther than ``radius`` are dropped (kernel
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import torch
 from torch import nn
@@ -59,6 +60,13 @@ class SEKernel(nn.Module):
     ``features(q): (B, n) -> (B, D)`` with ``D = n + #periodic``; ``forward(a, b) -> (A, B)``.
     """
 
+    lengthscale: Tensor
+    periodic: Tensor
+    wrap: Tensor
+    _free_index: Tensor
+    _periodic_index: Tensor
+    _joint_order: Tensor
+
     def __init__(
         self, n: int, lengthscale: float = 1.0, periodic: bool | Tensor | None = None, mode: str = "chordal"
     ) -> None:
@@ -87,11 +95,18 @@ class SEKernel(nn.Module):
         self._wrap = bool(self.wrap) and bool(mask.any())
         if self._wrap:  # wrapped angles are the features: no cos/sin columns
             self._free_idx, self._per_idx = list(range(mask.numel())), []
-            return
-        self._free_idx = torch.nonzero(~mask).reshape(-1).tolist()
-        self._per_idx = torch.nonzero(mask).reshape(-1).tolist()
+        else:
+            self._free_idx = torch.nonzero(~mask).reshape(-1).tolist()
+            self._per_idx = torch.nonzero(mask).reshape(-1).tolist()
+        dev = self.periodic.device
+        # feature columns [free, cos(periodic), sin(periodic)] back to joint order (non-persistent: follows .to())
+        order = torch.tensor(self._free_idx + self._per_idx, dtype=torch.long)
+        for name, index in (("_free_index", torch.tensor(self._free_idx, dtype=torch.long)),
+                            ("_periodic_index", torch.tensor(self._per_idx, dtype=torch.long)),
+                            ("_joint_order", torch.argsort(order))):
+            self.register_buffer(name, index.to(dev), persistent=False)
 
-    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):  # noqa: D401 - torch hook
+    def _load_from_state_dict(self, state_dict: dict, prefix: str, *args: Any, **kwargs: Any) -> None:  # torch hook
         key = prefix + "periodic"
         if key in state_dict and state_dict[key].shape != self.periodic.shape:
             self.periodic = torch.zeros_like(state_dict[key], dtype=torch.bool)
@@ -116,32 +131,34 @@ class SEKernel(nn.Module):
         return self.n + len(self._per_idx)
 
     def features(self, q: Tensor) -> Tensor:
-        """Feature map ``e(q): (B, n) -> (B, D)``; the identity for a Euclidean kernel."""
+        """Feature map ``e(q): (..., n) -> (..., D)``; the identity for a Euclidean kernel."""
         if self._wrap:
             wrapped = torch.remainder(q + math.pi, 2 * math.pi) - math.pi
-            return torch.where(self.periodic.to(q.device), wrapped, q)
+            return torch.where(self.periodic, wrapped, q)
         if not self._per_idx:
             return q
-        qp = q[:, self._per_idx]
-        return torch.cat((q[:, self._free_idx], torch.cos(qp), torch.sin(qp)), dim=-1)
+        if not self._free_idx:
+            return torch.cat((torch.cos(q), torch.sin(q)), dim=-1)
+        qp = q.index_select(-1, self._periodic_index)
+        return torch.cat((q.index_select(-1, self._free_index), torch.cos(qp), torch.sin(qp)), dim=-1)
 
     def pullback(self, q: Tensor, g: Tensor) -> Tensor:
-        """Map a feature-space gradient ``g: (B, D)`` to joint space ``(B, n)`` (chain rule of ``e``)."""
+        """Map a feature-space gradient ``g: (..., D)`` to joint space ``(..., n)`` (chain rule of ``e``)."""
         if not self._per_idx:
             return g
         nf, npd = len(self._free_idx), len(self._per_idx)
-        qp = q[:, self._per_idx]
-        gp = torch.cos(qp) * g[:, nf + npd:] - torch.sin(qp) * g[:, nf:nf + npd]
-        out = torch.empty(q.shape[0], self.n, dtype=g.dtype, device=g.device)
-        out = out.index_copy(1, torch.tensor(self._free_idx, device=g.device, dtype=torch.long), g[:, :nf]) if nf else out
-        return out.index_copy(1, torch.tensor(self._per_idx, device=g.device, dtype=torch.long), gp)
+        qp = q if nf == 0 else q.index_select(-1, self._periodic_index)
+        gp = torch.cos(qp) * g[..., nf + npd:] - torch.sin(qp) * g[..., nf:nf + npd]
+        if nf == 0:
+            return gp
+        return torch.cat((g[..., :nf], gp), dim=-1).index_select(-1, self._joint_order)
 
     def forward(self, a: Tensor, b: Tensor) -> Tensor:
         """Kernel matrix ``(A, B)`` between configurations ``a: (A, n)`` and ``b: (B, n)`` (chordal or
         Euclidean; in wrap mode the nearest-image kernel of the wrapped angles)."""
         if self._wrap:
             diff = torch.remainder(a.unsqueeze(1) - b.unsqueeze(0) + math.pi, 2 * math.pi) - math.pi
-            diff = torch.where(self.periodic.to(a.device), diff, a.unsqueeze(1) - b.unsqueeze(0))
+            diff = torch.where(self.periodic, diff, a.unsqueeze(1) - b.unsqueeze(0))
             return torch.exp(diff.square().sum(-1) * (-0.5 / float(self.lengthscale) ** 2))
         l2 = float(self.lengthscale) ** 2
         return torch.exp(squared_distance(self.features(a), self.features(b)).mul_(-0.5 / l2))

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from typing import Any
+from typing import Any, Callable
 
 import torch
 
@@ -63,7 +63,9 @@ def _box_gap(lo: Tensor, hi: Tensor) -> Tensor:
     return (gap * gap).sum(-1)
 
 
-def truncated_kernel(points: Tensor, ranges: list[tuple[int, int]], lengthscale: float, cutoff: float, noise: float) -> Tensor:
+def truncated_kernel(
+    points: Tensor, ranges: list[tuple[int, int]], lengthscale: float, cutoff: float, noise: float
+) -> Tensor:
     """CSR ``K (N, N)``: SE entries with distance ``<= cutoff * l`` plus ``noise`` on the diagonal.
 
     ``points`` must already be in leaf order (``ranges`` contiguous)."""
@@ -76,7 +78,8 @@ def truncated_kernel(points: Tensor, ranges: list[tuple[int, int]], lengthscale:
     rows, cols, vals = [], [], []
     scale = -0.5 / lengthscale**2
     for c, (a, b) in enumerate(ranges):
-        cand = torch.cat([torch.arange(s, e, device=points.device) for (s, e), ok in zip(ranges, near[c].tolist()) if ok])
+        cand = torch.cat([torch.arange(s, e, device=points.device)
+                          for (s, e), ok in zip(ranges, near[c].tolist()) if ok])
         d2 = squared_distance(points[a:b], points[cand], sq[a:b], sq[cand])
         i, j = torch.nonzero(d2 <= r2, as_tuple=True)
         rows.append(i + a)
@@ -90,7 +93,9 @@ def truncated_kernel(points: Tensor, ranges: list[tuple[int, int]], lengthscale:
     index_dtype = torch.int32 if vals_t.numel() < 2**31 else torch.long  # less memory traffic per matvec
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
-        return torch.sparse_csr_tensor(crow.to(index_dtype), cols_t.to(index_dtype), vals_t, (N, N), check_invariants=False)
+        return torch.sparse_csr_tensor(
+            crow.to(index_dtype), cols_t.to(index_dtype), vals_t, (N, N), check_invariants=False
+        )
 
 
 def _point_box_gap(points: Tensor, lo: Tensor, hi: Tensor) -> Tensor:
@@ -107,7 +112,9 @@ class AdditiveSchwarz:
     size and applied in one batched ``cholesky_solve``.
     """
 
-    def __init__(self, points: Tensor, ranges: list[tuple[int, int]], lengthscale: float, noise: float, overlap: float) -> None:
+    def __init__(
+        self, points: Tensor, ranges: list[tuple[int, int]], lengthscale: float, noise: float, overlap: float
+    ) -> None:
         N, dev = points.shape[0], points.device
         lo = torch.stack([points[a:b].min(0).values for a, b in ranges])
         hi = torch.stack([points[a:b].max(0).values for a, b in ranges])
@@ -153,7 +160,9 @@ class AdditiveSchwarz:
         return out[: self.N]
 
 
-def conjugate_gradient(matvec, b: Tensor, precond, tol: float, max_iter: int) -> tuple[Tensor, int, float]:
+def conjugate_gradient(
+    matvec: Callable[[Tensor], Tensor], b: Tensor, precond: Callable[[Tensor], Tensor], tol: float, max_iter: int
+) -> tuple[Tensor, int, float]:
     """Preconditioned CG for SPD systems: returns ``x``, iterations, final relative residual."""
     x = precond(b)
     r = b - matvec(x)
@@ -201,7 +210,8 @@ def fit_sparse(
     x, it, res = conjugate_gradient(lambda v: torch.mv(K, v), b, pre, tol, max_iter)
     t3 = time.perf_counter()
     if res > tol:
-        warnings.warn(f"sparse GP fit: CG stopped after {it} iterations at relative residual {res:.2e} > tol {tol:g}", RuntimeWarning, stacklevel=3)
+        warnings.warn(f"sparse GP fit: CG stopped after {it} iterations at relative residual {res:.2e} > tol {tol:g}",
+                      RuntimeWarning, stacklevel=3)
     alpha = torch.empty_like(x)
     alpha[perm] = x
     info = {
