@@ -78,7 +78,7 @@ def run(quick: bool = False, offset: float = 0.5, steps: int = 3, seed: int = 0)
         idx = torch.randperm(len(samples), generator=gen)[:n_rec]
         direction = torch.nn.functional.normalize(torch.randn(n_rec, panda.n, generator=gen, dtype=torch.float64), dim=-1)
         starts = samples.q[idx] + offset * l * direction
-        recovered = project(exact, starts, steps=steps).q
+        recovered = project(exact, starts, max_steps=steps).q
         T = panda.end_pose(recovered)
         pos_err = set_distance(T[:, :3, 3])
         ang_err = torch.arccos((-T[:, 2, 2]).clamp(-1.0, 1.0))  # flange z axis vs world -z
@@ -90,7 +90,7 @@ def run(quick: bool = False, offset: float = 0.5, steps: int = 3, seed: int = 0)
             lengthscale=l, gp_exact_s=t_exact, gp_sparse_s=t_sparse, paper_gp_s=paper["gp_s"],
             rmse_recovered_m=float(pos_err.pow(2).mean().sqrt()), rmse_recovered_rad=float(ang_err.pow(2).mean().sqrt()),
             rmse_samples_m=float(samples.residual_norm.pow(2).mean().sqrt()), paper_rmse_m=paper["rmse_m"],
-            sparse_vs_exact_max_abs=float(agree), recovered=n_rec, offset=offset, steps=steps,
+            sparse_vs_exact_max_abs=float(agree), recovered=n_rec, offset=offset, max_steps=steps,
         ))
     return rows
 

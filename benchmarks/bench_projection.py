@@ -5,7 +5,8 @@ For each robot, one run:
 1. build the representation once: Jacobian-guided samples (``sample_manifold``) + ``ManifoldGP.fit``;
 2. draw ``N`` random starts uniform in ``[-pi, pi]^n`` (seeded);
 3. project them with 1, 2, 3 field steps (``method`` = the paper's step ``field``, ``gauss_newton`` on
-   ``d``, ``mean_shift``), then refine with the task's Gauss-Newton (``refine_to_task``);
+   ``d``, ``mean_shift``), then refine with the task's Gauss-Newton (``project(..., refine=True)``, which
+   runs ``refine_to_task``);
 4. solve IK from the same starts from scratch: the library's ``solve_ik``, the same Gauss-Newton as the
    refinement (``refine_to_task``) and pytorch-kinematics' ``PseudoInverseIK``.
 
@@ -16,7 +17,8 @@ successes. ``speedup`` = time per solution of
 ``solve_ik`` from scratch / time per solution of the row (> 1: faster than IK from scratch). Every
 solver stops at the same criterion (residual norm <= 1e-4), with the same 100-iteration budget.
 The one-off build time (sampling + fit) is reported separately: it is what the queries amortise;
-"break-even solutions" = build time / time saved per solution against ``solve_ik``.
+"break-even solutions" = build time / time saved per solution against ``solve_ik``. "false converged" counts
+the rows ``project`` flags ``converged`` that fail the independent success test above (it must be 0).
 
 Latency: one projection step (``projection_step``: one field query + the step) for a single
 configuration (B = 1, median of repeated calls; the paper reports ~0.04 ms) and throughput for B = 10^4.
@@ -125,7 +127,7 @@ def _success_rows(robot: str, n_starts: int, step: float, methods, steps_list, r
     starts = (torch.rand(n_starts, task.n, generator=g, dtype=torch.float64) * 2 - 1) * math.pi
     rows = []
 
-    def add(name, q, seconds, field_only=None, field_median=None):
+    def add(name, q, seconds, field_only=None, field_median=None, flagged=None):
         ok = _success(task, q, target)
         k = int(ok.sum())
         rows.append({
@@ -133,7 +135,9 @@ def _success_rows(robot: str, n_starts: int, step: float, methods, steps_list, r
             "field-only success": "" if field_only is None else f"{field_only:.3f}",
             "field-only median residual": "" if field_median is None else f"{field_median:.2e}",
             "success": round(k / n_starts, 3), "ms/solution": (1e3 * seconds / k) if k else float("inf"),
-            "seconds": seconds,
+            # rows the result flags as converged that fail the independent success test (must be 0)
+            "false converged": "" if flagged is None else int((flagged & ~ok).sum()),
+            "seconds": seconds, "successes": k,
         })
 
     # IK from scratch (baselines), same starts
@@ -148,14 +152,15 @@ def _success_rows(robot: str, n_starts: int, step: float, methods, steps_list, r
 
     for method in methods:
         for steps in steps_list:
-            def run():
-                pr = project(gp, starts, steps=steps, method=method, tol=1e-9)
-                ref = refine_to_task(task, target, pr.q, tol=IK_TOL, max_iterations=IK_ITERS)
-                return pr, ref
-            (pr, ref), t = _timed(run, repeats)
+            def run(method=method, steps=steps):
+                return project(gp, starts, max_steps=steps, method=method, tol=1e-9, task=task, target=target,
+                               refine=True, refine_tol=IK_TOL, refine_iterations=IK_ITERS)
+            res, t = _timed(run, repeats)
+            pr = project(gp, starts, max_steps=steps, method=method, tol=1e-9)  # the field's answer alone
             field_ok = float(_success(task, pr.q, target).double().mean())
             field_med = float(task.residual(pr.q, target).norm(dim=-1).median())
-            add(f"project {method} x{steps} + refine", ref.q, t, field_only=field_ok, field_median=field_med)
+            add(f"project {method} x{steps} + refine", res.q, t, field_only=field_ok, field_median=field_med,
+                flagged=res.converged)
     base = rows[0]["ms/solution"]
     for r in rows:
         r["speedup"] = base / r["ms/solution"] if r["ms/solution"] > 0 else float("nan")
@@ -192,7 +197,8 @@ def _latency_rows(robot: str, step: float, batch: int, quick: bool) -> list[dict
              lambda: projection_step(gp, qb, "mean_shift")),
             ("projection_step field (paper)", lambda: projection_step(gp, q1, "field"),
              lambda: projection_step(gp, qb, "field")),
-            ("project steps=1 (safeguarded)", lambda: project(gp, q1, steps=1), lambda: project(gp, qb, steps=1)),
+            ("project max_steps=1 (safeguarded)", lambda: project(gp, q1, max_steps=1),
+             lambda: project(gp, qb, max_steps=1)),
         ):
             single = _median_call_seconds(fn1, reps, inner)
             many = _median_call_seconds(fnb, reps, 1 if quick else 3)
@@ -236,7 +242,7 @@ def _fmt(v) -> str:
 
 
 def _table(rows: list[dict]) -> str:
-    cols = [c for c in rows[0] if c not in ("table", "seconds")]
+    cols = [c for c in rows[0] if c not in ("table", "seconds", "successes")]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     lines += ["| " + " | ".join(_fmt(r[c]) for c in cols) + " |" for r in rows]
     return "\n".join(lines)

@@ -1,12 +1,12 @@
-"""pytorch-mppi adapter: MPPI on a joint-velocity system driven to the manifold by the field costs."""
-import pytest
+"""pytorch-mppi adapter: MPPI on a joint-velocity system driven to the manifold by the field costs.
+
+pytorch-mppi is in the dev extra, so these tests run (never skip) in a development install.
+"""
 import torch
 
-pytest.importorskip("pytorch_mppi")
+from torch_manifold.integrations import ManifoldMPPICost, joint_velocity_dynamics, make_mppi
 
-from torch_manifold.integrations import ManifoldMPPICost, joint_velocity_dynamics, make_mppi  # noqa: E402
-
-from projection_fields import planar  # noqa: E402
+from projection_fields import planar
 
 
 def test_costs_shapes_and_values():

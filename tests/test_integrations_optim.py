@@ -44,3 +44,9 @@ def test_optim_errors():
         optimize_trajectory(gp, samples.q[:1], horizon=0)
     with pytest.raises(ValueError, match="init"):
         optimize_trajectory(gp, samples.q[:1], horizon=3, init=torch.zeros(1, 2, 3))
+    with pytest.raises(ValueError, match="iterations"):
+        optimize_trajectory(gp, samples.q[:1], iterations=-1)
+    with pytest.raises(ValueError, match="smoothness_weight"):
+        optimize_trajectory(gp, samples.q[:1], smoothness_weight=float("nan"))
+    with pytest.raises(ValueError, match="NaN"):
+        optimize_trajectory(gp, samples.q[:1], horizon=2, init=torch.full((1, 2, 3), float("nan")))

@@ -1,8 +1,17 @@
-"""theseus adapter: a CostFunction with error d(q), solved by theseus' Gauss-Newton and LM."""
+"""theseus adapter: a CostFunction with error d(q), solved by theseus' Gauss-Newton and LM.
+
+theseus-ai is part of the development install (scripts/install.sh), so these tests fail rather than skip
+when it is missing; only an install made with ``TM_SKIP_THESEUS=1`` skips them, and says so.
+"""
+import os
+
 import pytest
 import torch
 
-th = pytest.importorskip("theseus")
+if os.environ.get("TM_SKIP_THESEUS", "0") == "1":
+    pytest.skip("TM_SKIP_THESEUS=1: theseus-ai was not installed on purpose", allow_module_level=True)
+
+import theseus as th  # noqa: E402  (an ImportError here is a broken install, not a reason to skip)
 
 from torch_manifold.integrations import ManifoldDistanceCostFunction, closest_point, closest_point_layer  # noqa: E402
 
@@ -55,3 +64,20 @@ def test_theseus_dimension_error():
         ManifoldDistanceCostFunction(th.Vector(4, name="q"), gp, th.ScaleCostWeight(1.0))
     with pytest.raises(ValueError, match="optimizer"):
         closest_point_layer(gp, optimizer="adam")
+
+
+def test_closest_point_inputs_follow_the_library_rules():
+    task, target, gp, samples = planar()
+    empty = closest_point(gp, torch.zeros(0, 3, dtype=torch.float64))
+    assert empty.shape == (0, 3)
+    q0 = near_manifold_starts(samples, 2, 0.15, seed=3)
+    single = closest_point(gp, q0[0], max_iterations=5)
+    assert single.shape == (3,)
+    torch.testing.assert_close(single, closest_point(gp, q0[:1], max_iterations=5)[0])
+    half = closest_point(gp, q0.half(), max_iterations=5)
+    assert half.dtype == torch.float16
+    assert float(gp.distance(half.double()).max()) < float(gp.distance(q0).max())
+    with pytest.raises(ValueError, match="q_ref"):
+        closest_point(gp, q0, q_ref=q0[:1])
+    with pytest.raises(ValueError, match="NaN"):
+        closest_point(gp, torch.full((1, 3), float("nan")))

@@ -4,7 +4,7 @@ import torch
 
 from torch_manifold import ManifoldDistanceCost, ManifoldGP, TrajectoryCost, manifold_distance, smoothness_cost
 
-from projection_fields import near_manifold_starts, planar
+from projection_fields import CircleField, near_manifold_starts, planar
 
 
 def _traj(samples, B=4, H=5, scale=0.2, seed=0):
@@ -23,13 +23,32 @@ def test_manifold_distance_value_and_gradient_match_the_field():
     assert torch.autograd.gradcheck(lambda x: manifold_distance(gp, x, squared=True), (q,), eps=1e-6, atol=1e-6)
 
 
-def test_squared_distance_has_finite_zero_gradient_on_the_manifold():
+def _central_differences(fn, q, eps=1e-6):
+    """``(B, n)`` central finite differences of a per-row scalar ``fn: (B, n) -> (B,)``."""
+    cols = []
+    for j in range(q.shape[1]):
+        e = torch.zeros_like(q)
+        e[:, j] = eps
+        cols.append((fn(q + e) - fn(q - e)) / (2 * eps))
+    return torch.stack(cols, -1)
+
+
+def test_squared_distance_gradient_vanishes_on_the_manifold():
+    # exact field: d = 0 on the circle, so the gradient of d^2 / 2 is exactly 0 there (and nowhere NaN)
+    field = CircleField()
+    on = torch.tensor([[1.0, 0.0], [0.6, -0.8]], dtype=torch.float64, requires_grad=True)
+    manifold_distance(field, on, squared=True).sum().backward()
+    assert torch.equal(on.grad, torch.zeros_like(on))
+    # the GP: at the samples the gradient matches finite differences of d^2 / 2 and is >10x smaller than
+    # at points 0.2 rad away (d ~ 3e-3 at a sample: it is the GP's noise floor, not exactly 0)
     task, target, gp, samples = planar()
-    q = samples.q[:5].clone().requires_grad_(True)
-    c = manifold_distance(gp, q, squared=True)
-    c.sum().backward()
-    assert bool(torch.isfinite(q.grad).all())
-    assert float(c.detach().max()) < 1e-4  # samples sit at phi ~ 1 - noise, d ~ 3e-3
+    half_sq = lambda x: 0.5 * gp.distance(x) ** 2  # noqa: E731
+    near = samples.q[:6].clone().requires_grad_(True)
+    manifold_distance(gp, near, squared=True).sum().backward()
+    torch.testing.assert_close(near.grad, _central_differences(half_sq, near.detach()), atol=1e-7, rtol=1e-4)
+    off = near_manifold_starts(samples, 6, 0.2, seed=3).requires_grad_(True)
+    manifold_distance(gp, off, squared=True).sum().backward()
+    assert float(near.grad.norm(dim=-1).max()) < 0.1 * float(off.grad.norm(dim=-1).median())
 
 
 def test_terminal_and_all_waypoint_costs():

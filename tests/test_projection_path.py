@@ -19,9 +19,10 @@ def test_paths_end_on_the_manifold_with_bounded_steps():
     q0 = _random_starts(40, 3, 0)
     p = path_to_manifold(gp, q0, step_size=0.05, task=task, target=target)
     assert p.points.shape[0] == 40 and p.points.shape[-1] == 3
-    assert float(p.converged.double().mean()) > 0.9
-    conv = p.converged
+    assert float(p.field_converged.double().mean()) > 0.9
+    conv = p.field_converged
     assert float(p.distance[conv].max()) <= 1e-4
+    assert not bool(p.converged.any())  # with a task: |f(q) - p*| <= task_tol (1e-6), which field-only ends miss
     assert float(p.residual_norm[conv].max()) < 2e-2  # the field's own accuracy; refinement gives 1e-8
     r0 = task.residual(q0, target).norm(dim=-1)
     assert p.residual_norm[conv].median() < 0.05 * r0[conv].median()
@@ -34,8 +35,9 @@ def test_paths_end_on_the_manifold_with_bounded_steps():
     # ragged: different starts need different numbers of steps; padding repeats the end point
     assert int(p.lengths.max()) > int(p.lengths.min())
     i = int(torch.argmin(p.lengths))
-    torch.testing.assert_close(p.points[i, int(p.lengths[i]):], p.end[i].expand(p.points.shape[1] - int(p.lengths[i]), -1))
-    assert torch.equal(p.steps, p.lengths - 1)
+    pad = p.points.shape[1] - int(p.lengths[i])
+    torch.testing.assert_close(p.points[i, int(p.lengths[i]):], p.end[i].expand(pad, -1))
+    assert torch.equal(p.accepted_steps, p.lengths - 1)
 
 
 def test_field_distance_decreases_along_each_path():
@@ -52,7 +54,7 @@ def test_single_start_and_max_steps_cap():
     q0 = _random_starts(1, 3, 1)[0]
     p = path_to_manifold(gp, q0, step_size=0.01, max_steps=3)
     assert len(p) == 1 and p.path(0).shape[0] <= 4
-    assert int(p.steps[0]) <= 3
+    assert int(p.accepted_steps[0]) <= 3
 
 
 def test_path_errors():

@@ -8,7 +8,7 @@ import torch
 from torch_manifold import ManifoldGP, ManifoldProjection, project
 from torch_manifold.projection import projection_step, refine_to_task
 
-from projection_fields import near_manifold_starts, panda, planar
+from projection_fields import CircleField, HoleyCircleField, near_manifold_starts, panda, planar
 
 
 def test_step_formulas_match_their_definitions():
@@ -44,17 +44,17 @@ def test_projection_reduces_distance_and_residual_near_the_manifold(method):
     q0 = near_manifold_starts(samples, 200, 0.1, seed=2)
     r0 = task.residual(q0, target).norm(dim=-1)
     d0 = gp.distance(q0)
-    out = project(gp, q0, steps=3, method=method, task=task, target=target)
+    out = project(gp, q0, max_steps=3, method=method, task=task, target=target)
     assert out.q.shape == q0.shape
     assert bool((out.distance <= d0 + 1e-12).all())  # the safeguard never accepts a worse point
     assert out.residual_norm.median() < 0.1 * r0.median()
     assert out.residual_norm.median() < 1e-2
 
 
-def test_projection_from_random_starts_on_panda():
+def test_projection_reduces_the_residual_of_perturbed_samples_on_panda():
     task, target, gp, samples = panda()
     q0 = near_manifold_starts(samples, 100, 0.15, seed=3)
-    out = project(gp, q0, steps=2, task=task, target=target)
+    out = project(gp, q0, max_steps=2, task=task, target=target)
     r0 = task.residual(q0, target).norm(dim=-1)
     assert out.residual_norm.median() < 0.2 * r0.median()
 
@@ -63,11 +63,11 @@ def test_projection_from_random_starts_on_panda():
 def test_refinement_reaches_1e_8(which):
     task, target, gp, samples = planar() if which == "planar" else panda()
     q0 = near_manifold_starts(samples, 50, 0.2, seed=4)
-    out = project(gp, q0, steps=2, task=task, target=target, refine=True)
+    out = project(gp, q0, max_steps=2, task=task, target=target, refine=True)
     assert bool(out.converged.all())
     assert float(task.residual(out.q, target).norm(dim=-1).max()) <= 1e-8
     # the refined point stays near the field's answer (minimum-norm Gauss-Newton)
-    field_only = project(gp, q0, steps=2)
+    field_only = project(gp, q0, max_steps=2)
     assert float((out.q - field_only.q).norm(dim=-1).median()) < 0.1
 
 
@@ -82,16 +82,16 @@ def test_refine_to_task_single_vector_and_residuals():
 def test_single_vector_and_dtype_follow_input():
     task, target, gp, samples = planar()
     q = samples.q[3] + 0.05
-    out = project(gp, q.float(), steps=2)
+    out = project(gp, q.float(), max_steps=2)
     assert out.q.shape == (3,) and out.q.dtype == torch.float32 and out.distance.dim() == 0
 
 
 def test_manifold_projection_gradcheck():
     task, target, gp, samples = planar()
-    layer = ManifoldProjection(gp, steps=2, method="mean_shift")
+    layer = ManifoldProjection(gp, max_steps=2, method="mean_shift")
     q = near_manifold_starts(samples, 3, 0.1, seed=5).requires_grad_(True)
     assert torch.autograd.gradcheck(layer, (q,), eps=1e-6, atol=1e-5)
-    layer_gn = ManifoldProjection(gp, steps=1, method="gauss_newton")
+    layer_gn = ManifoldProjection(gp, max_steps=1, method="gauss_newton")
     q = near_manifold_starts(samples, 3, 0.15, seed=6)
     q = q[gp.distance(q) > 1e-3].detach().requires_grad_(True)
     assert q.shape[0] > 0
@@ -100,17 +100,17 @@ def test_manifold_projection_gradcheck():
 
 def test_manifold_projection_module_moves_with_to_and_refines():
     task, target, gp, samples = planar()
-    layer = ManifoldProjection(gp, steps=2, task=task, target=target, refine=True)
+    layer = ManifoldProjection(gp, max_steps=2, task=task, target=target, refine=True)
     q = near_manifold_starts(samples, 8, 0.1, seed=7)
     out = layer(q)
     assert float(task.residual(out, target).norm(dim=-1).max()) <= 1e-8
     assert "refine=True" in repr(layer)
     # .to() moves the field with the module; the field-only layer then runs in float32
-    layer32 = ManifoldProjection(copy.deepcopy(gp), steps=2).to(torch.float32)
+    layer32 = ManifoldProjection(copy.deepcopy(gp), max_steps=2).to(torch.float32)
     assert layer32.field.alpha.dtype == torch.float32
     out32 = layer32(q.float())
     assert out32.dtype == torch.float32
-    torch.testing.assert_close(out32.double(), ManifoldProjection(gp, steps=2)(q), atol=1e-4, rtol=0)
+    torch.testing.assert_close(out32.double(), ManifoldProjection(gp, max_steps=2)(q), atol=1e-4, rtol=0)
 
 
 def test_errors_name_the_problem():
@@ -129,69 +129,47 @@ def test_errors_name_the_problem():
         project(gp, torch.zeros(2, 3), refine=True)
     with pytest.raises(ValueError, match="together"):
         project(gp, torch.zeros(2, 3), task=task)
-    with pytest.raises(ValueError, match="steps"):
-        project(gp, torch.zeros(2, 3), steps=0)
+    with pytest.raises(ValueError, match="max_steps"):
+        project(gp, torch.zeros(2, 3), max_steps=0)
+    with pytest.raises(ValueError, match="task_tol"):
+        project(gp, torch.zeros(2, 3), task=task, target=target, task_tol=0.0)
+    with pytest.raises(ValueError, match="max_step_length"):
+        project(gp, torch.zeros(2, 3), max_step_length=-1.0)
     with pytest.raises(ValueError, match="joints"):
         project(gp, torch.zeros(2, 3), task=panda()[0], target=panda()[1])
     with pytest.raises(RuntimeError, match="not fitted"):
         ManifoldProjection(ManifoldGP(3))
 
 
-def test_far_starts_use_the_field_beyond_its_distance_cap():
+@pytest.mark.parametrize("method", ["mean_shift", "gauss_newton", "field"])
+def test_far_starts_use_the_field_beyond_its_distance_cap(method):
     task, target, gp, samples = planar()
     g = torch.Generator().manual_seed(8)
     q0 = (torch.rand(300, 3, generator=g, dtype=torch.float64) * 2 - 1) * math.pi
-    out = project(gp, q0, steps=3, task=task, target=target)
+    beyond = gp.distance(q0) >= float(gp.max_distance) * (1 - 1e-9)  # starts where d is capped and flat
+    assert int(beyond.sum()) > 50
+    out = project(gp, q0, max_steps=6, task=task, target=target, method=method)
     r0 = task.residual(q0, target).norm(dim=-1)
     assert float((out.residual_norm < 1e-2).double().mean()) > 0.9
+    assert float((out.residual_norm[beyond] < 1e-2).double().mean()) > 0.9  # the capped starts get there too
+    assert not bool((out.converged & (out.residual_norm > 1e-6)).any())
     assert out.residual_norm.median() < 0.05 * r0.median()
-
-
-class _CircleField:
-    """Exact distance field of the unit circle in R^2 (a field that is a true distance, |grad d| = 1)."""
-
-    n = 2
-    lengthscale = 0.5
-
-    def query(self, q):
-        from collections import namedtuple
-
-        Q = namedtuple("Q", "phi distance gradient distance_gradient")
-        r = q.norm(dim=-1, keepdim=True)
-        d = (r - 1.0).abs()
-        gd = torch.sign(r - 1.0) * q / r
-        phi = torch.exp(-(d**2) / (2 * self.lengthscale**2))
-        g = -phi * d / self.lengthscale**2 * gd
-        return Q(phi.squeeze(-1), d.squeeze(-1), g, gd)
 
 
 @pytest.mark.parametrize("method", ["field", "gauss_newton", "mean_shift"])
 def test_one_step_is_exact_on_a_true_distance_field(method):
-    field = _CircleField()
+    field = CircleField()
     q = torch.tensor([[2.0, 0.0], [0.3, -0.4], [-1.5, 2.0]], dtype=torch.float64)
-    out = project(field, q, steps=1, method=method)
+    out = project(field, q, max_steps=1, method=method)
     torch.testing.assert_close(out.q.norm(dim=-1), torch.ones(3, dtype=torch.float64))
     torch.testing.assert_close(out.q, q / q.norm(dim=-1, keepdim=True))  # the closest point
-    assert bool(out.converged.all())
-
-
-class _HoleyCircleField(_CircleField):
-    """The circle field, but unable to answer (NaN) for x > 5."""
-
-    def query(self, q):
-        res = super().query(q)
-        bad = q[:, 0] > 5
-        nan = torch.full_like(res.distance, float("nan"))
-        return type(res)(
-            torch.where(bad, nan, res.phi), torch.where(bad, nan, res.distance),
-            torch.where(bad.unsqueeze(-1), float("nan"), res.gradient),
-            torch.where(bad.unsqueeze(-1), float("nan"), res.distance_gradient),
-        )
+    assert bool(out.converged.all()) and out.status == ["converged"] * 3
 
 
 def test_rows_the_field_cannot_answer_stay_put_without_nan():
     q = torch.tensor([[6.0, 0.0], [2.0, 0.0]], dtype=torch.float64)
-    out = project(_HoleyCircleField(), q, steps=2, method="gauss_newton")
+    out = project(HoleyCircleField(), q, max_steps=2, method="gauss_newton")
     torch.testing.assert_close(out.q[0], q[0])
     assert out.distance[0] == float("inf") and not bool(out.converged[0])
     torch.testing.assert_close(out.q[1], torch.tensor([1.0, 0.0], dtype=torch.float64))
+    assert out.status == ["far", "converged"]

@@ -6,11 +6,11 @@ The system is ``q_{t+1} = q_t + dt * u_t`` (state ``q``, control = joint velocit
 """
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Callable
 
 import torch
 
-from ..field import check_field, query_finite
+from ..field import Field, check_field, query_finite, working_dtype
 from ..validation import check_positive
 
 Tensor = torch.Tensor
@@ -37,7 +37,7 @@ class ManifoldMPPICost:
 
     def __init__(
         self,
-        field: Any,
+        field: Field,
         running_weight: float = 10.0,
         terminal_weight: float = 100.0,
         control_weight: float = 0.01,
@@ -50,10 +50,15 @@ class ManifoldMPPICost:
         self.control_weight = float(control_weight)
         self.far_cost = float(far_cost)
 
+    def _distance(self, q: Tensor) -> Tensor:
+        """Field distance of ``q: (..., n)`` -> ``(...)`` in at least float32 (inf where the field cannot answer)."""
+        flat = q.reshape(-1, self.n)
+        return query_finite(self.field, flat.to(working_dtype(flat.dtype))).distance.reshape(q.shape[:-1])
+
     def _half_sq_distance(self, q: Tensor) -> Tensor:
-        d = query_finite(self.field, q.reshape(-1, self.n)).distance
+        d = self._distance(q)
         c = 0.5 * d * d
-        return torch.where(torch.isfinite(c), c, torch.full_like(c, self.far_cost)).reshape(q.shape[:-1])
+        return torch.where(torch.isfinite(c), c, torch.full_like(c, self.far_cost)).to(q.dtype)
 
     def running(self, state: Tensor, action: Tensor) -> Tensor:
         return self.running_weight * self._half_sq_distance(state) + 0.5 * self.control_weight * action.square().sum(-1)
@@ -62,12 +67,12 @@ class ManifoldMPPICost:
         return self.terminal_weight * self._half_sq_distance(states[..., -1, :])
 
     def distance(self, q: Tensor) -> Tensor:
-        """Field distance ``(K,)`` of ``q: (K, n)`` (for monitoring)."""
-        return query_finite(self.field, q.reshape(-1, self.n)).distance
+        """Field distance ``(K,)`` of ``q: (K, n)`` (for monitoring), in ``q``'s dtype."""
+        return self._distance(q.reshape(-1, self.n)).to(q.dtype)
 
 
 def make_mppi(
-    field: Any,
+    field: Field,
     dt: float = 0.05,
     max_speed: float = 2.0,
     noise_sigma: float = 0.5,

@@ -1,4 +1,4 @@
-"""Exact refinement of approximate manifold points with the task's own Gauss-Newton iteration."""
+"""Exact refinement of approximate manifold points with the task's own Gauss-Newton iteration (the shared solver)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -6,9 +6,11 @@ from dataclasses import dataclass
 import torch
 
 from ..errors import ManifoldTypeError
+from ..field import check_device
 from ..solvers import DampedStep, solve
 from ..tasks.base import TaskMap
 from ..validation import as_batch, check_positive
+from .compat import renamed_argument
 
 Tensor = torch.Tensor
 
@@ -38,38 +40,54 @@ def refine_to_task(
     q: Tensor,
     tol: float = 1e-10,
     max_iterations: int = 30,
-    damping: float = 1e-12,
+    damping_floor: float = 1e-12,
+    *,
+    damping: float | None = None,
 ) -> RefineResult:
     """Drive ``q: (B, n)`` onto ``f(q) = target`` with batched, safeguarded Gauss-Newton.
 
     Each iteration takes the minimum-norm step ``dq = -J^T (J J^T + lambda I)^{-1} r`` (so a point that
     is already close to the manifold moves as little as possible, staying near where the field put it),
-    with ``lambda = damping + |r|^2`` (error-proportional Levenberg-Marquardt damping). A step that does
-    not reduce ``|r|`` is halved (per row) instead of being taken. Rows stop once ``|r| <= tol``; only
-    the rows still above ``tol`` are evaluated in each iteration.
+    with ``lambda = damping_floor + |r|^2`` (error-proportional Levenberg-Marquardt damping). A step that
+    does not reduce ``|r|`` is halved (per row) instead of being taken. Rows stop once ``|r| <= tol``; only
+    the rows still above ``tol`` are evaluated in each iteration. This is the library's one solver
+    (:func:`torch_manifold.solvers.solve`, rule ``"halving"``, active set).
 
     Runs in the task's dtype (float64 by default; ``tol`` near 1e-10 needs it) without autograd: this
-    is a post-processing of the field's answer, not part of the differentiable projection.
+    is a post-processing of the field's answer, not part of the differentiable projection. The result
+    comes back in ``q``'s floating dtype (integer ``q``: the task's); where that dtype is coarser than the
+    task's, the residual and ``converged`` are those of the rounded configurations that are returned.
 
     Args:
         task: the task map defining the manifold.
         target: ``(value_dim,)`` or ``(B, value_dim)``.
-        q: ``(B, n)`` or ``(n,)`` starting configurations.
+        q: ``(B, n)`` or ``(n,)`` starting configurations, on the task's device (``B = 0`` gives empty results).
         tol: residual norm at which a row is done.
         max_iterations: iteration cap.
-        damping: constant part of the Levenberg-Marquardt damping.
+        damping_floor: constant part of the Levenberg-Marquardt damping (``damping=`` is its deprecated name).
     """
+    damping_floor = renamed_argument(damping, damping_floor, 1e-12, "damping", "damping_floor", "refine_to_task")
     if not isinstance(task, TaskMap):
         raise ManifoldTypeError(f"task must be a TaskMap, got {type(task).__name__}")
     tol = check_positive(tol, "tol")
     q_in, single = as_batch(q, task.n)
+    check_device(q_in, task.device, "q", "the task")
+    out_dtype = q_in.dtype if q_in.is_floating_point() else task.dtype
     with torch.no_grad():
-        x = q_in.detach().to(device=task.device, dtype=task.dtype)
+        x = q_in.detach().to(dtype=task.dtype)
         tgt = task.check_target(target, x.shape[0])
+        if x.shape[0] == 0:
+            r = x.new_zeros(0, task.m)
+            return RefineResult(x.to(out_dtype), r, r.norm(dim=-1), r.new_zeros(0, dtype=torch.bool), 0)
         # step-halving Gauss-Newton with error-proportional damping; only rows above tol are evaluated
-        res = solve(task, x, tgt, tol, int(max_iterations), DampedStep(damping=1.0, damping_floor=damping),
+        res = solve(task, x, tgt, tol, int(max_iterations), DampedStep(damping=1.0, damping_floor=damping_floor),
                     rule="halving", active_set=True)
-    out = RefineResult(res.q.to(q_in.dtype), res.residual, res.residual_norm, res.converged, res.iterations)
+        q_out, r, rn, ok = res.q.to(out_dtype), res.residual, res.residual_norm, res.converged
+        if torch.finfo(out_dtype).eps > torch.finfo(task.dtype).eps:  # rounded on return: judge what is returned
+            r = task.linearize(q_out.to(task.dtype), tgt)[0]
+            rn = torch.linalg.vector_norm(r, dim=-1)
+            ok = rn <= tol
+    out = RefineResult(q_out, r, rn, ok, res.iterations)
     if single:
         return RefineResult(out.q[0], out.residual[0], out.residual_norm[0], out.converged[0], out.iterations)
     return out

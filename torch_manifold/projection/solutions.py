@@ -3,16 +3,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import torch
 
 from ..errors import ManifoldError
-from ..field import check_field
+from ..field import Field, check_field
 from ..tasks.base import TaskMap
 from ..validation import check_positive
+from .compat import renamed_argument
+from .iterate import project
 from .refine import refine_to_task
-from .step import project
+from .status import CollisionTest, check_free
 
 Tensor = torch.Tensor
 
@@ -26,7 +27,8 @@ class ManifoldSolutions:
         distance: ``(K,)`` field distance of the field-projected points.
         residual_norm: ``(K,)`` task residual norm when a task was given, else ``None``.
         n_candidates: how many random starts were projected.
-        n_valid: how many of them reached the manifold (before spreading).
+        n_valid: how many of them reached the manifold (and, with a collision test, were free) before spreading.
+        n_in_collision: how many otherwise valid candidates the collision test rejected (0 without one).
     """
 
     q: Tensor
@@ -34,6 +36,7 @@ class ManifoldSolutions:
     residual_norm: Tensor | None
     n_candidates: int
     n_valid: int
+    n_in_collision: int = 0
 
     def __len__(self) -> int:
         return self.q.shape[0]
@@ -60,29 +63,62 @@ def farthest_point_indices(points: Tensor, k: int, first: int = 0) -> Tensor:
     return chosen
 
 
+def _bounds(n: int, task: TaskMap | None, lower: Tensor | None, upper: Tensor | None, dtype: torch.dtype,
+            device: torch.device | str) -> tuple[Tensor, Tensor]:
+    """Sampling box ``(n,), (n,)``: the given bounds, else the task's joint limits, else ``[-pi, pi]^n``."""
+    if lower is None:
+        lower = task.lower if task is not None else torch.full((n,), -math.pi)
+    if upper is None:
+        upper = task.upper if task is not None else torch.full((n,), math.pi)
+    lo = torch.as_tensor(lower, dtype=dtype, device=device).expand(n)
+    hi = torch.as_tensor(upper, dtype=dtype, device=device).expand(n)
+    if bool((lo >= hi).any()):
+        raise ManifoldError("lower must be < upper in every joint")
+    return lo, hi
+
+
+def _candidates(field: Field, starts: Tensor, max_steps: int, tol: float, task: TaskMap | None,
+                target: Tensor | None, refine_tol: float) -> tuple[Tensor, Tensor, Tensor | None]:
+    """Projected (and refined) candidates that reached the manifold: ``q (K, n)``, ``distance (K,)``, residuals."""
+    res = project(field, starts, max_steps=max_steps, tol=min(tol, 1e-6))
+    keep = res.distance <= tol
+    q, dist = res.q[keep], res.distance[keep]
+    residual_norm = None
+    if task is not None and target is not None:
+        ref = refine_to_task(task, target, q, tol=refine_tol)
+        q, dist, residual_norm = ref.q[ref.converged], dist[ref.converged], ref.residual_norm[ref.converged]
+    return q, dist, residual_norm
+
+
 def manifold_solutions(
-    field: Any,
+    field: Field,
     n_solutions: int,
     task: TaskMap | None = None,
     target: Tensor | None = None,
     n_candidates: int | None = None,
     lower: Tensor | None = None,
     upper: Tensor | None = None,
-    steps: int = 3,
+    max_steps: int = 3,
     tol: float = 1e-3,
     refine_tol: float = 1e-10,
     generator: torch.Generator | None = None,
     dtype: torch.dtype = torch.float64,
     device: torch.device | str | None = None,
+    collision: CollisionTest | None = None,
+    *,
+    steps: int | None = None,
 ) -> ManifoldSolutions:
     """Draw up to ``n_solutions`` configurations spread over the field's manifold.
 
     Uniform random starts in ``[lower, upper]`` (the task's joint limits, else ``[-pi, pi]^n``) are
-    projected with :func:`project` (``steps`` field steps); those whose field distance is ``<= tol``
-    are kept, refined to exact solutions (``|f(q) - p*| <= refine_tol``, failures dropped) when
-    ``task``/``target`` are given, and a farthest-point subset of ``n_solutions`` is returned. Fewer
-    are returned if fewer candidates reach the manifold; none raises ``RuntimeError``.
+    projected with :func:`project` (up to ``max_steps`` field steps; ``steps=`` is its deprecated name); those
+    whose field distance is ``<= tol`` are kept, refined to exact solutions (``|f(q) - p*| <= refine_tol``,
+    failures dropped) when ``task``/``target`` are given, filtered by ``collision`` (a test
+    ``q: (B, n) -> (B,)`` bool, ``True`` = free; the count rejected is ``n_in_collision``), and a
+    farthest-point subset of ``n_solutions`` is returned. Fewer are returned if fewer candidates qualify;
+    none raises ``RuntimeError``.
     """
+    max_steps = renamed_argument(steps, max_steps, 3, "steps", "max_steps", "manifold_solutions")
     n = check_field(field)
     n_solutions = int(n_solutions)
     if n_solutions < 1:
@@ -97,31 +133,23 @@ def manifold_solutions(
         raise ManifoldError(f"task has n={task.n} joints but the field is defined on dimension {n}")
     if device is None:
         device = task.device if task is not None else "cpu"
-    if lower is None:
-        lower = task.lower if task is not None else torch.full((n,), -math.pi)
-    if upper is None:
-        upper = task.upper if task is not None else torch.full((n,), math.pi)
-    lower = torch.as_tensor(lower, dtype=dtype, device=device).expand(n)
-    upper = torch.as_tensor(upper, dtype=dtype, device=device).expand(n)
-    if bool((lower >= upper).any()):
-        raise ManifoldError("lower must be < upper in every joint")
+    lower, upper = _bounds(n, task, lower, upper, dtype, device)
     u = torch.rand(n_candidates, n, generator=generator, dtype=dtype, device="cpu").to(device)
-    starts = lower + (upper - lower) * u
     with torch.no_grad():
-        res = project(field, starts, steps=steps, tol=min(tol, 1e-6))
-        keep = res.distance <= tol
-        q, dist = res.q[keep], res.distance[keep]
-        residual_norm = None
-        if task is not None and q.shape[0] > 0:
-            ref = refine_to_task(task, target, q, tol=refine_tol)
-            q, dist, residual_norm = ref.q[ref.converged], dist[ref.converged], ref.residual_norm[ref.converged]
-    n_valid = q.shape[0]
-    if n_valid == 0:
+        q, dist, residual_norm = _candidates(field, lower + (upper - lower) * u, max_steps, tol, task, target,
+                                             refine_tol)
+        free = check_free(collision, q)
+    n_in_collision = 0
+    if free is not None:
+        n_in_collision = int((~free).sum())
+        q, dist = q[free], dist[free]
+        residual_norm = None if residual_norm is None else residual_norm[free]
+    if q.shape[0] == 0:
+        why = f" ({n_in_collision} reached it but were in collision)" if n_in_collision else ""
         raise RuntimeError(
-            f"none of {n_candidates} random starts reached the manifold within tol={tol}; "
-            "raise n_candidates or steps, or check that the field was fitted on this task's samples"
+            f"none of {n_candidates} random starts reached the manifold within tol={tol}{why}; "
+            "raise n_candidates or max_steps, or check that the field was fitted on this task's samples"
         )
     idx = farthest_point_indices(q, n_solutions)
-    return ManifoldSolutions(
-        q[idx], dist[idx], None if residual_norm is None else residual_norm[idx], n_candidates, n_valid
-    )
+    return ManifoldSolutions(q[idx], dist[idx], None if residual_norm is None else residual_norm[idx],
+                             n_candidates, q.shape[0], n_in_collision)
