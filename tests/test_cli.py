@@ -1,20 +1,47 @@
-"""The torch-manifold command: demo output, bench discovery, argument handling."""
+"""The torch-manifold command: demo output, bench discovery, and user errors as one line on stderr."""
+from __future__ import annotations
+
 import subprocess
 import sys
+import tempfile
+import warnings
 from pathlib import Path
 
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from torch_manifold import cli
+from torch_manifold import cli, robots
+
+CLI_FILE = str(Path(cli.__file__).resolve())
+
+
+def _one_error_line(err: str) -> str:
+    """The single stderr line of a user error (and proof that it is one line without a traceback)."""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("torch-manifold: error: ") and "Traceback" not in err, err
+    return lines[0]
+
+
+@pytest.fixture
+def no_compute(monkeypatch):
+    """Fail the test if the demo starts computing (its checks come first)."""
+    def refuse(*args, **kwargs):
+        raise AssertionError("the demo started computing before checking its arguments")
+
+    monkeypatch.setattr(robots, "load", refuse)
 
 
 def test_quick_demo_writes_the_figures_and_projects_onto_the_manifold(tmp_path, capsys):
-    summary = cli.run_demo(tmp_path / "demo", quick=True, progress=False)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        summary = cli.run_demo(tmp_path / "demo", quick=True, progress=False)
+    deprecated = [w for w in caught if issubclass(w.category, DeprecationWarning) and w.filename == CLI_FILE]
+    assert not deprecated, [str(w.message) for w in deprecated]  # the demo uses the library's current names
     out = capsys.readouterr().out
     assert "samples" in out and "projection + refinement success" in out
-    for key in ("manifold", "fields", "self_motion", "projection"):
+    for key in ("manifold", "fields", "self_motion", "projection", "overview"):
         img = mpimg.imread(summary["files"][key])
         assert float(np.std(img[..., :3])) > 0.02, key  # a picture, not a blank canvas
     assert summary["samples"] >= 10
@@ -22,6 +49,112 @@ def test_quick_demo_writes_the_figures_and_projects_onto_the_manifold(tmp_path, 
     assert summary["refined_residual_max"] < 1e-8
     # one field step from uniform random configurations already lands near the manifold
     assert summary["one_step_residual_median"] < 0.2
+    assert set(summary["stage_s"]) == {"robot", "sampling", "GP fit", "projection", "figures"}
+
+
+def test_demo_onto_an_existing_file_is_one_line_and_leaves_the_file_alone(tmp_path, capsys, no_compute):
+    target = tmp_path / "figures.png"
+    target.write_bytes(b"keep me")
+    assert cli.main(["demo", "--out", str(target), "--no-progress"]) == 2
+    line = _one_error_line(capsys.readouterr().err)
+    assert str(target) in line and "existing file" in line
+    assert target.read_bytes() == b"keep me"
+
+
+def test_demo_under_a_file_cannot_create_its_folder(tmp_path, capsys, no_compute):
+    (tmp_path / "a_file").write_text("")
+    out = tmp_path / "a_file" / "figures"
+    assert cli.main(["demo", "--out", str(out), "--no-progress"]) == 2
+    line = _one_error_line(capsys.readouterr().err)
+    assert f"cannot write to --out {out}" in line and "Not a directory" in line
+
+
+def test_demo_into_a_read_only_folder_is_one_line(tmp_path, capsys, monkeypatch, no_compute):
+    # root ignores file modes, so the refusal of the operating system is simulated where the probe writes
+    def read_only(*args, dir=None, **kwargs):
+        raise PermissionError(13, "Permission denied", str(dir))
+
+    monkeypatch.setattr(tempfile, "TemporaryFile", read_only)
+    assert cli.main(["demo", "--out", str(tmp_path), "--no-progress"]) == 2
+    line = _one_error_line(capsys.readouterr().err)
+    assert line == f"torch-manifold: error: cannot write to --out {tmp_path}: Permission denied"
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["plot"], "invalid choice: 'plot'"),
+    ([], "the following arguments are required: command"),
+    (["demo", "--seed", "abc"], "argument --seed: invalid int value: 'abc'"),
+    (["demo", "--colour"], "unrecognized arguments: --colour"),
+    (["bench", "--out", "x"], "unrecognized arguments: --out x"),
+])
+def test_bad_command_lines_are_one_line_with_status_2(argv, expected, capsys, no_compute):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(argv)
+    assert exc.value.code == 2
+    line = _one_error_line(capsys.readouterr().err)
+    assert expected in line and "--help" in line
+
+
+@pytest.mark.parametrize("seed", ["-1", str(2**63)])
+def test_out_of_range_seed_is_one_line(seed, tmp_path, capsys, no_compute):
+    assert cli.main(["demo", "--seed", seed, "--out", str(tmp_path / "d"), "--no-progress"]) == 2
+    assert f"--seed must be an integer in [0, 2**63), got {seed}" in _one_error_line(capsys.readouterr().err)
+    assert not (tmp_path / "d").exists()  # refused before the folder was made
+
+
+def test_missing_optional_dependency_names_the_extra(tmp_path, capsys, monkeypatch, no_compute):
+    monkeypatch.setitem(sys.modules, "tqdm", None)  # `import tqdm` now raises ImportError
+    assert cli.main(["demo", "--out", str(tmp_path), "--no-progress"]) == 2
+    assert "needs tqdm: pip install 'torch-manifold[viz]'" in _one_error_line(capsys.readouterr().err)
+
+
+def test_internal_errors_keep_their_traceback(tmp_path, monkeypatch):
+    def broken(*args, **kwargs):
+        raise RuntimeError("a bug inside the library")
+
+    monkeypatch.setattr(robots, "load", broken)
+    with pytest.raises(RuntimeError, match="a bug inside the library"):
+        cli.main(["demo", "--out", str(tmp_path), "--no-progress"])
+
+
+def test_interrupt_is_one_line_with_status_130(tmp_path, capsys, monkeypatch):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(robots, "load", interrupted)
+    assert cli.main(["demo", "--out", str(tmp_path), "--no-progress"]) == 130
+    assert capsys.readouterr().err.strip() == "torch-manifold: interrupted"
+
+
+def test_the_process_prints_one_line_for_a_user_error_and_a_traceback_for_a_bug(tmp_path):
+    (tmp_path / "file").write_text("")
+    user = subprocess.run([sys.executable, "-m", "torch_manifold", "demo", "--out", str(tmp_path / "file")],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert user.returncode == 2 and user.stdout == ""
+    _one_error_line(user.stderr)
+    bug = ("import sys, torch_manifold.cli as cli, torch_manifold.robots as r\n"
+           "r.load = lambda *a, **k: 1 / 0\n"
+           f"sys.exit(cli.main(['demo', '--out', {str(tmp_path / 'out')!r}, '--no-progress']))\n")
+    crash = subprocess.run([sys.executable, "-c", bug], capture_output=True, text=True, cwd=tmp_path)
+    assert crash.returncode == 1
+    assert "Traceback" in crash.stderr and crash.stderr.strip().endswith("ZeroDivisionError: division by zero")
+
+
+def test_prepare_out_accepts_an_existing_folder_and_creates_a_missing_one(tmp_path):
+    assert cli.prepare_out(tmp_path) == tmp_path
+    nested = tmp_path / "a" / "b"
+    assert cli.prepare_out(str(nested)) == nested and nested.is_dir()
+    assert list(nested.iterdir()) == []  # the write probe leaves nothing behind
+    with pytest.raises(cli.CommandError, match="existing file"):
+        cli.prepare_out(Path(__file__))
+    with pytest.raises(ValueError):  # a CommandError is one of the library's ManifoldError (ValueError) checks
+        cli.check_seed(-3)
+
+
+def _search_only(monkeypatch, root):
+    """Make the command look for benchmarks/ from ``root`` only (not from the cwd or this checkout)."""
+    find = cli.find_benchmarks
+    monkeypatch.setattr(cli, "find_benchmarks", lambda roots=None: find([root]))
 
 
 def test_find_benchmarks_needs_a_checkout(tmp_path):
@@ -34,9 +167,21 @@ def test_find_benchmarks_needs_a_checkout(tmp_path):
     assert cli.find_benchmarks([nested]) == (tmp_path / "benchmarks").resolve()
 
 
-def test_bench_outside_a_checkout_explains_itself(tmp_path, capsys):
-    assert cli.run_bench(quick=True, progress=False, roots=[tmp_path]) == 2
-    assert "source checkout" in capsys.readouterr().err
+def test_bench_outside_a_checkout_explains_itself(tmp_path, capsys, monkeypatch):
+    with pytest.raises(cli.CommandError, match="source checkout"):
+        cli.run_bench(quick=True, progress=False, roots=[tmp_path])
+    _search_only(monkeypatch, tmp_path)
+    assert cli.main(["bench", "--quick", "--no-progress"]) == 2
+    assert "no benchmarks/ folder found" in _one_error_line(capsys.readouterr().err)
+
+
+def test_bench_without_scripts_is_a_user_error(tmp_path, capsys, monkeypatch):
+    (tmp_path / "torch_manifold").mkdir()
+    (tmp_path / "benchmarks").mkdir()
+    (tmp_path / "benchmarks" / "common.py").write_text("")
+    _search_only(monkeypatch, tmp_path)
+    assert cli.main(["bench", "--no-progress"]) == 2
+    assert "no bench_*.py scripts in" in _one_error_line(capsys.readouterr().err)
 
 
 def test_bench_runs_each_script_when_there_is_no_runner(tmp_path, capsys, monkeypatch):
@@ -59,9 +204,6 @@ def test_bench_runs_each_script_when_there_is_no_runner(tmp_path, capsys, monkey
     assert "failed: RuntimeError: no" in out
 
 
-def test_python_dash_m_prints_help_and_rejects_unknown_commands():
+def test_python_dash_m_prints_help():
     ok = subprocess.run([sys.executable, "-m", "torch_manifold", "--help"], capture_output=True, text=True)
     assert ok.returncode == 0 and "demo" in ok.stdout and "bench" in ok.stdout
-    with pytest.raises(SystemExit) as exc:
-        cli.main(["plot"])
-    assert exc.value.code == 2
