@@ -133,12 +133,18 @@ def solve(
     it = 0
     while it < max_iter and not enough(st.finished):
         it += 1
-        idx = st.xp.nonzero(~st.finished) if active_set else None
-        d = _rows(st.d, idx)
-        if d is None:
-            d = step(_rows(st.J, idx), _rows(st.r, idx))
-        q_try = wrap(_rows(st.q, idx) + _rows(st.scale, idx)[..., None] * d)
-        r_try, J_try = task.linearize(q_try, _rows(target, idx) if per_row_target else target)
+        if active_set:
+            idx = st.xp.nonzero(~st.finished)
+            d = step(st.J[idx], st.r[idx]) if st.d is None else st.d[idx]
+            q_try = st.q[idx] + d if rule != "halving" else st.q[idx] + st.scale[idx][..., None] * d
+            t = target[idx] if per_row_target else target
+        else:
+            idx = None
+            d = step(st.J, st.r) if st.d is None else st.d
+            q_try = st.q + d if rule != "halving" else st.q + st.scale[..., None] * d
+            t = target
+        q_try = wrap(q_try)
+        r_try, J_try = task.linearize(q_try, t)
         st.update(idx, rule, q_try, r_try, J_try, d, step)
     finite = st.xp.isfinite(st.rn)
     return SolveResult(st.q, st.r, st.J, st.rn, (st.rn <= tol) & finite, st.finished & finite, it, rn0)

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from ..arrays import Array, namespace
 
+_DIAGONALS: dict[int, list[int]] = {}
+
 
 def damped_step(J: Array, r: Array, damping: float = 1e-3, damping_floor: float = 1e-12) -> Array:
     """Levenberg-Marquardt step ``dq = -J^T (J J^T + lam I)^{-1} r`` with ``lam = damping ||r||^2 + damping_floor``.
@@ -20,7 +22,9 @@ def damped_step(J: Array, r: Array, damping: float = 1e-3, damping_floor: float 
     xp = namespace(J)
     lam = damping * (r * r).sum(-1) + damping_floor  # (B,)
     Jt = xp.mT(J)
-    A = J @ Jt + lam[:, None, None] * xp.eye(J.shape[-2], J)
+    A = J @ Jt
+    i = _DIAGONALS.setdefault(J.shape[-2], list(range(J.shape[-2])))
+    A[:, i, i] += lam[:, None]  # J J^T + lam I, in place on the fresh product
     x, _ = xp.solve(A, r[..., None])
     return -(Jt @ x)[..., 0]
 
