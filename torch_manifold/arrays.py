@@ -10,11 +10,19 @@ give the same numbers (the tests compare them to 1e-9).
 """
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 import torch
+
+try:  # numpy's batched LAPACK solve without the Python-level checks of np.linalg.solve (3x less overhead)
+    from numpy.linalg import _umath_linalg
+
+    _gufunc_solve = _umath_linalg.solve
+except (ImportError, AttributeError):  # pragma: no cover - a numpy without it falls back to np.linalg.solve
+    _gufunc_solve = None
 
 Array = Any  # a torch.Tensor or a numpy.ndarray
 
@@ -69,8 +77,30 @@ class TorchOps:
         return x, info == 0
 
     @staticmethod
+    def solve_values(A, b):
+        """Batched ``A x = b``, the solution only (rows of a singular ``A`` are NaN or inf)."""
+        return torch.linalg.solve_ex(A, b)[0]
+
+    @staticmethod
+    def add_diagonal(A, lam):
+        """``A[b] += lam[b] I`` in place (``A: (B, m, m)``, ``lam: (B,)``); returns ``A``."""
+        A.diagonal(dim1=-2, dim2=-1).add_(lam[:, None])
+        return A
+
+    @staticmethod
+    def quiet():
+        """Context of a hot loop (nothing to set for torch)."""
+        return contextlib.nullcontext()
+
+    @staticmethod
     def null_basis(J, k: int):
         return torch.linalg.svd(J, full_matrices=True)[2][:, -k:, :].mT
+
+    @staticmethod
+    def svd(J):
+        """Singular values ``(B, m)`` (descending) and right singular vectors ``Vh (B, n, n)``."""
+        _, S, Vh = torch.linalg.svd(J, full_matrices=True)
+        return S, Vh
 
     @staticmethod
     def remainder(x, m: float):
@@ -107,6 +137,10 @@ class TorchOps:
     @staticmethod
     def argmax(x, axis: int):
         return x.argmax(axis)
+
+    @staticmethod
+    def amin(x, axis: int):
+        return torch.amin(x, axis)
 
     @staticmethod
     def take(x, idx, axis: int):
@@ -170,7 +204,13 @@ class NumpyOps:
 
     @staticmethod
     def solve(A, b):
-        """Batched ``A x = b``: ``x`` and ``ok (B,)``; singular rows get NaN and ``ok = False``."""
+        """Batched ``A x = b``: ``x`` and ``ok (B,)``; singular rows get NaN and ``ok = False``.
+
+        Run inside :meth:`quiet` so that a singular row gives NaN silently instead of a floating-point warning.
+        """
+        if _gufunc_solve is not None:
+            x = _gufunc_solve(A, b)
+            return x, np.isfinite(x).all((-2, -1))
         try:
             return np.linalg.solve(A, b), np.ones(A.shape[0], dtype=bool)
         except np.linalg.LinAlgError:
@@ -185,8 +225,32 @@ class NumpyOps:
             return x, ok
 
     @staticmethod
+    def solve_values(A, b):
+        """Batched ``A x = b``, the solution only (run inside :meth:`quiet`; singular rows become NaN)."""
+        if _gufunc_solve is not None:
+            return _gufunc_solve(A, b)
+        return NumpyOps.solve(A, b)[0]
+
+    @staticmethod
+    def add_diagonal(A, lam):
+        """``A[b] += lam[b] I`` in place (``A: (B, m, m)``, ``lam: (B,)``); returns ``A``."""
+        np.einsum("...ii->...i", A)[...] += lam[:, None]
+        return A
+
+    @staticmethod
+    def quiet():
+        """Context of a hot loop: floating-point warnings off (singular rows become NaN and are tested for)."""
+        return np.errstate(all="ignore")
+
+    @staticmethod
     def null_basis(J, k: int):
         return np.swapaxes(np.linalg.svd(J, full_matrices=True)[2][:, -k:, :], -1, -2)
+
+    @staticmethod
+    def svd(J):
+        """Singular values ``(B, m)`` (descending) and right singular vectors ``Vh (B, n, n)``."""
+        _, S, Vh = np.linalg.svd(J, full_matrices=True)
+        return S, Vh
 
     @staticmethod
     def remainder(x, m: float):
@@ -223,6 +287,10 @@ class NumpyOps:
     @staticmethod
     def argmax(x, axis: int):
         return np.argmax(x, axis)
+
+    @staticmethod
+    def amin(x, axis: int):
+        return np.amin(x, axis)
 
     @staticmethod
     def take(x, idx, axis: int):

@@ -9,8 +9,6 @@ every iterate (projected Gauss-Newton); the tracer stops a walk that leaves them
 from __future__ import annotations
 
 import math
-from typing import Any
-
 import torch
 
 from .arrays import Ops, TorchOps
@@ -58,14 +56,18 @@ class JointSpace:
             self.upper = xp.where(self.limited, upper, math.inf)
 
     def for_arrays(self, xp: Ops) -> "JointSpace":
-        """The same space for arrays of another vocabulary (:mod:`torch_manifold.arrays`)."""
+        """The same space for arrays of another vocabulary (:mod:`torch_manifold.arrays`), built once."""
         if xp is self.xp:
             return self
-        conv: Any = (lambda t: None if t is None else xp.from_torch(t)) if self.xp is TorchOps else (
-            lambda t: None)
-        if self.limited is None:
-            return JointSpace(conv(self.periodic), xp=xp)
-        return JointSpace(conv(self.periodic), conv(self.lower), conv(self.upper), conv(self.limited), xp=xp)
+        if self.xp is not TorchOps:
+            raise ManifoldError("JointSpace.for_arrays converts from a torch space only")
+        variants: dict[str, JointSpace] = self.__dict__.setdefault("_variants", {})
+        if xp.name not in variants:
+            conv = xp.from_torch
+            variants[xp.name] = (JointSpace(conv(self.periodic), xp=xp) if self.limited is None else
+                                 JointSpace(conv(self.periodic), conv(self.lower), conv(self.upper),
+                                            conv(self.limited), xp=xp))
+        return variants[xp.name]
 
     @property
     def enforces_limits(self) -> bool:
@@ -104,6 +106,13 @@ def resolve_space(task, periodic: Tensor | bool | None = None, respect_limits: b
     ``periodic``: ``None`` the task's ``periodic`` buffer, ``True``/``False`` all/no joints, or a ``(n,)`` mask.
     ``respect_limits``: ``None`` (auto), ``True`` or ``False``.
     """
+    derived = getattr(task, "derived", None)
+    if callable(derived) and (periodic is None or isinstance(periodic, bool)):
+        return derived(("space", periodic, respect_limits), lambda: _space(task, periodic, respect_limits))
+    return _space(task, periodic, respect_limits)
+
+
+def _space(task, periodic: Tensor | bool | None, respect_limits: bool | None) -> JointSpace:
     mask = resolve_periodic(task, periodic).periodic
     finite = torch.isfinite(task.lower) & torch.isfinite(task.upper)
     narrow = (task.upper - task.lower) < _TWO_PI - 1e-9

@@ -55,23 +55,13 @@ def _short_loops(samples: ManifoldSamples) -> list[tuple[int, int]]:
     return out
 
 
-def _singular_targets(run, samples: ManifoldSamples) -> list[tuple[int, float]]:
-    """Targets whose first sample sits where ``sigma_min / sigma_max`` of the Jacobian is below the threshold."""
-    first = torch.zeros(samples.targets.shape[0], dtype=torch.long, device=samples.q.device)
-    present = torch.zeros_like(first, dtype=torch.bool)
-    idx = torch.arange(len(samples), device=samples.q.device)
-    first = first.scatter_reduce(0, samples.task_index, idx, "amin", include_self=False)
-    present[samples.task_index] = True
-    rows = present.nonzero().squeeze(-1)
-    if rows.numel() == 0:
+def _singular_targets(samples: ManifoldSamples) -> list[tuple[int, float]]:
+    """Targets whose first start sits where ``sigma_min / sigma_max`` of the Jacobian is below the threshold."""
+    ratio = samples.settings.get("start_conditioning")
+    if ratio is None:
         return []
-    q = samples.q[first[rows]]
-    t = samples.targets if samples.targets.shape[0] == 1 else samples.targets[rows]
-    _, J = run.task.linearize(q, t)
-    sv = torch.linalg.svdvals(J)
-    ratio = sv[:, -1] / sv[:, 0].clamp_min(torch.finfo(sv.dtype).tiny)
-    bad = (ratio < SINGULAR_RATIO).nonzero().squeeze(-1).tolist()
-    return [(int(rows[b]), float(ratio[b])) for b in bad]
+    bad = (ratio < SINGULAR_RATIO).nonzero().reshape(-1).tolist()  # NaN (unreached targets) never tests below
+    return [(t, float(ratio[t])) for t in bad]
 
 
 def degeneracy_warnings(run, samples: ManifoldSamples, unreachable: list[int]) -> list[str]:
@@ -89,7 +79,7 @@ def degeneracy_warnings(run, samples: ManifoldSamples, unreachable: list[int]) -
         t, c = short[0]
         out.append(f"sample_manifold: target {t}'s loop closed after only {c} samples: step={run.trace.step:g} is "
                    f"coarse against this manifold (about {c * run.trace.step:.3g} rad long); lower step")
-    singular = _singular_targets(run, samples)
+    singular = _singular_targets(samples)
     if singular:
         t, ratio = singular[0]
         out.append(f"sample_manifold: target {t} is reached at a near-singular configuration (sigma_min / sigma_max "

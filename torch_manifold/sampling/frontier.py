@@ -28,13 +28,15 @@ Tensor = torch.Tensor
 @dataclass
 class FrontierTrace:
     """Raw output of :func:`explore_frontier`: samples ``q (N, n)``, ``residual_norm (N,)``, ``start (N,)``
-    group index, ``budget_hit (G,)`` (frontier left when ``max_samples`` ran out), ``waves`` run."""
+    group index, ``budget_hit (G,)`` (frontier left when ``max_samples`` ran out), ``waves`` run and the
+    ``conditioning (G,)`` ``sigma_min / sigma_max`` of the Jacobian at each start."""
 
     q: Tensor
     residual_norm: Tensor
     start: Tensor
     budget_hit: Tensor
     waves: int
+    conditioning: Tensor
 
 
 def _project(task, cand: Tensor, target: Tensor, opts: TraceOptions, space: JointSpace) -> tuple[Tensor, Tensor, Tensor]:
@@ -71,7 +73,9 @@ def explore_frontier(task, q0: Tensor, targets: Tensor, opts: TraceOptions, max_
     G = q0.shape[0]
     space = JointSpace(task.periodic) if space is None else space
     radius = dedup * opts.step
-    r0, _ = task.linearize(q0, targets)
+    r0, J0 = task.linearize(q0, targets)
+    sv = torch.linalg.svdvals(J0)
+    conditioning = sv[:, -1] / (sv[:, 0] + 1e-300)
     groups = torch.arange(G, device=q0.device)
     qs, rns, gs = [q0], [torch.linalg.vector_norm(r0, dim=-1)], [groups]
     stored = SortedSamples(space, radius)
@@ -98,4 +102,4 @@ def explore_frontier(task, q0: Tensor, targets: Tensor, opts: TraceOptions, max_
     budget_hit = torch.zeros(G, dtype=torch.bool, device=q0.device)
     if frontier.shape[0] > 0:
         budget_hit[fg] = True
-    return FrontierTrace(torch.cat(qs), torch.cat(rns), torch.cat(gs), budget_hit, waves)
+    return FrontierTrace(torch.cat(qs), torch.cat(rns), torch.cat(gs), budget_hit, waves, conditioning)

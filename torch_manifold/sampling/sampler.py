@@ -31,6 +31,7 @@ class _Pieces:
     info: list[dict[str, Any]] = field(default_factory=list)
     closed: Tensor | None = None  # (T,) some 1-D walk of the target closed
     starts: Tensor | None = None  # (T_reached, S, n) the starts of the first round
+    conditioning: Tensor | None = None  # (T,) sigma_min / sigma_max of the Jacobian at the first start
 
 
 def sample_manifold(task, target: Tensor, method: str = "newton", step: float = 0.5, *, tol: float = 1e-6,
@@ -158,12 +159,12 @@ def _traverse(run: Run, starts: Tensor, owner: Tensor, mask: Tensor | None):
             tr = trace_curves(run.kernel, starts, targets, run.trace, run.space, mask)
             bar(tr.steps)
         info = {"closed": tr.closed, "budget_hit": tr.budget_hit, "failed_walks": tr.failed,
-                "limit_stops": tr.at_limit, "steps": tr.steps}
+                "limit_stops": tr.at_limit, "steps": tr.steps, "conditioning": tr.conditioning}
         return tr.q, tr.residual_norm, owner[tr.start], tr.piece, tr.n_pieces, tr.budget_hit, info
     with progress_bar(run.progress, "exploring", run.max_samples) as bar:
         fr = explore_frontier(run.task, starts.reshape(-1, run.task.n), targets, run.trace, run.max_samples,
                               run.dedup, run.space, progress=bar)
-    info = {"budget_hit": fr.budget_hit, "waves": fr.waves}
+    info = {"budget_hit": fr.budget_hit, "waves": fr.waves, "conditioning": fr.conditioning}
     n_pieces = torch.ones(starts.shape[0], dtype=torch.long, device=starts.device)
     return fr.q, fr.residual_norm, owner[fr.start], torch.zeros_like(fr.start), n_pieces, fr.budget_hit, info
 
@@ -206,6 +207,8 @@ def _trace_components(run: Run, found: Guesses) -> tuple[_Pieces, Tensor, Tensor
         smask_opt = None
     pieces.closed = closed
     pieces.starts = first_starts
+    pieces.conditioning = torch.full((T,), float("nan"), dtype=run.task.dtype, device=dev)
+    pieces.conditioning[reached] = pieces.info[0]["conditioning"].to(run.task.dtype)
     return pieces, counts, budget
 
 
@@ -256,5 +259,5 @@ def _settings(run: Run, found: Guesses, pieces: _Pieces, budget: Tensor, unreach
         closure_skip=t.closure_skip, dedup=run.dedup, damping=run.damping, n_walk_starts=run.n_walk_starts,
         seed=run.seed, backend=run.kernel.xp.name, periodic=run.space.periodic, predictor=t.predictor, manifold_dim=run.manifold_dim,
         init_iterations=found.iterations, budget_hit=budget, traversals=pieces.info, unreachable=unreachable,
-        closed=pieces.closed, starts=pieces.starts,
+        closed=pieces.closed, starts=pieces.starts, start_conditioning=pieces.conditioning,
     )

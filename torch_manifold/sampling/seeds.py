@@ -68,11 +68,50 @@ def solve_guesses(kernel: Kernel, targets: Tensor, q: Tensor, tol: float, max_it
     return Guesses(qs.view(T, S, n), conv.view(T, S), rn.min(1).values, res.iterations)
 
 
+#: guesses per target solved in the first round of the initial search (the rest only where they are needed)
+FIRST_ROUND = 4
+
+
+def _merge(first: Guesses, rest: Guesses | None, lacking: Tensor, guesses: Tensor) -> Guesses:
+    """The guesses of both rounds as one :class:`Guesses` over all ``S`` slots (unsolved slots: not converged)."""
+    T, S, _ = guesses.shape
+    k = first.q.shape[1]
+    q = guesses.clone()
+    q[:, :k] = first.q
+    conv = torch.zeros(T, S, dtype=torch.bool, device=guesses.device)
+    conv[:, :k] = first.converged
+    best = first.best_residual.clone()
+    if rest is None:
+        return Guesses(q, conv, best, first.iterations)
+    q[lacking, k:] = rest.q
+    conv[lacking, k:] = rest.converged
+    best[lacking] = torch.minimum(best[lacking], rest.best_residual)
+    return Guesses(q, conv, best, first.iterations + rest.iterations)
+
+
+def _staged(kernel: Kernel, targets: Tensor, guesses: Tensor, tol: float, max_iter: int, damping: float,
+            space: JointSpace, need: int) -> Guesses:
+    """Solve the first :data:`FIRST_ROUND` guesses of every target, then the rest for the targets still short."""
+    S = guesses.shape[1]
+    k = min(S, FIRST_ROUND) if need == 1 else S  # several distinct starts need the guesses' spread
+    first = solve_guesses(kernel, targets, guesses[:, :k], tol, max_iter, damping, space, need)
+    lacking = first.converged.sum(1) < need
+    if k == S:
+        return first
+    if not bool(lacking.any()):
+        return _merge(first, None, lacking, guesses)
+    t = targets if targets.shape[0] == 1 else targets[lacking]
+    rest = solve_guesses(kernel, t, guesses[lacking, k:], tol, max_iter, damping, space, need)
+    return _merge(first, rest, lacking, guesses)
+
+
 def initial_search(task, kernel: Kernel, targets: Tensor, n_guesses: int, q0: Tensor | None, tol: float,
                    max_iter: int, damping: float, space: JointSpace, generator: torch.Generator | None,
                    need: int = 1, skip_unreachable: bool = False) -> Guesses:
     """Batched Gauss-Newton from ``S`` guesses per target (the rows of ``q0`` first, then random ones),
-    stopping as soon as every target has ``need`` converged guesses.
+    stopping as soon as every target has ``need`` converged guesses. With ``need = 1`` the first
+    :data:`FIRST_ROUND` guesses are solved first and the others only for the targets still unreached (most
+    targets are reached from a few guesses, and every guess costs kinematics).
 
     Raises :class:`~torch_manifold.errors.UnreachableTargetError` naming the best residual for a target no
     guess reached (with ``skip_unreachable``, only when no target at all was reached).
@@ -81,7 +120,7 @@ def initial_search(task, kernel: Kernel, targets: Tensor, n_guesses: int, q0: Te
     guesses = random_configurations(task, T * n_guesses, generator).view(T, n_guesses, task.n)
     if q0 is not None:
         guesses = torch.cat((q0.unsqueeze(0).expand(T, -1, -1), guesses), 1)
-    found = solve_guesses(kernel, targets, guesses, tol, max_iter, damping, space, need)
+    found = _staged(kernel, targets, guesses, tol, max_iter, damping, space, need)
     reached = found.reached
     if not bool(reached.all()) and not (skip_unreachable and bool(reached.any())):
         bad = int((~reached).nonzero()[0, 0])

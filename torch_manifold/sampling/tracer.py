@@ -25,7 +25,7 @@ import torch
 
 from ..arrays import Array, Kernel
 from ..solvers import DampedStep, solve
-from ..solvers.linalg import canonical_null_direction, null_direction
+from ..solvers.linalg import null_direction, start_direction
 from ..space import JointSpace
 from .closure import ClosureBank
 
@@ -84,6 +84,7 @@ class CurveTrace:
         budget_hit: ``(G,)`` a walker was still moving when ``max_steps`` ran out.
         failed: ``(G,)`` walkers stopped by a failed correction.
         at_limit: ``(G,)`` walkers stopped by a joint limit.
+        conditioning: ``(G,)`` smallest ``sigma_min / sigma_max`` of the Jacobian over the group's starts.
         steps: Python iterations run.
     """
 
@@ -96,6 +97,7 @@ class CurveTrace:
     budget_hit: Tensor
     failed: Tensor
     at_limit: Tensor
+    conditioning: Tensor
     steps: int
 
 
@@ -109,7 +111,7 @@ class _Walkers:
         start = q0.reshape(G * S, n)
         t0 = target if target.shape[0] == 1 else xp.repeat(target, S, 0)
         r0, J0 = kernel.linearize(start, t0)
-        v0 = canonical_null_direction(J0)
+        v0, self.conditioning = start_direction(J0)
         self.q = xp.repeat(start, 2, 0)
         self.v = xp.stack((v0, -v0), 1).reshape(-1, n)
         self.v_prev = self.v
@@ -203,11 +205,13 @@ def assemble(h: _History, w: _Walkers, steps: int, space: JointSpace, like: Tens
     failed = ~w.closed & ~w.active & ~w.at_limit & w.used
     out = dict(q=along_path(h.q)[mask], residual_norm=along_path(h.rn)[mask], start=start[mask], piece=piece[mask],
                n_pieces=n_pieces, closed=closed.any(-1), budget_hit=active.any(-1), failed=failed.reshape(G, P).sum(-1),
-               at_limit=w.at_limit.reshape(G, P).sum(-1))
+               at_limit=w.at_limit.reshape(G, P).sum(-1),
+               conditioning=xp.amin(xp.where(w.used.reshape(G, S, 2)[:, :, 0], w.conditioning.reshape(G, S), 1.0), -1))
     t = {k: xp.to_torch(v, like) for k, v in out.items()}
     return CurveTrace(q=space.wrap(t["q"]), residual_norm=t["residual_norm"], start=t["start"].long(),
                       piece=t["piece"].long(), n_pieces=t["n_pieces"].long(), closed=t["closed"],
-                      budget_hit=t["budget_hit"], failed=t["failed"].long(), at_limit=t["at_limit"].long(), steps=steps)
+                      budget_hit=t["budget_hit"], failed=t["failed"].long(), at_limit=t["at_limit"].long(),
+                      conditioning=t["conditioning"], steps=steps)
 
 
 def trace_curves(kernel: Kernel, q0: Tensor, target: Tensor, opts: TraceOptions, space: JointSpace,
@@ -238,6 +242,14 @@ def trace_curves(kernel: Kernel, q0: Tensor, target: Tensor, opts: TraceOptions,
     first[:, 0::2] = w.used.reshape(G, w.P)[:, 0::2]  # each start is stored once (side 0)
     h = _History([w.q], [w.rn0], [first.reshape(-1)])
     bank.store(0, bank.embed(w.q.reshape(G, w.P, n)), first)
+    with xp.quiet():
+        k = _walk(kernel, w, bank, h, opts, sp, G, n)
+    return assemble(h, w, k, space, like)
+
+
+def _walk(kernel: Kernel, w: _Walkers, bank: ClosureBank, h: _History, opts: TraceOptions, sp: JointSpace,
+          G: int, n: int) -> int:
+    """Advance every walker until all have stopped or the budget is spent; the steps taken."""
     k = 0
     for k in range(1, opts.max_steps + 1):
         res = correct(kernel, predict(w, opts), w, opts, sp)
@@ -254,4 +266,4 @@ def trace_curves(kernel: Kernel, q0: Tensor, target: Tensor, opts: TraceOptions,
         w.q = res.q
         if not bool(w.active.any()):
             break
-    return assemble(h, w, k, space, like)
+    return k

@@ -125,10 +125,16 @@ def solve(
     """
     if rule not in RULES:
         raise ManifoldError(f"rule must be one of {RULES}, got {rule!r}")
-    wrap = _identity if wrap is None else wrap
+    with namespace(q).quiet():
+        return _loop(task, q, target, tol, max_iter, step, rule, _identity if wrap is None else wrap, enough,
+                     active_set)
+
+
+def _loop(task, q, target, tol, max_iter, step, rule, wrap, enough, active_set) -> SolveResult:
+    """The loop of :func:`solve` on validated arguments."""
     per_row_target = target.shape[0] > 1
     r, J = task.linearize(q, target)
-    st = _State(q, r, J, tol, step if rule == "crossing" else None)
+    st = _State(q, r, J, tol, step if rule == "crossing" else None, rule)
     rn0 = st.rn
     it = 0
     while it < max_iter and not enough(st.finished):
@@ -153,13 +159,14 @@ def solve(
 class _State:
     """Rows of the loop: ``q, r, J, rn, finished, scale`` and, for the crossing rule, the last step ``d``."""
 
-    def __init__(self, q: Tensor, r: Tensor, J: Tensor, tol: float, crossing_step: DampedStep | None) -> None:
+    def __init__(self, q: Tensor, r: Tensor, J: Tensor, tol: float, crossing_step: DampedStep | None,
+                 rule: str) -> None:
         self.xp = xp = namespace(q)
         self.q, self.r, self.J = q, r, J
         self.rn = xp.norm(r)
         self.tol = tol
         self.finished = self.rn <= tol
-        self.scale = xp.zeros(self.rn.shape, self.rn) + 1.0
+        self.scale = xp.zeros(self.rn.shape, self.rn) + 1.0 if rule == "halving" else None
         self.d = None if crossing_step is None else crossing_step(J, r)
         self._owned = False
 

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 from ..arrays import Array, namespace
 
-_DIAGONALS: dict[int, list[int]] = {}
-
 
 def damped_step(J: Array, r: Array, damping: float = 1e-3, damping_floor: float = 1e-12) -> Array:
     """Levenberg-Marquardt step ``dq = -J^T (J J^T + lam I)^{-1} r`` with ``lam = damping ||r||^2 + damping_floor``.
@@ -22,11 +20,8 @@ def damped_step(J: Array, r: Array, damping: float = 1e-3, damping_floor: float 
     xp = namespace(J)
     lam = damping * (r * r).sum(-1) + damping_floor  # (B,)
     Jt = xp.mT(J)
-    A = J @ Jt
-    i = _DIAGONALS.setdefault(J.shape[-2], list(range(J.shape[-2])))
-    A[:, i, i] += lam[:, None]  # J J^T + lam I, in place on the fresh product
-    x, _ = xp.solve(A, r[..., None])
-    return -(Jt @ x)[..., 0]
+    A = xp.add_diagonal(J @ Jt, lam)  # J J^T + lam I, in place on the fresh product
+    return -(Jt @ xp.solve_values(A, r[..., None]))[..., 0]
 
 
 def clamp_norm(dq: Array, max_norm: float) -> Array:
@@ -43,10 +38,17 @@ def null_basis(J: Array, k: int) -> Array:
 
 def canonical_null_direction(J: Array) -> Array:
     """Unit null direction ``(B, n)`` of ``J: (B, n - 1, n)``, oriented so its largest-magnitude entry is positive."""
+    return start_direction(J)[0]
+
+
+def start_direction(J: Array) -> tuple[Array, Array]:
+    """:func:`canonical_null_direction` of ``J: (B, n - 1, n)`` and the conditioning ``sigma_min / sigma_max``
+    ``(B,)`` of ``J`` (near 0 at a singular configuration), from one SVD."""
     xp = namespace(J)
-    v = null_basis(J, 1)[..., 0]
+    S, Vh = xp.svd(J)
+    v = Vh[:, -1, :]
     big = xp.argmax(abs(v), -1)[..., None]
-    return v * xp.sign(xp.take(v, big, -1))
+    return v * xp.sign(xp.take(v, big, -1)), S[:, -1] / (S[:, 0] + 1e-300)
 
 
 def null_direction(J: Array, v_ref: Array, care: Array | None = None) -> Array:

@@ -119,6 +119,7 @@ class TaskMap(nn.Module):
         if int(n) < 1 or int(m) < 1:
             raise ManifoldError(f"task dimensions must be >= 1, got n={n}, m={m}")
         self._n, self._m = int(n), int(m)
+        self._derived: dict = {}  # values derived from the limit buffers (see derived())
         self._value_dim = int(value_dim) if value_dim is not None else int(m)
         lower = torch.full((n,), -math.pi, dtype=dtype) if lower is None else torch.as_tensor(lower, dtype=dtype)
         upper = torch.full((n,), math.pi, dtype=dtype) if upper is None else torch.as_tensor(upper, dtype=dtype)
@@ -194,6 +195,21 @@ class TaskMap(nn.Module):
         """Half-width ``(n,)`` of the seed range of variables without finite limits (subclasses refine it)."""
         return torch.full((self.n,), SEED_RANGE_REVOLUTE, dtype=self.dtype, device=self.device)
 
+    def derived(self, key, build):
+        """A value computed by ``build()`` from the task's limit buffers, kept until they change.
+
+        The samplers ask for the same seed box and configuration space at every call; this keeps them
+        (keyed by ``key``) and rebuilds them when ``lower``, ``upper`` or ``periodic`` are modified in place,
+        replaced, or moved by ``.to()``.
+        """
+        stamp = tuple((b.data_ptr(), b._version, b.dtype, b.device) for b in (self.lower, self.upper, self.periodic))
+        hit = self._derived.get(key)
+        if hit is not None and hit[0] == stamp:
+            return hit[1]
+        value = build()
+        self._derived[key] = (stamp, value)
+        return value
+
     def seed_bounds(self) -> tuple[Tensor, Tensor]:
         """Finite bounds ``(lower (n,), upper (n,))`` for drawing random seed configurations.
 
@@ -202,6 +218,9 @@ class TaskMap(nn.Module):
         (by joint type where the task knows it); one limited on one side only gets ``2 w`` from
         its finite limit.
         """
+        return self.derived("seed_bounds", self._seed_bounds)
+
+    def _seed_bounds(self) -> tuple[Tensor, Tensor]:
         width = self._unbounded_seed_range()
         lo, hi = self.lower, self.upper
         lo_ok, hi_ok = torch.isfinite(lo), torch.isfinite(hi)

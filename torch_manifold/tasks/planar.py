@@ -13,6 +13,7 @@ from .small_batch import small_batch_eligible
 Tensor = torch.Tensor
 
 _AXES = {"x": 0, "y": 1}
+_FLIP = np.array([1.0, -1.0])
 PLANAR_MAX_BATCH = 512
 """Largest batch that ``PlanarArm(backend="auto")`` sends through its numpy kernel in ``linearize`` (above
 it the torch path is faster; measured in ``benchmarks/bench_kinematics.py``)."""
@@ -103,18 +104,23 @@ class PlanarArm(TaskMap):
     def numpy_kernel(self):
         """The same ``linearize`` on numpy arrays (the samplers' small-batch fast path, see
         :mod:`torch_manifold.arrays`): ``(q (B, n), target (1 or B, m)) -> (r (B, m), J (B, m, n))``."""
-        lengths = self.link_lengths.detach().cpu().numpy()
+        lengths = self.link_lengths.detach().cpu().numpy()[::-1].copy()  # tip first: tails are cumulative sums
         rows = self._rows.cpu().numpy()
+        both = rows.tolist() == [0, 1]
         add = np.add
 
         def linearize(q, target):
-            phi = add.accumulate(q, -1)
-            lc, ls = lengths * np.cos(phi), lengths * np.sin(phi)
-            J = np.empty((q.shape[0], 2, q.shape[1]))
-            J[:, 1] = add.accumulate(lc[:, ::-1], -1)[:, ::-1]  # d y / d q_j = sum_{i >= j} l_i cos(phi_i)
-            J[:, 0] = -add.accumulate(ls[:, ::-1], -1)[:, ::-1]
-            xy = np.empty((q.shape[0], 2))
-            xy[:, 0], xy[:, 1] = J[:, 1, 0], -J[:, 0, 0]  # the full tails are the tip position
+            phi = add.accumulate(q, -1)[:, ::-1]  # absolute link angles, tip first
+            sc = np.empty((q.shape[0], 2, q.shape[1]))
+            sc[:, 0], sc[:, 1] = np.sin(phi), np.cos(phi)
+            sc *= lengths
+            # tails: d x / d q_j = -sum_{i >= j} l_i sin(phi_i), d y / d q_j = sum_{i >= j} l_i cos(phi_i)
+            J = np.empty_like(sc)
+            J[:, :, ::-1] = add.accumulate(sc, -1)
+            J[:, 0] *= -1.0
+            xy = J[:, ::-1, 0] * _FLIP  # the full tails are the tip position (x, y) = (J[1, 0], -J[0, 0])
+            if both:
+                return xy - target, J
             return xy[:, rows] - target, J[:, rows]
 
         return linearize
