@@ -20,7 +20,7 @@ import torch
 try:  # numpy's batched LAPACK solve without the Python-level checks of np.linalg.solve (3x less overhead)
     from numpy.linalg import _umath_linalg
 
-    _gufunc_solve = _umath_linalg.solve
+    _gufunc_solve: Any = _umath_linalg.solve
 except (ImportError, AttributeError):  # pragma: no cover - a numpy without it falls back to np.linalg.solve
     _gufunc_solve = None
 

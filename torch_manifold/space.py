@@ -3,12 +3,14 @@
 One rule for every solver and sampler (``respect_limits``): the limits of a joint are *enforceable* when
 they are finite and either the joint does not wrap or its range is narrower than a full turn.
 ``respect_limits=None`` (the default everywhere) enforces them exactly when some joint with finite limits
-does not wrap (e.g. the Panda's limited revolute joints); ``True`` enforces them always, ``False`` never. Solvers keep enforced joints inside their limits by clipping
-every iterate (projected Gauss-Newton); the tracer stops a walk that leaves them.
+does not wrap (e.g. the Panda's limited revolute joints); ``True`` enforces them always, ``False`` never.
+Solvers keep enforced joints inside their limits by clipping every iterate (projected Gauss-Newton); the
+tracer stops a walk that leaves them.
 """
 from __future__ import annotations
 
 import math
+
 import torch
 
 from .arrays import Ops, TorchOps
@@ -55,7 +57,7 @@ class JointSpace:
             self.lower = xp.where(self.limited, lower, -math.inf)
             self.upper = xp.where(self.limited, upper, math.inf)
 
-    def for_arrays(self, xp: Ops) -> "JointSpace":
+    def for_arrays(self, xp: Ops) -> JointSpace:
         """The same space for arrays of another vocabulary (:mod:`torch_manifold.arrays`), built once."""
         if xp is self.xp:
             return self

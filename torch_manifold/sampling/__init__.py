@@ -11,7 +11,14 @@ Inside: :mod:`.settings` (validated run settings), :mod:`.seeds` (guesses and th
 :mod:`.closure`, :mod:`.frontier` (k-D exploration) with bounded-memory radius queries in :mod:`.neighbours`,
 :mod:`.diagnostics` (warnings) and :mod:`.samples` (the result type).
 """
-from .families import DOWN_QUATERNION, grid_targets, line_targets, paper_line_targets, paper_rectangle_targets, pose_values
+from .families import (
+    DOWN_QUATERNION,
+    grid_targets,
+    line_targets,
+    paper_line_targets,
+    paper_rectangle_targets,
+    pose_values,
+)
 from .metrics import coverage_volume
 from .random_ik import random_ik_samples
 from .sampler import sample_manifold

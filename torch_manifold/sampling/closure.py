@@ -94,7 +94,8 @@ class ClosureBank:
         return (near | self.other).reshape(self.P, k * self.P)
 
     def hits(self, e: Array, k: int, beta: float) -> Array:
-        """``(G, P, k, P)`` bool: the new samples ``e: (G, P, E)`` of step ``k`` within ``beta`` of eligible stored ones."""
+        """``(G, P, k, P)`` bool: which eligible stored samples lie within ``beta`` of the new samples ``e: (G, P, E)``
+        of step ``k``."""
         dots = e @ self.embT[:, :, : k * self.P]  # (G, P, k P)
         if self.sq is None:  # |e|^2 = const for every sample: d^2 = const - 2 e.e' < beta^2
             close = dots > 0.5 * (self.const - beta * beta)

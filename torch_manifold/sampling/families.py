@@ -1,7 +1,7 @@
 """Task families: targets that vary along a line or over a grid (the paper's Section IV-D tasks)."""
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 

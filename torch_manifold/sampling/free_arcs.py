@@ -31,7 +31,8 @@ def check_collision(collision: Any, q: Tensor, margin: float = 0.0) -> tuple[Ten
     callable ``q -> (B,)`` returning bools (free) or signed distances in metres (free when ``> margin``).
     """
     if not callable(collision):
-        raise ManifoldTypeError(f"collision must be a CollisionModel or a callable q -> (B,), got {type(collision).__name__}")
+        raise ManifoldTypeError(f"collision must be a CollisionModel or a callable q -> (B,), "
+                                f"got {type(collision).__name__}")
     with torch.no_grad():
         out = collision(q)
     if not isinstance(out, torch.Tensor) or out.shape != (q.shape[0],):

@@ -39,14 +39,14 @@ class FrontierTrace:
     conditioning: Tensor
 
 
-def _project(task, cand: Tensor, target: Tensor, opts: TraceOptions, space: JointSpace) -> tuple[Tensor, Tensor, Tensor]:
+def _project(task, cand: Tensor, target: Tensor, opts: TraceOptions,
+             space: JointSpace) -> tuple[Tensor, Tensor, Tensor]:
     """Candidates ``(C, n)`` back onto the manifold: ``q``, ``||r||`` and whether each was accepted."""
     if opts.method == "zigzag":
-        res = solve(task, cand, target, opts.tol, opts.zigzag_iter, DampedStep(damping=opts.damping, gain=opts.gamma), "crossing",
-                    wrap=space.wrap)
+        step, rule, iters = DampedStep(damping=opts.damping, gain=opts.gamma), "crossing", opts.zigzag_iter
     else:
-        res = solve(task, cand, target, opts.tol, opts.newton_iter, DampedStep(damping=opts.damping, max_step=opts.step), "freeze",
-                    wrap=space.wrap)
+        step, rule, iters = DampedStep(damping=opts.damping, max_step=opts.step), "freeze", opts.newton_iter
+    res = solve(task, cand, target, opts.tol, iters, step, rule, wrap=space.wrap)
     ok = res.finished
     if opts.respect_limits:
         ok = ok & space.inside(res.q)
@@ -90,7 +90,8 @@ def explore_frontier(task, q0: Tensor, targets: Tensor, opts: TraceOptions, max_
         fresh = ~stored.any_within(cand, cg)
         cand, crn, cg = cand[fresh], crn[fresh], cg[fresh]
         keep = first_of_close_pairs(cand, cg, radius, space)
-        cand, crn, cg = cand[keep][: max_samples - count], crn[keep][: max_samples - count], cg[keep][: max_samples - count]
+        room = max_samples - count
+        cand, crn, cg = cand[keep][:room], crn[keep][:room], cg[keep][:room]
         stored.add(cand, cg)
         qs.append(cand)
         rns.append(crn)

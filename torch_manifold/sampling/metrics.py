@@ -66,8 +66,9 @@ def coverage_volume(
         lower = task.lower if lower is None else lower
         upper = task.upper if upper is None else upper
         periodic = task.periodic if periodic is None else periodic
-    lo = torch.full((n,), -math.pi, dtype=torch.float64) if lower is None else torch.as_tensor(lower, dtype=torch.float64).cpu()
-    hi = torch.full((n,), math.pi, dtype=torch.float64) if upper is None else torch.as_tensor(upper, dtype=torch.float64).cpu()
+    f64 = torch.float64
+    lo = torch.full((n,), -math.pi, dtype=f64) if lower is None else torch.as_tensor(lower, dtype=f64).cpu()
+    hi = torch.full((n,), math.pi, dtype=f64) if upper is None else torch.as_tensor(upper, dtype=f64).cpu()
     per = torch.ones(n, dtype=torch.bool) if periodic is None else torch.as_tensor(periodic, dtype=torch.bool).cpu()
     if lo.shape != (n,) or hi.shape != (n,) or per.shape != (n,):
         raise ManifoldError(f"lower, upper and periodic must have shape ({n},)")

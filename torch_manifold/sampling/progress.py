@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 import contextlib
-from typing import Callable, Iterator
+from collections.abc import Iterator
+from typing import Callable
 
 
 @contextlib.contextmanager

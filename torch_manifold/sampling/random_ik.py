@@ -96,7 +96,7 @@ def random_ik_samples(
     qs, rns, tis = [], [], []
     best = torch.full((T,), float("inf"), dtype=task.dtype, device=task.device)
     rounds = 0
-    for rounds in range(1, max_rounds + 1):
+    for rounds in range(1, max_rounds + 1):  # noqa: B007 - the last value is reported
         need = (n_samples - have).clamp(min=0)
         total = int(need.sum())
         if total == 0:

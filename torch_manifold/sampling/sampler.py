@@ -133,8 +133,8 @@ def sample_manifold(task, target: Tensor, method: str = "newton", step: float = 
 
         raise ManifoldTypeError(f"sample_manifold() got unexpected keyword arguments {sorted(unknown)}")
     run = resolve_run(task, target, method, step, options)
-    found = initial_search(task, run.kernel, run.targets, run.n_guesses, run.q0, run.trace.tol, run.init_iter, run.damping,
-                           run.space, run.generator, need=min(run.n_walk_starts, run.n_guesses),
+    found = initial_search(task, run.kernel, run.targets, run.n_guesses, run.q0, run.trace.tol, run.init_iter,
+                           run.damping, run.space, run.generator, need=min(run.n_walk_starts, run.n_guesses),
                            skip_unreachable=run.on_unreachable == "skip")
     pieces, counts, budget = _trace_components(run, found)
     samples = _assemble(run, found, pieces, counts, budget, t_start)
@@ -198,8 +198,8 @@ def _trace_components(run: Run, found: Guesses) -> tuple[_Pieces, Tensor, Tensor
         if bool((counts >= run.max_components)[reached].all()):
             break
         if pool is None:  # restart guesses, solved once for the whole component search
-            pool = restart_pool(run.task, run.kernel, run.targets, run.n_component_guesses, run.trace.tol, run.init_iter,
-                                run.damping, run.space, run.generator)
+            pool = restart_pool(run.task, run.kernel, run.targets, run.n_component_guesses, run.trace.tol,
+                                run.init_iter, run.damping, run.space, run.generator)
         pool, picked = _next_starts(run, pool, pieces, counts, reached)
         if picked is None:
             break
@@ -257,7 +257,8 @@ def _settings(run: Run, found: Guesses, pieces: _Pieces, budget: Tensor, unreach
         n_component_guesses=run.n_component_guesses, respect_limits=t.respect_limits, max_steps=t.max_steps,
         max_samples=run.max_samples, newton_iter=t.newton_iter, gamma=t.gamma, zigzag_iter=t.zigzag_iter,
         closure_skip=t.closure_skip, dedup=run.dedup, damping=run.damping, n_walk_starts=run.n_walk_starts,
-        seed=run.seed, backend=run.kernel.xp.name, periodic=run.space.periodic, predictor=t.predictor, manifold_dim=run.manifold_dim,
+        seed=run.seed, backend=run.kernel.xp.name, periodic=run.space.periodic, predictor=t.predictor,
+        manifold_dim=run.manifold_dim,
         init_iterations=found.iterations, budget_hit=budget, traversals=pieces.info, unreachable=unreachable,
         closed=pieces.closed, starts=pieces.starts, start_conditioning=pieces.conditioning,
     )

@@ -55,7 +55,7 @@ class ManifoldSamples:
         """Configuration dimension."""
         return int(self.q.shape[-1])
 
-    def to(self, *args: Any, **kwargs: Any) -> "ManifoldSamples":
+    def to(self, *args: Any, **kwargs: Any) -> ManifoldSamples:
         """Move the floating tensors (``q``, ``residual_norm``, ``targets``) like ``Tensor.to``;
         index tensors move device only."""
         q = self.q.to(*args, **kwargs)
@@ -74,7 +74,7 @@ class ManifoldSamples:
             free_component=move(self.free_component),
         )
 
-    def select(self, mask: Tensor) -> "ManifoldSamples":
+    def select(self, mask: Tensor) -> ManifoldSamples:
         """Subset of the samples by a boolean ``(N,)`` mask or an index tensor (targets kept)."""
         pick = lambda t: None if t is None else t[mask]  # noqa: E731
         return replace(
@@ -88,11 +88,11 @@ class ManifoldSamples:
             free_component=pick(self.free_component),
         )
 
-    def free_samples(self) -> "ManifoldSamples":
+    def free_samples(self) -> ManifoldSamples:
         """The samples that touch nothing (all of them when sampled without a collision checker)."""
         return self if self.free is None else self.select(self.free)
 
-    def for_target(self, index: int) -> "ManifoldSamples":
+    def for_target(self, index: int) -> ManifoldSamples:
         """Samples of target ``index`` only."""
         return self.select(self.task_index == int(index))
 

@@ -36,7 +36,9 @@ RULES = ("freeze", "halving", "crossing")
 
 @dataclass(frozen=True)
 class DampedStep:
-    """The displacement of one iteration: ``-gain J^T (J J^T + lam I)^{-1} r``, ``lam = damping ||r||^2 + damping_floor``.
+    """The displacement of one iteration: ``-gain J^T (J J^T + lam I)^{-1} r``.
+
+    ``lam = damping ||r||^2 + damping_floor``.
 
     Args:
         damping: factor of ``||r||^2`` in ``lam`` (Levenberg-Marquardt; vanishes at a solution).
@@ -166,7 +168,7 @@ class _State:
         self.rn = xp.norm(r)
         self.tol = tol
         self.finished = self.rn <= tol
-        self.scale = xp.zeros(self.rn.shape, self.rn) + 1.0 if rule == "halving" else None
+        self.scale: Any = xp.zeros(self.rn.shape, self.rn) + 1.0 if rule == "halving" else None
         self.d = None if crossing_step is None else crossing_step(J, r)
         self._owned = False
 
@@ -175,7 +177,7 @@ class _State:
         """Apply the rule to the trial rows ``idx`` (all rows when None) evaluated at ``q``."""
         xp = self.xp
         rn = xp.norm(r)
-        old_rn, old_scale = _rows(self.rn, idx), _rows(self.scale, idx)
+        old_rn, old_scale = _rows(self.rn, idx), self.scale if idx is None or self.scale is None else self.scale[idx]
         d_try = None
         if rule == "freeze":
             take, stop = None, rn <= self.tol

@@ -13,9 +13,10 @@ samples themselves (``others=samples.q``), optionally mixed with random ones (``
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -180,7 +181,7 @@ def field_grid(
     grid = torch.stack([m.reshape(-1) for m in torch.meshgrid(*axes, indexing="ij")], -1)  # (G, k)
     G, K = grid.shape[0], cands.shape[0]
     per_chunk = max(1, int(chunk) // K)
-    results = {name: [] for name in quantities}
+    results: dict[str, list[Tensor]] = {name: [] for name in quantities}
     for start in range(0, G, per_chunk):
         g = grid[start:start + per_chunk]
         q = torch.empty(g.shape[0], K, n, dtype=dtype, device=device)

@@ -1,8 +1,9 @@
 """Sampled manifolds drawn in joint space: 3-D scatters and method comparisons (paper Fig. 3, 9)."""
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import torch
 
@@ -90,7 +91,8 @@ def _color_values(samples: Any, color_by: Any, N: int):
             vals = getattr(samples, color_by, None)
             label, categorical = color_by.replace("_", " "), color_by == "component"
         else:
-            raise ManifoldError(f"color_by must be 'component', 'task_index', 'residual', a tensor or None, got {color_by!r}")
+            raise ManifoldError(f"color_by must be 'component', 'task_index', 'residual', a tensor or None, "
+                                f"got {color_by!r}")
         if vals is None:
             return None, None, False  # plain tensors carry no labels: draw in one colour
         return to_numpy(vals), label, categorical
@@ -135,7 +137,7 @@ def plot_samples(
     fig, ax = figure_and_axes(ax, three_d=len(joints) == 3)
     pts = to_numpy(q[:, list(joints)])
     vals, label, categorical = _color_values(samples, color_by, q.shape[0])
-    kw = dict(s=size, depthshade=False) if len(joints) == 3 else dict(s=size)
+    kw: dict[str, Any] = dict(s=size, depthshade=False) if len(joints) == 3 else dict(s=size)
     kw.update(scatter_kw)
     if vals is None:
         kw.setdefault("color", "tab:blue")
