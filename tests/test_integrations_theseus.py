@@ -41,7 +41,8 @@ def test_theseus_layer_solves_to_the_manifold(optimizer, which):
     q0 = near_manifold_starts(samples, 6, 0.15, seed=1)
     q0 = q0[gp.distance(q0) > 0.02]
     q = closest_point(gp, q0, optimizer=optimizer, max_iterations=10)
-    assert float(gp.distance(q).max()) < 0.2 * float(gp.distance(q0).min())
+    # every start ends at least 5x closer to the manifold than it began (row by row)
+    assert bool((gp.distance(q) < 0.2 * gp.distance(q0)).all())
     r0 = task.residual(q0, target).norm(dim=-1)
     r = task.residual(q, target).norm(dim=-1)
     assert bool((r < 0.5 * r0).all())

@@ -108,7 +108,7 @@ def test_half_precision_queries_are_computed_in_float32_and_returned_in_their_dt
 
 def test_half_precision_field_flags_describe_the_rounded_rows():
     task, target, gp, samples = planar()
-    q0 = near_manifold_starts(samples, 60, 0.3, seed=21)
+    q0 = near_manifold_starts(samples, 60, 0.3, seed=24)  # starts where rounding to float16 costs rows
     out = project(gp, q0.half(), max_steps=6, method="gauss_newton", tol=2e-4)
     assert out.q.dtype == torch.float16
     assert torch.equal(out.field_converged, gp.distance(out.q.float()) <= 2e-4)
