@@ -296,6 +296,10 @@ class CollisionModel(nn.Module):
     def _batched(self, q: Tensor, smooth: float | None, detail: bool) -> tuple[tuple[Tensor, ...], bool]:
         q, single = as_batch(q, self.n)
         q = q.to(device=self.radii.device, dtype=self.dtype)
+        if q.shape[0] == 0:  # an empty batch: empty clearances (and closest-pair indices)
+            empty = q.new_zeros(0)
+            idx = torch.zeros(0, dtype=torch.long, device=q.device)
+            return ((empty, empty, idx, idx) if detail else (empty, empty)), single
         outs = [self._chunk(q[i:i + self.chunk], smooth, detail) for i in range(0, q.shape[0], self.chunk)]
         return tuple(torch.cat(parts) if len(outs) > 1 else parts[0] for parts in zip(*outs)), single
 
