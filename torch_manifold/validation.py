@@ -5,6 +5,7 @@ argument and the problem, so that bad input never turns into a silent NaN later.
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from .errors import ManifoldError, ManifoldTypeError
@@ -33,13 +34,27 @@ def as_batch(q: Tensor, n: int, name: str = "q") -> tuple[Tensor, bool]:
 
 
 def check_finite(x: Tensor, name: str) -> None:
-    """Raise ``ValueError`` if ``x`` holds NaN or inf (skipped while tracing under vmap)."""
-    try:
-        bad = not bool(torch.isfinite(x).all())
-    except RuntimeError:  # functorch transforms cannot call bool() on a batched tensor
-        return
+    """Raise ``ManifoldError`` if ``x`` holds NaN or inf (skipped while tracing under vmap).
+
+    A small CPU tensor is checked through a numpy view (a few times cheaper than torch's reduction, which
+    matters on the validated batch-1 calls); anything else, and anything numpy cannot view, through torch.
+    """
+    bad = None
+    if x.device.type == "cpu" and not x.requires_grad and x.numel() <= 4096 and x.dtype in _NUMPY_VIEWABLE:
+        try:
+            bad = not bool(np.isfinite(x.numpy()).all())
+        except (RuntimeError, TypeError):  # a functorch-wrapped tensor has no numpy view
+            bad = None
+    if bad is None:
+        try:
+            bad = not bool(torch.isfinite(x).all())
+        except RuntimeError:  # functorch transforms cannot call bool() on a batched tensor
+            return
     if bad:
         raise ManifoldError(f"{name} contains NaN or inf")
+
+
+_NUMPY_VIEWABLE = (torch.float64, torch.float32, torch.float16, torch.int64, torch.int32, torch.bool)
 
 
 def check_positive(value: float, name: str) -> float:
