@@ -10,10 +10,12 @@ Layers, from bottom to top:
   field contract of :mod:`torch_manifold.field`;
 * queries (:mod:`torch_manifold.projection`): projection onto the manifold, paths, solutions;
 * geometry (:mod:`torch_manifold.collision`): robot spheres and world objects as a signed distance;
-* integrations and planning (:mod:`torch_manifold.costs`, :mod:`torch_manifold.integrations`): costs and
-  adapters for torch optimisers and planners.
+* integrations (:mod:`torch_manifold.costs`, :mod:`torch_manifold.integrations`): costs and adapters for torch
+  optimisers and planners;
+* planning (:mod:`torch_manifold.planning`): self-motion, task-path and reach-the-manifold planners around
+  obstacles.
 """
-from . import collision, integrations, kinematics, robots
+from . import collision, integrations, kinematics, planning, robots
 from .collision import CollisionModel
 from .costs import ManifoldDistanceCost, TrajectoryCost, manifold_distance, smoothness_cost
 from .field import Field, FieldQuery
@@ -36,7 +38,7 @@ __all__ = [
     "sample_manifold", "random_ik_samples", "solve_ik", "ManifoldSamples", "coverage_volume",
     "ManifoldGP", "Field", "FieldQuery",
     "project", "ManifoldProjection", "path_to_manifold", "ManifoldPath", "manifold_solutions", "ManifoldSolutions",
-    "collision", "CollisionModel",
+    "collision", "CollisionModel", "planning",
     "ManifoldDistanceCost", "TrajectoryCost", "manifold_distance", "smoothness_cost", "integrations",
     "__version__",
 ]

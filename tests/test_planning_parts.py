@@ -1,0 +1,108 @@
+"""The planners' parts: routes (against scipy's Dijkstra), densification, limit-aware projection, segment checks,
+held values between targets."""
+import math
+
+import pytest
+import torch
+
+import torch_manifold as tm
+from torch_manifold import PlanarArm
+from torch_manifold.errors import ManifoldError, ManifoldTypeError
+from torch_manifold.planning import Clearance, ManifoldPlan, check_segments
+from torch_manifold.planning.densify import LimitAware, densify_path, project_rows
+from torch_manifold.planning.graph import Graph, radius_edges
+from torch_manifold.planning.targets import align_family, family_interpolator
+from torch_manifold.solvers import DampedStep, solve
+from torch_manifold.space import JointSpace, resolve_space
+
+PANDA = tm.robots.load("panda", kind="pose")
+
+
+def test_shortest_routes_match_scipy():
+    csgraph = pytest.importorskip("scipy.sparse.csgraph")
+    import numpy as np
+    from scipy.sparse import coo_matrix
+
+    g = torch.Generator().manual_seed(0)
+    pts = torch.rand(60, 2, generator=g, dtype=torch.float64)
+    space = JointSpace(torch.zeros(2, dtype=torch.bool))
+    i, j, w = radius_edges(pts, pts, 0.25, space)
+    graph = Graph(60)
+    graph.add_edges(i, j, w)
+    keep = i != j
+    M = coo_matrix((w[keep].numpy(), (i[keep].numpy(), j[keep].numpy())), shape=(60, 60)).tocsr()
+    dist = csgraph.dijkstra(M, directed=False, indices=0)
+    for goal in range(1, 60):
+        route = graph.shortest_route(0, goal)
+        if not np.isfinite(dist[goal]):
+            assert route is None
+            continue
+        length = sum(float((pts[a] - pts[b]).norm()) for a, b in zip(route[:-1], route[1:]))
+        assert length == pytest.approx(dist[goal], rel=1e-12)
+    graph.remove_edge(int(i[keep][0]), int(j[keep][0]))
+    assert graph.num_edges == int(keep.sum()) // 2 - 1
+
+
+def test_densify_meets_the_gap_and_the_residual_and_keeps_the_order():
+    arm = PlanarArm((0.3, 0.25, 0.2))
+    target = arm.check_target(torch.tensor([0.3, 0.4], dtype=torch.float64))
+    s = tm.sample_manifold(arm, target[0], step=0.5, seed=0, tol=1e-10)
+    coarse = s.q[:6]
+    space = resolve_space(arm)
+    out = densify_path(arm, lambda u: target, coarse, torch.arange(6, dtype=torch.float64), space, 0.05, 1e-9)
+    d = torch.remainder(torch.diff(out.q, dim=0) + math.pi, 2 * math.pi) - math.pi
+    assert out.bad_segments == [] and float(d.norm(dim=-1).max()) <= 0.05 + 1e-12
+    assert float(arm.residual(out.q, target).norm(dim=-1).max()) <= 1e-9
+    assert bool((torch.diff(out.s) > 0).all())
+    assert torch.equal(out.q[torch.isin(out.s, torch.arange(6.0, dtype=torch.float64))], coarse)
+
+
+def test_projection_at_a_joint_limit_moves_the_other_joints():
+    from torch_manifold.sampling import paper_line_targets
+
+    space = resolve_space(PANDA)
+    fam = PANDA.check_target(paper_line_targets(30))
+    s = tm.sample_manifold(PANDA, fam, step=0.1, seed=0)
+    q = torch.stack([s.q[s.task_index == t][0] for t in range(30)])
+    g = torch.Generator().manual_seed(0)
+    q = space.constrain(q + 0.01 * torch.randn(q.shape, generator=g, dtype=torch.float64))
+    plain = solve(PANDA, q, fam, 1e-8, 25, DampedStep(damping=0.0), rule="freeze", wrap=space.constrain)
+    stuck = ~plain.converged  # clipped Newton crawls along a bound (row 23: joint 2 on its upper limit)
+    assert bool(stuck.any())
+    aware = solve(LimitAware(PANDA, space), q, fam, 1e-8, 25, DampedStep(damping=0.0), rule="freeze",
+                  wrap=space.constrain)
+    p, rn, ok = project_rows(PANDA, q, fam, 1e-8, space)
+    assert bool(aware.converged.all()) and bool(ok.all()) and float(rn.max()) <= 1e-8
+    assert bool(space.inside(p).all())
+    assert float(PANDA.residual(p, fam).norm(dim=-1).max()) <= 1e-8  # the validated residual agrees
+
+
+def test_segment_checks_find_an_obstacle_between_free_waypoints():
+    space = JointSpace(torch.zeros(2, dtype=torch.bool))
+    wall = lambda q: (q[:, 0] - 0.5).abs() - 0.01  # noqa: E731  (a thin wall at x = 0.5)
+    path = torch.tensor([[0.0, 0.0], [0.48, 0.0], [0.52, 0.0], [1.0, 0.0]], dtype=torch.float64)
+    c = Clearance(wall)
+    assert bool(c.free(path).all())
+    bad, low = check_segments(path, c, space, resolution=0.005)
+    assert bad.tolist() == [False, True, False] and low < 0
+    flags = Clearance(lambda q: wall(q) > 0)
+    assert math.isnan(check_segments(path, flags, space, 0.005)[1])
+    with pytest.raises(ManifoldTypeError):
+        Clearance(3.0)
+    with pytest.raises(ManifoldError, match="collision_margin"):
+        Clearance(wall, margin=float("nan"))
+
+
+def test_held_values_stay_on_the_short_arc_when_a_quaternion_flips_sign():
+    R = torch.diag(torch.tensor([1.0, -1.0, -1.0]))
+    fam = PANDA.check_target(PANDA.pose_target(torch.tensor([[0.4, 0.0, 0.4], [0.5, 0.0, 0.4]]), R.expand(2, 3, 3)))
+    fam[1, 3:] = -fam[1, 3:]  # the same rotation
+    at = family_interpolator(PANDA, align_family(PANDA, fam))
+    mid = at(torch.tensor([0.5], dtype=torch.float64))
+    assert torch.allclose(mid[0, :3], torch.tensor([0.45, 0.0, 0.4], dtype=torch.float64))
+    assert torch.allclose(mid[0, 3:].abs(), fam[0, 3:].abs(), atol=1e-12)  # not through a zero quaternion
+
+
+def test_the_plan_reports_its_length_and_status():
+    plan = ManifoldPlan(path=torch.tensor([[0.0, 0.0], [3.0, 4.0]]), success=False, reason="blocked", planner="x")
+    assert plan.length == pytest.approx(5.0) and len(plan) == 2 and "blocked" in repr(plan)

@@ -1,0 +1,59 @@
+"""Task values between the targets of a family: what a task path holds between its layers.
+
+For a family ``p_0 .. p_{T-1}`` the value at a path parameter ``s`` in ``[k, k + 1]`` is
+``normalize((1 - u) p_k + u p_{k+1})`` with ``u = s - k``: the task's own target normalisation
+(:meth:`~torch_manifold.TaskMap.check_target`) applied to the straight interpolation. For a
+``ChainTask`` of kind ``"pose"`` that is the position on the straight segment and the orientation on
+the shortest great-circle arc between the two quaternions (a normalised lerp: the same arc as slerp,
+traversed at a slightly uneven speed); the quaternions of the family are first put in one hemisphere
+(``q`` and ``-q`` are the same rotation) so the arc is the short one. Kind ``"orientation"`` likewise,
+directions (kinds ``"axis"``, ``"position+axis"``) on their great circle; any other task: the straight
+interpolation.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+
+Tensor = torch.Tensor
+
+
+def _quaternion_columns(task) -> slice | None:
+    kind = getattr(task, "kind", None)
+    if kind == "pose" and task.value_dim == 7:
+        return slice(3, 7)
+    if kind == "orientation" and task.value_dim == 4:
+        return slice(0, 4)
+    return None
+
+
+def align_family(task, targets: Tensor) -> Tensor:
+    """``targets: (T, value_dim)`` with each quaternion in the hemisphere of the one before (same rotations)."""
+    cols = _quaternion_columns(task)
+    if cols is None or targets.shape[0] < 2:
+        return targets
+    out = targets.clone()
+    quat = out[:, cols]
+    for t in range(1, out.shape[0]):
+        if float((quat[t] * quat[t - 1]).sum()) < 0:
+            quat[t] = -quat[t]
+    out[:, cols] = quat
+    return out
+
+
+def family_interpolator(task, targets: Tensor) -> Callable[[Tensor], Tensor]:
+    """``target_at(s: (P,)) -> (P, value_dim)``: the held value at path parameters ``s`` in ``[0, T - 1]``
+    (module docstring); ``targets: (T, value_dim)`` already checked and aligned (:func:`align_family`)."""
+    T = targets.shape[0]
+
+    def target_at(s: Tensor) -> Tensor:
+        s = s.to(targets.dtype).clamp(0, T - 1)
+        k = torch.floor(s).long().clamp(max=max(T - 2, 0))
+        u = (s - k.to(s.dtype)).unsqueeze(-1)
+        if T == 1:
+            return targets.expand(s.shape[0], -1)
+        raw = (1 - u) * targets[k] + u * targets[k + 1]
+        return task.check_target(raw)
+
+    return target_at

@@ -1,0 +1,376 @@
+"""``plan_task_path``: follow a task-space path (a family of targets), choosing the redundancy.
+
+1. *onto*: the start is brought onto the manifold of the first target and checked free;
+1b. *track*: plain minimum-norm Newton tracking of the family from the start (:func:`track_family`); when it
+   reaches every target and its densified path passes step 6, it is the plan (``info["route"] = "tracked"``:
+   the obstacles were not in the way) and steps 2-4 are skipped;
+2. *sample*: the family's manifolds, one batched collision-aware :func:`~torch_manifold.sample_manifold` call,
+   seeded with the start and its Newton tracking along the family (:func:`track_family`: every target's walk
+   starts on the branch that continues the start's), up to ``max_components`` components per target;
+3. *layers*: layer 0 is the start, layer ``t`` the free samples of target ``t``; a shortest path by joint
+   motion through the layers (dynamic programming: ``cost_t(j) = min_i cost_{t-1}(i) + |q_j - q_i|``, steps
+   longer than ``max_jump`` excluded);
+4. *refine*: the chosen waypoints are smoothed while each stays on its own target's manifold: the moves in
+   the waypoints' null spaces that minimise the path energy ``sum_t |q_{t+1} - q_t|^2`` of the linearised
+   manifolds (one block-tridiagonal solve), then the minimum-norm Newton projection of every waypoint onto
+   its target; a waypoint's move is kept only if it converged, is free and keeps its clearance
+   (:func:`smooth_on_manifolds`). If the smoothed path fails step 6, the layer samples themselves are tried;
+5. *densify*: between layers waypoints are inserted on the manifolds of the interpolated targets
+   (:mod:`.targets`: position on the segment, orientation on the great-circle arc) until consecutive ones
+   are at most ``max_gap`` apart (and, with ``between_tol``, chord midpoints within it);
+6. *check*: every waypoint free and inside the limits, every segment free at ``check_resolution``. A layer
+   transition that fails 5 or 6 is forbidden and 3-6 repeat, up to ``max_repairs`` times.
+
+What is held: waypoint ``k`` with parameter ``s_k`` satisfies ``|f(q_k) - target_at(s_k)| <= tol``, where
+``target_at(t) = targets[t]`` at the layers and the interpolation of the two neighbouring targets between
+them (``plan.targets`` lists the value of every waypoint).
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Any
+
+import torch
+
+from ..errors import ManifoldError, ManifoldWarning, UnreachableTargetError
+from ..sampling import sample_manifold
+from ..space import JointSpace, resolve_space
+from .collision import Clearance
+from .common import (
+    check_configuration,
+    check_options,
+    check_path,
+    check_task,
+    collision_problem,
+    endpoint_problem,
+    onto_manifold,
+)
+from .densify import densify_path, project_rows
+from .plan import ManifoldPlan, StageClock, failed_plan
+from .targets import align_family, family_interpolator
+
+Tensor = torch.Tensor
+
+PLANNER = "task_path"
+ON_UNREACHABLE = ("raise", "fail", "skip")
+
+
+def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None, *, step: float = 0.1,
+                   max_gap: float = 0.05, tol: float = 1e-6, between_tol: float | None = 1e-4,
+                   collision_margin: float = 0.0, max_components: int = 1, smooth_iterations: int = 10,
+                   on_unreachable: str = "raise", check_resolution: float | None = None,
+                   periodic: Tensor | bool | None = None, respect_limits: bool | None = None,
+                   max_jump: float = 1.0, max_steps: int = 30, max_repairs: int = 10,
+                   seed: int | None = 0) -> ManifoldPlan:
+    """A path from ``q_start`` through the manifolds of ``targets`` in order (module docstring).
+
+    Args:
+        task: a redundant task map; targets: ``(T, value_dim)`` with ``T >= 2`` (e.g.
+            :func:`torch_manifold.sampling.paper_line_targets`).
+        q_start: ``(n,)`` on (or near) the manifold of ``targets[0]``, inside the enforced limits.
+        collision: ``None``, a ``CollisionModel`` or a callable ``q (B, n) -> (B,)`` (see :mod:`.collision`).
+        step: sampling step ``beta`` of the layers (rad).
+        max_gap: largest joint-space distance between consecutive waypoints.
+        tol: residual every waypoint meets against its own target.
+        between_tol: a segment is also cut while its chord midpoint's residual exceeds this (``None``: gaps only).
+        collision_margin: free means signed distance ``> collision_margin`` (m).
+        max_components: components sampled per target (more choices for the layers).
+        smooth_iterations: iterations of the refinement (step 4); 0 keeps the layer samples.
+        on_unreachable: a target no guess reached: ``"raise"`` (default, :class:`UnreachableTargetError`),
+            ``"fail"`` (a plan with ``success=False`` naming it) or ``"skip"`` (warned; left out, the path holds
+            the interpolation of its neighbours instead; ``info["skipped_targets"]``).
+        check_resolution: spacing of the collision checks inside segments (default ``max_gap / 5``).
+        periodic, respect_limits: the joint space, as in :func:`~torch_manifold.sample_manifold`.
+        max_jump: longest joint-space step (rad) allowed between the samples of consecutive layers (longer ones
+            would switch branches of the manifolds rather than follow them).
+        max_steps: tracing steps per direction of every layer's manifold (the layers cover about
+            ``max_steps * step`` of self-motion either way of the tracked configuration).
+        max_repairs: DP routes tried after a transition fails.
+        seed: random seed of the sampler's guesses.
+    """
+    clock = StageClock()
+    with clock("check"):
+        task = check_task(task)
+        opts = check_options(step=step, max_gap=max_gap, tol=tol, max_jump=max_jump)
+        if on_unreachable not in ON_UNREACHABLE:
+            raise ManifoldError(f"on_unreachable must be one of {ON_UNREACHABLE}, got {on_unreachable!r}")
+        if int(smooth_iterations) < 0 or int(max_steps) < 1:
+            raise ManifoldError(f"smooth_iterations must be >= 0 and max_steps >= 1, got {smooth_iterations!r} and "
+                                f"{max_steps!r}")
+        space = resolve_space(task, periodic, respect_limits)
+        fam = task.check_target(targets)
+        if fam.shape[0] < 2:
+            raise ManifoldError(f"targets must be a family of at least 2 task values (T, {task.value_dim}), "
+                                f"got {tuple(torch.as_tensor(targets).shape)}")
+        start = check_configuration(task, q_start, "q_start", space)
+        clearance = Clearance(collision, collision_margin)
+        resolution = opts["max_gap"] / 5 if check_resolution is None else check_options(
+            check_resolution=check_resolution)["check_resolution"]
+    with clock("onto"):
+        end = onto_manifold(task, fam[:1], start, opts["tol"], space)
+    info: dict[str, Any] = {"start_moved": end.moved}
+    why = endpoint_problem("q_start", end, opts["tol"]) or collision_problem(["q_start"], end.q[None], clearance)
+    if why:
+        return failed_plan(PLANNER, why, clock, task.n, start, info=info)
+    start = end.q
+    with clock("track"):
+        seeds = track_family(task, fam, start, opts["tol"], space)
+    if seeds.shape[0] == fam.shape[0]:  # the plain tracking reached every target: try it as it is first
+        family = align_family(task, fam)
+        target_at = family_interpolator(task, family)
+        dense, chk, bad = _densify_and_check(task, target_at, seeds, space, clearance, opts, between_tol,
+                                             resolution, clock)
+        if not bad:
+            return _success(dense, chk, target_at, opts, {**info, "route": "tracked", "skipped_targets": []}, clock)
+    with clock("sample"):
+        samples, kept, why = _sample_family(task, fam, seeds, opts, clearance, max_components, on_unreachable,
+                                            periodic, respect_limits, seed, max_steps)
+    if why:
+        return failed_plan(PLANNER, why, clock, task.n, start, info=info)
+    info.update(samples=len(samples), skipped_targets=[t for t in range(fam.shape[0]) if t not in kept])
+    layers, why = _layers(samples, kept, start)
+    if why:
+        return failed_plan(PLANNER, why, clock, task.n, start, info=info)
+    family = align_family(task, fam[kept])
+    target_at = family_interpolator(task, family)
+    return _plan_layers(task, family, target_at, layers, space, clearance, opts, between_tol, resolution,
+                        int(smooth_iterations), opts["max_jump"], max_repairs, clock, info)
+
+
+def track_family(task, fam: Tensor, start: Tensor, tol: float, space: JointSpace) -> Tensor:
+    """Sequential minimum-norm Newton tracking of the family from ``start``: ``(T', n)`` the converged
+    solutions in order (the tracking stops at the first target it cannot reach)."""
+    out = [start]
+    for t in range(1, fam.shape[0]):
+        q, _, ok = project_rows(task, out[-1][None], fam[t:t + 1], tol, space)
+        if not bool(ok[0]):
+            break
+        out.append(q[0])
+    return torch.stack(out)
+
+
+def _sample_family(task, fam: Tensor, seeds: Tensor, opts: dict, clearance: Clearance, max_components: int,
+                   on_unreachable: str, periodic, respect_limits, seed, max_steps: int
+                   ) -> tuple[Any, list[int], str | None]:
+    """The family's samples, the kept target rows and a failure sentence (see ``on_unreachable``)."""
+    try:
+        with warnings.catch_warnings():  # the planner reports skipped targets itself
+            warnings.filterwarnings("ignore", message=".*unreachable", category=ManifoldWarning)
+            samples = sample_manifold(task, fam, step=opts["step"], tol=opts["tol"], q0=seeds,
+                                      max_components=int(max_components), periodic=periodic,
+                                      respect_limits=respect_limits, on_budget="ignore", on_unreachable="skip",
+                                      seed=seed, collision=clearance.fn, collision_margin=clearance.margin,
+                                      max_steps=int(max_steps))
+    except UnreachableTargetError as err:  # no target at all was reached
+        if on_unreachable == "fail":
+            return None, [], f"the family is unreachable: {err}"
+        raise
+    bad = list(samples.settings.get("unreachable", []))
+    if bad and on_unreachable == "raise":
+        raise UnreachableTargetError(f"targets {bad} of the family look unreachable (no guess converged to "
+                                     f"tol {opts['tol']:g}); pass on_unreachable='fail' or 'skip' to plan anyway")
+    if bad and (on_unreachable == "fail" or 0 in bad):
+        return None, [], f"targets {bad} of the family are unreachable (no guess converged to tol {opts['tol']:g})"
+    if bad:
+        warnings.warn(f"plan_task_path: unreachable targets {bad} left out of the path", ManifoldWarning,
+                      stacklevel=3)
+    kept = [t for t in range(fam.shape[0]) if t not in bad]
+    return samples, kept, None
+
+
+def _layers(samples, kept: list[int], start: Tensor) -> tuple[list[Tensor], str | None]:
+    """``[start (1, n), free samples of target kept[1] (N_1, n), ...]`` or why a layer is empty."""
+    free = samples.free if samples.free is not None else torch.ones(len(samples), dtype=torch.bool)
+    layers = [start[None]]
+    for t in kept[1:]:
+        mine = samples.task_index == t
+        q = samples.q[mine & free]
+        if q.shape[0] == 0:
+            return layers, (f"no free configuration reaches target {t}: all {int(mine.sum())} samples of its manifold "
+                            "are in collision")
+        layers.append(q)
+    return layers, None
+
+
+def shortest_through_layers(layers: list[Tensor], space: JointSpace,
+                            forbidden: set[tuple[int, int, int]] | None = None,
+                            max_jump: float = math.inf) -> tuple[list[int] | None, int]:
+    """Index of one sample per layer minimising the summed joint motion (dynamic programming over layers).
+
+    ``forbidden``: transitions ``(t, i, j)`` (sample ``i`` of layer ``t - 1`` to ``j`` of layer ``t``) not allowed;
+    transitions longer than ``max_jump`` (rad) neither. Returns the route and ``-1``, or ``None`` and the first
+    layer that no allowed route reaches.
+    """
+    cost = layers[0].new_zeros(layers[0].shape[0])
+    back = []
+    for t in range(1, len(layers)):
+        d = space.sqdist(layers[t - 1][:, None, :], layers[t][None, :, :]).sqrt()
+        total = cost[:, None] + torch.where(d <= max_jump, d, math.inf)
+        for (tt, i, j) in forbidden or ():
+            if tt == t:
+                total[i, j] = math.inf
+        cost, arg = total.min(0)
+        back.append(arg)
+        if not bool(torch.isfinite(cost).any()):
+            return None, t
+    j = int(cost.argmin())
+    route = [j]
+    for arg in reversed(back):
+        j = int(arg[j])
+        route.append(j)
+    return route[::-1], -1
+
+
+def path_energy(q: Tensor, space: JointSpace) -> Tensor:
+    """``sum_t |q_{t+1} - q_t|^2`` of ``q: (T, n)`` (periodic joints wrapped)."""
+    return space.wrap(torch.diff(q, dim=0)).square().sum()
+
+
+def _energy_step(task, q: Tensor, family: Tensor, space: JointSpace, pinned: Tensor) -> Tensor:
+    """Displacements ``(T - 1, n)`` of waypoints ``1..T-1`` in their null spaces minimising the path energy of
+    the linearised manifolds: block-tridiagonal normal equations ``H a = -g`` in null coordinates ``a``.
+    ``pinned (T - 1,)``: waypoints held where they are (their basis is zeroed, so the others adapt to them)."""
+    from ..solvers.linalg import null_basis
+
+    T, n = q.shape
+    _, J = task.linearize(q[1:], family[1:])
+    k = n - J.shape[-2]
+    N = null_basis(J, k) * (~pinned).to(q.dtype)[:, None, None]  # (T-1, n, k)
+    D = space.wrap(q[1:] - q[:-1])  # (T-1, n): segment t = waypoint t -> t+1
+    V = T - 1
+    H = q.new_zeros(V, k, V, k)
+    g = q.new_zeros(V, k)
+    eye = torch.eye(k, dtype=q.dtype, device=q.device)
+    idx = torch.arange(V, device=q.device)
+    H[idx, :, idx, :] = eye  # segment into each waypoint
+    H[idx[:-1], :, idx[:-1], :] += eye  # segment out of every waypoint but the last
+    C = -(N[:-1].transpose(-1, -2) @ N[1:])  # (V-1, k, k) coupling of consecutive waypoints
+    H[idx[:-1], :, idx[1:], :] = C
+    H[idx[1:], :, idx[:-1], :] = C.transpose(-1, -2)
+    g += (N.transpose(-1, -2) @ D.unsqueeze(-1))[..., 0]  # segment t-1 ends at waypoint t
+    g[:-1] -= (N[:-1].transpose(-1, -2) @ D[1:].unsqueeze(-1))[..., 0]  # segment t starts at waypoint t
+    Hm = H.reshape(V * k, V * k) + 1e-9 * torch.eye(V * k, dtype=q.dtype, device=q.device)
+    a = torch.linalg.solve(Hm, -g.reshape(-1)).reshape(V, k)
+    return (N @ a.unsqueeze(-1))[..., 0]
+
+
+def smooth_on_manifolds(task, q: Tensor, family: Tensor, space: JointSpace, clearance: Clearance, tol: float,
+                        iterations: int, max_move: float = 0.3, keep_clearance: float = 0.02) -> tuple[Tensor, int]:
+    """Step 4 of the module docstring on ``q: (T, n)`` (row ``t`` on ``family[t]``'s manifold, row 0 fixed).
+
+    Each iteration solves for the null-space displacements that minimise the path energy of the linearised
+    manifolds (:func:`_energy_step`, each row's move capped at ``max_move``), projects the moved waypoints back
+    onto their targets and accepts a waypoint's move only if the projection converged, it is free and its
+    clearance stays above ``min(old clearance, keep_clearance)`` (so the smoothing does not pull the path onto
+    the obstacles); refused waypoints are pinned and the step solved again for the others. A step that does
+    not lower the energy is halved (up to 3 times); the iteration stops when nothing moves.
+    """
+    done = 0
+    energy = path_energy(q, space)
+    for done in range(1, iterations + 1):  # noqa: B007
+        trial = _pinned_step(task, q, family, space, clearance, tol, max_move, keep_clearance)
+        e = path_energy(trial, space)
+        scale = 1.0
+        while not bool(e < energy) and scale > 0.125:
+            scale *= 0.5
+            trial = _pinned_step(task, q, family, space, clearance, tol, max_move * scale, keep_clearance)
+            e = path_energy(trial, space)
+        if not bool(e < energy):
+            break
+        moved = float(torch.linalg.vector_norm(space.wrap(trial - q), dim=-1).max())
+        q, energy = trial, e
+        if moved < 1e-4:
+            break
+    return q, done
+
+
+def _pinned_step(task, q: Tensor, family: Tensor, space: JointSpace, clearance: Clearance, tol: float,
+                 max_move: float, keep_clearance: float, rounds: int = 3) -> Tensor:
+    """One energy step; waypoints whose move is refused are pinned and the step re-solved (``rounds`` times)."""
+    pinned = torch.zeros(q.shape[0] - 1, dtype=torch.bool, device=q.device)
+    trial = q
+    for _ in range(rounds):
+        d = _energy_step(task, q, family, space, pinned)
+        d = d * (max_move / torch.linalg.vector_norm(d, dim=-1, keepdim=True).clamp_min(max_move))
+        trial, ok = _accepted_moves(task, q, d, family, space, clearance, tol, keep_clearance)
+        refused = ~ok & ~pinned
+        if not bool(refused.any()):
+            break
+        pinned |= refused
+    return trial
+
+
+def _accepted_moves(task, q: Tensor, d: Tensor, family: Tensor, space: JointSpace, clearance: Clearance,
+                    tol: float, keep_clearance: float) -> tuple[Tensor, Tensor]:
+    """``q`` with waypoints ``1..T-1`` moved by ``d`` and projected where the move is acceptable, and the
+    acceptance ``(T - 1,)``."""
+    proj, _, ok = project_rows(task, space.constrain(q[1:] + d), family[1:], tol, space)
+    if clearance.active:
+        free_new, dist_new = clearance.check(proj)
+        ok = ok & free_new
+        if dist_new is not None:
+            _, dist_old = clearance.check(q[1:])
+            assert dist_old is not None
+            ok = ok & (dist_new >= torch.clamp(dist_old, max=keep_clearance + clearance.margin))
+    out = q.clone()
+    out[1:][ok] = proj[ok]
+    return out, ok
+
+
+def _plan_layers(task, family: Tensor, target_at, layers: list[Tensor], space: JointSpace, clearance: Clearance,
+                 opts: dict, between_tol: float | None, resolution: float, iterations: int, max_jump: float,
+                 max_repairs: int, clock: StageClock, info: dict) -> ManifoldPlan:
+    """Steps 3-6 with forbidden transitions (module docstring)."""
+    forbidden: set[tuple[int, int, int]] = set()
+    attempt = None
+    dead = -1
+    for repair in range(max_repairs + 1):
+        with clock("layers"):
+            route, dead = shortest_through_layers(layers, space, forbidden, max_jump)
+        if route is None:
+            break
+        raw = torch.stack([layers[t][i] for t, i in enumerate(route)])
+        with clock("refine"):
+            smooth, its = smooth_on_manifolds(task, raw, family, space, clearance, opts["tol"], iterations)
+        for coarse, refined in ((smooth, True), (raw, False)):  # the smoothed path, else the layer samples
+            dense, chk, bad = _densify_and_check(task, target_at, coarse, space, clearance, opts, between_tol,
+                                                 resolution, clock)
+            attempt = dense.q
+            if not bad:
+                return _success(dense, chk, target_at, opts, {**info, "route": "layers", "repairs": repair,
+                                                               "smooth_iterations": its, "smoothed": refined}, clock)
+            if its == 0 or not set(bad) - set(dense.bad_segments):
+                break  # nothing smoothed, or only densification failed: the layer samples fail alike
+        forbidden |= {(k + 1, route[k], route[k + 1]) for k in bad}
+    where = f"no allowed route reaches layer {dead} of {len(layers)}" if dead >= 0 else "the routes tried all failed"
+    reason = (f"no route through the layers passed the checks: {where} (free samples of consecutive layers farther "
+              f"than max_jump={max_jump:g} rad apart, or {len(forbidden)} layer transitions failed densification or "
+              "the collision check)")
+    return failed_plan(PLANNER, reason, clock, task.n, layers[0][0], path=attempt, info=info)
+
+
+def _densify_and_check(task, target_at, coarse: Tensor, space: JointSpace, clearance: Clearance, opts: dict,
+                       between_tol: float | None, resolution: float, clock: StageClock):
+    """Steps 5-6 on the layer waypoints ``coarse: (T, n)``: the densified path, its check, the failed layer segments."""
+    s = torch.arange(coarse.shape[0], dtype=coarse.dtype, device=coarse.device)
+    with clock("densify"):
+        dense = densify_path(task, target_at, coarse, s, space, opts["max_gap"], opts["tol"], between_tol)
+    with clock("validate"):
+        chk = check_path(dense.q, clearance, space, resolution)
+    seg = torch.floor(dense.s).long().clamp(max=coarse.shape[0] - 2)
+    bad = set(dense.bad_segments) | set(seg[:-1][chk.bad_segments].tolist())
+    bad |= set(seg[chk.bad_waypoints | chk.outside_limits].tolist())
+    return dense, chk, bad
+
+
+def _success(dense, chk, target_at, opts: dict, info: dict, clock: StageClock) -> ManifoldPlan:
+    max_res = float(dense.residual_norm.max())
+    ok = max_res <= opts["tol"] and dense.max_gap <= opts["max_gap"] + 1e-12
+    reason = "" if ok else f"a waypoint's residual {max_res:.3g} exceeds tol {opts['tol']:g}"
+    T = dense.q.shape[0]
+    return ManifoldPlan(path=dense.q, success=ok, reason=reason, max_residual=max_res,
+                        min_clearance=chk.min_clearance, timings=clock.timings, targets=target_at(dense.s),
+                        constrained=torch.ones(T, dtype=torch.bool, device=dense.q.device), max_gap=dense.max_gap,
+                        max_between_residual=dense.max_between_residual, planner=PLANNER,
+                        info={**info, "s": dense.s, "rounds": dense.rounds})
