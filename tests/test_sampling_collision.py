@@ -62,3 +62,16 @@ def test_a_bad_checker_is_refused_clearly():
         sample_manifold(ARM, TARGET, step=0.5, seed=0, collision="box")
     with pytest.raises(ManifoldTypeError, match=r"\(B,\) tensor"):
         sample_manifold(ARM, TARGET, step=0.5, seed=0, collision=lambda q: q)
+
+
+def test_the_field_is_fitted_on_the_free_samples_by_default():
+    from torch_manifold import ManifoldGP
+
+    s = sample_manifold(ARM, TARGET, step=0.1, seed=0, collision=_band)
+    gp = ManifoldGP.fit(s)
+    assert gp.num_samples == int(s.free.sum()) < len(s)
+    assert ManifoldGP.fit(s, only_free=False).num_samples == len(s)
+    # the blocked stretch is off the field's manifold: its samples are far from the free ones' field
+    blocked = s.q[~s.free]
+    middle = blocked[len(blocked) // 4: len(blocked) // 4 + 1]
+    assert float(gp.distance(middle)) > float(ManifoldGP.fit(s, only_free=False).distance(middle)) + 0.05

@@ -77,15 +77,25 @@ def _settings_mask(settings: dict, n: int) -> Tensor | None:
     return mask
 
 
-def read_samples(samples_or_q: Any) -> FitInput:
+def read_samples(samples_or_q: Any, only_free: bool = True) -> FitInput:
     """Duck-type a ``(N, n)`` tensor or an object with ``.q`` (and optional ``.settings`` with ``step``,
-    ``periodic``) into a :class:`FitInput`; integer samples are converted, NaN/inf/empty refused."""
+    ``periodic``) into a :class:`FitInput`; integer samples are converted, NaN/inf/empty refused.
+
+    Samples traced with a collision checker carry ``.free (N,)``: with ``only_free`` (default) only the free
+    ones are fitted, so the field's manifold is the free part of the solution set.
+    """
     step, periodic = None, None
     settings: Any = {}
     if isinstance(samples_or_q, torch.Tensor):
         q = samples_or_q
     elif hasattr(samples_or_q, "q"):
         q = samples_or_q.q
+        free = getattr(samples_or_q, "free", None)
+        if only_free and isinstance(free, torch.Tensor) and isinstance(q, torch.Tensor):
+            if not bool(free.any()):
+                raise ManifoldError("every sample is in collision: there is no free manifold to fit "
+                                    "(pass only_free=False to fit the whole solution set)")
+            q = q[free]
         settings = getattr(samples_or_q, "settings", None) or {}
     else:
         raise ManifoldTypeError(

@@ -115,7 +115,7 @@ class ManifoldGP(nn.Module):
         cls, samples_or_q: Any, lengthscale: float | None = None, noise: float | None = None,
         periodic: bool | Tensor | None = None, method: str = "exact", max_distance: float | None = None,
         chunk_elements: int = 1 << 17, distance: str = "paper", scale_ratio: float | None = None,
-        keep_factor: bool = True, periodic_mode: str = "chordal", **solver_options: Any,
+        keep_factor: bool = True, periodic_mode: str = "chordal", only_free: bool = True, **solver_options: Any,
     ) -> ManifoldGP:
         """Fit the GP to samples on the manifold (inputs are detached: the fit keeps no autograd graph).
 
@@ -142,12 +142,14 @@ class ManifoldGP(nn.Module):
                 exact fit only; see :mod:`torch_manifold.gp.kernels`).
             keep_factor: keep the exact fit's ``(N, N)`` Cholesky factor as a buffer (exact variance); with
                 ``False`` the factor is dropped (``N^2`` memory and state-dict size saved) and ``variance`` is local.
+            only_free: samples traced with a collision checker (``sample_manifold(..., collision=...)``) are
+                fitted on their free samples only, so the field encodes the free manifold; ``False`` fits all.
             solver_options: passed to the sparse solver (``cutoff``, ``tol``, ``max_iter``, ``leaf_size``, ``overlap``).
 
         Returns:
             the fitted module (float64 buffers on the samples' device); ``gp.fit_info`` holds timings/solver info.
         """
-        data = read_samples(samples_or_q)
+        data = read_samples(samples_or_q, only_free)
         if distance not in ("paper", "two_scale"):
             raise ManifoldError(f"distance must be 'paper' or 'two_scale', got {distance!r}")
         two = distance == "two_scale"

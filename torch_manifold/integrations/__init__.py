@@ -12,7 +12,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from .optim import TrajectoryOptimResult, optimize_trajectory
+from .optim import TrajectoryOptimResult, minimise, optimize_trajectory
 
 _LAZY = {
     "ManifoldDistanceCostFunction": "theseus",
@@ -23,7 +23,7 @@ _LAZY = {
     "make_mppi": "mppi",
 }
 
-__all__ = ["optimize_trajectory", "TrajectoryOptimResult", *_LAZY]
+__all__ = ["optimize_trajectory", "minimise", "TrajectoryOptimResult", *_LAZY]
 
 
 def __getattr__(name: str) -> Any:

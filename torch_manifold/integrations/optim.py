@@ -48,8 +48,10 @@ def _initial_waypoints(q0: Tensor, init: Tensor | None, horizon: int, dtype: tor
     return init.detach().to(dtype)
 
 
-def _minimise(total: Callable[[], Tensor], traj: Tensor, optimizer: str, iterations: int, lr: float | None) -> None:
-    """Run ``iterations`` steps of the named torch optimiser on the leaf ``traj`` (in place)."""
+def minimise(total: Callable[[], Tensor], traj: Tensor, optimizer: str = "lbfgs", iterations: int = 10,
+             lr: float | None = None) -> None:
+    """Run ``iterations`` steps of a torch optimiser (``"lbfgs"`` or ``"adam"``) on the leaf ``traj`` (in place),
+    minimising ``total().sum()``: the loop of :func:`optimize_trajectory`, for callers with their own cost."""
     if optimizer == "lbfgs":
         opt: torch.optim.Optimizer = torch.optim.LBFGS(
             [traj], lr=1.0 if lr is None else lr, max_iter=20, line_search_fn="strong_wolfe"
@@ -116,7 +118,7 @@ def optimize_trajectory(
         return cost_fn(traj) + smoothness_weight * smoothness_cost(traj, x0)
 
     if q0.shape[0] > 0:
-        _minimise(total, traj, optimizer, iterations, lr)
+        minimise(total, traj, optimizer, iterations, lr)
     with torch.no_grad():
         out = traj.detach()
         cost = total().detach() if q0.shape[0] > 0 else out.new_zeros(0)
