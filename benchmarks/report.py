@@ -25,7 +25,17 @@ from pathlib import Path
 
 import torch
 
-from benchmarks import bench_families, bench_gp, bench_kinematics, bench_peers, bench_projection, bench_sampling
+from benchmarks import (
+    bench_collision,
+    bench_families,
+    bench_gp,
+    bench_kinematics,
+    bench_peers,
+    bench_planning,
+    bench_projection,
+    bench_sampling,
+    bench_speed,
+)
 from benchmarks.paper import IN_TEXT, TABLE_I, TABLE_II, TABLE_III
 
 HERE = Path(__file__).resolve().parent
@@ -169,6 +179,20 @@ def in_text(gp_rows: list[dict], proj_rows: list[dict], ode_rows: list[dict]) ->
 
 
 # ---------------------------------------------------------------------------- driver
+_HEADLINES = (
+    ("speed", "## Sampling at the arithmetic limit",
+     "One manifold per call, one torch thread: the fast path (numpy loops, native kinematics where the task "
+     "has them) and the general torch path, beside the seed's time and batched random IK on the same kernels "
+     "at the same sample count; then the k-D runs with their time and peak memory (fresh processes)."),
+    ("collision", "## Collision model against Drake",
+     "Sphere cover of the URDF collision geometry against Drake's exact signed distances on random "
+     "configurations and obstacles: no configuration the model calls free may be in collision (unsafe = 0)."),
+    ("planning", "## Planning against Drake",
+     "Randomised Panda problems with obstacles placed to block the direct route; every path validated by "
+     "code independent of the planners (Drake signed distance, dense residual checks between waypoints)."),
+)
+_HEADLINE_NAMES = {name for name, _, _ in _HEADLINES}
+
 SCRIPTS = {
     "kinematics": (bench_kinematics, lambda rows: bench_kinematics.table(rows)),
     "sampling": (bench_sampling, None),
@@ -176,6 +200,9 @@ SCRIPTS = {
     "gp": (bench_gp, lambda rows: bench_gp.table(rows)),
     "projection": (bench_projection, None),
     "peers": (bench_peers, lambda rows: bench_peers.table(rows)),
+    "speed": (bench_speed, lambda rows: bench_speed.tables(rows)),
+    "collision": (bench_collision, lambda rows: bench_collision.tables(rows)),
+    "planning": (bench_planning, lambda rows: bench_planning.table(rows)),
 }
 
 
@@ -239,6 +266,9 @@ def build(quick: bool = False, only: tuple[str, ...] | None = None, log=print) -
     if results.get("gp") or results.get("projection") or results.get("peers"):
         parts += ["## Figures in the text", "",
                   in_text(results.get("gp", []), results.get("projection", []), results.get("peers", [])), ""]
+    for name, heading, note in _HEADLINES:
+        if results.get(name):
+            parts += [heading, "", note, "", details[name], ""]
     parts += ["## Details and peers", ""]
     titles = {
         "kinematics": "Kinematics: ours vs pytorch-kinematics (Panda FK + Jacobian)",
@@ -247,8 +277,14 @@ def build(quick: bool = False, only: tuple[str, ...] | None = None, log=print) -
         "gp": "Implicit model: construction (exact dense reference vs scalable), throughput, latency, accuracy",
         "projection": "Projection vs IK from scratch (ours and pytorch-kinematics' PseudoInverseIK)",
         "peers": "ODE null-space tracer (no projection) vs our projected traversal",
+        "speed": "Sampling speed: fast and general paths, the seed, random IK on the same kernels, k-D runs",
+        "collision": "Collision model: conservativeness and distance error against Drake, throughput",
+        "planning": "Planning: ours against Drake on randomised Panda problems",
     }
     for name in results:
+        if name in _HEADLINE_NAMES:  # shown in full above
+            parts += [f"### {titles[name]}", "", f"_{seconds[name]:.1f} s; tables above_", ""]
+            continue
         parts += [f"### {titles[name]}", "", f"_{seconds[name]:.1f} s_", ""]
         parts += [details[name] if name in details else f"**failed**:\n\n```\n{errors[name]}\n```", ""]
     return "\n".join(parts), results
