@@ -8,7 +8,8 @@ random IK on the *same* kernels at the *same* sample count (so the ratio compare
 Table ``kd``: manifolds of dimension >= 2: the paper's 2-D example (3-link planar arm, task x = 0.05) at
 step 0.1 with the budget raised (its area by quadrature against the sample count) and the Panda position
 task (a 4-D manifold) at default settings; wall time and the peak resident memory of a fresh process
-(``resource.getrusage``), beside the same figure for a process that only imports the library.
+(``VmHWM`` of ``/proc/self/status``, which starts afresh at ``exec`` unlike ``getrusage``'s maximum, which
+a child inherits from its parent), beside the same figure for a process that only imports the library.
 
 Usage: ``python benchmarks/bench_speed.py [--quick]``
 """
@@ -148,8 +149,15 @@ else:
     t0 = time.perf_counter()
     s = tm.sample_manifold(panda, torch.tensor([0.4, 0.1, 0.5]), seed=0)
     n, dt, budget = len(s), time.perf_counter() - t0, bool(s.settings["budget_hit"].any())
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-print(json.dumps(dict(samples=n, seconds=dt, budget_hit=budget, peak_mb=peak)))
+def peak_mb():
+    try:  # VmHWM starts afresh at exec; ru_maxrss would carry the parent's peak into this child
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(json.dumps(dict(samples=n, seconds=dt, budget_hit=budget, peak_mb=peak_mb())))
 """
 
 

@@ -1,6 +1,7 @@
 """A plain reference of the 1-D traversal (not a test module): one start, two walkers, no batching.
 
-Written from the algorithm's description in ``torch_manifold/sampling/tracer.py`` with plain per-walker
+Written from the algorithm's description in ``torch_manifold/sampling/tracer.py`` (the tangent of a new
+sample is the null direction of the Jacobian its final correction was taken from) with plain per-walker
 Python loops, the public validated task API, ``torch.linalg.pinv`` corrections and SVD null directions,
 so that it shares no code path with the library's batched tracer. Walkers advance in lockstep (every
 walker takes step ``k`` before any sample of step ``k`` is tested for closure), as the algorithm says.
@@ -31,12 +32,16 @@ def _chordal_sq(a, b, periodic):
 
 
 def _correct(task, target, q, tol, iters, periodic):
+    """Newton from ``q``: the accepted sample, its residual and the Jacobian for its tangent (the one the
+    final correction was taken from, or the sample's own when the prediction needed no correction)."""
+    J_step = None
     for it in range(iters + 1):
         r, J = task.residual_and_jacobian(q, target)
         if float(r.norm()) <= tol:
-            return q, float(r.norm()), J
+            return q, float(r.norm()), J if J_step is None else J_step
         if it == iters:
             return None
+        J_step = J
         q = _wrap(q - torch.linalg.pinv(J) @ r, periodic)
     return None
 

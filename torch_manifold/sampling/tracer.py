@@ -10,7 +10,10 @@ One Python iteration advances every walker by one step:
 2. *correct*: back onto the manifold with the shared solver (:func:`torch_manifold.solvers.solve`):
    Newton (minimum-norm Gauss-Newton ``-J^+ r`` to ``tol``, rule ``"freeze"``) or zigzag (the same step
    times ``gamma > 1`` until the step direction reverses, rule ``"crossing"``);
-3. *tangent*: the unit null direction at the new sample, sign-continuous (``v_{k+1} . v_k > 0``);
+3. *tangent*: the unit null direction of the Jacobian the final correction was taken from (or at the new
+   sample when the prediction needed no correction), sign-continuous (``v_{k+1} . v_k > 0``); every
+   correction is evaluated in one task call with the next prediction made from it with that tangent, so
+   an accepted sample usually comes with its next prediction already evaluated (one task call per step);
 4. *close*: a walker stops when its new sample comes within ``beta`` of an eligible stored sample of its
    group (:class:`~torch_manifold.sampling.closure.ClosureBank`): the loop has closed or two walks met.
    It also stops when it leaves the joint limits (``respect_limits``), when its correction fails, or when
@@ -125,19 +128,49 @@ class _Walkers:
         self.met = xp.flags((G, self.P, self.P), q0)
 
 
+def predict_from(q: Array, v: Array, v_prev: Array, opts: TraceOptions) -> Array:
+    """The next iterate predicted from samples ``q (W, n)`` with tangents ``v`` (and ``v_prev`` for the secant)."""
+    if opts.predictor == "secant":
+        return q + (1.5 * opts.step) * v - (0.5 * opts.step) * v_prev
+    return q + opts.step * v
+
+
 def predict(w: _Walkers, opts: TraceOptions) -> Array:
     """The predicted iterate of every walker ``(W, n)``."""
-    if opts.predictor == "secant":
-        return w.q + (1.5 * opts.step) * w.v - (0.5 * opts.step) * w.v_prev
-    return w.q + opts.step * w.v
+    return predict_from(w.q, w.v, w.v_prev, opts)
 
 
-def correct(kernel: Kernel, q_pred: Array, w: _Walkers, opts: TraceOptions, space: JointSpace):
-    """Project the predictions back onto the manifold; only active walkers decide when to stop."""
+def correct(kernel: Kernel, q_pred: Array, w: _Walkers, opts: TraceOptions, space: JointSpace, start=None):
+    """Project the predictions back onto the manifold; only active walkers decide when to stop.
+
+    Every correction is evaluated together with the prediction of the *next* step from it (the solver's
+    look-ahead): the tangent there is the null direction of the Jacobian the correction was taken from, so
+    an accepted sample comes with its next prediction already evaluated. ``start``: ``(r, J)`` at ``q_pred``.
+    """
     step, rule, iters = opts.corrector()
     inactive = ~w.active
+    v_now = w.v
+
+    def lookahead(q_try, J_before):
+        v_next = null_direction(J_before, v_now, w.active)
+        return predict_from(q_try, v_next, v_now, opts), v_next
+
     return solve(kernel, q_pred, w.target, opts.tol, iters, step, rule, wrap=space.wrap,
-                 enough=lambda finished: bool((finished | inactive).all()))
+                 enough=lambda finished: bool((finished | inactive).all()), start=start, lookahead=lookahead)
+
+
+def advance(w: _Walkers, res, opts: TraceOptions):
+    """New tangents and the next predictions ``(q, start)`` after a step: from the look-ahead rows when every
+    active walker has one (no further evaluation), else from the null direction at the new samples."""
+    q_look, r_look, J_look, v_look, valid = res.lookahead
+    if bool((valid | ~w.active).all()):
+        w.v_prev, w.v = w.v, v_look
+        w.q = res.q
+        return q_look, (r_look, J_look)
+    v_new = null_direction(res.jacobian, w.v, w.active)
+    w.v_prev, w.v = w.v, w.xp.where(valid[..., None], v_look, v_new)
+    w.q = res.q
+    return predict(w, opts), None
 
 
 def accept(w: _Walkers, res, opts: TraceOptions, space: JointSpace) -> Array:
@@ -251,8 +284,9 @@ def _walk(kernel: Kernel, w: _Walkers, bank: ClosureBank, h: _History, opts: Tra
           G: int, n: int) -> int:
     """Advance every walker until all have stopped or the budget is spent; the steps taken."""
     k = 0
+    q_pred, start = predict(w, opts), None
     for k in range(1, opts.max_steps + 1):
-        res = correct(kernel, predict(w, opts), w, opts, sp)
+        res = correct(kernel, q_pred, w, opts, sp, start)
         ok = accept(w, res, opts, sp)
         emb = bank.embed(res.q.reshape(G, w.P, n))
         closes = close(bank, w, emb, k, ok, opts.step)
@@ -262,8 +296,7 @@ def _walk(kernel: Kernel, w: _Walkers, bank: ClosureBank, h: _History, opts: Tra
         h.valid.append(ok)
         w.closed |= closes
         w.active = ok & ~closes
-        w.v_prev, w.v = w.v, null_direction(res.jacobian, w.v, w.active)
-        w.q = res.q
         if not bool(w.active.any()):
             break
+        q_pred, start = advance(w, res, opts)
     return k

@@ -19,6 +19,12 @@ The loop ends when every row is finished (or an ``enough`` test on the finished 
 ``max_iter`` steps. ``active_set=True`` evaluates only unfinished rows (worth it for large batches where
 most rows finish early); otherwise rows are masked, which costs fewer ops on small batches. Both give the
 same rows.
+
+Two hooks let a caller that needs more evaluations of the same task batch them into the loop's calls (the
+tracer uses both; they never change the rows the loop returns): ``start=(r, J)`` at ``q`` skips the first
+evaluation, and ``lookahead(q_try, J) -> (q_look, aux)`` names, for every trial, a second row evaluated in
+the same task call (``J`` is the Jacobian the trial's step was taken from); the result's ``lookahead`` holds
+the look-ahead rows of each row's final iterate.
 """
 from __future__ import annotations
 
@@ -73,6 +79,8 @@ class SolveResult:
         finished: ``(B,)`` bool, the rule's stopping test was met (``converged``, or crossed for ``"crossing"``).
         iterations: iterations run.
         start_residual_norm: ``(B,)`` ``||r||`` at the starting rows.
+        lookahead: with a ``lookahead`` hook, ``(q, r, J, aux, valid)`` of the look-ahead row evaluated with each
+            row's final iterate (``valid (B,)``: the final iterate came from a step, so it has one).
     """
 
     q: Tensor
@@ -83,6 +91,7 @@ class SolveResult:
     finished: Tensor
     iterations: int
     start_residual_norm: Tensor
+    lookahead: tuple | None = None
 
 
 def _identity(q: Tensor) -> Tensor:
@@ -108,6 +117,8 @@ def solve(
     wrap: Callable[[Tensor], Tensor] | None = None,
     enough: Callable[[Tensor], bool] = _all,
     active_set: bool = False,
+    start: tuple[Tensor, Tensor] | None = None,
+    lookahead: Callable[[Tensor, Tensor], tuple[Tensor, Tensor]] | None = None,
 ) -> SolveResult:
     """Solve ``task.linearize(q, target)`` residuals to ``tol`` from every row of ``q`` at once (unchecked).
 
@@ -124,18 +135,34 @@ def solve(
         wrap: applied to every new iterate (e.g. ``JointSpace.wrap``); default none.
         enough: ``finished (B,) -> bool``, ends the loop early (default: every row finished).
         active_set: evaluate only unfinished rows.
+        start: ``(r (B, m), J (B, m, n))`` already evaluated at ``q`` (the first evaluation is skipped).
+        lookahead: ``(q_try (B, n), J (B, m, n)) -> (q_look (B, n), aux (B, k))``, evaluated with every trial in one
+            task call (masked rows only, not with ``active_set``).
     """
     if rule not in RULES:
         raise ManifoldError(f"rule must be one of {RULES}, got {rule!r}")
+    if lookahead is not None and active_set:
+        raise ManifoldError("lookahead evaluations need the masked loop (active_set=False)")
     with namespace(q).quiet():
         return _loop(task, q, target, tol, max_iter, step, rule, _identity if wrap is None else wrap, enough,
-                     active_set)
+                     active_set, start, lookahead)
 
 
-def _loop(task, q, target, tol, max_iter, step, rule, wrap, enough, active_set) -> SolveResult:
+def _evaluate(task, q: Tensor, t: Tensor, per_row_target: bool, look: Tensor | None):
+    """``r, J`` at ``q`` and, when ``look`` is given, at ``look`` too, in one task call."""
+    if look is None:
+        return task.linearize(q, t), None
+    xp = namespace(q)
+    R, JJ = task.linearize(xp.concat((q, look)), xp.concat((t, t)) if per_row_target else t)
+    B = q.shape[0]
+    return (R[:B], JJ[:B]), (R[B:], JJ[B:])
+
+
+def _loop(task, q, target, tol, max_iter, step, rule, wrap, enough, active_set, start=None,
+          lookahead=None) -> SolveResult:
     """The loop of :func:`solve` on validated arguments."""
     per_row_target = target.shape[0] > 1
-    r, J = task.linearize(q, target)
+    r, J = task.linearize(q, target) if start is None else start
     st = _State(q, r, J, tol, step if rule == "crossing" else None, rule)
     rn0 = st.rn
     it = 0
@@ -152,10 +179,12 @@ def _loop(task, q, target, tol, max_iter, step, rule, wrap, enough, active_set) 
             q_try = st.q + d if rule != "halving" else st.q + st.scale[..., None] * d
             t = target
         q_try = wrap(q_try)
-        r_try, J_try = task.linearize(q_try, t)
-        st.update(idx, rule, q_try, r_try, J_try, d, step)
+        look = None if lookahead is None else lookahead(q_try, st.J)
+        (r_try, J_try), looked = _evaluate(task, q_try, t, per_row_target, None if look is None else look[0])
+        st.update(idx, rule, q_try, r_try, J_try, d, step, None if look is None else (look, looked))
     finite = st.xp.isfinite(st.rn)
-    return SolveResult(st.q, st.r, st.J, st.rn, (st.rn <= tol) & finite, st.finished & finite, it, rn0)
+    return SolveResult(st.q, st.r, st.J, st.rn, (st.rn <= tol) & finite, st.finished & finite, it, rn0,
+                       st.lookahead_result())
 
 
 class _State:
@@ -170,11 +199,28 @@ class _State:
         self.finished = self.rn <= tol
         self.scale: Any = xp.zeros(self.rn.shape, self.rn) + 1.0 if rule == "halving" else None
         self.d = None if crossing_step is None else crossing_step(J, r)
+        self.look: list | None = None  # [q, r, J, aux, valid] of the look-ahead rows of each row's iterate
         self._owned = False
 
+    def lookahead_result(self) -> tuple | None:
+        return None if self.look is None else tuple(self.look)
+
+    def _update_look(self, take, look) -> None:
+        """Keep the look-ahead rows of the trials that were taken (masked loop only)."""
+        (q_look, aux), (r_look, J_look) = look
+        xp = self.xp
+        new = [q_look, r_look, J_look, aux, xp.flags(q_look.shape[:1], q_look, True)]
+        if self.look is None:
+            self.look = [q_look * 0.0, r_look * 0.0, J_look * 0.0, aux * 0.0, xp.flags(q_look.shape[:1], q_look)]
+        if take is None:
+            self.look = new
+            return
+        self.look = [xp.where(take.reshape(-1, *([1] * (a.ndim - 1))), a, b) for a, b in zip(new, self.look)]
+
     def update(self, idx: Tensor | None, rule: str, q: Tensor, r: Tensor, J: Tensor, d: Tensor,
-               step: DampedStep) -> None:
-        """Apply the rule to the trial rows ``idx`` (all rows when None) evaluated at ``q``."""
+               step: DampedStep, look=None) -> None:
+        """Apply the rule to the trial rows ``idx`` (all rows when None) evaluated at ``q``; ``look`` holds the
+        look-ahead rows evaluated with them (masked loop only)."""
         xp = self.xp
         rn = xp.norm(r)
         old_rn, old_scale = _rows(self.rn, idx), self.scale if idx is None or self.scale is None else self.scale[idx]
@@ -193,6 +239,8 @@ class _State:
                 take = take & ~self.finished
             elif bool(self.finished.any()):
                 take = ~self.finished
+        if look is not None:
+            self._update_look(take, look)
         if take is None:  # every trial row is taken
             self._take_all(idx, q, r, J, rn, d_try)
         else:
