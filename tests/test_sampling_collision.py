@@ -75,3 +75,50 @@ def test_the_field_is_fitted_on_the_free_samples_by_default():
     blocked = s.q[~s.free]
     middle = blocked[len(blocked) // 4: len(blocked) // 4 + 1]
     assert float(gp.distance(middle)) > float(ManifoldGP.fit(s, only_free=False).distance(middle)) + 0.05
+
+
+def _drake_reference():
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    if "collision_reference" in sys.modules:
+        return sys.modules["collision_reference"]
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "collision_reference.py"
+    spec = importlib.util.spec_from_file_location("collision_reference", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["collision_reference"] = module  # dataclasses resolve their module while it executes
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_panda_pose_manifold_with_an_obstacle_on_the_elbow_arc():
+    from torch_manifold import ChainTask, CollisionModel, ManifoldGP, project, robots
+    from torch_manifold.collision import Sphere
+
+    panda = robots.load("panda", kind="pose")
+    target = panda(torch.tensor([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.78], dtype=torch.float64))
+    plain = sample_manifold(panda, target, step=0.2, periodic=True, seed=0)
+    elbow = ChainTask.from_urdf(robots.urdf_path("panda"), end_link="panda_link4", kind="position")
+    centre = elbow(plain.q[len(plain) // 3, : elbow.n])  # the elbow of one sample: that arc is blocked
+    world = CollisionModel.from_task(panda, obstacles=[Sphere(centre.tolist(), 0.08)])
+    s = sample_manifold(panda, target, step=0.2, periodic=True, seed=0, collision=world)
+    assert torch.equal(s.q, plain.q) and 0.3 < float(s.free.double().mean()) < 0.95
+    # only free samples carry a free component; every blocked stretch is reported
+    assert bool((s.free_component[s.free] >= 0).all()) and bool((s.free_component[~s.free] == -1).all())
+    assert len(s.settings["blocked"]) >= 1
+    for _, _, first, end in s.settings["blocked"]:
+        assert not bool(s.free[first:end].any())
+    # an independent reference (Drake's exact geometry) agrees that the free samples touch nothing
+    ref = _drake_reference()
+    scene = ref.build_scene(world, [Sphere(centre.tolist(), 0.08)])
+    assert float(ref.reference_distance(scene, s.q[s.free][::4].numpy()).min()) > 0.0
+    # the field is fitted on the free arcs, and its projections refined onto the manifold are free
+    gp = ManifoldGP.fit(s)
+    assert gp.num_samples == int(s.free.sum())
+    starts = s.q[s.free] + 0.05 * torch.randn(int(s.free.sum()), 7, dtype=torch.float64,
+                                              generator=torch.Generator().manual_seed(0))
+    out = project(gp, starts, max_steps=2, task=panda, target=target, refine=True, collision=world.is_free)
+    assert int(out.converged.sum()) > 0.5 * len(starts)
+    assert bool(world.is_free(out.q[out.converged]).all())
+    assert float(panda.residual(out.q[out.converged], target).norm(dim=-1).max()) <= 1e-8
