@@ -27,7 +27,7 @@ from .end_error_numpy import NumpyEndError
 
 Tensor = torch.Tensor
 
-PINOCCHIO_MAX_BATCH = 24
+PINOCCHIO_MAX_BATCH = 96
 """Largest batch that ``backend="auto"`` sends to pinocchio (above it the batched torch path is faster;
 measured in ``benchmarks/bench_kinematics.py``)."""
 
