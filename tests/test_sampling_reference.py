@@ -4,7 +4,7 @@ import math
 import pytest
 import torch
 
-from torch_manifold import PlanarArm, robots
+from torch_manifold import FunctionTask, PlanarArm, robots
 from torch_manifold.sampling import sample_manifold
 
 from _reference_tracer import reference_trace
@@ -54,3 +54,17 @@ def test_numpy_fast_path_equals_the_torch_path(method):
     assert a.q.shape == b.q.shape
     assert float((a.q - b.q).abs().max()) <= 1e-12
     assert torch.equal(a.component, b.component) and torch.equal(a.task_index, b.task_index)
+
+
+def test_predictions_already_on_the_manifold_need_no_correction():
+    """A linear task: every prediction along the null direction is already a sample, so the corrector runs no
+    iteration (no look-ahead row exists); the trace still advances, closes its loop and equals the reference."""
+    task = FunctionTask(lambda q: (q[0] + q[1]).reshape(1), n=2, m=1)
+    target = torch.tensor([0.5], dtype=torch.float64)
+    beta = 0.3
+    s = sample_manifold(task, target, step=beta, seed=0, backend="torch")
+    loop = 2 * math.pi * math.sqrt(2)  # q0 + q1 = c on the torus
+    assert abs(s.q.shape[0] - loop / beta) <= 3
+    r = torch.remainder(s.q.sum(-1) - 0.5 + math.pi, 2 * math.pi) - math.pi
+    assert float(r.abs().max()) <= 1e-9
+    _check(task, target, s, beta)

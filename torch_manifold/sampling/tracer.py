@@ -161,7 +161,12 @@ def correct(kernel: Kernel, q_pred: Array, w: _Walkers, opts: TraceOptions, spac
 
 def advance(w: _Walkers, res, opts: TraceOptions):
     """New tangents and the next predictions ``(q, start)`` after a step: from the look-ahead rows when every
-    active walker has one (no further evaluation), else from the null direction at the new samples."""
+    active walker has one (no further evaluation), else from the null direction at the new samples (a
+    correction that needed no iteration has no look-ahead: its prediction was already a sample)."""
+    if res.lookahead is None:
+        w.v_prev, w.v = w.v, null_direction(res.jacobian, w.v, w.active)
+        w.q = res.q
+        return predict(w, opts), None
     q_look, r_look, J_look, v_look, valid = res.lookahead
     if bool((valid | ~w.active).all()):
         w.v_prev, w.v = w.v, v_look
