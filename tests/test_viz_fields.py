@@ -29,7 +29,8 @@ def test_max_marginal_bounds_every_slice_and_does_not_depend_on_chunking(fitted)
     cands = q[::5]
     marg = field_grid(gp, (0, 2), resolution=15, others=cands)
     small = field_grid(gp, (0, 2), resolution=15, others=cands, chunk=37)
-    assert torch.equal(marg.phi, small.phi)
+    # equal up to round-off: a chunk's matrix products may block differently in BLAS
+    torch.testing.assert_close(marg.phi, small.phi, rtol=1e-12, atol=1e-14)
     for c in cands[:4]:
         sl = field_grid(gp, (0, 2), resolution=15, fixed=c)
         assert bool((marg.phi >= sl.phi - 1e-12).all())
