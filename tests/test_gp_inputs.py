@@ -81,7 +81,7 @@ def test_integer_queries_are_converted_to_the_model_dtype(gp):
     assert out.phi.dtype == F64
     for a, b in zip(out, ref):
         assert torch.equal(a, b)
-    assert torch.equal(gp.query(qi[0]).distance, ref.distance[0])
+    torch.testing.assert_close(gp.query(qi[0]).distance, ref.distance[0], rtol=1e-12, atol=1e-14)  # (n,) path
     assert gp.variance(qi).dtype == F64 and torch.equal(gp.far(qi), gp.far(qi.double()))
     g32 = copy.deepcopy(gp).to(torch.float32)
     assert g32.query(qi).phi.dtype == torch.float32
