@@ -80,7 +80,8 @@ class SolveResult:
         iterations: iterations run.
         start_residual_norm: ``(B,)`` ``||r||`` at the starting rows.
         lookahead: with a ``lookahead`` hook, ``(q, r, J, aux, valid)`` of the look-ahead row evaluated with each
-            row's final iterate (``valid (B,)``: the final iterate came from a step, so it has one).
+            row's final iterate (``valid (B,)``: the final iterate came from a step, so it has one); ``None``
+            when no iteration ran (every starting row was already finished).
     """
 
     q: Tensor
