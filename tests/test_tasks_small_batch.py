@@ -307,13 +307,16 @@ def test_numpy_kernel_equals_the_torch_path_on_numpy_arrays(kind):
         r_ref, J_ref = ref.linearize(q, target)
         np.testing.assert_allclose(r, r_ref.numpy(), atol=1e-9, rtol=0)
         np.testing.assert_allclose(J, J_ref.numpy(), atol=1e-9, rtol=0)
-    target = ref.check_target(ref(torch.zeros(7, dtype=torch.float64))).numpy().copy()
-    q = np.full((2, 7), 0.3)
-    r1, _ = kernel(q, target)
-    if kind in ("position", "pose", "position+axis"):
-        target[0, 0] += 0.25  # a numpy target changed in place is read again
-        r2, _ = kernel(q, target)
-        np.testing.assert_allclose(r2[:, 0], r1[:, 0] - 0.25, atol=1e-14, rtol=0)
+    for B in (2, PINOCCHIO_MAX_BATCH + 5):  # pinocchio rows, then the torch path (which reuses equal targets)
+        target = ref.check_target(ref(torch.zeros(7, dtype=torch.float64))).numpy().copy()
+        q = np.full((B, 7), 0.3)
+        r1, _ = kernel(q, target)
+        if kind in ("position", "pose", "position+axis"):
+            target[0, 0] += 0.25  # a numpy target changed in place is read again
+            r2, _ = kernel(q, target)
+            np.testing.assert_allclose(r2[:, 0], r1[:, 0] - 0.25, atol=1e-14, rtol=0)
+            r3, _ = kernel(q, target.copy())  # an equal copy: the same answer
+            np.testing.assert_allclose(r3, r2, atol=0, rtol=0)
     assert kernel(np.zeros((0, 7)), target)[1].shape == (0, ref.m, 7)
 
 

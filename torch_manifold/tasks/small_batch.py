@@ -203,12 +203,20 @@ def numpy_linearize(kernel: PinocchioLinearize, torch_linearize: Callable[[Tenso
     """``(q (B, n), target) -> (r, J)`` on float64 numpy arrays: ``kernel``'s rows up to its batch limit,
     ``torch_linearize`` (the task's torch path) beyond it."""
     limit = kernel.max_batch
+    last: list = [None, None]  # the last target (a private copy) and its torch twin
+
+    def torch_target(target: np.ndarray) -> Tensor:
+        """The same tensor for equal targets, so the torch path's per-target preparation is cached."""
+        if last[0] is not None and last[0].shape == target.shape and np.array_equal(last[0], target):
+            return last[1]
+        twin = torch.from_numpy(np.array(target, dtype=np.float64))
+        last[0], last[1] = twin.numpy(), twin
+        return twin
 
     def linearize(q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if limit is None or q.shape[0] <= limit:
             return kernel.linearize_numpy(q, target)
-        r, J = torch_linearize(torch.from_numpy(np.ascontiguousarray(q, dtype=np.float64)),
-                               torch.from_numpy(np.ascontiguousarray(target, dtype=np.float64)))
+        r, J = torch_linearize(torch.from_numpy(np.ascontiguousarray(q, dtype=np.float64)), torch_target(target))
         return r.numpy(), J.numpy()
 
     return linearize
