@@ -179,7 +179,6 @@ class EndPoseError(torch.nn.Module):
     _A_map: Tensor
     _c0: Tensor
     _c_rest: Tensor
-    _powers: Tensor
 
     def __init__(self, with_position: bool, dtype: torch.dtype = torch.float64) -> None:
         super().__init__()
@@ -230,7 +229,6 @@ class EndPoseError(torch.nn.Module):
             "_A_map": A_map.reshape(13, d * d),
             "_c0": series[:1],
             "_c_rest": series[1:].unsqueeze(-1),  # (K - 1, 1)
-            "_powers": 2.0 * torch.arange(1, _SERIES_TERMS, dtype=torch.float64),
         }
         for name, value in buffers.items():
             self.register_buffer(name, value.to(dtype), persistent=False)
@@ -299,7 +297,8 @@ class EndPoseError(torch.nn.Module):
         if J is None:
             return r, None
         two_h_cot_h = (cos + 1) / sinc
-        c = torch.addmm(self._c0, theta.pow(self._powers), self._c_rest)  # powers theta^2 .. theta^(2K - 2)
+        powers = (theta * theta).expand(B, _SERIES_TERMS - 1).cumprod(-1)  # theta^2 .. theta^(2K - 2), no pow
+        c = torch.addmm(self._c0, powers, self._c_rest)
         outer = ((c * e).unsqueeze(-1) * e.unsqueeze(-2)).view(B, 9)
         A = torch.addmm(self._A_const, torch.cat((two_h_cot_h, e, outer), -1), self._A_map)
         d = 3 + P
