@@ -149,12 +149,12 @@ def solve(
                      active_set, start, lookahead)
 
 
-def _evaluate(task, q: Tensor, t: Tensor, per_row_target: bool, look: Tensor | None):
-    """``r, J`` at ``q`` and, when ``look`` is given, at ``look`` too, in one task call."""
+def _evaluate(task, q: Tensor, t: Tensor, t_pair: Tensor, look: Tensor | None):
+    """``r, J`` at ``q`` (targets ``t``) and, when ``look`` is given, at ``look`` too, in one task call
+    (targets ``t_pair`` for both halves)."""
     if look is None:
         return task.linearize(q, t), None
-    xp = namespace(q)
-    R, JJ = task.linearize(xp.concat((q, look)), xp.concat((t, t)) if per_row_target else t)
+    R, JJ = task.linearize(namespace(q).concat((q, look)), t_pair)
     B = q.shape[0]
     return (R[:B], JJ[:B]), (R[B:], JJ[B:])
 
@@ -163,6 +163,8 @@ def _loop(task, q, target, tol, max_iter, step, rule, wrap, enough, active_set, 
           lookahead=None) -> SolveResult:
     """The loop of :func:`solve` on validated arguments."""
     per_row_target = target.shape[0] > 1
+    # the look-ahead rows share their trial's targets: one array for every call (its preparation is cached)
+    t_pair = namespace(q).concat((target, target)) if lookahead is not None and per_row_target else target
     r, J = task.linearize(q, target) if start is None else start
     st = _State(q, r, J, tol, step if rule == "crossing" else None, rule)
     rn0 = st.rn
@@ -181,7 +183,7 @@ def _loop(task, q, target, tol, max_iter, step, rule, wrap, enough, active_set, 
             t = target
         q_try = wrap(q_try)
         look = None if lookahead is None else lookahead(q_try, st.J)
-        (r_try, J_try), looked = _evaluate(task, q_try, t, per_row_target, None if look is None else look[0])
+        (r_try, J_try), looked = _evaluate(task, q_try, t, t_pair, None if look is None else look[0])
         st.update(idx, rule, q_try, r_try, J_try, d, step, None if look is None else (look, looked))
     finite = st.xp.isfinite(st.rn)
     return SolveResult(st.q, st.r, st.J, st.rn, (st.rn <= tol) & finite, st.finished & finite, it, rn0,
