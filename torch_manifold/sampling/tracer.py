@@ -163,17 +163,16 @@ def advance(w: _Walkers, res, opts: TraceOptions):
     """New tangents and the next predictions ``(q, start)`` after a step: from the look-ahead rows when every
     active walker has one (no further evaluation), else from the null direction at the new samples (a
     correction that needed no iteration has no look-ahead: its prediction was already a sample)."""
-    if res.lookahead is None:
-        w.v_prev, w.v = w.v, null_direction(res.jacobian, w.v, w.active)
-        w.q = res.q
-        return predict(w, opts), None
-    q_look, r_look, J_look, v_look, valid = res.lookahead
-    if bool((valid | ~w.active).all()):
+    look = res.lookahead
+    if look is not None and bool((look[4] | ~w.active).all()):
+        q_look, r_look, J_look, v_look, _ = look
         w.v_prev, w.v = w.v, v_look
         w.q = res.q
         return q_look, (r_look, J_look)
     v_new = null_direction(res.jacobian, w.v, w.active)
-    w.v_prev, w.v = w.v, w.xp.where(valid[..., None], v_look, v_new)
+    if look is not None:
+        v_new = w.xp.where(look[4][..., None], look[3], v_new)
+    w.v_prev, w.v = w.v, v_new
     w.q = res.q
     return predict(w, opts), None
 
