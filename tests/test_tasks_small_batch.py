@@ -1,7 +1,7 @@
 """The small-batch fast path of ChainTask.linearize against its reference twin, the torch path.
 
-* the numpy task error (``NumpyEndError``) equals ``ChainTask._error`` for every kind and component
-  selection, from tiny to near-half-turn errors (no pinocchio needed);
+* the numpy task error (``NumpyEndError``, one pose at a time and batched) equals ``ChainTask._error`` for
+  every kind and component selection, from tiny to near-half-turn errors (no pinocchio needed);
 * with pinocchio, ``backend="pinocchio"`` equals ``backend="torch"`` to 1e-9 on our Panda, the
   example-robot-data Panda, UR5 and Kinova and a branched URDF, for every kind;
 * the dispatch: which calls take pinocchio, which must stay on torch (grad, torch.func, forward AD,
@@ -82,9 +82,14 @@ def _assert_same(kind, r, J, r_ref, J_ref):
     assert float(excess) <= 0, f"Jacobians differ by up to {float(excess + tol.max()):.2e} relative to |J|"
 
 
-def _numpy_error(task, T, target):
+def _numpy_error(task, T, target, batched=False):
+    """``(r (B, m), A (B, m, 6))`` by ``NumpyEndError.row`` one pose at a time, or by ``batch`` at once (which
+    returns ``A J`` for a Jacobian it is given: the identity gives ``A``)."""
     error = NumpyEndError(task.kind, task._rows.tolist(), task.tool_axis.tolist())
-    const = error.prepare(target.numpy())
+    prepared = error.prepare(target.numpy())
+    if batched:
+        return error.batch(T.numpy(), np.broadcast_to(np.eye(6), (T.shape[0], 6, 6)), prepared)
+    const = prepared.rows
     rows, As = [], []
     for i in range(T.shape[0]):
         r, A = error.row(T[i].numpy(), const[0] if len(const) == 1 else const[i])
@@ -93,19 +98,24 @@ def _numpy_error(task, T, target):
     return np.array(rows), np.stack(As)
 
 
-@pytest.mark.parametrize("kind", KINDS)
+BATCHABLE = ["position", "orientation", "pose"]
+
+
+@pytest.mark.parametrize("kind,batched", [(k, False) for k in KINDS] + [(k, True) for k in BATCHABLE],
+                         ids=[f"{k}-row" for k in KINDS] + [f"{k}-batch" for k in BATCHABLE])
 @pytest.mark.parametrize("components", [False, True], ids=["all_rows", "some_rows"])
-def test_numpy_error_equals_the_torch_error_from_tiny_to_near_half_turn_errors(kind, components):
+def test_numpy_error_equals_the_torch_error_from_tiny_to_near_half_turn_errors(kind, batched, components):
     task = ChainTask.from_urdf(PANDA, "panda_link8", kind=kind, components=COMPONENTS[kind] if components else None,
                                backend="torch")
+    assert NumpyEndError(kind, task._rows.tolist(), task.tool_axis.tolist()).batchable == (kind in BATCHABLE)
     g = torch.Generator().manual_seed(0)
     q = (torch.rand(ANGLES.shape[0], 7, generator=g, dtype=torch.float64) * 2 - 1) * 2
     target = _angle_targets(task, q, ANGLES, seed=1)
     T, J = task.chain.fk_and_jacobian(q)
     r_ref, J_ref = task._error(T, J, target)
-    r, A = _numpy_error(task, T, target)
+    r, A = _numpy_error(task, T, target, batched)
     _assert_same(kind, torch.from_numpy(r), torch.from_numpy(A) @ J, r_ref, J_ref)
-    r1, A1 = _numpy_error(task, T, target[:1])  # one target for the whole batch
+    r1, A1 = _numpy_error(task, T, target[:1], batched)  # one target for the whole batch
     r1_ref, J1_ref = task._error(T, J, target[:1])
     torch.testing.assert_close(torch.from_numpy(r1), r1_ref, atol=1e-12, rtol=0)
     torch.testing.assert_close(torch.from_numpy(A1) @ J, J1_ref, atol=1e-12, rtol=0)
@@ -118,6 +128,20 @@ def test_numpy_axis_error_at_exactly_opposite_axes_reports_pi():
     r, _ = _numpy_error(task, task.end_pose(zero), target)
     np.testing.assert_allclose(r, task.residual(zero, target).numpy(), atol=1e-15, rtol=0)
     assert abs(np.linalg.norm(r) - math.pi) < 1e-12
+
+
+def test_numpy_orientation_errors_at_a_half_turn_read_the_axis_from_the_symmetric_part():
+    # M = 2 u u^T - I turns by exactly pi: its antisymmetric part vanishes, so only the symmetric part gives u
+    from torch_manifold.tasks.end_error_numpy import orientation_error, orientation_errors
+
+    u = np.array([[1.0, 0.0, 0.0], [0.0, 0.6, 0.8], [0.48, -0.6, 0.64]])
+    M = 2 * u[:, :, None] * u[:, None, :] - np.eye(3)
+    M = np.concatenate([M, np.tile(np.eye(3), (5, 1, 1))])  # a batch long enough for the array path
+    e, _ = orientation_errors(M)
+    for i in range(3):
+        np.testing.assert_allclose(np.abs(e[i]), math.pi * np.abs(u[i]), atol=1e-12, rtol=0)
+        np.testing.assert_allclose(e[i], orientation_error(M[i].ravel().tolist())[0], atol=1e-15, rtol=0)
+    np.testing.assert_allclose(e[3:], 0.0, atol=0)
 
 
 @pytest.mark.parametrize("theta", [1e-10, 1e-6, 5e-5, 9.9e-5, 1.01e-4, 1e-3, 1.0, 3.0])

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -64,6 +65,43 @@ def orientation_error(m: Sequence[float]) -> tuple[list[float], list[float]]:
                           cz * ex + hy, cz * ey - hx, hcoth + cz * ez]
 
 
+def orientation_errors(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`orientation_error` on arrays: ``e (B, 3)`` and ``J_l^{-1}(e) (B, 3, 3)`` of ``M = R R*^T (B, 3, 3)``.
+
+    Written for few array operations (each costs about a microsecond at these sizes); the rows near a half
+    turn (``cos(theta) < -0.9``, rare) take their axis from the scalar function.
+    """
+    m = M.reshape(-1, 9)
+    v = m.take(_V_PLUS, 1) - m.take(_V_MINUS, 1)  # 2 sin(theta) u
+    cos = np.minimum(np.maximum(0.5 * (m[:, 0] + m[:, 4] + m[:, 8] - 1.0), -1.0), 1.0)
+    sin = 0.5 * np.sqrt(np.einsum("bi,bi->b", v, v))
+    theta = np.arctan2(sin, cos)
+    e = v * (0.5 * theta / np.maximum(sin, 1e-300))[:, None]  # sin = 0: theta = 0 (or a half turn, below)
+    if cos.min() < _NEAR_PI_COS:
+        for i in np.flatnonzero(cos < _NEAR_PI_COS).tolist():
+            e[i] = orientation_error(m[i].tolist())[0]
+    # J_l^{-1}(e) = h cot h I - [e]x / 2 + c e e^T, h = theta / 2, c = (1 - h cot h) / theta^2
+    wide = np.maximum(theta, _SMALL)  # the closed form where it holds; the series below
+    hcoth = 0.5 * wide / np.tan(0.5 * wide)
+    c = (1.0 - hcoth) / (wide * wide)
+    if theta.min() < _SMALL:
+        small, c_series = theta < _SMALL, 1.0 / 12 + theta * theta / 720
+        hcoth = np.where(small, 1.0 - c_series * theta * theta, hcoth)
+        c = np.where(small, c_series, c)
+    ce = c[:, None] * e
+    J = ce.take(_OUTER_ROW, 1) * e.take(_OUTER_COLUMN, 1) + hcoth[:, None] * _EYE + e.take(_SKEW_FROM, 1) * _SKEW_SIGN
+    return e, J.reshape(-1, 3, 3)
+
+
+# flat (row-major) 3x3 indices: M21 - M12, M02 - M20, M10 - M01 is 2 sin(theta) u; the outer product e e^T; the
+# identity; -[e]x / 2 (entry k is _SKEW_SIGN[k] * e[_SKEW_FROM[k]])
+_V_PLUS, _V_MINUS = np.array([7, 2, 3]), np.array([5, 6, 1])
+_OUTER_ROW, _OUTER_COLUMN = np.repeat(np.arange(3), 3), np.tile(np.arange(3), 3)
+_EYE = np.eye(3).reshape(9)
+_SKEW_FROM = np.array([0, 2, 1, 2, 0, 0, 1, 0, 0])
+_SKEW_SIGN = np.array([0.0, 0.5, -0.5, -0.5, 0.0, 0.5, 0.5, -0.5, 0.0])
+
+
 def _cross(u: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
     return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
 
@@ -101,11 +139,23 @@ def axis_error(a: Sequence[float], d: Sequence[float], b1: Sequence[float],
     return r, [*_cross(a, row1), *_cross(a, row2)]
 
 
+@dataclass(frozen=True)
+class PreparedTargets:
+    """What :meth:`NumpyEndError.prepare` reads from ``Bt`` targets: per-row constants for :meth:`~NumpyEndError.row`
+    and, for :meth:`~NumpyEndError.batch`, the readers ``(Bt, 4, 4)`` (orientation kinds) and ``p* (Bt, 3)``
+    (position kinds)."""
+
+    rows: list[tuple]
+    readers: np.ndarray | None
+    p_star: np.ndarray | None
+
+
 _ROW_COUNT = {"position": 3, "orientation": 3, "pose": 6, "axis": 2, "position+axis": 5}
 
 
 class NumpyEndError:
-    """``row(H, const) -> (r (m,), A (m, 6))`` for one end pose ``H (4, 4)``; ``prepare`` reads the targets.
+    """``row(H, const) -> (r (m,), A (m, 6))`` for one end pose ``H (4, 4)``, ``batch`` for ``H (B, 4, 4)``;
+    ``prepare`` reads the targets.
 
     Args:
         kind: a ``ChainTask`` kind.
@@ -135,21 +185,46 @@ class NumpyEndError:
         axis_reader[3, 1] = 1.0
         self._axis_reader = axis_reader
 
-    def prepare(self, target: np.ndarray) -> list[tuple]:
+    def prepare(self, target: np.ndarray) -> PreparedTargets:
         """Per-row constants ``(reader, p*, direction basis)`` of validated targets ``(Bt, value_dim)``."""
-        out: list[tuple] = []
-        for t in target.tolist():
-            p_star = t[:3] if self._position else None
-            if self._orientation:
-                reader = np.eye(4)
-                reader[:3, :3] = _rotation_transposed(t[-4:])
-                out.append((reader, p_star, None))
-            elif self.kind == "position":
-                out.append((None, p_star, None))
-            else:
-                d = t[-3:]
-                out.append((self._axis_reader, p_star, (d, *perpendicular_basis(d))))
-        return out
+        rows = target.tolist()
+        p_stars = [t[:3] for t in rows] if self._position else [None] * len(rows)
+        p_star = np.ascontiguousarray(target[:, :3], dtype=np.float64) if self._position else None
+        if self._orientation:  # every reader in one array expression: families prepare hundreds of rows
+            readers = np.zeros((len(rows), 4, 4))
+            readers[:, :3, :3] = rotations_transposed(target[:, -4:])
+            readers[:, 3, 3] = 1.0
+            return PreparedTargets([(reader, p, None) for reader, p in zip(readers, p_stars)], readers, p_star)
+        if self.kind == "position":
+            return PreparedTargets([(None, p, None) for p in p_stars], None, p_star)
+        return PreparedTargets([(self._axis_reader, p, (t[-3:], *perpendicular_basis(t[-3:])))
+                                for t, p in zip(rows, p_stars)], None, p_star)
+
+    @property
+    def batchable(self) -> bool:
+        """Whether :meth:`batch` serves this kind (position, orientation, pose)."""
+        return self.kind in ("position", "orientation", "pose")
+
+    def batch(self, H: np.ndarray, Jg: np.ndarray, prepared: PreparedTargets) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`row` on arrays, with the product by the Jacobian: ``r (B, m)`` and ``J_r (B, m, n)`` of end poses
+        ``H (B, 4, 4)`` with geometric Jacobians ``Jg (B, 6, n)`` (:attr:`batchable` kinds; ``prepared`` of 1 or B
+        targets)."""
+        B, count = H.shape[0], _ROW_COUNT[self.kind]
+        r, J = np.empty((B, count)), np.empty((B, count, Jg.shape[-1]))
+        P = 0
+        if self._position:
+            assert prepared.p_star is not None
+            r[:, :3] = H[:, :3, 3] - prepared.p_star
+            J[:, :3] = Jg[:, :3]
+            P = 3
+        if self._orientation:
+            assert prepared.readers is not None
+            e, Jinv = orientation_errors(np.matmul(H[:, :3, :3], prepared.readers[:, :3, :3]))
+            r[:, P:] = e
+            J[:, P:] = np.matmul(Jinv, Jg[:, 3:])
+        if self._all_rows:
+            return r, J
+        return r[:, self.rows], J[:, self.rows]
 
     def row(self, H: np.ndarray, const: tuple) -> tuple[list[float], np.ndarray]:
         """Residual ``(m,)`` and ``A (m, 6)`` (``J_r = A J``) of the end pose ``H (4, 4)``."""
@@ -174,11 +249,11 @@ class NumpyEndError:
         return [r[i] for i in self.rows], self._A[self.rows]
 
 
-def _rotation_transposed(quat: Sequence[float]) -> np.ndarray:
-    """``R(q)^T (3, 3)`` of a unit quaternion ``(w, x, y, z)``."""
-    w, x, y, z = quat
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w)],
-        [2 * (x * y - z * w), 1 - 2 * (x * x + z * z), 2 * (y * z + x * w)],
-        [2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)],
-    ])
+def rotations_transposed(quat: np.ndarray) -> np.ndarray:
+    """``R(q)^T (B, 3, 3)`` of unit quaternions ``quat: (B, 4)`` as ``(w, x, y, z)``."""
+    w, x, y, z = np.moveaxis(np.asarray(quat, dtype=np.float64), -1, 0)
+    out = np.empty(w.shape + (3, 3))
+    out[:, 0, 0], out[:, 0, 1], out[:, 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w)
+    out[:, 1, 0], out[:, 1, 1], out[:, 1, 2] = 2 * (x * y - z * w), 1 - 2 * (x * x + z * z), 2 * (y * z + x * w)
+    out[:, 2, 0], out[:, 2, 1], out[:, 2, 2] = 2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)
+    return out

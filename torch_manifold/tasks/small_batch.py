@@ -23,13 +23,17 @@ import torch.autograd.forward_ad as _forward_ad
 from ..errors import ManifoldError
 from ..kinematics.pinocchio_chain import PinocchioChain, pinocchio_available
 from ..kinematics.spec import ChainSpec
-from .end_error_numpy import NumpyEndError
+from .end_error_numpy import NumpyEndError, PreparedTargets
 
 Tensor = torch.Tensor
 
 PINOCCHIO_MAX_BATCH = 96
 """Largest batch that ``backend="auto"`` sends to pinocchio (above it the batched torch path is faster;
 measured in ``benchmarks/bench_kinematics.py``)."""
+
+BATCHED_ERROR_ROWS = 12
+"""From this many rows on, the task error of the position and orientation kinds runs once on arrays rather than
+row by row (``benchmarks/bench_kinematics.py``)."""
 
 _SELF_CHECK_TOL = 1e-9
 _is_wrapped = getattr(getattr(torch._C, "_functorch", None), "is_functorch_wrapped_tensor", None)
@@ -117,7 +121,7 @@ class PinocchioLinearize:
             return False
         return self._chain is not None or self.ready()  # a built model means no failure (reset() unbuilds)
 
-    def _target_constants(self, target: Tensor) -> list:
+    def _target_constants(self, target: Tensor) -> PreparedTargets:
         """Per-row target constants, cached by tensor identity and version (solvers pass one target)."""
         try:
             version = target._version
@@ -130,7 +134,7 @@ class PinocchioLinearize:
         self._remember(target, version, const)
         return const
 
-    def _array_target_constants(self, target: np.ndarray) -> list:
+    def _array_target_constants(self, target: np.ndarray) -> PreparedTargets:
         """Per-row target constants of a numpy target, cached by identity and content."""
         hit = self._targets.get(id(target))
         if hit is not None and hit[0] is target and np.array_equal(hit[1], target):
@@ -139,22 +143,32 @@ class PinocchioLinearize:
         self._remember(target, target.copy(), const)
         return const
 
-    def _remember(self, target, stamp, const: list) -> None:
+    def _remember(self, target, stamp, const: PreparedTargets) -> None:
         if len(self._targets) >= 4:
             self._targets.pop(next(iter(self._targets)))
         self._targets[id(target)] = (target, stamp, const)
 
-    def _linearize_rows(self, q_pin: np.ndarray, const: list) -> tuple[np.ndarray, np.ndarray]:
-        """The loop: ``r (B, m)`` and ``J (B, m, n)`` of pinocchio configurations ``q_pin (B, nq)``."""
+    def _linearize_rows(self, q_pin: np.ndarray, prepared: PreparedTargets) -> tuple[np.ndarray, np.ndarray]:
+        """The loop: ``r (B, m)`` and ``J (B, m, n)`` of pinocchio configurations ``q_pin (B, nq)``.
+
+        From :data:`BATCHED_ERROR_ROWS` rows on (position and orientation kinds) the loop only collects the
+        poses and Jacobians and the task error runs once on the arrays (:meth:`NumpyEndError.batch`).
+        """
         chain, error = self._chain, self._error
         assert chain is not None, "the model is built by ready() / accepts()"
-        B, m = q_pin.shape[0], len(error.rows)
-        r, J = np.empty((B, m)), np.empty((B, m, chain.n))
-        frame, row, one = chain.frame, error.row, const[0] if len(const) == 1 else None
+        B, frame = q_pin.shape[0], chain.frame
+        if B >= BATCHED_ERROR_ROWS and error.batchable:
+            H, Jg = np.empty((B, 4, 4)), np.empty((B, 6, chain.n))
+            for i in range(B):
+                H[i], Jg[i] = frame(q_pin[i])
+            return error.batch(H, Jg, prepared)
+        r, J = np.empty((B, len(error.rows))), np.empty((B, len(error.rows), chain.n))
+        const = prepared.rows
+        row, one = error.row, const[0] if len(const) == 1 else None
         for i in range(B):
-            H, Jg = frame(q_pin[i])
-            r[i], A = row(H, const[i] if one is None else one)
-            np.dot(A, Jg, out=J[i])
+            H1, J1 = frame(q_pin[i])
+            r[i], A1 = row(H1, const[i] if one is None else one)
+            np.dot(A1, J1, out=J[i])
         return r, J
 
     def __call__(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
