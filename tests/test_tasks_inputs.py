@@ -199,3 +199,24 @@ def test_q_on_another_device_is_refused_naming_both():
         task(torch.zeros(1, 7, device="meta"))
     with pytest.raises(ManifoldError, match="q is on meta but the PlanarArm is on cpu"):
         PlanarArm((0.3, 0.25, 0.2)).jacobian(torch.zeros(3, device="meta"))
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32, torch.float16])
+def test_the_largest_finite_values_are_accepted_and_a_single_nan_or_inf_is_not(dtype):
+    # the finiteness check must look at every entry, and no arithmetic on them may overflow into inf
+    from torch_manifold.validation import check_finite
+
+    big = torch.finfo(dtype).max
+    check_finite(torch.full((3, 7), big, dtype=dtype), "q")
+    check_finite(torch.tensor([big, -big, big], dtype=dtype), "q")
+    for bad in (float("nan"), float("inf"), -float("inf")):
+        x = torch.zeros(4, 7, dtype=dtype)
+        x[2, 5] = bad
+        with pytest.raises(ManifoldError, match="q contains NaN or inf"):
+            check_finite(x, "q")
+        y = torch.full((4, 7), big, dtype=dtype)
+        y[3, 0] = bad
+        with pytest.raises(ManifoldError, match="q contains NaN or inf"):
+            check_finite(y, "q")
+    task = PlanarArm((0.3, 0.25, 0.2))
+    assert torch.isfinite(task(torch.full((2, 3), 1e300, dtype=torch.float64))).all()

@@ -40,11 +40,13 @@ def check_finite(x: Tensor, name: str) -> None:
     matters on the validated batch-1 calls); anything else, and anything numpy cannot view, through torch.
     """
     bad = None
-    if x.device.type == "cpu" and not x.requires_grad and x.numel() <= 4096 and x.dtype in _NUMPY_VIEWABLE:
+    if x.is_cpu and not x.requires_grad and x.dtype in _NUMPY_VIEWABLE and x.numel() <= 4096:
         try:
-            bad = not bool(np.isfinite(x.numpy()).all())
+            a = x.numpy()
         except (RuntimeError, TypeError):  # a functorch-wrapped tensor has no numpy view
-            bad = None
+            a = None
+        if a is not None:
+            bad = not bool(np.isfinite(a).all())
     if bad is None:
         try:
             bad = not bool(torch.isfinite(x).all())

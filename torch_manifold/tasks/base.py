@@ -240,9 +240,12 @@ class TaskMap(nn.Module):
         return dtype
 
     def _batch(self, q: Tensor) -> tuple[Tensor, bool]:
-        dtype = self._check_usable_dtype()
-        if isinstance(q, torch.Tensor) and q.device != self.lower.device:
-            raise ManifoldError(f"q is on {q.device} but the {type(self).__name__} is on {self.lower.device}; "
+        lower = self.lower  # one module attribute lookup: this runs on every validated call
+        dtype = lower.dtype
+        if dtype in _HALF_DTYPES:
+            self._check_usable_dtype()  # raises
+        if isinstance(q, torch.Tensor) and not (q.is_cpu and lower.is_cpu) and q.device != lower.device:
+            raise ManifoldError(f"q is on {q.device} but the {type(self).__name__} is on {lower.device}; "
                                 "move one with .to()")
         q, single = as_batch(q, self.n)
         return (q if q.dtype == dtype else q.to(dtype)), single
