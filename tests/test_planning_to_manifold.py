@@ -117,6 +117,23 @@ def test_the_gauss_newton_matrix_is_j_transpose_j(field):
     assert torch.allclose(A[0], J.T @ J, rtol=1e-8, atol=1e-8)
 
 
+def test_levenberg_marquardt_candidates_are_independent(field):
+    """Each candidate has its own damping and accepted steps: optimising three together gives what each gives alone."""
+    from torch_manifold.planning.trajectory_lm import gauss_newton_trajectory
+
+    space = resolve_space(PANDA)
+    start = _free_start(4)
+    cost = ReachCost(field, start, Clearance(MODEL), space, 100.0, 1.0, 1e4, 0.05, 0.01)
+    g = torch.Generator().manual_seed(2)
+    init = start + torch.tensor([0.05, 0.3, 0.8], dtype=torch.float64)[:, None, None] * torch.randn(
+        3, 5, 7, generator=g, dtype=torch.float64)
+    together = gauss_newton_trajectory(cost, init, 6, rtol=0.0)
+    alone = torch.cat([gauss_newton_trajectory(cost, init[b:b + 1], 6, rtol=0.0) for b in range(3)])
+    assert not torch.allclose(together, init)
+    torch.testing.assert_close(together, alone, rtol=0, atol=1e-9)
+    assert bool((cost(together) < cost(init)).all())
+
+
 def test_a_wall_every_path_must_cross_is_a_clear_failure(field):
     s = tm.sample_manifold(PANDA, TARGET, step=0.1, seed=0, max_components=4)
     goals = s.q[s.q[:, 0] > -0.9]

@@ -11,7 +11,8 @@ The cost is a sum of squares ``1/2 sum_i r_i^2`` with
 
 One iteration assembles ``J^T J`` and ``J^T r`` as a dense ``(H n, H n)`` matrix per candidate (``H n`` is
 small), solves ``(J^T J + lam diag + lam I) delta = -J^T r`` and keeps the step where the true cost went down
-(``lam`` shrinks), else ``lam`` grows; each candidate has its own ``lam``. It needs one gradient pass of the
+(``lam`` shrinks), else ``lam`` grows and the step is tried again; each candidate has its own ``lam``, and a
+retry solves and evaluates only the candidates still without an accepted step. It needs one gradient pass of the
 collision model per iteration where LBFGS needs one per line-search evaluation.
 """
 from __future__ import annotations
@@ -112,21 +113,21 @@ def gauss_newton_trajectory(cost, init: Tensor, iterations: int, lam: float = 1e
             break
         A, g = normal_equations(cost, traj)
         D = torch.diag_embed(torch.diagonal(A, dim1=-2, dim2=-1)) + eye
-        pending = torch.ones(B, dtype=torch.bool, device=traj.device)
-        progress = torch.zeros(B, dtype=torch.bool, device=traj.device)
+        rows = torch.arange(B, device=traj.device)  # candidates still looking for a damping that lowers their cost
+        progress = False
         for _ in range(tries):
-            delta = torch.linalg.solve(A + lam_b[:, None, None] * D, -g.unsqueeze(-1))[..., 0].reshape(B, H, n)
+            step = torch.linalg.solve(A[rows] + lam_b[rows, None, None] * D[rows], -g[rows].unsqueeze(-1))
             with torch.no_grad():
-                trial = traj + delta
-                v = cost(trial)
-            ok = pending & (v < value)
-            progress |= ok & ((value - v) > rtol * value.abs())
-            traj = torch.where(ok[:, None, None], trial, traj)
-            value = torch.where(ok, v, value)
-            lam_b = torch.where(ok, lam_b / 3.0, torch.where(pending, lam_b * 4.0, lam_b)).clamp(1e-9, 1e9)
-            pending &= ~ok
-            if not bool(pending.any()):
+                trial = traj[rows] + step[..., 0].reshape(-1, H, n)
+                v = cost(trial)  # only the pending candidates are evaluated
+            ok = v < value[rows]
+            progress = progress or bool((ok & ((value[rows] - v) > rtol * value[rows].abs())).any())
+            done = rows[ok]
+            traj[done], value[done] = trial[ok], v[ok]
+            lam_b[rows] = torch.where(ok, lam_b[rows] / 3.0, lam_b[rows] * 4.0).clamp(1e-9, 1e9)
+            rows = rows[~ok]
+            if rows.numel() == 0:
                 break
-        if not bool(progress.any()):
+        if not progress:
             break
     return traj
