@@ -278,6 +278,28 @@ def test_target_cache_follows_in_place_changes():
 
 
 @needs_pinocchio
+def test_target_constants_are_cached_by_value_so_fresh_views_of_a_family_reuse_them(monkeypatch):
+    task = robots.load("panda")
+    q = torch.full((3, 7), 0.3, dtype=torch.float64)
+    family = task.check_target(task(torch.linspace(0.0, 0.4, 4, dtype=torch.float64)[:, None].expand(4, 7)))
+    task.linearize(q, family[1:])
+    kernel = task._small_batch
+    prepared = []
+    original = kernel._error.prepare
+    monkeypatch.setattr(kernel._error, "prepare", lambda t: prepared.append(t.shape) or original(t))
+    for _ in range(3):  # a new view object every call, the same values
+        task.linearize(q, family[1:])
+    task.linearize(q, family[1:].clone())
+    assert prepared == []
+    shifted = family[1:].clone()
+    shifted[1, 2] += 0.1  # one number differs: prepared anew, and the answer follows it
+    r, _ = task.linearize(q, shifted)
+    r_ref, _ = robots.load("panda", backend="torch").linearize(q, shifted)
+    assert prepared == [(3, 7)]
+    torch.testing.assert_close(r, r_ref, atol=1e-12, rtol=0)
+
+
+@needs_pinocchio
 def test_inference_mode_and_no_grad_calls_take_pinocchio():
     task, ref = robots.load("panda"), robots.load("panda", backend="torch")
     q = torch.full((2, 7), 0.4, dtype=torch.float64)
@@ -286,7 +308,7 @@ def test_inference_mode_and_no_grad_calls_take_pinocchio():
         q_inf = torch.full((2, 7), 0.4, dtype=torch.float64)
         target = task.check_target(task(q_inf * 0.5))
         assert task.backend_for(q_inf, target) == "pinocchio"
-        for _ in range(2):  # no version counter on inference tensors: nothing cached, still right
+        for _ in range(2):  # no version counter on inference tensors: the by-value cache still serves them
             for a, b in zip(task.linearize(q_inf, target), expected):
                 torch.testing.assert_close(a, b, atol=1e-12, rtol=0)
     with torch.no_grad():

@@ -269,12 +269,13 @@ def smooth_on_manifolds(task, q: Tensor, family: Tensor, space: JointSpace, clea
     done = 0
     energy = path_energy(q, space)
     for done in range(1, iterations + 1):  # noqa: B007
-        trial = _pinned_step(task, q, family, space, clearance, tol, max_move, keep_clearance)
+        floor = _clearance_floor(clearance, q, keep_clearance)
+        trial = _pinned_step(task, q, family, space, clearance, tol, max_move, floor)
         e = path_energy(trial, space)
         scale = 1.0
         while not bool(e < energy) and scale > 0.125:
             scale *= 0.5
-            trial = _pinned_step(task, q, family, space, clearance, tol, max_move * scale, keep_clearance)
+            trial = _pinned_step(task, q, family, space, clearance, tol, max_move * scale, floor)
             e = path_energy(trial, space)
         if not bool(e < energy):
             break
@@ -285,15 +286,24 @@ def smooth_on_manifolds(task, q: Tensor, family: Tensor, space: JointSpace, clea
     return q, done
 
 
+def _clearance_floor(clearance: Clearance, q: Tensor, keep_clearance: float) -> Tensor | None:
+    """``(T - 1,)`` signed distance a moved waypoint ``1..T-1`` of ``q`` must keep: its current one, capped at
+    ``keep_clearance`` above the margin (``None`` without distances)."""
+    if not clearance.active:
+        return None
+    _, dist = clearance.check(q[1:])
+    return None if dist is None else torch.clamp(dist, max=keep_clearance + clearance.margin)
+
+
 def _pinned_step(task, q: Tensor, family: Tensor, space: JointSpace, clearance: Clearance, tol: float,
-                 max_move: float, keep_clearance: float, rounds: int = 3) -> Tensor:
+                 max_move: float, floor: Tensor | None, rounds: int = 3) -> Tensor:
     """One energy step; waypoints whose move is refused are pinned and the step re-solved (``rounds`` times)."""
     pinned = torch.zeros(q.shape[0] - 1, dtype=torch.bool, device=q.device)
     trial = q
     for _ in range(rounds):
         d = _energy_step(task, q, family, space, pinned)
         d = d * (max_move / torch.linalg.vector_norm(d, dim=-1, keepdim=True).clamp_min(max_move))
-        trial, ok = _accepted_moves(task, q, d, family, space, clearance, tol, keep_clearance)
+        trial, ok = _accepted_moves(task, q, d, family, space, clearance, tol, floor)
         refused = ~ok & ~pinned
         if not bool(refused.any()):
             break
@@ -302,17 +312,15 @@ def _pinned_step(task, q: Tensor, family: Tensor, space: JointSpace, clearance: 
 
 
 def _accepted_moves(task, q: Tensor, d: Tensor, family: Tensor, space: JointSpace, clearance: Clearance,
-                    tol: float, keep_clearance: float) -> tuple[Tensor, Tensor]:
-    """``q`` with waypoints ``1..T-1`` moved by ``d`` and projected where the move is acceptable, and the
-    acceptance ``(T - 1,)``."""
+                    tol: float, floor: Tensor | None) -> tuple[Tensor, Tensor]:
+    """``q`` with waypoints ``1..T-1`` moved by ``d`` and projected where the move is acceptable (converged, free,
+    signed distance at least ``floor``), and the acceptance ``(T - 1,)``."""
     proj, _, ok = project_rows(task, space.constrain(q[1:] + d), family[1:], tol, space)
     if clearance.active:
         free_new, dist_new = clearance.check(proj)
         ok = ok & free_new
-        if dist_new is not None:
-            _, dist_old = clearance.check(q[1:])
-            assert dist_old is not None
-            ok = ok & (dist_new >= torch.clamp(dist_old, max=keep_clearance + clearance.margin))
+        if dist_new is not None and floor is not None:
+            ok = ok & (dist_new >= floor)
     out = q.clone()
     out[1:][ok] = proj[ok]
     return out, ok

@@ -36,6 +36,7 @@ BATCHED_ERROR_ROWS = 12
 row by row (``benchmarks/bench_kinematics.py``)."""
 
 _SELF_CHECK_TOL = 1e-9
+_CACHED_TARGETS = 8  # targets whose constants are kept (least recently added dropped first)
 _is_wrapped = getattr(getattr(torch._C, "_functorch", None), "is_functorch_wrapped_tensor", None)
 
 
@@ -78,7 +79,7 @@ class PinocchioLinearize:
         self.max_batch = max_batch
         self.failure: str | None = None  # why the backend is off, once it is
         self._chain: PinocchioChain | None = None
-        self._targets: dict[int, tuple] = {}  # id -> (target, version or copy, constants)
+        self._targets: dict[tuple, PreparedTargets] = {}  # (shape, bytes) of a target -> its constants
 
     # ------------------------------------------------------------------ lifecycle
     def build(self) -> None:
@@ -121,32 +122,18 @@ class PinocchioLinearize:
             return False
         return self._chain is not None or self.ready()  # a built model means no failure (reset() unbuilds)
 
-    def _target_constants(self, target: Tensor) -> PreparedTargets:
-        """Per-row target constants, cached by tensor identity and version (solvers pass one target)."""
-        try:
-            version = target._version
-        except RuntimeError:  # inference tensors have no version counter: no caching
-            return self._error.prepare(target.numpy())
-        hit = self._targets.get(id(target))
-        if hit is not None and hit[0] is target and hit[1] == version:
-            return hit[2]
-        const = self._error.prepare(target.numpy())
-        self._remember(target, version, const)
-        return const
-
-    def _array_target_constants(self, target: np.ndarray) -> PreparedTargets:
-        """Per-row target constants of a numpy target, cached by identity and content."""
-        hit = self._targets.get(id(target))
-        if hit is not None and hit[0] is target and np.array_equal(hit[1], target):
-            return hit[2]
-        const = self._error.prepare(target)
-        self._remember(target, target.copy(), const)
-        return const
-
-    def _remember(self, target, stamp, const: PreparedTargets) -> None:
-        if len(self._targets) >= 4:
-            self._targets.pop(next(iter(self._targets)))
-        self._targets[id(target)] = (target, stamp, const)
+    def _prepared(self, target: np.ndarray) -> PreparedTargets:
+        """Per-row constants of float64 targets ``(Bt, value_dim)``, cached by value: the solvers pass one target
+        many times, the planners the same rows of a family as fresh views (the key is the bytes, so neither
+        identity nor an in-place change can return stale constants)."""
+        key = (target.shape, target.tobytes())
+        prepared = self._targets.get(key)
+        if prepared is None:
+            prepared = self._error.prepare(target)
+            if len(self._targets) >= _CACHED_TARGETS:
+                self._targets.pop(next(iter(self._targets)))
+            self._targets[key] = prepared
+        return prepared
 
     def _linearize_rows(self, q_pin: np.ndarray, prepared: PreparedTargets) -> tuple[np.ndarray, np.ndarray]:
         """The loop: ``r (B, m)`` and ``J (B, m, n)`` of pinocchio configurations ``q_pin (B, nq)``.
@@ -174,15 +161,15 @@ class PinocchioLinearize:
     def __call__(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
         """``r (B, m)``, ``J (B, m, n)`` of a call :meth:`accepts` took."""
         assert self._chain is not None, "call accepts() first"
-        const = self._target_constants(target)
-        r, J = self._linearize_rows(self._chain.configurations(q.numpy()), const)
+        prepared = self._prepared(target.numpy())
+        r, J = self._linearize_rows(self._chain.configurations(q.numpy()), prepared)
         return torch.from_numpy(r), torch.from_numpy(J)
 
     def linearize_numpy(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The same on float64 numpy arrays ``q (B, n)``, ``target (1 or B, value_dim)`` (after :meth:`ready`)."""
         assert self._chain is not None, "call ready() first"
-        const = self._array_target_constants(target)
-        return self._linearize_rows(self._chain.configurations(np.ascontiguousarray(q, dtype=np.float64)), const)
+        prepared = self._prepared(np.asarray(target, dtype=np.float64))
+        return self._linearize_rows(self._chain.configurations(np.ascontiguousarray(q, dtype=np.float64)), prepared)
 
 
 def dtype_and_device_ok(task) -> bool:
