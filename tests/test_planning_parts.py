@@ -75,6 +75,11 @@ def test_projection_at_a_joint_limit_moves_the_other_joints():
     assert bool(aware.converged.all()) and bool(ok.all()) and float(rn.max()) <= 1e-8
     assert bool(space.inside(p).all())
     assert float(PANDA.residual(p, fam).norm(dim=-1).max()) <= 1e-8  # the validated residual agrees
+    # the projection runs on the task's numpy kernel here; the torch loop on the torch backend gives the same rows
+    torch_panda = tm.robots.load("panda", kind=PANDA.kind, backend="torch")
+    p_t, rn_t, ok_t = project_rows(torch_panda, q, fam, 1e-8, space)
+    assert p.dtype == p_t.dtype and ok.dtype == ok_t.dtype == torch.bool and torch.equal(ok, ok_t)
+    torch.testing.assert_close(p, p_t, rtol=0, atol=1e-10)
 
 
 def test_segment_checks_find_an_obstacle_between_free_waypoints():

@@ -18,6 +18,7 @@ from typing import Callable
 
 import torch
 
+from ..arrays import kernel_for
 from ..solvers import DampedStep, solve
 from ..space import JointSpace
 
@@ -28,11 +29,13 @@ _NEWTON = DampedStep(damping=0.0)
 
 
 class LimitAware:
-    """``task.linearize`` with the Jacobian columns of joints held at an enforced limit removed.
+    """``linearize`` of a task (or :class:`~torch_manifold.arrays.Kernel`) with the Jacobian columns of joints held at
+    an enforced limit removed.
 
     A joint counts as held when it sits on its limit and the full minimum-norm step would push it further
     out; the solver then corrects with the other joints instead of stepping into the clip again (projected
-    Gauss-Newton would otherwise crawl along the bound). Without enforced limits it is ``task`` itself.
+    Gauss-Newton would otherwise crawl along the bound). ``space`` must be in the arrays ``task`` takes
+    (:meth:`JointSpace.for_arrays`).
     """
 
     def __init__(self, task, space: JointSpace) -> None:
@@ -46,7 +49,7 @@ class LimitAware:
             return r, J
         dq = _NEWTON(J, r)
         held = (at_lo & (dq < 0)) | (at_hi & (dq > 0))
-        return r, J * (~held).to(J.dtype).unsqueeze(-2)
+        return r, sp.xp.where(held[:, None, :], 0.0, J)
 
 
 def project_rows(task, q: Tensor, target: Tensor, tol: float, space: JointSpace, max_iter: int = 25
@@ -54,13 +57,19 @@ def project_rows(task, q: Tensor, target: Tensor, tol: float, space: JointSpace,
     """Minimum-norm Newton projection of ``q: (B, n)`` onto ``f(q) = target`` (``(1 or B, value_dim)``, checked).
 
     Joint limits enforced by ``space`` are kept (see :class:`LimitAware`). Returns ``q (B, n)``,
-    ``residual_norm (B,)`` and ``converged (B,)``. Rows already within ``tol`` are returned unchanged.
+    ``residual_norm (B,)`` and ``converged (B,)``. Rows already within ``tol`` are returned unchanged. The loop
+    runs on the task's kernel (:func:`~torch_manifold.arrays.kernel_for`: numpy arrays when the task offers a
+    numpy kernel, as the samplers do).
     """
     if q.shape[0] == 0:
         return q, q.new_zeros(0), torch.ones(0, dtype=torch.bool, device=q.device)
-    solver_task = LimitAware(task, space) if space.enforces_limits else task
-    res = solve(solver_task, space.constrain(q), target, tol, max_iter, _NEWTON, rule="freeze", wrap=space.constrain)
-    return res.q, res.residual_norm, res.converged
+    kernel = kernel_for(task)
+    xspace = space.for_arrays(kernel.xp)
+    solver_task = LimitAware(kernel, xspace) if space.enforces_limits else kernel
+    res = solve(solver_task, kernel.array(space.constrain(q)), kernel.array(target), tol, max_iter, _NEWTON,
+                rule="freeze", wrap=xspace.constrain)
+    return (kernel.tensor(res.q, q), kernel.tensor(res.residual_norm, q),
+            kernel.tensor(res.converged, q))
 
 
 def residual_norms(task, q: Tensor, target: Tensor) -> Tensor:
