@@ -71,6 +71,22 @@ def test_refinement_reaches_1e_8(which):
     assert float((out.q - field_only.q).norm(dim=-1).median()) < 0.1
 
 
+@pytest.mark.parametrize("which", ["planar", "panda"])
+def test_refinement_on_the_numpy_kernel_equals_the_torch_loop(which):
+    """refine_to_task runs on the task's numpy kernel (planar arm, pinocchio Panda); the torch backend is its twin."""
+    from torch_manifold import PlanarArm, robots
+
+    task, target, gp, samples = planar() if which == "planar" else panda()
+    twin = PlanarArm(task.link_lengths.tolist(), backend="torch") if which == "planar" else robots.load(
+        "panda", kind=task.kind, backend="torch")
+    q0 = near_manifold_starts(samples, 40, 0.2, seed=8)
+    fast, ref = refine_to_task(task, target, q0, tol=1e-12), refine_to_task(twin, target, q0, tol=1e-12)
+    assert bool(fast.converged.all()) and torch.equal(fast.converged, ref.converged)
+    assert fast.iterations == ref.iterations and fast.q.dtype == ref.q.dtype == torch.float64
+    torch.testing.assert_close(fast.q, ref.q, rtol=0, atol=1e-10)
+    torch.testing.assert_close(fast.residual, ref.residual, rtol=0, atol=1e-12)
+
+
 def test_refine_to_task_single_vector_and_residuals():
     task, target, gp, samples = planar()
     q = samples.q[0] + 0.05

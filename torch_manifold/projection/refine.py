@@ -5,6 +5,7 @@ from dataclasses import dataclass
 
 import torch
 
+from ..arrays import kernel_for
 from ..errors import ManifoldTypeError
 from ..field import check_device
 from ..solvers import DampedStep, solve
@@ -51,7 +52,8 @@ def refine_to_task(
     with ``lambda = damping_floor + |r|^2`` (error-proportional Levenberg-Marquardt damping). A step that
     does not reduce ``|r|`` is halved (per row) instead of being taken. Rows stop once ``|r| <= tol``; only
     the rows still above ``tol`` are evaluated in each iteration. This is the library's one solver
-    (:func:`torch_manifold.solvers.solve`, rule ``"halving"``, active set).
+    (:func:`torch_manifold.solvers.solve`, rule ``"halving"``, active set), on the task's kernel
+    (:func:`torch_manifold.arrays.kernel_for`: numpy arrays for a CPU float64 task with a numpy kernel).
 
     Runs in the task's dtype (float64 by default; ``tol`` near 1e-10 needs it) without autograd: this
     is a post-processing of the field's answer, not part of the differentiable projection. The result
@@ -80,9 +82,11 @@ def refine_to_task(
             r = x.new_zeros(0, task.m)
             return RefineResult(x.to(out_dtype), r, r.norm(dim=-1), r.new_zeros(0, dtype=torch.bool), 0)
         # step-halving Gauss-Newton with error-proportional damping; only rows above tol are evaluated
-        res = solve(task, x, tgt, tol, int(max_iterations), DampedStep(damping=1.0, damping_floor=damping_floor),
-                    rule="halving", active_set=True)
-        q_out, r, rn, ok = res.q.to(out_dtype), res.residual, res.residual_norm, res.converged
+        kernel = kernel_for(task)  # numpy arrays where the task offers a numpy kernel (CPU float64)
+        res = solve(kernel, kernel.array(x), kernel.array(tgt), tol, int(max_iterations),
+                    DampedStep(damping=1.0, damping_floor=damping_floor), rule="halving", active_set=True)
+        q_out, r = kernel.tensor(res.q, x).to(out_dtype), kernel.tensor(res.residual, x)
+        rn, ok = kernel.tensor(res.residual_norm, x), kernel.tensor(res.converged, x)
         if torch.finfo(out_dtype).eps > torch.finfo(task.dtype).eps:  # rounded on return: judge what is returned
             r = task.linearize(q_out.to(task.dtype), tgt)[0]
             rn = torch.linalg.vector_norm(r, dim=-1)
