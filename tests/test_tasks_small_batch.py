@@ -353,7 +353,9 @@ def test_numpy_kernel_equals_the_torch_path_on_numpy_arrays(kind):
         r_ref, J_ref = ref.linearize(q, target)
         np.testing.assert_allclose(r, r_ref.numpy(), atol=1e-9, rtol=0)
         np.testing.assert_allclose(J, J_ref.numpy(), atol=1e-9, rtol=0)
-    for B in (2, PINOCCHIO_MAX_BATCH + 5):  # pinocchio rows, then the torch path (which reuses equal targets)
+    # pinocchio row by row, pinocchio with the array error, torch kinematics with it; a cached target must not alias
+    # the caller's array (each size starts from an equal copy of the target the previous size changed in place)
+    for B in (2, 20, PINOCCHIO_MAX_BATCH + 5):
         target = ref.check_target(ref(torch.zeros(7, dtype=torch.float64))).numpy().copy()
         q = np.full((B, 7), 0.3)
         r1, _ = kernel(q, target)

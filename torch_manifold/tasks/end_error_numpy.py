@@ -189,7 +189,7 @@ class NumpyEndError:
         """Per-row constants ``(reader, p*, direction basis)`` of validated targets ``(Bt, value_dim)``."""
         rows = target.tolist()
         p_stars = [t[:3] for t in rows] if self._position else [None] * len(rows)
-        p_star = np.ascontiguousarray(target[:, :3], dtype=np.float64) if self._position else None
+        p_star = np.array(target[:, :3], dtype=np.float64) if self._position else None  # a copy: cached by value
         if self._orientation:  # every reader in one array expression: families prepare hundreds of rows
             readers = np.zeros((len(rows), 4, 4))
             readers[:, :3, :3] = rotations_transposed(target[:, -4:])

@@ -68,7 +68,8 @@ class PinocchioLinearize:
     Args:
         urdf_text, spec: the URDF and the chain read from it.
         error: the numpy task error of the task's kind and components.
-        reference: the torch path's ``fk_and_jacobian`` (for the first-call check).
+        reference: the torch path's ``fk_and_jacobian`` (the first-call check, and the kinematics of the batches
+            beyond ``max_batch`` in :meth:`linearize_batched_numpy`).
         max_batch: largest batch taken (``None``: any).
     """
 
@@ -115,6 +116,11 @@ class PinocchioLinearize:
                 self.failure = str(err)
                 return False
         return True
+
+    @property
+    def error_batchable(self) -> bool:
+        """Whether the task error runs on arrays for this kind (:attr:`NumpyEndError.batchable`)."""
+        return self._error.batchable
 
     def accepts(self, q: Tensor, target: Tensor) -> bool:
         """Whether this call can go through pinocchio (see the module docstring)."""
@@ -165,6 +171,12 @@ class PinocchioLinearize:
         r, J = self._linearize_rows(self._chain.configurations(q.numpy()), prepared)
         return torch.from_numpy(r), torch.from_numpy(J)
 
+    def linearize_batched_numpy(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Beyond the batch limit (:attr:`NumpyEndError.batchable` kinds): the torch chain's batched kinematics with
+        the task error on arrays (:meth:`NumpyEndError.batch`), which costs a fraction of the torch error there."""
+        T, Jg = self._reference(torch.from_numpy(np.ascontiguousarray(q, dtype=np.float64)))
+        return self._error.batch(T.numpy(), Jg.numpy(), self._prepared(np.asarray(target, dtype=np.float64)))
+
     def linearize_numpy(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The same on float64 numpy arrays ``q (B, n)``, ``target (1 or B, value_dim)`` (after :meth:`ready`)."""
         assert self._chain is not None, "call ready() first"
@@ -201,9 +213,10 @@ def pinocchio_kernel(chain, error: NumpyEndError, backend: str, usable: bool) ->
 
 
 def numpy_linearize(kernel: PinocchioLinearize, torch_linearize: Callable[[Tensor, Tensor], tuple[Tensor, Tensor]]):
-    """``(q (B, n), target) -> (r, J)`` on float64 numpy arrays: ``kernel``'s rows up to its batch limit,
-    ``torch_linearize`` (the task's torch path) beyond it."""
-    limit = kernel.max_batch
+    """``(q (B, n), target) -> (r, J)`` on float64 numpy arrays: ``kernel``'s rows up to its batch limit; beyond
+    it the torch kinematics with the error on arrays (:meth:`PinocchioLinearize.linearize_batched_numpy`), or
+    ``torch_linearize`` (the task's torch path) for the kinds without an array error."""
+    limit, batched = kernel.max_batch, kernel.error_batchable
     last: list = [None, None]  # the last target (a private copy) and its torch twin
 
     def torch_target(target: np.ndarray) -> Tensor:
@@ -217,6 +230,8 @@ def numpy_linearize(kernel: PinocchioLinearize, torch_linearize: Callable[[Tenso
     def linearize(q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if limit is None or q.shape[0] <= limit:
             return kernel.linearize_numpy(q, target)
+        if batched:
+            return kernel.linearize_batched_numpy(q, target)
         r, J = torch_linearize(torch.from_numpy(np.ascontiguousarray(q, dtype=np.float64)), torch_target(target))
         return r.numpy(), J.numpy()
 
