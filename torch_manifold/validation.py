@@ -42,11 +42,9 @@ def check_finite(x: Tensor, name: str) -> None:
     bad = None
     if x.is_cpu and not x.requires_grad and x.dtype in _NUMPY_VIEWABLE and x.numel() <= 4096:
         try:
-            a = x.numpy()
+            bad = not bool(np.isfinite(x.numpy()).all())
         except (RuntimeError, TypeError):  # a functorch-wrapped tensor has no numpy view
-            a = None
-        if a is not None:
-            bad = not bool(np.isfinite(a).all())
+            bad = None
     if bad is None:
         try:
             bad = not bool(torch.isfinite(x).all())
