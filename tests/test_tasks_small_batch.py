@@ -19,10 +19,11 @@ from _kinematics_urdfs import BRANCHED, UNLIMITED, quaternion_wxyz, rotation_mat
 
 from torch_manifold import ChainTask, robots
 from torch_manifold.errors import ManifoldError
+from torch_manifold.kinematics import WIDE_BATCH
 from torch_manifold.kinematics.pinocchio_chain import pinocchio_available
 from torch_manifold.tasks import small_batch as small_batch_module
 from torch_manifold.tasks.end_error_numpy import NumpyEndError
-from torch_manifold.tasks.small_batch import PINOCCHIO_MAX_BATCH
+from torch_manifold.tasks.small_batch import BATCHED_ERROR_ROWS, PINOCCHIO_MAX_BATCH
 
 PANDA = robots.urdf_path("panda")
 KINDS = ["position", "orientation", "pose", "axis", "position+axis"]
@@ -369,16 +370,32 @@ def test_numpy_kernel_equals_the_torch_path_on_numpy_arrays(kind):
 
 
 @needs_pinocchio
-def test_numpy_kernel_uses_pinocchio_up_to_the_batch_limit(monkeypatch):
-    task = robots.load("panda")
-    kernel, rows = task.numpy_kernel(), task._small_batch
-    sizes = []
-    original = rows.linearize_numpy
-    monkeypatch.setattr(rows, "linearize_numpy", lambda q, t: sizes.append(q.shape[0]) or original(q, t))
+@pytest.mark.parametrize("kind", ["pose", "position+axis"])
+def test_numpy_kernel_sends_each_batch_size_to_its_backend(monkeypatch, kind):
+    """pinocchio row by row below BATCHED_ERROR_ROWS; array kinematics up to the torch chain's batch-last size, that
+    chain's kinematics beyond (kinds with an array error); pinocchio rows to the limit, then torch (axis kinds)."""
+    task = robots.load("panda", kind=kind)
+    rows, calls = task._small_batch, []
+    assert rows.ready()  # the model is built (and checked against the torch chain) before the spies
+
+    def spy(name, obj, attr):
+        original = getattr(obj, attr)
+        monkeypatch.setattr(obj, attr, lambda q, *a: calls.append((name, q.shape[0])) or original(q, *a))
+
+    spy("rows", rows, "_linearize_rows")
+    spy("arrays", rows._arrays, "fk_and_jacobian")
+    spy("chain", rows, "_reference")
+    spy("torch", task, "_torch_linearize")
+    kernel = task.numpy_kernel()
     target = task.check_target(task(torch.zeros(7, dtype=torch.float64))).numpy()
-    for B in (1, PINOCCHIO_MAX_BATCH, PINOCCHIO_MAX_BATCH + 1):
+    sizes = (1, BATCHED_ERROR_ROWS - 1, BATCHED_ERROR_ROWS, PINOCCHIO_MAX_BATCH + 1, WIDE_BATCH)
+    for B in sizes:
         kernel(np.zeros((B, 7)), target)
-    assert sizes == [1, PINOCCHIO_MAX_BATCH]
+    if kind == "pose":
+        expected = ["rows", "rows", "arrays", "arrays", "chain"]
+    else:
+        expected = ["rows", "rows", "rows", "torch", "torch"]
+    assert calls == list(zip(expected, sizes))
 
 
 def test_numpy_kernel_is_none_where_the_backend_cannot_serve():

@@ -43,7 +43,7 @@ def _homogeneous(R: np.ndarray) -> np.ndarray:
     return T
 
 
-def _local_transform_terms(spec: ChainSpec, revolute: np.ndarray) -> tuple[np.ndarray, ...]:
+def local_transform_terms(spec: ChainSpec, revolute: np.ndarray) -> tuple[np.ndarray, ...]:
     """``local_j = const_j + [sin t, cos t(, t)] @ weight_j`` for every joint, as arrays.
 
     Returns ``block (rows k, 16 k)`` (every joint's weights on the block diagonal, ``rows = 2``, or
@@ -123,7 +123,7 @@ class CompiledChain(nn.Module):
         self.variable_names = list(spec.variable_names)
         k = len(spec.joint_names)
         rev = np.array([t == "revolute" for t in spec.joint_types])
-        block, const, origins, tail = _local_transform_terms(spec, rev)
+        block, const, origins, tail = local_transform_terms(spec, rev)
         select = np.zeros((k, spec.n))
         select[np.arange(k), spec.variable] = spec.multiplier
 

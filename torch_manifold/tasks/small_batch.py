@@ -4,7 +4,10 @@ At a batch of one, the torch path costs tens of kernel launches for a few hundre
 :class:`PinocchioLinearize` instead computes each row's pose and frame Jacobian with pinocchio
 (:class:`~torch_manifold.kinematics.pinocchio_chain.PinocchioChain`) and its task error with
 :class:`~torch_manifold.tasks.end_error_numpy.NumpyEndError`, and returns torch tensors of the same
-shapes, dtype and values (to round-off) as the torch path, which stays the reference twin.
+shapes, dtype and values (to round-off) as the torch path, which stays the reference twin. From
+:data:`BATCHED_ERROR_ROWS` rows on, the position and orientation kinds take the whole batch at once
+instead: kinematics on arrays (:class:`~torch_manifold.kinematics.numpy_chain.NumpyChain`) and the
+error on arrays, which costs less than a loop over pinocchio there.
 
 It takes a call only when nothing the torch path offers is needed (:meth:`PinocchioLinearize.accepts`):
 CPU float64 tensors that do not require grad, outside ``torch.func`` transforms and forward-mode
@@ -21,6 +24,8 @@ import torch
 import torch.autograd.forward_ad as _forward_ad
 
 from ..errors import ManifoldError
+from ..kinematics.compiled import WIDE_BATCH
+from ..kinematics.numpy_chain import NumpyChain
 from ..kinematics.pinocchio_chain import PinocchioChain, pinocchio_available
 from ..kinematics.spec import ChainSpec
 from .end_error_numpy import NumpyEndError, PreparedTargets
@@ -32,8 +37,8 @@ PINOCCHIO_MAX_BATCH = 96
 measured in ``benchmarks/bench_kinematics.py``)."""
 
 BATCHED_ERROR_ROWS = 12
-"""From this many rows on, the task error of the position and orientation kinds runs once on arrays rather than
-row by row (``benchmarks/bench_kinematics.py``)."""
+"""From this many rows on, the position and orientation kinds run on arrays (batched kinematics and task error)
+rather than row by row through pinocchio (``benchmarks/bench_kinematics.py``)."""
 
 _SELF_CHECK_TOL = 1e-9
 _CACHED_TARGETS = 8  # targets whose constants are kept (least recently added dropped first)
@@ -68,8 +73,7 @@ class PinocchioLinearize:
     Args:
         urdf_text, spec: the URDF and the chain read from it.
         error: the numpy task error of the task's kind and components.
-        reference: the torch path's ``fk_and_jacobian`` (the first-call check, and the kinematics of the batches
-            beyond ``max_batch`` in :meth:`linearize_batched_numpy`).
+        reference: the torch path's ``fk_and_jacobian`` (the first-call check).
         max_batch: largest batch taken (``None``: any).
     """
 
@@ -77,6 +81,7 @@ class PinocchioLinearize:
                  reference: Callable[[Tensor], tuple[Tensor, Tensor]], max_batch: int | None) -> None:
         self._urdf_text, self._spec, self._error = urdf_text, spec, error
         self._reference = reference
+        self._arrays = NumpyChain(spec)  # the kinematics of the batches beyond max_batch
         self.max_batch = max_batch
         self.failure: str | None = None  # why the backend is off, once it is
         self._chain: PinocchioChain | None = None
@@ -141,24 +146,30 @@ class PinocchioLinearize:
             self._targets[key] = prepared
         return prepared
 
-    def _linearize_rows(self, q_pin: np.ndarray, prepared: PreparedTargets) -> tuple[np.ndarray, np.ndarray]:
-        """The loop: ``r (B, m)`` and ``J (B, m, n)`` of pinocchio configurations ``q_pin (B, nq)``.
+    def _linearize(self, q: np.ndarray, prepared: PreparedTargets) -> tuple[np.ndarray, np.ndarray]:
+        """``r (B, m)`` and ``J (B, m, n)`` of float64 ``q (B, n)``: pinocchio row by row below
+        :data:`BATCHED_ERROR_ROWS` rows (and for the kinds without an array error), else batched kinematics
+        (:class:`~torch_manifold.kinematics.numpy_chain.NumpyChain`, or the torch chain from its batch-last
+        size on) with the task error on arrays (:meth:`NumpyEndError.batch`)."""
+        B = q.shape[0]
+        if B < BATCHED_ERROR_ROWS or not self._error.batchable:
+            return self._linearize_rows(q, prepared)
+        if B < WIDE_BATCH:
+            T, Jg = self._arrays.fk_and_jacobian(q)
+        else:
+            T_ref, J_ref = self._reference(torch.from_numpy(q))
+            T, Jg = T_ref.numpy(), J_ref.numpy()
+        return self._error.batch(T, Jg, prepared)
 
-        From :data:`BATCHED_ERROR_ROWS` rows on (position and orientation kinds) the loop only collects the
-        poses and Jacobians and the task error runs once on the arrays (:meth:`NumpyEndError.batch`).
-        """
+    def _linearize_rows(self, q: np.ndarray, prepared: PreparedTargets) -> tuple[np.ndarray, np.ndarray]:
+        """The pinocchio loop: ``r (B, m)`` and ``J (B, m, n)`` of ``q (B, n)``, one row at a time."""
         chain, error = self._chain, self._error
         assert chain is not None, "the model is built by ready() / accepts()"
-        B, frame = q_pin.shape[0], chain.frame
-        if B >= BATCHED_ERROR_ROWS and error.batchable:
-            H, Jg = np.empty((B, 4, 4)), np.empty((B, 6, chain.n))
-            for i in range(B):
-                H[i], Jg[i] = frame(q_pin[i])
-            return error.batch(H, Jg, prepared)
-        r, J = np.empty((B, len(error.rows))), np.empty((B, len(error.rows), chain.n))
+        q_pin, frame = chain.configurations(q), chain.frame
+        r, J = np.empty((q.shape[0], len(error.rows))), np.empty((q.shape[0], len(error.rows), chain.n))
         const = prepared.rows
         row, one = error.row, const[0] if len(const) == 1 else None
-        for i in range(B):
+        for i in range(q.shape[0]):
             H1, J1 = frame(q_pin[i])
             r[i], A1 = row(H1, const[i] if one is None else one)
             np.dot(A1, J1, out=J[i])
@@ -167,21 +178,15 @@ class PinocchioLinearize:
     def __call__(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
         """``r (B, m)``, ``J (B, m, n)`` of a call :meth:`accepts` took."""
         assert self._chain is not None, "call accepts() first"
-        prepared = self._prepared(target.numpy())
-        r, J = self._linearize_rows(self._chain.configurations(q.numpy()), prepared)
+        r, J = self._linearize(q.numpy(), self._prepared(target.numpy()))
         return torch.from_numpy(r), torch.from_numpy(J)
 
-    def linearize_batched_numpy(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Beyond the batch limit (:attr:`NumpyEndError.batchable` kinds): the torch chain's batched kinematics with
-        the task error on arrays (:meth:`NumpyEndError.batch`), which costs a fraction of the torch error there."""
-        T, Jg = self._reference(torch.from_numpy(np.ascontiguousarray(q, dtype=np.float64)))
-        return self._error.batch(T.numpy(), Jg.numpy(), self._prepared(np.asarray(target, dtype=np.float64)))
-
     def linearize_numpy(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The same on float64 numpy arrays ``q (B, n)``, ``target (1 or B, value_dim)`` (after :meth:`ready`)."""
+        """The same on float64 numpy arrays ``q (B, n)``, ``target (1 or B, value_dim)`` (after :meth:`ready`), any
+        batch for the :attr:`error_batchable` kinds."""
         assert self._chain is not None, "call ready() first"
         prepared = self._prepared(np.asarray(target, dtype=np.float64))
-        return self._linearize_rows(self._chain.configurations(np.ascontiguousarray(q, dtype=np.float64)), prepared)
+        return self._linearize(np.ascontiguousarray(q, dtype=np.float64), prepared)
 
 
 def dtype_and_device_ok(task) -> bool:
@@ -213,9 +218,8 @@ def pinocchio_kernel(chain, error: NumpyEndError, backend: str, usable: bool) ->
 
 
 def numpy_linearize(kernel: PinocchioLinearize, torch_linearize: Callable[[Tensor, Tensor], tuple[Tensor, Tensor]]):
-    """``(q (B, n), target) -> (r, J)`` on float64 numpy arrays: ``kernel``'s rows up to its batch limit; beyond
-    it the torch kinematics with the error on arrays (:meth:`PinocchioLinearize.linearize_batched_numpy`), or
-    ``torch_linearize`` (the task's torch path) for the kinds without an array error."""
+    """``(q (B, n), target) -> (r, J)`` on float64 numpy arrays: ``kernel`` (any batch for the kinds with an array
+    error, else up to its batch limit), ``torch_linearize`` (the task's torch path) beyond it."""
     limit, batched = kernel.max_batch, kernel.error_batchable
     last: list = [None, None]  # the last target (a private copy) and its torch twin
 
@@ -228,10 +232,8 @@ def numpy_linearize(kernel: PinocchioLinearize, torch_linearize: Callable[[Tenso
         return twin
 
     def linearize(q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if limit is None or q.shape[0] <= limit:
+        if batched or limit is None or q.shape[0] <= limit:
             return kernel.linearize_numpy(q, target)
-        if batched:
-            return kernel.linearize_batched_numpy(q, target)
         r, J = torch_linearize(torch.from_numpy(np.ascontiguousarray(q, dtype=np.float64)), torch_target(target))
         return r.numpy(), J.numpy()
 
