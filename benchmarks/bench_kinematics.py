@@ -11,15 +11,16 @@ samplers call once per iteration) by each backend, beside the kinematics alone:
 * ``torch``: the batched torch path (``backend="torch"``, the reference);
 * ``pinocchio``: the small-batch path (``backend="pinocchio"``: pinocchio FK + frame Jacobian per row,
   the task error in Python floats), forced at every batch size;
-* ``auto``: what ``ChainTask`` does by default (pinocchio up to ``PINOCCHIO_MAX_BATCH``, then torch);
+* ``auto``: what ``ChainTask`` does by default (pinocchio row by row below ``BATCHED_ERROR_ROWS``, array
+  kinematics with the error on arrays up to ``PINOCCHIO_MAX_BATCH``, then torch);
 * ``public``: the validated ``residual_and_jacobian`` with ``auto`` (shape, finiteness and target
   checks included);
 * ``numpy kernel``: ``ChainTask.numpy_kernel()``, the same on numpy arrays (what the samplers' numpy
   loops call: no torch tensors on the way);
 * ``pin FK+J``: pinocchio alone, ``computeFrameJacobian`` + the frame placement per row, on a model
   of the same URDF reduced to the arm (the floor any pinocchio-based path pays);
-* ``numpy FK+J``: a batched numpy twin of the compiled chain (same algebra, numpy ops instead of
-  torch ops), the other alternative to torch's per-op overhead.
+* ``numpy FK+J``: :class:`~torch_manifold.kinematics.numpy_chain.NumpyChain`, the batched numpy twin of the
+  compiled chain (same algebra, numpy ops instead of torch ops) that the array path uses.
 
 Table ``planar``: the 3-link planar arm's ``PlanarArm.linearize``, torch path against the numpy
 small-batch kernel (``auto``), and the numpy kernel alone.
@@ -40,10 +41,10 @@ import numpy as np
 import torch
 
 from torch_manifold import PlanarArm, robots
-from torch_manifold.kinematics import CompiledChain
+from torch_manifold.kinematics import CompiledChain, NumpyChain
 from torch_manifold.kinematics.pinocchio_chain import pinocchio_available
 from torch_manifold.tasks.planar import PLANAR_MAX_BATCH
-from torch_manifold.tasks.small_batch import PINOCCHIO_MAX_BATCH
+from torch_manifold.tasks.small_batch import BATCHED_ERROR_ROWS, PINOCCHIO_MAX_BATCH
 
 END_LINK = "panda_link8"
 
@@ -109,25 +110,6 @@ def fk_rows(quick: bool, batches: tuple[int, ...]) -> list[dict]:
 
 
 # ---------------------------------------------------------------------------- linearize: backends side by side
-def numpy_fk_and_jacobian(chain: CompiledChain):
-    """A numpy twin of ``chain.fk_and_jacobian`` for a direct all-revolute chain (the Panda to its flange)."""
-    block, const, tail = chain._block.numpy(), chain._const_flat.numpy(), chain._tail.numpy()
-    k = chain.num_joints
-
-    def fk_and_jacobian(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        local = (const + np.concatenate((np.sin(q), np.cos(q)), -1) @ block).reshape(-1, k, 4, 4)
-        frames = [local[:, 0]]
-        for j in range(1, k):
-            frames.append(frames[-1] @ local[:, j])
-        F = np.stack(frames, 1)  # (B, k, 4, 4)
-        z, p = F[..., :3, 2], F[..., :3, 3]
-        end = frames[-1] @ tail
-        lin = np.cross(z, end[:, None, :3, 3] - p)
-        return end, np.concatenate((lin, z), -1).transpose(0, 2, 1)
-
-    return fk_and_jacobian
-
-
 def _pinocchio_alone():
     """``B -> (q -> None)``: pinocchio's FK + frame Jacobian per row on the Panda reduced to the arm."""
     import pinocchio as pin
@@ -157,7 +139,7 @@ def linearize_rows(quick: bool, batches: tuple[int, ...]) -> list[dict]:
     auto_task = robots.load("panda")
     pin_alone = _pinocchio_alone()
     array_kernel = auto_task.numpy_kernel()
-    numpy_kernel = numpy_fk_and_jacobian(torch_task.chain)
+    numpy_kernel = NumpyChain(torch_task.chain.spec).fk_and_jacobian
     target = auto_task.pose_target(torch.tensor([0.5, 0.0, 0.4]), torch.diag(torch.tensor([1.0, -1.0, -1.0])))
     checked = auto_task.check_target(target)
     checked_np = checked.numpy()
@@ -243,8 +225,9 @@ def table(rows: list[dict]) -> str:
               f"{r['ratio_fused']:.1f}x | {r['max_abs_diff']:.1e} |" for r in fk]
     lin = [r for r in rows if r.get("table") == "linearize"]
     if lin:
-        lines += ["", f"Pose task residual + Jacobian by backend (auto: pinocchio up to B = {PINOCCHIO_MAX_BATCH}); "
-                  "us per call; ratios: torch / auto and auto (or public) / pinocchio alone.", "",
+        lines += ["", f"Pose task residual + Jacobian by backend (auto: the pinocchio backend up to B = "
+                  f"{PINOCCHIO_MAX_BATCH}, pinocchio row by row below B = {BATCHED_ERROR_ROWS}, array kinematics from "
+                  "there); us per call; ratios: torch / auto and auto (or public) / pinocchio alone.", "",
                   "| B | torch linearize | pinocchio linearize | auto linearize | auto backend "
                   "| public residual_and_jacobian | numpy kernel | pinocchio FK+J alone | numpy FK+J | torch / auto "
                   "| auto / pin | public / pin | max abs diff |",

@@ -37,16 +37,3 @@ def test_bench_kinematics_quick_rows():
     assert text.count("\n") == 3 + (5 + len(lin) if lin else 0) + 5 + len(planar)
     assert ("pinocchio FK+J alone" in text) == bool(lin)
 
-
-def test_numpy_twin_matches_the_compiled_chain():
-    import numpy as np
-    import torch
-
-    from torch_manifold import robots
-
-    chain = robots.compiled_chain("panda")
-    q = torch.rand(5, 7, dtype=torch.float64)
-    T, J = _bench().numpy_fk_and_jacobian(chain)(q.numpy())
-    T_ref, J_ref = chain.fk_and_jacobian(q)
-    np.testing.assert_allclose(T, T_ref.numpy(), atol=1e-14, rtol=0)
-    np.testing.assert_allclose(J, J_ref.numpy(), atol=1e-14, rtol=0)

@@ -10,7 +10,7 @@ from _kinematics_urdfs import BRANCHED, ONE_TIP, third_party
 
 from torch_manifold import robots
 from torch_manifold.kinematics import CompiledChain
-from torch_manifold.kinematics.numpy_chain import NumpyChain
+from torch_manifold.kinematics import NumpyChain
 
 CHAINS = {  # name -> (source, end, base)
     "panda": (robots.urdf_path("panda"), "panda_link8", None),

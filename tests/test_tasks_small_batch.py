@@ -195,6 +195,42 @@ def test_public_entry_points_agree_across_backends():
     torch.testing.assert_close(fast.jacobian(q), ref.jacobian(q), atol=1e-12, rtol=0)
 
 
+@needs_pinocchio
+def test_the_validated_single_configuration_call_checks_like_the_batched_one_and_keeps_gradients(monkeypatch):
+    fast, ref = robots.load("panda", kind="pose"), robots.load("panda", kind="pose", backend="torch")
+    q = torch.tensor([0.1, -0.4, 0.3, -2.0, 0.2, 1.9, 0.5], dtype=torch.float64)
+    target = ref(q.flip(0))
+    calls = []
+    original = fast._small_batch.linearize_checked
+    monkeypatch.setattr(fast._small_batch, "linearize_checked", lambda *a: calls.append(1) or original(*a))
+    for x in (q, q[None], torch.stack((q, q.flip(0)))):  # a configuration, a batch of one, a batch
+        r, J = fast.residual_and_jacobian(x, target)
+        r_ref, J_ref = ref.residual_and_jacobian(x, target)
+        assert r.shape == r_ref.shape and J.shape == J_ref.shape
+        torch.testing.assert_close(r, r_ref, atol=1e-12, rtol=0)
+        torch.testing.assert_close(J, J_ref, atol=1e-12, rtol=0)
+    assert calls == [1, 1, 1]
+    r_ref, J_ref = ref.residual_and_jacobian(q, target)
+    nan = q.clone().fill_(float("nan"))
+    for bad, match in ((nan, "q contains NaN or inf"), (nan[None], "q contains NaN or inf"),
+                       (q[:6], "q must have 7 columns")):
+        with pytest.raises(ManifoldError, match=match):
+            fast.residual_and_jacobian(bad, target)
+    with pytest.raises(ManifoldError, match="target batch 2 does not match q batch 3"):
+        fast.residual_and_jacobian(q.expand(3, 7), target.expand(2, -1))
+    with pytest.raises(ManifoldError, match="target must have shape"):
+        fast.residual_and_jacobian(q, target[:3])
+    torch.testing.assert_close(fast.residual_and_jacobian(q.float(), target)[1], J_ref, atol=1e-6, rtol=0)
+    for grad_q in (True, False):  # gradients through q, or through the target, reach the caller
+        x, t = q.clone().requires_grad_(grad_q), target.clone().requires_grad_(not grad_q)
+        x_ref, t_ref = q.clone().requires_grad_(grad_q), target.clone().requires_grad_(not grad_q)
+        fast.residual_and_jacobian(x, t)[0].sum().backward()
+        ref.residual_and_jacobian(x_ref, t_ref)[0].sum().backward()
+        got, want = (x.grad, x_ref.grad) if grad_q else (t.grad, t_ref.grad)
+        torch.testing.assert_close(got, want, atol=1e-12, rtol=0)
+    assert calls == [1, 1, 1, 1]  # a target with grad reaches linearize_checked, which leaves it to torch
+
+
 # ---------------------------------------------------------------------------- dispatch
 @needs_pinocchio
 def test_auto_takes_plain_cpu_float64_calls_up_to_the_batch_limit():

@@ -353,6 +353,23 @@ class ChainTask(TaskMap):
             return small_batch(q, target)
         return self._torch_linearize(q, target)
 
+    def residual_and_jacobian(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
+        """:meth:`TaskMap.residual_and_jacobian`; plain CPU float64 configurations the pinocchio backend takes go to it
+        as arrays (the same checks, without the tensor bookkeeping around a small batch)."""
+        small_batch = self._small_batch
+        q_np = None if small_batch is None else small_batch.rows_of(q)
+        if small_batch is None or q_np is None:
+            return super().residual_and_jacobian(q, target)
+        checked = self.check_target(target, q_np.shape[0])
+        arrays = small_batch.linearize_checked(q_np, checked)
+        if arrays is None:  # the target requires grad
+            r, J = self._torch_linearize(torch.from_numpy(q_np), checked)
+            return (r[0], J[0]) if q.dim() == 1 else (r, J)
+        r_np, J_np = arrays
+        if q.dim() == 1:
+            r_np, J_np = r_np[0], J_np[0]
+        return torch.from_numpy(r_np), torch.from_numpy(J_np)
+
     def _torch_linearize(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
         T, J = self.chain.fk_and_jacobian(q)
         r, Jr = self._error(T, J, target)

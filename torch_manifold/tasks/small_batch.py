@@ -81,7 +81,8 @@ class PinocchioLinearize:
                  reference: Callable[[Tensor], tuple[Tensor, Tensor]], max_batch: int | None) -> None:
         self._urdf_text, self._spec, self._error = urdf_text, spec, error
         self._reference = reference
-        self._arrays = NumpyChain(spec)  # the kinematics of the batches beyond max_batch
+        self._arrays = NumpyChain(spec)  # the kinematics of the batches of BATCHED_ERROR_ROWS and more
+        self._n = spec.n
         self.max_batch = max_batch
         self.failure: str | None = None  # why the backend is off, once it is
         self._chain: PinocchioChain | None = None
@@ -132,6 +133,27 @@ class PinocchioLinearize:
         if not small_batch_eligible(q, target, self.max_batch):
             return False
         return self._chain is not None or self.ready()  # a built model means no failure (reset() unbuilds)
+
+    def rows_of(self, q) -> np.ndarray | None:
+        """``q`` as a float64 array ``(B, n)`` when it is one configuration ``(n,)`` or a batch ``(B, n)`` this
+        backend takes (plain, see :func:`small_batch_eligible`) and finite, else None: the general path then checks
+        it and raises its usual errors."""
+        if not isinstance(q, Tensor) or not _plain(q) or _forward_ad._current_level >= 0:
+            return None
+        shape, n = q.shape, self._n
+        if not (shape == (n,) or (len(shape) == 2 and shape[1] == n and 1 <= shape[0] <= (self.max_batch or shape[0]))):
+            return None
+        if self._chain is None and not self.ready():
+            return None
+        q_np = q.numpy().reshape(-1, n)
+        return q_np if np.isfinite(q_np).all() else None
+
+    def linearize_checked(self, q: np.ndarray, target: Tensor) -> tuple[np.ndarray, np.ndarray] | None:
+        """``r (B, m)`` and ``J (B, m, n)`` of rows from :meth:`rows_of` with a checked target ``(1 or B,
+        value_dim)``, or None when the target needs the torch path (it requires grad)."""
+        if not _plain(target):
+            return None
+        return self._linearize(q, self._prepared(target.numpy()))
 
     def _prepared(self, target: np.ndarray) -> PreparedTargets:
         """Per-row constants of float64 targets ``(Bt, value_dim)``, cached by value: the solvers pass one target
