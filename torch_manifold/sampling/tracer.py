@@ -196,6 +196,8 @@ def accept(w: _Walkers, res, opts: TraceOptions, space: JointSpace) -> Array:
 def close(bank: ClosureBank, w: _Walkers, emb: Array, k: int, accepted: Array, beta: float) -> Array:
     """Walkers whose accepted sample of step ``k`` closes ``(W,)``; records which walks met."""
     hits = bank.hits(emb, k, beta)  # (G, P, k, P)
+    if not bool(hits.any()):  # most steps: one reduction over everything is far cheaper than one over the steps
+        return w.xp.flags(accepted.shape, accepted)
     pair = hits.any(2) & accepted.reshape(w.G, w.P, 1)
     w.met |= pair
     return pair.any(-1).reshape(-1)
