@@ -135,7 +135,7 @@ def _table_ii(quick: bool, repeats: int) -> list[dict]:
         count = len(sample_manifold(panda, ptarget, step=0.5, periodic=True, seed=0, **extra))
         s, t, _, t_eq = _median_pair(
             lambda: sample_manifold(panda, ptarget, step=0.5, periodic=True, seed=0, **extra),
-            lambda: random_ik_samples(panda, ptarget, count, seed=1), repeats)
+            lambda: random_ik_samples(panda, ptarget, count, seed=1, periodic=True), repeats)  # the same space
         rows.append(dict(table="II", robot="panda", task="pose (6D)", settings=label, samples=len(s),
                          time_ms=1e3 * t, ratio_equal=t / t_eq, residual=float(s.residual_norm.mean()),
                          components=s.n_components,
@@ -153,7 +153,7 @@ def _table_iii(quick: bool, repeats: int) -> list[dict]:
         per = len(sample_manifold(panda, targets, step=FAMILY_STEP, periodic=True, seed=0)) // targets.shape[0]
         s, t, _, t_eq = _median_pair(
             lambda: sample_manifold(panda, targets, step=FAMILY_STEP, periodic=True, seed=0),
-            lambda: random_ik_samples(panda, targets, per, seed=1), repeats)
+            lambda: random_ik_samples(panda, targets, per, seed=1, periodic=True), repeats)  # the same space
         closed = sum(int(tr["closed"].sum()) for tr in s.settings["traversals"])
         rows.append(dict(table="III", task=name, targets=targets.shape[0], samples=len(s), time_s=t,
                          ratio_equal=t / t_eq, residual=float(s.residual_norm.mean()), closed=closed,
