@@ -22,6 +22,7 @@ from torch_manifold.errors import ManifoldError
 from torch_manifold.kinematics import WIDE_BATCH
 from torch_manifold.kinematics.pinocchio_chain import pinocchio_available
 from torch_manifold.tasks import small_batch as small_batch_module
+from torch_manifold.tasks.array_kernel import ArrayLinearize
 from torch_manifold.tasks.end_error_numpy import NumpyEndError
 from torch_manifold.tasks.small_batch import BATCHED_ERROR_ROWS, PINOCCHIO_MAX_BATCH
 
@@ -419,8 +420,9 @@ def test_numpy_kernel_sends_each_batch_size_to_its_backend(monkeypatch, kind):
         monkeypatch.setattr(obj, attr, lambda q, *a: calls.append((name, q.shape[0])) or original(q, *a))
 
     spy("rows", rows, "_linearize_rows")
-    spy("arrays", rows._arrays, "fk_and_jacobian")
-    spy("chain", rows, "_reference")
+    if rows._arrays is not None:
+        spy("arrays", rows._arrays.kinematics, "fk_and_jacobian")
+        spy("chain", rows._arrays, "_reference")
     spy("torch", task, "_torch_linearize")
     kernel = task.numpy_kernel()
     target = task.check_target(task(torch.zeros(7, dtype=torch.float64))).numpy()
@@ -437,13 +439,15 @@ def test_numpy_kernel_sends_each_batch_size_to_its_backend(monkeypatch, kind):
 def test_numpy_kernel_is_none_where_the_backend_cannot_serve():
     assert robots.load("panda", backend="torch").numpy_kernel() is None
     assert robots.load("panda").float().numpy_kernel() is None
-    assert ChainTask.from_urdf(UNLIMITED, "d", kind="position").numpy_kernel() is None  # pinocchio cannot read it
+    # pinocchio cannot read this URDF: the kinds with an array error keep the array kernel, the others have none
+    assert isinstance(ChainTask.from_urdf(UNLIMITED, "d", kind="position").numpy_kernel(), ArrayLinearize)
+    assert ChainTask.from_urdf(UNLIMITED, "d", kind="axis").numpy_kernel() is None
 
 
 def test_without_pinocchio_auto_is_torch_and_pinocchio_is_an_error(monkeypatch):
     monkeypatch.setattr(small_batch_module, "pinocchio_available", lambda: False)
     task = robots.load("panda")
-    assert task._small_batch is None and task.numpy_kernel() is None
+    assert task._small_batch is None and isinstance(task.numpy_kernel(), ArrayLinearize)  # arrays, no pinocchio
     q = torch.zeros(1, 7, dtype=torch.float64)
     assert task.backend_for(q, task.check_target(task(q))) == "torch"
     with pytest.raises(ManifoldError, match=r"needs pinocchio: pip install 'torch-manifold\[fast\]'"):

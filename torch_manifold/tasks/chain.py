@@ -51,6 +51,7 @@ from ..errors import ManifoldError
 from ..kinematics import CompiledChain
 from ..kinematics.orientation import EndPoseError
 from . import targets
+from .array_kernel import ArrayLinearize
 from .axis import axis_alignment_error
 from .base import SEED_RANGE_PRISMATIC, TaskMap
 from .end_error_numpy import NumpyEndError
@@ -190,13 +191,14 @@ class ChainTask(TaskMap):
         self.register_buffer("tool_axis", _tool_axis(tool_axis, dtype))
         self._end_error = EndPoseError(kind == "pose", dtype) if kind in ("pose", "orientation") else None
         self.backend = backend
-        self._small_batch = self._make_small_batch(backend, rows)
+        error = NumpyEndError(kind, rows, self.tool_axis.tolist())  # the task error on arrays
+        self._small_batch = self._make_small_batch(backend, error)
+        self._arrays = ArrayLinearize(self.chain.spec, error, self.chain.fk_and_jacobian) if error.batchable else None
 
-    def _make_small_batch(self, backend: str, rows: list[int]) -> PinocchioLinearize | None:
+    def _make_small_batch(self, backend: str, error: NumpyEndError) -> PinocchioLinearize | None:
         """The pinocchio kernel for ``backend`` (None when the torch path is the only one)."""
         if backend == "torch":
             return None
-        error = NumpyEndError(self.kind, rows, self.tool_axis.tolist())
         return pinocchio_kernel(self.chain, error, backend, usable=dtype_and_device_ok(self))
 
     @classmethod
@@ -379,15 +381,19 @@ class ChainTask(TaskMap):
     def numpy_kernel(self):
         """``linearize`` on float64 numpy arrays (the samplers' small-batch loops, :mod:`torch_manifold.arrays`).
 
-        ``(q (B, n), target (1 or B, value_dim)) -> (r (B, m), J (B, m, n))``: pinocchio rows up to the
-        backend's batch limit, the torch path beyond it. None when the pinocchio backend cannot serve
-        this task (``backend="torch"``, no pinocchio, no URDF, float32, CUDA, a URDF pinocchio reads
-        differently).
+        ``(q (B, n), target (1 or B, value_dim)) -> (r (B, m), J (B, m, n))``: the pinocchio backend's rows where it
+        serves this task (:mod:`~torch_manifold.tasks.small_batch`), else, for the position, orientation and pose
+        kinds, kinematics and error on arrays (:class:`~torch_manifold.tasks.array_kernel.ArrayLinearize`). None
+        with ``backend="torch"``, for float32 or CUDA tasks, for the axis kinds without pinocchio, and where the
+        kinematics of either disagree with the torch chain.
         """
         small_batch = self._small_batch
-        if small_batch is None or not small_batch.ready():
+        if small_batch is not None and small_batch.ready():
+            return numpy_linearize(small_batch, self._torch_linearize)
+        arrays = self._arrays
+        if self.backend != "auto" or arrays is None or not dtype_and_device_ok(self) or not arrays.ready():
             return None
-        return numpy_linearize(small_batch, self._torch_linearize)
+        return arrays
 
     def backend_for(self, q: Tensor, target: Tensor) -> str:
         """``"pinocchio"`` or ``"torch"``: the backend :meth:`linearize` would use for this call."""
@@ -401,6 +407,9 @@ class ChainTask(TaskMap):
             small_batch.reset()
             if not dtype_and_device_ok(self):
                 small_batch.failure = f"the task is {self.dtype} on {self.device}"
+        arrays = getattr(self, "_arrays", None)
+        if arrays is not None:
+            arrays.reset()
         return out
 
     def end_pose(self, q: Tensor) -> Tensor:

@@ -77,14 +77,14 @@ def orientation_errors(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     sin = 0.5 * np.sqrt(np.einsum("bi,bi->b", v, v))
     theta = np.arctan2(sin, cos)
     e = v * (0.5 * theta / np.maximum(sin, 1e-300))[:, None]  # sin = 0: theta = 0 (or a half turn, below)
-    if cos.min() < _NEAR_PI_COS:
+    if cos.size and cos.min() < _NEAR_PI_COS:
         for i in np.flatnonzero(cos < _NEAR_PI_COS).tolist():
             e[i] = orientation_error(m[i].tolist())[0]
     # J_l^{-1}(e) = h cot h I - [e]x / 2 + c e e^T, h = theta / 2, c = (1 - h cot h) / theta^2
     wide = np.maximum(theta, _SMALL)  # the closed form where it holds; the series below
     hcoth = 0.5 * wide / np.tan(0.5 * wide)
     c = (1.0 - hcoth) / (wide * wide)
-    if theta.min() < _SMALL:
+    if theta.size and theta.min() < _SMALL:
         small, c_series = theta < _SMALL, 1.0 / 12 + theta * theta / 720
         hcoth = np.where(small, 1.0 - c_series * theta * theta, hcoth)
         c = np.where(small, c_series, c)

@@ -24,10 +24,9 @@ import torch
 import torch.autograd.forward_ad as _forward_ad
 
 from ..errors import ManifoldError
-from ..kinematics.compiled import WIDE_BATCH
-from ..kinematics.numpy_chain import NumpyChain
 from ..kinematics.pinocchio_chain import PinocchioChain, pinocchio_available
 from ..kinematics.spec import ChainSpec
+from .array_kernel import SELF_CHECK_TOL, ArrayLinearize, PreparedCache, kinematics_gap
 from .end_error_numpy import NumpyEndError, PreparedTargets
 
 Tensor = torch.Tensor
@@ -40,8 +39,6 @@ BATCHED_ERROR_ROWS = 12
 """From this many rows on, the position and orientation kinds run on arrays (batched kinematics and task error)
 rather than row by row through pinocchio (``benchmarks/bench_kinematics.py``)."""
 
-_SELF_CHECK_TOL = 1e-9
-_CACHED_TARGETS = 8  # targets whose constants are kept (least recently added dropped first)
 _is_wrapped = getattr(getattr(torch._C, "_functorch", None), "is_functorch_wrapped_tensor", None)
 
 
@@ -81,33 +78,35 @@ class PinocchioLinearize:
                  reference: Callable[[Tensor], tuple[Tensor, Tensor]], max_batch: int | None) -> None:
         self._urdf_text, self._spec, self._error = urdf_text, spec, error
         self._reference = reference
-        self._arrays = NumpyChain(spec)  # the kinematics of the batches of BATCHED_ERROR_ROWS and more
+        # the batches of BATCHED_ERROR_ROWS and more (kinds with an array error)
+        self._arrays = ArrayLinearize(spec, error, reference) if error.batchable else None
+        self._prepared = PreparedCache(error)
         self._n = spec.n
         self.max_batch = max_batch
         self.failure: str | None = None  # why the backend is off, once it is
         self._chain: PinocchioChain | None = None
-        self._targets: dict[tuple, PreparedTargets] = {}  # (shape, bytes) of a target -> its constants
 
     # ------------------------------------------------------------------ lifecycle
     def build(self) -> None:
         """Build the pinocchio model and check it against the torch path; raises ManifoldError on failure."""
         chain = PinocchioChain(self._urdf_text, self._spec)
-        rng = np.random.default_rng(0)
-        q = rng.uniform(-2.0, 2.0, size=(3, self._spec.n))
-        T, J = chain.fk_and_jacobian(q)
-        T_ref, J_ref = self._reference(torch.from_numpy(q))
-        gap = max(float(np.abs(T - T_ref.numpy()).max()), float(np.abs(J - J_ref.numpy()).max()))
-        if gap > _SELF_CHECK_TOL:
+        gap = kinematics_gap(chain.fk_and_jacobian, self._reference, self._spec.n)
+        if gap > SELF_CHECK_TOL:
             raise ManifoldError(f"pinocchio's kinematics of this URDF differ from the torch path by {gap:.1e}")
+        if self._arrays is not None and not self._arrays.ready():
+            raise ManifoldError(str(self._arrays.failure))
         self._chain = chain
 
     def reset(self) -> None:
         """Forget the built model (after ``.to()``: the torch reference may have changed)."""
-        self._chain, self.failure, self._targets = None, None, {}
+        self._chain, self.failure = None, None
+        self._prepared.clear()
+        if self._arrays is not None:
+            self._arrays.reset()
 
     def __getstate__(self) -> dict:  # pinocchio objects are rebuilt on first use after copy/pickle
         state = self.__dict__.copy()
-        state.update(_chain=None, _targets={})
+        state.update(_chain=None, _prepared=PreparedCache(self._error))
         return state
 
     # ------------------------------------------------------------------ dispatch
@@ -155,33 +154,13 @@ class PinocchioLinearize:
             return None
         return self._linearize(q, self._prepared(target.numpy()))
 
-    def _prepared(self, target: np.ndarray) -> PreparedTargets:
-        """Per-row constants of float64 targets ``(Bt, value_dim)``, cached by value: the solvers pass one target
-        many times, the planners the same rows of a family as fresh views (the key is the bytes, so neither
-        identity nor an in-place change can return stale constants)."""
-        key = (target.shape, target.tobytes())
-        prepared = self._targets.get(key)
-        if prepared is None:
-            prepared = self._error.prepare(target)
-            if len(self._targets) >= _CACHED_TARGETS:
-                self._targets.pop(next(iter(self._targets)))
-            self._targets[key] = prepared
-        return prepared
-
     def _linearize(self, q: np.ndarray, prepared: PreparedTargets) -> tuple[np.ndarray, np.ndarray]:
         """``r (B, m)`` and ``J (B, m, n)`` of float64 ``q (B, n)``: pinocchio row by row below
         :data:`BATCHED_ERROR_ROWS` rows (and for the kinds without an array error), else batched kinematics
-        (:class:`~torch_manifold.kinematics.numpy_chain.NumpyChain`, or the torch chain from its batch-last
-        size on) with the task error on arrays (:meth:`NumpyEndError.batch`)."""
-        B = q.shape[0]
-        if B < BATCHED_ERROR_ROWS or not self._error.batchable:
+        and the task error on arrays (:class:`~torch_manifold.tasks.array_kernel.ArrayLinearize`)."""
+        if q.shape[0] < BATCHED_ERROR_ROWS or self._arrays is None:
             return self._linearize_rows(q, prepared)
-        if B < WIDE_BATCH:
-            T, Jg = self._arrays.fk_and_jacobian(q)
-        else:
-            T_ref, J_ref = self._reference(torch.from_numpy(q))
-            T, Jg = T_ref.numpy(), J_ref.numpy()
-        return self._error.batch(T, Jg, prepared)
+        return self._arrays.rows(q, prepared)
 
     def _linearize_rows(self, q: np.ndarray, prepared: PreparedTargets) -> tuple[np.ndarray, np.ndarray]:
         """The pinocchio loop: ``r (B, m)`` and ``J (B, m, n)`` of ``q (B, n)``, one row at a time."""

@@ -1,0 +1,111 @@
+"""The task error of a ``ChainTask`` on numpy arrays, with batched kinematics on arrays: the numpy kernel that needs
+no pinocchio.
+
+:class:`ArrayLinearize` computes ``r, J`` of float64 ``q (B, n)`` for the kinds whose error runs on arrays
+(position, orientation, pose; :attr:`NumpyEndError.batchable`): end poses and geometric Jacobians from
+:class:`~torch_manifold.kinematics.numpy_chain.NumpyChain` (the torch chain's own kinematics from its batch-last
+size on, where they are faster) and the error from :meth:`NumpyEndError.batch`. The pinocchio backend uses it
+for its larger batches; without pinocchio it is the task's whole numpy kernel
+(:meth:`ChainTask.numpy_kernel <torch_manifold.tasks.chain.ChainTask.numpy_kernel>`). Its first use checks the
+array kinematics against the torch chain (a chain whose buffers were rounded by a float32 round trip no longer
+matches the URDF's exact values), so answers never depend on the kernel.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import torch
+
+from ..errors import ManifoldError
+from ..kinematics.compiled import WIDE_BATCH
+from ..kinematics.numpy_chain import NumpyChain
+from ..kinematics.spec import ChainSpec
+from .end_error_numpy import NumpyEndError, PreparedTargets
+
+Tensor = torch.Tensor
+
+SELF_CHECK_TOL = 1e-9
+"""Largest difference to the torch chain's kinematics at which a faster backend is used."""
+
+_CACHED_TARGETS = 8  # targets whose constants are kept (least recently added dropped first)
+
+
+def kinematics_gap(fk_and_jacobian: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                   reference: Callable[[Tensor], tuple[Tensor, Tensor]], n: int) -> float:
+    """Largest difference of end poses and Jacobians between ``fk_and_jacobian`` (arrays) and ``reference`` (the
+    torch chain) at three fixed configurations."""
+    q = np.random.default_rng(0).uniform(-2.0, 2.0, size=(3, n))
+    T, J = fk_and_jacobian(q)
+    T_ref, J_ref = reference(torch.from_numpy(q))
+    return max(float(np.abs(T - T_ref.numpy()).max()), float(np.abs(J - J_ref.numpy()).max()))
+
+
+class PreparedCache:
+    """Per-row constants of float64 targets ``(Bt, value_dim)`` (:meth:`NumpyEndError.prepare`), cached by value:
+    the solvers pass one target many times, the planners the same rows of a family as fresh views (the key is the
+    bytes, so neither identity nor an in-place change can return stale constants)."""
+
+    def __init__(self, error: NumpyEndError) -> None:
+        self._error = error
+        self._targets: dict[tuple, PreparedTargets] = {}
+
+    def __call__(self, target: np.ndarray) -> PreparedTargets:
+        key = (target.shape, target.tobytes())
+        prepared = self._targets.get(key)
+        if prepared is None:
+            prepared = self._error.prepare(target)
+            if len(self._targets) >= _CACHED_TARGETS:
+                self._targets.pop(next(iter(self._targets)))
+            self._targets[key] = prepared
+        return prepared
+
+    def clear(self) -> None:
+        self._targets = {}
+
+
+class ArrayLinearize:
+    """``r (B, m)`` and ``J (B, m, n)`` of float64 arrays for the :attr:`NumpyEndError.batchable` kinds.
+
+    Args:
+        spec: the chain; error: the task error of the task's kind and components (batchable);
+        reference: the torch chain's ``fk_and_jacobian`` (the check, and the kinematics from ``WIDE_BATCH`` rows).
+    """
+
+    def __init__(self, spec: ChainSpec, error: NumpyEndError,
+                 reference: Callable[[Tensor], tuple[Tensor, Tensor]]) -> None:
+        if not error.batchable:
+            raise ManifoldError(f"the {error.kind!r} task error has no array form")
+        self.kinematics = NumpyChain(spec)
+        self.prepared = PreparedCache(error)
+        self._error, self._reference = error, reference
+        self.failure: str | None = None  # why the arrays disagree with the torch chain, once checked
+        self._checked = False
+
+    def ready(self) -> bool:
+        """Whether the array kinematics match the torch chain (checked on the first call, then remembered)."""
+        if not self._checked:
+            gap = kinematics_gap(self.kinematics.fk_and_jacobian, self._reference, self.kinematics.n)
+            if gap > SELF_CHECK_TOL:
+                self.failure = f"the array kinematics differ from the torch path by {gap:.1e}"
+            self._checked = True
+        return self.failure is None
+
+    def reset(self) -> None:
+        """Check again on next use (after ``.to()``: the torch chain may have changed)."""
+        self.failure, self._checked = None, False
+        self.prepared.clear()
+
+    def rows(self, q: np.ndarray, prepared: PreparedTargets) -> tuple[np.ndarray, np.ndarray]:
+        """``r, J`` of contiguous float64 ``q (B, n)`` with prepared targets."""
+        if q.shape[0] < WIDE_BATCH:
+            T, Jg = self.kinematics.fk_and_jacobian(q)
+        else:
+            T_ref, J_ref = self._reference(torch.from_numpy(q))
+            T, Jg = T_ref.numpy(), J_ref.numpy()
+        return self._error.batch(T, Jg, prepared)
+
+    def __call__(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``r, J`` of float64 arrays ``q (B, n)``, ``target (1 or B, value_dim)`` (after :meth:`ready`)."""
+        prepared = self.prepared(np.asarray(target, dtype=np.float64))
+        return self.rows(np.ascontiguousarray(q, dtype=np.float64), prepared)
