@@ -35,8 +35,11 @@ Backends of :meth:`ChainTask.linearize` (``backend=``): ``"torch"``, the batched
 :class:`~torch_manifold.kinematics.CompiledChain` path (the reference; the only one for autograd,
 ``torch.func``, CUDA and float32); ``"pinocchio"`` (the ``[fast]`` extra), CPU float64 calls without
 grad row by row with pinocchio and the error in Python floats (:mod:`torch_manifold.tasks.small_batch`,
-the same values to round-off); ``"auto"`` (default), pinocchio for those calls up to
-:data:`~torch_manifold.tasks.small_batch.PINOCCHIO_MAX_BATCH` rows when it can, else torch.
+the same values to round-off; from :data:`~torch_manifold.tasks.small_batch.BATCHED_ERROR_ROWS` rows on,
+kinematics and error on arrays instead); ``"auto"`` (default), pinocchio for those calls up to
+:data:`~torch_manifold.tasks.small_batch.PINOCCHIO_MAX_BATCH` rows when it can, else torch. The samplers'
+numpy loops take :meth:`ChainTask.numpy_kernel`: the pinocchio backend's kernel, or without pinocchio the
+array kernel (:mod:`torch_manifold.tasks.array_kernel`) for the position, orientation and pose kinds.
 """
 from __future__ import annotations
 
@@ -192,14 +195,14 @@ class ChainTask(TaskMap):
         self._end_error = EndPoseError(kind == "pose", dtype) if kind in ("pose", "orientation") else None
         self.backend = backend
         error = NumpyEndError(kind, rows, self.tool_axis.tolist())  # the task error on arrays
-        self._small_batch = self._make_small_batch(backend, error)
         self._arrays = ArrayLinearize(self.chain.spec, error, self.chain.fk_and_jacobian) if error.batchable else None
+        self._small_batch = self._make_small_batch(backend, error)
 
     def _make_small_batch(self, backend: str, error: NumpyEndError) -> PinocchioLinearize | None:
         """The pinocchio kernel for ``backend`` (None when the torch path is the only one)."""
         if backend == "torch":
             return None
-        return pinocchio_kernel(self.chain, error, backend, usable=dtype_and_device_ok(self))
+        return pinocchio_kernel(self.chain, error, backend, usable=dtype_and_device_ok(self), arrays=self._arrays)
 
     @classmethod
     def from_urdf(

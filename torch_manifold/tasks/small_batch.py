@@ -72,14 +72,16 @@ class PinocchioLinearize:
         error: the numpy task error of the task's kind and components.
         reference: the torch path's ``fk_and_jacobian`` (the first-call check).
         max_batch: largest batch taken (``None``: any).
+        arrays: the array kernel of the same task for the batches of :data:`BATCHED_ERROR_ROWS` rows and more
+            (None: the kind has no array error, every batch runs row by row).
     """
 
     def __init__(self, urdf_text: str, spec: ChainSpec, error: NumpyEndError,
-                 reference: Callable[[Tensor], tuple[Tensor, Tensor]], max_batch: int | None) -> None:
+                 reference: Callable[[Tensor], tuple[Tensor, Tensor]], max_batch: int | None,
+                 arrays: ArrayLinearize | None) -> None:
         self._urdf_text, self._spec, self._error = urdf_text, spec, error
         self._reference = reference
-        # the batches of BATCHED_ERROR_ROWS and more (kinds with an array error)
-        self._arrays = ArrayLinearize(spec, error, reference) if error.batchable else None
+        self._arrays = arrays
         self._prepared = PreparedCache(error)
         self._n = spec.n
         self.max_batch = max_batch
@@ -195,7 +197,8 @@ def dtype_and_device_ok(task) -> bool:
     return task.dtype == torch.float64 and task.device.type == "cpu"
 
 
-def pinocchio_kernel(chain, error: NumpyEndError, backend: str, usable: bool) -> PinocchioLinearize | None:
+def pinocchio_kernel(chain, error: NumpyEndError, backend: str, usable: bool,
+                     arrays: ArrayLinearize | None) -> PinocchioLinearize | None:
     """The kernel of ``backend`` (``"auto"`` or ``"pinocchio"``) for a ``CompiledChain``, or None.
 
     ``"auto"``: None without pinocchio or URDF text, else a kernel limited to :data:`PINOCCHIO_MAX_BATCH`
@@ -210,7 +213,7 @@ def pinocchio_kernel(chain, error: NumpyEndError, backend: str, usable: bool) ->
     if not pinocchio_available():
         raise ManifoldError("backend='pinocchio' needs pinocchio: pip install 'torch-manifold[fast]' (PyPI 'pin')")
     kernel = PinocchioLinearize(text, chain.spec, error, chain.fk_and_jacobian,
-                                PINOCCHIO_MAX_BATCH if backend == "auto" else None)
+                                PINOCCHIO_MAX_BATCH if backend == "auto" else None, arrays)
     if not usable:
         kernel.failure = f"the chain is {chain.dtype}, not float64 on the CPU"
     elif backend == "pinocchio":
