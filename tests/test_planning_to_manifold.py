@@ -134,6 +134,26 @@ def test_levenberg_marquardt_candidates_are_independent(field):
     assert bool((cost(together) < cost(init)).all())
 
 
+def test_levenberg_marquardt_stops_at_the_first_iterate_some_candidate_is_ready(field, monkeypatch):
+    """Stopping from the accepted evaluations gives the first k-iteration result that cost.ready() accepts."""
+    from torch_manifold.planning import trajectory_lm
+
+    plain, calls = trajectory_lm.gauss_newton_trajectory, []
+    monkeypatch.setattr(trajectory_lm, "gauss_newton_trajectory",
+                        lambda cost, init, it, **kw: calls.append((cost, init.clone(), it)) or plain(cost, init, it, **kw))
+    plan_to_manifold(field, _free_start(2), collision=MODEL, task=PANDA, target=TARGET)
+    cost, init, iterations = calls[0]
+    cost.reach = 0.17  # here the first candidate clears every hinge at iteration 3 with its end 0.167 from the manifold
+    ready = [cost.ready(plain(cost, init, k)) for k in range(iterations + 1)]
+    k = ready.index(True)
+    assert 0 < k < iterations
+    torch.testing.assert_close(plain(cost, init, iterations, stop_when_ready=True), plain(cost, init, k),
+                               rtol=0, atol=0)
+    cost.reach = 0.0  # never ready: the whole run
+    torch.testing.assert_close(plain(cost, init, iterations, stop_when_ready=True), plain(cost, init, iterations),
+                               rtol=0, atol=0)
+
+
 def test_a_wall_every_path_must_cross_is_a_clear_failure(field):
     s = tm.sample_manifold(PANDA, TARGET, step=0.1, seed=0, max_components=4)
     goals = s.q[s.q[:, 0] > -0.9]

@@ -57,16 +57,21 @@ class ReachCost:
         self.field, self.start, self.clearance, self.space = field, start, clearance, space
         self.wm, self.ws, self.wc, self.wl = manifold_weight, smoothness_weight, collision_weight, limit_weight
         self.safety, self.temperature, self.far = safety, temperature, far
+        self.reach = 0.05  # field distance (rad) of a last waypoint worth finishing
 
     def terminal(self, q: Tensor) -> Tensor:
         """``d(q)^2 / 2`` ``(B,)`` with the field's analytic gradient (no autograd through the field)."""
+        return self._terminal(q)[0]
+
+    def _terminal(self, q: Tensor) -> tuple[Tensor, Tensor]:
+        """:meth:`terminal` and the field distance ``d (B,)`` (NaN or inf beyond the field's reach)."""
         with torch.no_grad():
             res = query_finite(self.field, q.detach())
         d, gd = res.distance, res.distance_gradient
         ok = torch.isfinite(d)
         value = torch.where(ok, 0.5 * d * d, torch.full_like(d, self.far))
         grad = torch.where(ok.unsqueeze(-1), d.unsqueeze(-1) * gd, torch.zeros_like(gd))
-        return value + (grad * (q - q.detach())).sum(-1)
+        return value + (grad * (q - q.detach())).sum(-1), d
 
     def collision(self, traj: Tensor) -> Tensor:
         if not self.clearance.active or self.wc == 0.0:
@@ -83,19 +88,23 @@ class ReachCost:
         over = torch.relu(traj - self.space.upper) + torch.relu(self.space.lower - traj)
         return over.square().sum((-1, -2))
 
-    def ready(self, traj: Tensor, reach: float = 0.05) -> bool:
+    def ready(self, traj: Tensor) -> bool:
         """Some candidate of ``traj: (B, H, n)`` has no active collision or limit hinge and its last waypoint within
-        ``reach`` of the manifold by the field: worth finishing (the final checks decide)."""
+        :attr:`reach` of the manifold by the field: worth finishing (the final checks decide)."""
         with torch.no_grad():
-            d = query_finite(self.field, traj[:, -1]).distance
-            clear = (self.collision(traj) == 0) & (self.limits(traj) == 0) & (d <= reach)
-        return bool(clear.any())
+            return bool(self.evaluate(traj)[1].any())
 
-    def __call__(self, traj: Tensor) -> Tensor:
+    def evaluate(self, traj: Tensor) -> tuple[Tensor, Tensor]:
+        """The cost ``(B,)`` and which candidates are ready ``(B,)`` bool (see :meth:`ready`), from one evaluation."""
         full = torch.cat((self.start.expand(traj.shape[0], 1, -1), traj), 1)
         smooth = torch.diff(full, dim=1).square().sum((-1, -2))
-        return (self.wm * self.terminal(traj[:, -1]) + self.ws * smooth + self.wc * self.collision(traj)
-                + self.wl * self.limits(traj))
+        terminal, d = self._terminal(traj[:, -1])
+        collision, limits = self.collision(traj), self.limits(traj)
+        value = self.wm * terminal + self.ws * smooth + self.wc * collision + self.wl * limits
+        return value, (collision == 0) & (limits == 0) & (d <= self.reach)
+
+    def __call__(self, traj: Tensor) -> Tensor:
+        return self.evaluate(traj)[0]
 
 
 def plan_to_manifold(field, q_start: Tensor, collision: Any = None, task=None, target: Tensor | None = None, *,
@@ -186,7 +195,7 @@ def _run_method(method: str, cost: ReachCost, traj: Tensor, field, start: Tensor
     if method == "gauss_newton":
         from .trajectory_lm import gauss_newton_trajectory
 
-        return gauss_newton_trajectory(cost, traj, iterations, good_enough=cost.ready)
+        return gauss_newton_trajectory(cost, traj, iterations, stop_when_ready=True)
     if method == "optim":
         return _optimise(cost, traj, iterations)
     return _mppi_rollouts(field, cost, start, aims, horizon, iterations, mppi_options or {})

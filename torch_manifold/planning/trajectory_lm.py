@@ -17,8 +17,6 @@ collision model per iteration where LBFGS needs one per line-search evaluation.
 """
 from __future__ import annotations
 
-from typing import Callable
-
 import torch
 
 Tensor = torch.Tensor
@@ -95,21 +93,23 @@ def _add_collision(cost, traj: Tensor, A: Tensor, g: Tensor) -> None:
 
 
 def gauss_newton_trajectory(cost, init: Tensor, iterations: int, lam: float = 1e-3, rtol: float = 1e-5,
-                            tries: int = 5, good_enough: Callable[[Tensor], bool] | None = None) -> Tensor:
+                            tries: int = 5, stop_when_ready: bool = False) -> Tensor:
     """Levenberg-Marquardt from ``init: (B, H, n)``; returns the optimised ``(B, H, n)`` (module docstring).
 
     Each iteration assembles the normal equations once and tries up to ``tries`` damping values per candidate;
-    the loop ends when no candidate lowers its cost by more than ``rtol`` (relative), or as soon as
-    ``good_enough(traj)`` says some candidate is ready (checked before every iteration).
+    the loop ends when no candidate lowers its cost by more than ``rtol`` (relative), or, with ``stop_when_ready``,
+    as soon as some candidate is ready (checked before every iteration, from the evaluation that accepted the
+    candidate's trajectory: ``cost.evaluate(traj) -> (value (B,), ready (B,) bool)``).
     """
     traj = init.detach().clone()
     B, H, n = traj.shape
     lam_b = traj.new_full((B,), lam)
+    evaluate = cost.evaluate if stop_when_ready else (lambda x: (cost(x), None))
     with torch.no_grad():
-        value = cost(traj)
+        value, ready = evaluate(traj)
     eye = torch.eye(H * n, dtype=traj.dtype, device=traj.device)
     for _ in range(iterations):
-        if good_enough is not None and good_enough(traj):
+        if ready is not None and bool(ready.any()):
             break
         A, g = normal_equations(cost, traj)
         D = torch.diag_embed(torch.diagonal(A, dim1=-2, dim2=-1)) + eye
@@ -119,11 +119,13 @@ def gauss_newton_trajectory(cost, init: Tensor, iterations: int, lam: float = 1e
             step = torch.linalg.solve(A[rows] + lam_b[rows, None, None] * D[rows], -g[rows].unsqueeze(-1))
             with torch.no_grad():
                 trial = traj[rows] + step[..., 0].reshape(-1, H, n)
-                v = cost(trial)  # only the pending candidates are evaluated
+                v, r = evaluate(trial)  # only the pending candidates are evaluated
             ok = v < value[rows]
             progress = progress or bool((ok & ((value[rows] - v) > rtol * value[rows].abs())).any())
             done = rows[ok]
             traj[done], value[done] = trial[ok], v[ok]
+            if ready is not None and r is not None:
+                ready[done] = r[ok]
             lam_b[rows] = torch.where(ok, lam_b[rows] / 3.0, lam_b[rows] * 4.0).clamp(1e-9, 1e9)
             rows = rows[~ok]
             if rows.numel() == 0:
