@@ -99,6 +99,7 @@ class CollisionModel(nn.Module):
     radii: Tensor
     sphere_link: Tensor
     _W: Tensor
+    _frames_used: Tensor
     _link_anchor: Tensor
     _link_offset: Tensor
     _self_i: Tensor
@@ -182,15 +183,16 @@ class CollisionModel(nn.Module):
         S = len(geo.radii)
         used = sorted({int(a) for a in geo.anchors})  # joint frames that carry spheres
         slot = {a: k for k, a in enumerate(used)}
-        # X[i, s] = sum_c F_anchor(s)[i, c] p_s[c]: per used frame k, X += W_k (3 S, 16) @ F_k^T (16, B)
+        # X[i, s] = sum_c F_anchor(s)[i, c] p_s[c]: X (3 S, B) = W (3 S, 16 K) @ [F_k^T for the K used frames]
         W = np.zeros((len(used), 3, S, 4, 4))
         for s in range(S):
             link = int(geo.sphere_link[s])
             p = geo.offsets[link] @ np.append(geo.centres[s], 1.0)  # centre in the anchor frame
             for i in range(3):
                 W[slot[int(geo.anchors[link])], i, s, i] = p
-        self.register_buffer("_W", torch.as_tensor(W.reshape(len(used), 3 * S, 16), dtype=dtype, device=device))
-        self._frames_used = used
+        W = W.reshape(len(used), 3 * S, 16).transpose(1, 0, 2).reshape(3 * S, 16 * len(used))
+        self.register_buffer("_W", torch.as_tensor(np.ascontiguousarray(W), dtype=dtype, device=device))
+        self.register_buffer("_frames_used", torch.as_tensor(used, dtype=torch.long, device=device))
         self.register_buffer("radii", torch.as_tensor(geo.radii, dtype=dtype, device=device))
         self.register_buffer("_link_anchor", torch.as_tensor(geo.anchors, dtype=torch.long, device=device))
         self.register_buffer("_link_offset", torch.as_tensor(geo.offsets, dtype=dtype, device=device))
@@ -243,12 +245,9 @@ class CollisionModel(nn.Module):
 
     def _centres(self, q: Tensor) -> Tensor:
         """Sphere centres ``(3, S, B)`` (component-major) at ``q: (B, n)`` in the model's dtype (unchecked)."""
-        F = self.chain.joint_frames(q).transpose(0, 1).reshape(-1, q.shape[0], 16)  # (K, B, 16), no copy
-        W = self._W
-        X = torch.mm(W[0], F[self._frames_used[0]].T)
-        for k, frame in enumerate(self._frames_used[1:], 1):
-            X = torch.addmm(X, W[k], F[frame].T)
-        return X.view(3, -1, q.shape[0])
+        F = self.chain.joint_frames(q).transpose(0, 1).reshape(-1, q.shape[0], 16)  # (frames, B, 16), no copy
+        used = F.index_select(0, self._frames_used).permute(0, 2, 1).reshape(-1, q.shape[0])  # (16 K, B)
+        return torch.mm(self._W, used).view(3, -1, q.shape[0])
 
     def link_poses(self, q: Tensor) -> Tensor:
         """Base-frame poses ``(B, L, 4, 4)`` of the model's links (``link_names``) at ``q: (B, n)`` or ``(n,)``."""
