@@ -294,3 +294,31 @@ def test_bad_configurations_raise(model):
     with pytest.raises(CollisionError, match="urdf="):
         CollisionModel.from_task(from_text)
     assert CollisionModel.from_task(from_text, urdf=text).num_spheres == CollisionModel.from_task(task).num_spheres
+
+
+def test_plain_float64_queries_take_the_numpy_frames_and_equal_the_torch_path(model, monkeypatch):
+    """Clearances, distances and centres of plain CPU float64 configurations come from the numpy twin of the chain;
+    they equal the torch path's, and gradients (q with grad) still flow through torch."""
+    q = _configs(300, seed=4)
+    assert model._frames_twin.ready()  # checked against the torch chain before the spy
+    twin = model._frames_twin.kinematics
+    calls = []
+    original = twin.joint_frames
+    monkeypatch.setattr(twin, "joint_frames", lambda x: calls.append(x.shape[0]) or original(x))
+    fast = (model(q, smooth=None), model(q, smooth=0.01), model.sphere_centres(q), model.distances(q).world)
+    assert calls == [300, 300, 300, 300]
+    monkeypatch.setattr(model, "_frames_twin", None)  # the torch path alone
+    reference = (model(q, smooth=None), model(q, smooth=0.01), model.sphere_centres(q), model.distances(q).world)
+    for a, b in zip(fast, reference):
+        torch.testing.assert_close(a, b, atol=1e-12, rtol=0)
+    qg = q[:5].clone().requires_grad_(True)
+    model(qg, smooth=0.01).sum().backward()
+    assert qg.grad is not None and bool(torch.isfinite(qg.grad).all()) and calls == [300, 300, 300, 300]
+
+
+def test_a_chain_rounded_by_a_float32_round_trip_keeps_the_torch_frames():
+    rounded = CollisionModel.from_task(robots.load("panda"), obstacles=[Sphere([0.5, 0.0, 0.5], 0.1)]).float().double()
+    assert not rounded._frames_twin.ready()
+    fresh = CollisionModel.from_task(robots.load("panda"), obstacles=[Sphere([0.5, 0.0, 0.5], 0.1)])
+    assert fresh._frames_twin.ready()
+    torch.testing.assert_close(rounded(_configs(20)), fresh(_configs(20)), atol=1e-6, rtol=0)

@@ -26,6 +26,22 @@ except (ImportError, AttributeError):  # pragma: no cover - a numpy without it f
 
 Array = Any  # a torch.Tensor or a numpy.ndarray
 
+_is_wrapped = getattr(getattr(torch._C, "_functorch", None), "is_functorch_wrapped_tensor", None)
+
+
+def plain_float64(t: torch.Tensor) -> bool:
+    """A CPU float64 tensor without autograd history or ``torch.func`` wrapper: one whose numpy view loses
+    nothing torch offers (the caller also checks that no forward-mode AD level is open where that matters)."""
+    if t.dtype is not torch.float64 or t.requires_grad or not t.is_cpu:
+        return False
+    if _is_wrapped is not None:
+        return not _is_wrapped(t)
+    try:  # without the functorch query: wrapped tensors have no storage
+        t.numpy()
+    except RuntimeError:
+        return False
+    return True
+
 
 class TorchOps:
     """The vocabulary on torch tensors."""

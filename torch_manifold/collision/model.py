@@ -25,8 +25,11 @@ from typing import Any, Callable
 
 import numpy as np
 import torch
+import torch.autograd.forward_ad as _forward_ad
 from torch import nn
 
+from ..arrays import plain_float64
+from ..kinematics.numpy_chain import CheckedNumpyChain
 from ..validation import as_batch
 from ._kernels import closest_world, self_min, self_pair, self_rows, world_pair, world_rows
 from .errors import CollisionError
@@ -124,6 +127,7 @@ class CollisionModel(nn.Module):
         text = read_urdf_text(urdf)
         urdf_dir = None if text is urdf else Path(urdf).resolve().parent
         self.chain = copy.deepcopy(chain)
+        self._frames_twin: CheckedNumpyChain | None = CheckedNumpyChain(self.chain)
         self.urdf_source = urdf  # path or XML text, and where its meshes live (for references and pictures)
         self.package_dirs = package_dirs
         geo = build_robot_spheres(text, urdf_dir, self.chain, tol, joint_values, links, package_dirs, max_spheres)
@@ -150,6 +154,13 @@ class CollisionModel(nn.Module):
         self._register_spheres(geo, pairs)
         self.obstacles: list[Obstacle] = []
         self.set_obstacles(obstacles)
+
+    def _apply(self, fn, *args, **kwargs):
+        out = super()._apply(fn, *args, **kwargs)
+        twin = getattr(self, "_frames_twin", None)
+        if twin is not None:  # the chain may have moved or been rounded: check again on first use
+            twin.reset()
+        return out
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -243,9 +254,18 @@ class CollisionModel(nn.Module):
         """The buffers by name (a plain dict lookup: cheaper than module attribute access in the hot path)."""
         return self._buffers  # type: ignore[return-value]
 
+    def _joint_frames(self, q: Tensor) -> Tensor:
+        """``chain.joint_frames(q)`` ``(B, K, 4, 4)``; from the chain's numpy twin
+        (:class:`~torch_manifold.kinematics.NumpyChain`, checked against it once) for a plain CPU float64 ``q``
+        outside forward-mode AD, where numpy's stacked matmuls cost about half of torch's."""
+        twin = self._frames_twin
+        if twin is not None and plain_float64(q) and _forward_ad._current_level < 0 and twin.ready():
+            return torch.from_numpy(twin.kinematics.joint_frames(q.numpy()))
+        return self.chain.joint_frames(q)
+
     def _centres(self, q: Tensor) -> Tensor:
         """Sphere centres ``(3, S, B)`` (component-major) at ``q: (B, n)`` in the model's dtype (unchecked)."""
-        F = self.chain.joint_frames(q).transpose(0, 1).reshape(-1, q.shape[0], 16)  # (frames, B, 16), no copy
+        F = self._joint_frames(q).transpose(0, 1).reshape(-1, q.shape[0], 16)  # (frames, B, 16), no copy
         used = F.index_select(0, self._frames_used).permute(0, 2, 1).reshape(-1, q.shape[0])  # (16 K, B)
         return torch.mm(self._W, used).view(3, -1, q.shape[0])
 

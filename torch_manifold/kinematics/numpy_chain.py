@@ -11,6 +11,7 @@ hundred rows, where numpy's stacked matmul launches faster than ``torch.bmm``
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from .compiled import local_transform_terms
 from .spec import ChainSpec
@@ -49,6 +50,16 @@ class NumpyChain:
             np.matmul(frames[j - 1], local[j], out=frames[j])
         return frames
 
+    def joint_frames(self, q: np.ndarray) -> np.ndarray:
+        """World transforms ``(B, k + 2, 4, 4)`` of the base, each moving joint and the end link of float64
+        ``q: (B, n)``, as :meth:`CompiledChain.joint_frames` (a view of a frame-major array)."""
+        frames = self._frames(q)
+        out = np.empty((frames.shape[0] + 2,) + frames.shape[1:])
+        out[0] = np.eye(4)
+        out[1:-1] = frames
+        out[-1] = frames[-1] if self._tail is None else frames[-1] @ self._tail
+        return out.transpose(1, 0, 2, 3)
+
     def fk_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """End pose ``(B, 4, 4)`` and world-frame geometric Jacobian ``(B, 6, n)`` (rows: linear, angular) of
         float64 ``q: (B, n)``; the columns as :meth:`CompiledChain.fk_and_jacobian`."""
@@ -66,3 +77,27 @@ class NumpyChain:
             J[:, :3, slide] = J[:, 3:, slide]
             J[:, 3:, slide] = 0.0
         return end, (J if self._direct else J @ self._select)
+
+
+class CheckedNumpyChain:
+    """A :class:`NumpyChain` that stands in for a ``CompiledChain``'s plain CPU float64 calls once its joint frames
+    are checked to equal the chain's (at three configurations, to 1e-9): a float32 chain, or one whose buffers a
+    float32 round trip rounded, keeps the torch path. Call :meth:`reset` after the chain moves (``.to()``)."""
+
+    def __init__(self, chain) -> None:
+        self.kinematics = NumpyChain(chain.spec)
+        self._chain = chain
+        self._ok: bool | None = None
+
+    def ready(self) -> bool:
+        if self._ok is None:
+            chain = self._chain
+            self._ok = chain.dtype == torch.float64 and chain.lower.device.type == "cpu"
+            if self._ok:
+                q = np.random.default_rng(0).uniform(-2.0, 2.0, size=(3, chain.n))
+                ref = chain.joint_frames(torch.from_numpy(q)).numpy()
+                self._ok = float(np.abs(self.kinematics.joint_frames(q) - ref).max()) <= 1e-9
+        return self._ok
+
+    def reset(self) -> None:
+        self._ok = None

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 import torch.autograd.forward_ad as _forward_ad
 
+from ..arrays import plain_float64 as _plain
 from ..errors import ManifoldError
 from ..kinematics.pinocchio_chain import PinocchioChain, pinocchio_available
 from ..kinematics.spec import ChainSpec
@@ -39,9 +40,6 @@ BATCHED_ERROR_ROWS = 12
 """From this many rows on, the position and orientation kinds run on arrays (batched kinematics and task error)
 rather than row by row through pinocchio (``benchmarks/bench_kinematics.py``)."""
 
-_is_wrapped = getattr(getattr(torch._C, "_functorch", None), "is_functorch_wrapped_tensor", None)
-
-
 def small_batch_eligible(q: Tensor, target: Tensor, max_batch: int | None) -> bool:
     """Whether a ``linearize`` call may skip torch: plain CPU float64 ``q`` and ``target`` (no grad, no
     ``torch.func`` wrapper, no forward-mode AD level open) and ``1 <= B <= max_batch``."""
@@ -49,19 +47,6 @@ def small_batch_eligible(q: Tensor, target: Tensor, max_batch: int | None) -> bo
         return False
     B = q.shape[0]
     return B >= 1 and (max_batch is None or B <= max_batch)
-
-
-def _plain(t: Tensor) -> bool:
-    """A CPU float64 tensor without autograd history or ``torch.func`` wrapper."""
-    if t.dtype is not torch.float64 or t.requires_grad or not t.is_cpu:
-        return False
-    if _is_wrapped is not None:
-        return not _is_wrapped(t)
-    try:  # without the functorch query: wrapped tensors have no storage
-        t.numpy()
-    except RuntimeError:
-        return False
-    return True
 
 
 class PinocchioLinearize:
