@@ -11,8 +11,10 @@ joint frame that carries spheres for every sphere centre (component-major ``(3, 
 hard min a pass over every (sphere, object) and self pair without autograd, in place; when a gradient
 is wanted, the closest pair of each configuration is evaluated again with autograd (its gradient is
 the hard min's gradient). ``smooth=t`` evaluates every pair with autograd and returns ``-t logsumexp(-d / t)``,
-never above the hard min. Pure torch: autograd, CUDA and ``.to(dtype)`` work; no host sync except
-the input check.
+never above the hard min. Torch throughout: autograd, CUDA and ``.to(dtype)`` work; no host sync except
+the input check. The one exception is a contained fast path: the hard min of a plain CPU float64 chunk of
+at most :data:`NUMPY_MAX_ROWS` rows (no gradient wanted) runs the same formulas on numpy arrays
+(:mod:`._kernels_numpy`), where a clearance query of a few dozen rows costs about half as much.
 """
 from __future__ import annotations
 
@@ -31,6 +33,7 @@ from torch import nn
 from ..arrays import plain_float64
 from ..kinematics.numpy_chain import CheckedNumpyChain
 from ..validation import as_batch
+from . import _kernels_numpy
 from ._kernels import closest_world, self_min, self_pair, self_rows, world_pair, world_rows
 from .errors import CollisionError
 from .robot import RobotSpheres, build_robot_spheres, checkable_pairs
@@ -39,6 +42,10 @@ from .srdf import disabled_pairs
 from .urdf_geometry import PackageDirs
 
 Tensor = torch.Tensor
+
+NUMPY_MAX_ROWS = 512
+"""Largest chunk of plain CPU float64 rows whose hard min runs on arrays (:mod:`._kernels_numpy`); above it
+torch's batched kernels cost as much or less (``benchmarks/bench_collision.py``)."""
 
 
 @dataclass
@@ -282,12 +289,37 @@ class CollisionModel(nn.Module):
         X = self._centres(q.to(device=self.radii.device, dtype=self.dtype)).permute(2, 1, 0)
         return X[0] if single else X
 
+    def _on_arrays(self, q: Tensor, smooth: float | None) -> bool:
+        """Whether the hard min of chunk ``q`` runs on arrays: no smooth min, a plain CPU float64 ``q`` of at most
+        :data:`NUMPY_MAX_ROWS` rows outside forward-mode AD, and the chain's numpy twin checked."""
+        twin = self._frames_twin
+        return (smooth is None and twin is not None and q.shape[0] <= NUMPY_MAX_ROWS and plain_float64(q)
+                and _forward_ad._current_level < 0 and twin.ready())
+
+    def _chunk_on_arrays(self, q: np.ndarray, detail: bool) -> tuple[Tensor, ...]:
+        """The hard-min branch of :meth:`_chunk` on arrays (the same values and closest pairs)."""
+        assert self._frames_twin is not None
+        buf = {name: t.numpy() for name, t in self._buffers.items() if t is not None}
+        X = _kernels_numpy.centres(buf["_W"], self._frames_twin.kinematics.joint_frames(q), buf["_frames_used"])
+        B = q.shape[0]
+        world, wi = np.full(B, np.inf), np.full(B, -1)
+        self_d, si = world.copy(), wi.copy()
+        if buf["_ob_owner"].shape[0]:
+            world, wi = _kernels_numpy.closest_world(buf, X)
+        if buf["_self_i"].shape[0]:
+            self_d, si = _kernels_numpy.self_min(X, buf["_self_i"], buf["_self_j"], buf["_self_rsum"])
+        out = (world, self_d, wi, si) if detail else (world, self_d)
+        return tuple(torch.from_numpy(np.ascontiguousarray(a)) for a in out)
+
     def _chunk(self, q: Tensor, smooth: float | None, detail: bool) -> tuple[Tensor, ...]:
         """``(world, self)`` minima ``(B,)`` of one chunk, plus the argmin indices when ``detail``.
 
         Hard min: an argmin pass without autograd, then the closest pair's exact distance (its gradient is
-        the hard min's gradient). Smooth min: every pair with autograd.
+        the hard min's gradient); on arrays for small plain float64 chunks (:meth:`_on_arrays`). Smooth min:
+        every pair with autograd.
         """
+        if self._on_arrays(q, smooth):
+            return self._chunk_on_arrays(q.numpy(), detail)
         X = self._centres(q)
         B = X.shape[-1]
         inf = X.new_full((B,), float("inf"))
