@@ -12,8 +12,8 @@ hard min a pass over every (sphere, object) and self pair without autograd, in p
 is wanted, the closest pair of each configuration is evaluated again with autograd (its gradient is
 the hard min's gradient). ``smooth=t`` evaluates every pair with autograd and returns ``-t logsumexp(-d / t)``,
 never above the hard min. Torch throughout: autograd, CUDA and ``.to(dtype)`` work; no host sync except
-the input check. The one exception is a contained fast path: the hard min of a plain CPU float64 chunk of
-at most :data:`NUMPY_MAX_ROWS` rows (no gradient wanted) runs the same formulas on numpy arrays
+the input check. The one exception is a contained fast path: a plain CPU float64 chunk of at most
+:data:`NUMPY_MAX_ROWS` rows (no gradient wanted; hard or smooth min) runs the same formulas on numpy arrays
 (:mod:`._kernels_numpy`), where a clearance query of a few dozen rows costs about half as much.
 """
 from __future__ import annotations
@@ -289,25 +289,40 @@ class CollisionModel(nn.Module):
         X = self._centres(q.to(device=self.radii.device, dtype=self.dtype)).permute(2, 1, 0)
         return X[0] if single else X
 
-    def _on_arrays(self, q: Tensor, smooth: float | None) -> bool:
-        """Whether the hard min of chunk ``q`` runs on arrays: no smooth min, a plain CPU float64 ``q`` of at most
+    def _on_arrays(self, q: Tensor) -> bool:
+        """Whether chunk ``q`` runs on arrays: a plain CPU float64 ``q`` (no gradient wanted) of at most
         :data:`NUMPY_MAX_ROWS` rows outside forward-mode AD, and the chain's numpy twin checked."""
         twin = self._frames_twin
-        return (smooth is None and twin is not None and q.shape[0] <= NUMPY_MAX_ROWS and plain_float64(q)
+        return (twin is not None and q.shape[0] <= NUMPY_MAX_ROWS and plain_float64(q)
                 and _forward_ad._current_level < 0 and twin.ready())
 
-    def _chunk_on_arrays(self, q: np.ndarray, detail: bool) -> tuple[Tensor, ...]:
-        """The hard-min branch of :meth:`_chunk` on arrays (the same values and closest pairs)."""
+    def _array_buffers(self) -> dict[str, np.ndarray]:
+        """The buffers as numpy views by name, kept while the buffer tensors are the same objects (the views
+        keep them alive, so their ids stay theirs); rebuilt after ``.to()``, ``set_obstacles`` or any
+        re-registration."""
+        key = tuple(map(id, self._buffers.values()))
+        cached = self.__dict__.get("_arrays_cache")
+        if cached is None or cached[0] != key:
+            cached = (key, {name: t.numpy() for name, t in self._buffers.items() if t is not None})
+            self.__dict__["_arrays_cache"] = cached
+        return cached[1]
+
+    def _chunk_on_arrays(self, q: np.ndarray, smooth: float | None, detail: bool) -> tuple[Tensor, ...]:
+        """:meth:`_chunk` on arrays: the same values and closest pairs, hard or smooth min."""
         assert self._frames_twin is not None
-        buf = {name: t.numpy() for name, t in self._buffers.items() if t is not None}
+        buf = self._array_buffers()
         X = _kernels_numpy.centres(buf["_W"], self._frames_twin.kinematics.joint_frames(q), buf["_frames_used"])
         B = q.shape[0]
         world, wi = np.full(B, np.inf), np.full(B, -1)
         self_d, si = world.copy(), wi.copy()
         if buf["_ob_owner"].shape[0]:
-            world, wi = _kernels_numpy.closest_world(buf, X)
+            Dw = _kernels_numpy.world_rows(buf, X)
+            world, wi = _kernels_numpy.min_rows(Dw)
+            world = world if smooth is None else _kernels_numpy.softmin(Dw, smooth)
         if buf["_self_i"].shape[0]:
-            self_d, si = _kernels_numpy.self_min(X, buf["_self_i"], buf["_self_j"], buf["_self_rsum"])
+            Ds = _kernels_numpy.self_rows(X, buf["_self_i"], buf["_self_j"], buf["_self_rsum"])
+            self_d, si = _kernels_numpy.min_rows(Ds)
+            self_d = self_d if smooth is None else _kernels_numpy.softmin(Ds, smooth)
         out = (world, self_d, wi, si) if detail else (world, self_d)
         return tuple(torch.from_numpy(np.ascontiguousarray(a)) for a in out)
 
@@ -315,11 +330,11 @@ class CollisionModel(nn.Module):
         """``(world, self)`` minima ``(B,)`` of one chunk, plus the argmin indices when ``detail``.
 
         Hard min: an argmin pass without autograd, then the closest pair's exact distance (its gradient is
-        the hard min's gradient); on arrays for small plain float64 chunks (:meth:`_on_arrays`). Smooth min:
-        every pair with autograd.
+        the hard min's gradient). Smooth min: every pair with autograd. Either on arrays for small plain
+        float64 chunks that want no gradient (:meth:`_on_arrays`).
         """
-        if self._on_arrays(q, smooth):
-            return self._chunk_on_arrays(q.numpy(), detail)
+        if self._on_arrays(q):
+            return self._chunk_on_arrays(q.numpy(), smooth, detail)
         X = self._centres(q)
         B = X.shape[-1]
         inf = X.new_full((B,), float("inf"))
