@@ -158,3 +158,18 @@ def test_a_start_in_collision_is_a_clear_failure(start):
     plan = plan_task_path(PANDA, LINE, start, collision=model)
     assert not plan.success and plan.reason.startswith("q_start is in collision")
     assert math.isinf(plan.min_clearance) or plan.path.shape[0] == 0
+
+
+def test_the_plain_tracking_is_the_plan_only_while_its_waypoints_are_free(start):
+    from torch_manifold.planning.task_path import track_family
+
+    free = plan_task_path(PANDA, LINE, start)
+    assert free.success and free.info["route"] == "tracked"  # nothing in the way: no sampling at all
+    seeds = track_family(PANDA, PANDA.check_target(LINE), start, 1e-6, resolve_space(PANDA))
+    assert seeds.shape[0] == LINE.shape[0]
+    centre = seeds[2]  # a ball in joint space around the tracking's third waypoint
+    ball = lambda q: (q - centre).norm(dim=-1) - 0.05  # noqa: E731
+    blocked = plan_task_path(PANDA, LINE, start, collision=ball)
+    assert blocked.info.get("route") != "tracked"
+    if blocked.success:  # the redundancy went around the ball
+        assert float(ball(dense(blocked.path)).min()) > 0

@@ -2,8 +2,8 @@
 
 1. *onto*: the start is brought onto the manifold of the first target and checked free;
 1b. *track*: plain minimum-norm Newton tracking of the family from the start (:func:`track_family`); when it
-   reaches every target and its densified path passes step 6, it is the plan (``info["route"] = "tracked"``:
-   the obstacles were not in the way) and steps 2-4 are skipped;
+   reaches every target with free waypoints and its densified path passes step 6, it is the plan
+   (``info["route"] = "tracked"``: the obstacles were not in the way) and steps 2-4 are skipped;
 2. *sample*: the family's manifolds, one batched collision-aware :func:`~torch_manifold.sample_manifold` call,
    seeded with the start and its Newton tracking along the family (:func:`track_family`: every target's walk
    starts on the branch that continues the start's), up to ``max_components`` components per target;
@@ -116,7 +116,10 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
     start = end.q
     with clock("track"):
         seeds = track_family(task, fam, start, opts["tol"], space)
-    if seeds.shape[0] == fam.shape[0]:  # the plain tracking reached every target: try it as it is first
+        # the plain tracking reached every target with free waypoints inside the limits: try it as it is first
+        # (its waypoints stay in the densified path, so one that collides would fail step 6 anyway)
+        tracked = seeds.shape[0] == fam.shape[0] and bool((clearance.free(seeds) & space.inside(seeds)).all())
+    if tracked:
         family = align_family(task, fam)
         target_at = family_interpolator(task, family)
         dense, chk, bad = _densify_and_check(task, target_at, seeds, space, clearance, opts, between_tol,
