@@ -173,3 +173,24 @@ def test_the_plain_tracking_is_the_plan_only_while_its_waypoints_are_free(start)
     assert blocked.info.get("route") != "tracked"
     if blocked.success:  # the redundancy went around the ball
         assert float(ball(dense(blocked.path)).min()) > 0
+
+
+def test_smoothing_stops_when_the_energy_stalls_or_every_move_is_refused(start, monkeypatch):
+    import torch_manifold.planning.task_path as tp
+    from torch_manifold.planning import Clearance
+
+    fam = PANDA.check_target(LINE)
+    s = tm.sample_manifold(PANDA, fam, step=0.2, seed=0, q0=start[None])
+    space = resolve_space(PANDA)
+    rough = torch.stack([start] + [s.q[s.task_index == t][-1] for t in range(1, 4)])
+    _, its = smooth_on_manifolds(PANDA, rough, fam, space, Clearance(None), 1e-8, 20, rtol=0.0)
+    assert its >= 2  # the rough path keeps improving for a while
+    _, its = smooth_on_manifolds(PANDA, rough, fam, space, Clearance(None), 1e-8, 20, rtol=1.0)
+    assert its == 1  # any gain is below 100% of the energy: one step
+    calls = []
+    real = tp._pinned_step
+    monkeypatch.setattr(tp, "_pinned_step", lambda *a, **k: calls.append(1) or real(*a, **k))
+    at_rough = lambda q: (q[:, None] - rough[None]).norm(dim=-1).min(dim=-1).values < 1e-9  # noqa: E731
+    blocked = Clearance(lambda q: torch.where(at_rough(q), 1.0, -1.0).to(q.dtype))  # free only where it is now
+    out, its = smooth_on_manifolds(PANDA, rough, fam, space, blocked, 1e-8, 20)
+    assert torch.equal(out, rough) and its == 1 and len(calls) == 1  # refused everywhere: no halving

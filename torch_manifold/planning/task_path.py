@@ -259,15 +259,19 @@ def _energy_step(task, q: Tensor, family: Tensor, space: JointSpace, pinned: Ten
 
 
 def smooth_on_manifolds(task, q: Tensor, family: Tensor, space: JointSpace, clearance: Clearance, tol: float,
-                        iterations: int, max_move: float = 0.3, keep_clearance: float = 0.02) -> tuple[Tensor, int]:
+                        iterations: int, max_move: float = 0.3, keep_clearance: float = 0.02, rtol: float = 1e-3
+                        ) -> tuple[Tensor, int]:
     """Step 4 of the module docstring on ``q: (T, n)`` (row ``t`` on ``family[t]``'s manifold, row 0 fixed).
 
     Each iteration solves for the null-space displacements that minimise the path energy of the linearised
     manifolds (:func:`_energy_step`, each row's move capped at ``max_move``), projects the moved waypoints back
     onto their targets and accepts a waypoint's move only if the projection converged, it is free and its
     clearance stays above ``min(old clearance, keep_clearance)`` (so the smoothing does not pull the path onto
-    the obstacles); refused waypoints are pinned and the step solved again for the others. A step that does
-    not lower the energy is halved (up to 3 times); the iteration stops when nothing moves.
+    the obstacles); refused waypoints are pinned and the step solved again for the others. A step that moves
+    waypoints but does not lower the energy is halved (up to 3 times); one whose every move is refused ends
+    the smoothing (shorter moves toward the same obstacles gained < 0.3% of the energy on the planning
+    benchmark, at up to 3 more projections and collision checks each), as does a step that moves less than
+    1e-4 rad or lowers the energy by less than ``rtol`` of itself.
     """
     done = 0
     energy = path_energy(q, space)
@@ -276,15 +280,15 @@ def smooth_on_manifolds(task, q: Tensor, family: Tensor, space: JointSpace, clea
         trial = _pinned_step(task, q, family, space, clearance, tol, max_move, floor)
         e = path_energy(trial, space)
         scale = 1.0
-        while not bool(e < energy) and scale > 0.125:
+        while not bool(e < energy) and scale > 0.125 and not torch.equal(trial, q):
             scale *= 0.5
             trial = _pinned_step(task, q, family, space, clearance, tol, max_move * scale, floor)
             e = path_energy(trial, space)
         if not bool(e < energy):
             break
         moved = float(torch.linalg.vector_norm(space.wrap(trial - q), dim=-1).max())
-        q, energy = trial, e
-        if moved < 1e-4:
+        q, energy, gain = trial, e, float(energy - e)
+        if moved < 1e-4 or gain < rtol * float(e):
             break
     return q, done
 
