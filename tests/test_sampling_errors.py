@@ -42,8 +42,14 @@ def test_bad_targets():
 def test_bad_seeds():
     with pytest.raises(ValueError, match="q0"):
         sample_manifold(ARM, GOOD, q0=torch.zeros(2))
+    with pytest.raises(ValueError, match=r"q0 of guesses per target must have shape \(1, S, 3\)"):
+        sample_manifold(ARM, GOOD, q0=torch.zeros(2, 1, 3))  # guesses for 2 targets, 1 target
     with pytest.raises(ValueError, match="q0"):
-        sample_manifold(ARM, GOOD, q0=torch.zeros(1, 2, 3))
+        sample_manifold(ARM, GOOD, q0=torch.zeros(1, 2, 2))
+    with pytest.raises(ValueError, match="q0.*NaN"):
+        sample_manifold(ARM, GOOD, q0=torch.full((1, 1, 3), float("nan")))
+    with pytest.raises(ValueError, match="q0"):
+        sample_manifold(ARM, GOOD, q0=torch.zeros(1, 1, 1, 3))
     with pytest.raises(ValueError, match="q0"):
         solve_ik(ARM, GOOD, torch.zeros(5, 4))
     with pytest.raises(ValueError, match="q0"):

@@ -5,8 +5,9 @@
    reaches every target with free waypoints and its densified path passes step 6, it is the plan
    (``info["route"] = "tracked"``: the obstacles were not in the way) and steps 2-4 are skipped;
 2. *sample*: the family's manifolds, one batched collision-aware :func:`~torch_manifold.sample_manifold` call,
-   seeded with the start and its Newton tracking along the family (:func:`track_family`: every target's walk
-   starts on the branch that continues the start's), up to ``max_components`` components per target;
+   each target's walk starting from its own solution of the start's Newton tracking along the family
+   (:func:`track_family`: the branch that continues the start's), up to ``max_components`` components per
+   target;
 3. *layers*: layer 0 is the start, layer ``t`` the free samples of target ``t``; a shortest path by joint
    motion through the layers (dynamic programming: ``cost_t(j) = min_i cost_{t-1}(i) + |q_j - q_i|``, steps
    longer than ``max_jump`` excluded);
@@ -153,6 +154,12 @@ def track_family(task, fam: Tensor, start: Tensor, tol: float, space: JointSpace
     return torch.stack(out)
 
 
+def _own_seeds(seeds: Tensor, fam: Tensor) -> Tensor:
+    """``(T, 1, n)``: each target's first guess is its own tracked solution (the last one past the tracking's end)."""
+    idx = torch.arange(fam.shape[0], device=seeds.device).clamp(max=seeds.shape[0] - 1)
+    return seeds[idx][:, None]
+
+
 def _sample_family(task, fam: Tensor, seeds: Tensor, opts: dict, clearance: Clearance, max_components: int,
                    on_unreachable: str, periodic, respect_limits, seed, max_steps: int
                    ) -> tuple[Any, list[int], str | None]:
@@ -160,7 +167,7 @@ def _sample_family(task, fam: Tensor, seeds: Tensor, opts: dict, clearance: Clea
     try:
         with warnings.catch_warnings():  # the planner reports skipped targets itself
             warnings.filterwarnings("ignore", message=".*unreachable", category=ManifoldWarning)
-            samples = sample_manifold(task, fam, step=opts["step"], tol=opts["tol"], q0=seeds,
+            samples = sample_manifold(task, fam, step=opts["step"], tol=opts["tol"], q0=_own_seeds(seeds, fam),
                                       max_components=int(max_components), periodic=periodic,
                                       respect_limits=respect_limits, on_budget="ignore", on_unreachable="skip",
                                       seed=seed, collision=clearance.fn, collision_margin=clearance.margin,

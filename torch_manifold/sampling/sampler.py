@@ -64,7 +64,8 @@ def sample_manifold(task, target: Tensor, method: str = "newton", step: float = 
         method: ``"newton"`` or ``"zigzag"``.
         step: the tangent step ``beta`` in radians (> 0).
         tol: residual tolerance of the correction and of the initial search.
-        q0: optional initial guesses ``(n,)`` or ``(S, n)`` tried first for every target.
+        q0: optional initial guesses tried first: ``(n,)`` or ``(S, n)`` for every target, or ``(T, S, n)``
+            per target (e.g. a tracking of the family: each target's walk starts from its own solution).
         n_guesses: random initial guesses per target (was ``n_seeds``).
         init_iter: iteration budget of the initial search.
         max_components: components to look for per target (1 = trace the first one only).

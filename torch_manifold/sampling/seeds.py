@@ -108,18 +108,18 @@ def _staged(kernel: Kernel, targets: Tensor, guesses: Tensor, tol: float, max_it
 def initial_search(task, kernel: Kernel, targets: Tensor, n_guesses: int, q0: Tensor | None, tol: float,
                    max_iter: int, damping: float, space: JointSpace, generator: torch.Generator | None,
                    need: int = 1, skip_unreachable: bool = False) -> Guesses:
-    """Batched Gauss-Newton from ``S`` guesses per target (the rows of ``q0`` first, then random ones),
-    stopping as soon as every target has ``need`` converged guesses. With ``need = 1`` the first
-    :data:`FIRST_ROUND` guesses are solved first and the others only for the targets still unreached (most
-    targets are reached from a few guesses, and every guess costs kinematics).
+    """Batched Gauss-Newton from ``S`` guesses per target (``q0``'s first: ``(S0, n)`` shared or ``(T, S0, n)``
+    per target, then random ones), stopping as soon as every target has ``need`` converged guesses. With
+    ``need = 1`` the first :data:`FIRST_ROUND` guesses are solved first and the others only for the targets
+    still unreached (most targets are reached from a few guesses, and every guess costs kinematics).
 
     Raises :class:`~torch_manifold.errors.UnreachableTargetError` naming the best residual for a target no
     guess reached (with ``skip_unreachable``, only when no target at all was reached).
     """
     T = targets.shape[0]
     guesses = random_configurations(task, T * n_guesses, generator).view(T, n_guesses, task.n)
-    if q0 is not None:
-        guesses = torch.cat((q0.unsqueeze(0).expand(T, -1, -1), guesses), 1)
+    if q0 is not None:  # (S, n) shared by the targets or (T, S, n) per target
+        guesses = torch.cat((q0 if q0.dim() == 3 else q0.unsqueeze(0).expand(T, -1, -1), guesses), 1)
     found = _staged(kernel, targets, guesses, tol, max_iter, damping, space, need)
     reached = found.reached
     if not bool(reached.all()) and not (skip_unreachable and bool(reached.any())):

@@ -11,7 +11,7 @@ import torch
 from ..arrays import Kernel, kernel_for
 from ..errors import ManifoldError, ManifoldTypeError, ManifoldWarning
 from ..space import JointSpace, resolve_space
-from ..validation import as_batch, check_positive
+from ..validation import as_batch, check_finite, check_positive
 from .tracer import METHODS, PREDICTORS, TraceOptions
 
 Tensor = torch.Tensor
@@ -116,7 +116,7 @@ def resolve_run(task, target: Tensor, method: str, step: float, options: dict[st
         raise ManifoldError("target holds no rows: pass at least one target (value_dim,) or (T, value_dim)")
     q0 = o["q0"]
     if q0 is not None:
-        q0 = as_batch(q0, task.n, "q0")[0].to(device=task.device, dtype=task.dtype)
+        q0 = _check_guesses(q0, task.n, targets.shape[0]).to(device=task.device, dtype=task.dtype)
     space = resolve_space(task, o["periodic"], o["respect_limits"])
     trace = TraceOptions(step=beta, method=method, tol=tol, max_steps=int(o["max_steps"]),
                          newton_iter=int(o["newton_iter"]), gamma=gamma, zigzag_iter=int(o["zigzag_iter"]),
@@ -133,3 +133,14 @@ def resolve_run(task, target: Tensor, method: str, step: float, options: dict[st
                n_walk_starts=int(o["n_walk_starts"]) if k == 1 else 1, max_samples=int(o["max_samples"]),
                dedup=dedup, damping=float(o["damping"]), on_budget=o["on_budget"],
                on_unreachable=o["on_unreachable"], seed=o["seed"], progress=bool(o["progress"]))
+
+
+def _check_guesses(q0: Tensor, n: int, T: int) -> Tensor:
+    """``q0`` as ``(S, n)`` guesses shared by every target or ``(T, S, n)`` guesses per target (validated)."""
+    if isinstance(q0, Tensor) and q0.dim() == 3:
+        if q0.shape[0] != T or q0.shape[2] != n or q0.shape[1] == 0:
+            raise ManifoldError(f"q0 of guesses per target must have shape ({T}, S, {n}) for {T} targets, got "
+                                f"{tuple(q0.shape)}")
+        check_finite(q0, "q0")
+        return q0
+    return as_batch(q0, n, "q0")[0]
