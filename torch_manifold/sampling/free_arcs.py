@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
+import numpy as np
 import torch
 
 from ..errors import ManifoldTypeError
@@ -43,27 +44,40 @@ def check_collision(collision: Any, q: Tensor, margin: float = 0.0) -> tuple[Ten
     return out > margin, out
 
 
-def _runs(free: Tensor) -> list[tuple[int, int]]:
-    """``[start, end)`` index ranges of the maximal runs of True in ``free: (L,)``."""
-    f = free.to(torch.int8)
-    edges = torch.diff(torch.cat((f.new_zeros(1), f, f.new_zeros(1))))
-    starts = (edges == 1).nonzero().reshape(-1).tolist()
-    ends = (edges == -1).nonzero().reshape(-1).tolist()
-    return list(zip(starts, ends))
+def label_paths(keys: np.ndarray, free: np.ndarray, closed: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[int, int]]]:
+    """Free arcs of paths, all at once: the rows of each ``keys`` value form one path, in row order.
 
+    Args:
+        keys: ``(N,)`` the path of every row; free: ``(N,)`` bool; closed: ``(N,)`` bool, the row's path is a
+            closed loop (its last run of free rows continues its first).
 
-def _path_components(free: Tensor, closed: bool) -> tuple[Tensor, list[tuple[int, int]]]:
-    """Free-arc label per sample of one path (``-1`` in collision) and the blocked runs ``[start, end)``."""
-    label = torch.full(free.shape, -1, dtype=torch.long, device=free.device)
-    for k, (a, b) in enumerate(_runs(free)):
-        label[a:b] = k
-    if closed and bool(free[0]) and bool(free[-1]) and int(label[-1]) != int(label[0]):
-        label[label == label[-1]] = int(label[0])  # the loop's last run continues its first
-    blocked = _runs(~free)
-    labels = torch.unique(label[label >= 0], sorted=True)
-    remap = torch.full((int(label.max()) + 2,), -1, dtype=torch.long, device=free.device)
-    remap[labels] = torch.arange(labels.numel(), device=free.device)
-    return torch.where(label >= 0, remap[label.clamp_min(0)], label), blocked
+    Returns:
+        ``label (N,)``: the free arc of every row, numbered from 0 within its path (``-1`` in collision);
+        ``path (N,)``: the path of every row, numbered by increasing key; ``arcs (G,)``: free arcs per path;
+        ``blocked``: ``(first_row, end_row)`` of every run of rows in collision, paths in key order.
+    """
+    order = np.argsort(keys, kind="stable")
+    k, f = keys[order], free[order]
+    head = np.r_[True, k[1:] != k[:-1]]  # first row of each path
+    tail = np.r_[head[1:], True]
+    path = np.cumsum(head) - 1
+    heads, tails = np.flatnonzero(head), np.flatnonzero(tail)
+    opens = f & (head | ~np.r_[False, f[:-1]])  # a free run starts here
+    runs = np.cumsum(opens)
+    label = np.where(f, runs - (runs - opens)[heads][path] - 1, -1)
+    arcs = np.add.reduceat(opens.astype(np.int64), heads)
+    join = closed[order][heads] & f[heads] & f[tails] & (arcs > 1)
+    if join.any():  # the loop's last run continues its first (the last run holds the path's largest label)
+        label[join[path] & (label == label[tails][path])] = 0
+        arcs = arcs - join
+    stuck = ~f
+    b_open = np.flatnonzero(stuck & (head | np.r_[False, f[:-1]]))
+    b_close = np.flatnonzero(stuck & (tail | np.r_[f[1:], False]))
+    blocked = list(zip(order[b_open].tolist(), (order[b_close] + 1).tolist()))
+    label_out, path_out = np.empty_like(label), np.empty_like(path)
+    label_out[order], path_out[order] = label, path
+    return label_out, path_out, arcs, blocked
 
 
 def _graph_components(q: Tensor, link: float, space: JointSpace) -> Tensor:
@@ -96,32 +110,58 @@ def mark_free(samples: ManifoldSamples, collision: Any, space: JointSpace, margi
     ``settings["blocked"]``: ``(target, component, first_sample, end_sample)`` of every blocked run in path order.
     """
     free, clearance = check_collision(collision, samples.q, margin)
-    free_comp = torch.full_like(samples.component, -1)
-    blocked: list[tuple[int, int, int, int]] = []
     T = samples.targets.shape[0]
-    counts = torch.zeros(T, dtype=torch.long, device=samples.q.device)
-    closed = samples.settings.get("closed")
-    one_d = by_path
-    link = 1.5 * float(samples.settings.get("step", 0.5)) if link is None else float(link)
-    keys = samples.task_index * (int(samples.component.max()) + 1 if len(samples) else 1) + samples.component
-    for key in torch.unique(keys).tolist():
-        rows = (keys == key).nonzero().reshape(-1)
-        t = int(samples.task_index[rows[0]])
-        c = int(samples.component[rows[0]])
-        if one_d:
-            is_closed = closed is not None and bool(closed[t])
-            label, runs = _path_components(free[rows], is_closed)
-            blocked += [(t, c, int(rows[a]), int(rows[b - 1]) + 1) for a, b in runs]
-        else:
-            label = torch.full((rows.numel(),), -1, dtype=torch.long, device=rows.device)
-            fr = free[rows]
-            if bool(fr.any()):
-                label[fr] = _graph_components(samples.q[rows][fr], link, space)
-        free_comp[rows] = torch.where(label >= 0, label + counts[t], label)
-        counts[t] += int(label.max()) + 1 if bool((label >= 0).any()) else 0
+    if by_path:
+        free_comp, counts, blocked = _path_arcs(samples, free, T)
+    else:
+        free_comp, counts, blocked = _graph_arcs(samples, free, T, space, link)
     samples.free, samples.clearance, samples.free_component = free, clearance, free_comp
     samples.settings.update(free_components_per_target=counts, blocked=blocked, collision_margin=margin)
     return samples
+
+
+def _keys(samples: ManifoldSamples) -> Tensor:
+    """``(N,)`` one key per (target, component), increasing with both."""
+    return samples.task_index * (int(samples.component.max()) + 1 if len(samples) else 1) + samples.component
+
+
+def _path_arcs(samples: ManifoldSamples, free: Tensor, T: int) -> tuple[Tensor, Tensor, list]:
+    """``free_component (N,)``, ``counts (T,)`` and ``blocked`` of 1-D components laid out as paths
+    (:func:`label_paths`, on the CPU: a few small integer arrays)."""
+    dev = samples.q.device
+    task, comp = samples.task_index.cpu().numpy(), samples.component.cpu().numpy()
+    closed = samples.settings.get("closed")
+    row_closed = np.zeros(len(samples), dtype=bool) if closed is None else closed.cpu().numpy()[task]
+    label, path, arcs, runs = label_paths(_keys(samples).cpu().numpy(), free.cpu().numpy(), row_closed)
+    owner = np.zeros(arcs.shape[0], dtype=np.int64)
+    owner[path] = task  # paths are ordered by target, then component: number the arcs per target
+    before = np.cumsum(arcs) - arcs
+    first = np.r_[True, owner[1:] != owner[:-1]]
+    offset = before - before[np.flatnonzero(first)][np.cumsum(first) - 1]
+    free_comp = np.where(label >= 0, label + offset[path], -1)
+    counts = np.bincount(owner, weights=arcs, minlength=T).astype(np.int64)
+    blocked = [(int(task[a]), int(comp[a]), a, b) for a, b in runs]
+    return (torch.from_numpy(free_comp).to(device=dev, dtype=samples.component.dtype),
+            torch.from_numpy(counts).to(dev), blocked)
+
+
+def _graph_arcs(samples: ManifoldSamples, free: Tensor, T: int, space: JointSpace, link: float | None
+                ) -> tuple[Tensor, Tensor, list]:
+    """``free_component (N,)``, ``counts (T,)`` and no blocked runs of k-D components (the ``link`` graph)."""
+    free_comp = torch.full_like(samples.component, -1)
+    counts = torch.zeros(T, dtype=torch.long, device=samples.q.device)
+    link = 1.5 * float(samples.settings.get("step", 0.5)) if link is None else float(link)
+    keys = _keys(samples)
+    for key in torch.unique(keys).tolist():
+        rows = (keys == key).nonzero().reshape(-1)
+        t = int(samples.task_index[rows[0]])
+        label = torch.full((rows.numel(),), -1, dtype=torch.long, device=rows.device)
+        fr = free[rows]
+        if bool(fr.any()):
+            label[fr] = _graph_components(samples.q[rows][fr], link, space)
+        free_comp[rows] = torch.where(label >= 0, label + counts[t], label)
+        counts[t] += int(label.max()) + 1 if bool((label >= 0).any()) else 0
+    return free_comp, counts, []
 
 
 CollisionCheck = Callable[[Tensor], Tensor]
