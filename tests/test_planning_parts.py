@@ -57,6 +57,21 @@ def test_densify_meets_the_gap_and_the_residual_and_keeps_the_order():
     assert torch.equal(out.q[torch.isin(out.s, torch.arange(6.0, dtype=torch.float64))], coarse)
 
 
+def test_densify_reports_the_residual_at_the_final_chord_midpoints():
+    arm = PlanarArm((0.3, 0.25, 0.2))
+    target = arm.check_target(torch.tensor([0.3, 0.4], dtype=torch.float64))
+    s = tm.sample_manifold(arm, target[0], step=0.5, seed=0, tol=1e-10)
+    coarse, space = s.q[:6], resolve_space(arm)
+    for between in (None, 1e-5):  # with between_tol the loop's own midpoint residuals are reused
+        out = densify_path(arm, lambda u: target, coarse, torch.arange(6, dtype=torch.float64), space, 0.2, 1e-9,
+                           between_tol=between)
+        d = torch.remainder(torch.diff(out.q, dim=0) + math.pi, 2 * math.pi) - math.pi
+        mid = out.q[:-1] + 0.5 * d  # the test's own chord midpoints of the final waypoints
+        want = float(arm.residual(mid, target).norm(dim=-1).max())
+        assert out.max_between_residual == pytest.approx(want, rel=1e-12)
+        assert between is None or want <= between
+
+
 def test_projection_at_a_joint_limit_moves_the_other_joints():
     from torch_manifold.sampling import paper_line_targets
 

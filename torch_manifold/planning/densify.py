@@ -118,14 +118,16 @@ def midpoint_residuals(task, target_at: TargetAt, q: Tensor, s: Tensor, space: J
 
 
 def _pieces(task, target_at: TargetAt, q: Tensor, s: Tensor, max_gap: float, between_tol: float | None,
-            space: JointSpace) -> Tensor:
-    """Equal parts ``(T - 1,)`` each segment must be cut into this round (1 = keep it)."""
+            space: JointSpace) -> tuple[Tensor, Tensor | None]:
+    """Equal parts ``(T - 1,)`` each segment must be cut into this round (1 = keep it), and the chord midpoints'
+    residuals ``(T - 1,)`` when ``between_tol`` asked for them."""
     gaps = _gaps(q, space)
     pieces = torch.ceil(gaps / max_gap).long().clamp_min(1)
+    mids = None
     if between_tol is not None:
-        split = (pieces == 1) & (midpoint_residuals(task, target_at, q, s, space) > between_tol)
-        pieces = torch.where(split, 2, pieces)
-    return pieces
+        mids = midpoint_residuals(task, target_at, q, s, space)
+        pieces = torch.where((pieces == 1) & (mids > between_tol), 2, pieces)
+    return pieces, mids
 
 
 def densify_path(task, target_at: TargetAt, q: Tensor, s: Tensor, space: JointSpace, max_gap: float, tol: float,
@@ -137,8 +139,9 @@ def densify_path(task, target_at: TargetAt, q: Tensor, s: Tensor, space: JointSp
     """
     bad: set[int] = set()
     rounds = 0
+    mids: Tensor | None = None  # midpoint residuals of the current q, when the last _pieces computed them
     for rounds in range(1, max_rounds + 1):  # noqa: B007  (the count is reported)
-        pieces = _pieces(task, target_at, q, s, max_gap, between_tol, space)
+        pieces, mids = _pieces(task, target_at, q, s, max_gap, between_tol, space)
         seg = torch.floor(s[:-1]).long()
         if bad:  # segments already given up are not cut again
             pieces = torch.where(torch.isin(seg, torch.tensor(sorted(bad), device=seg.device)), 1, pieces)
@@ -154,11 +157,12 @@ def densify_path(task, target_at: TargetAt, q: Tensor, s: Tensor, space: JointSp
         q = torch.cat((q, proj[keep]))[order]
         s = torch.cat((s, new_s[keep]))[order]
     else:
-        pieces = _pieces(task, target_at, q, s, max_gap, between_tol, space)
+        pieces, mids = _pieces(task, target_at, q, s, max_gap, between_tol, space)
         bad.update(torch.floor(s[:-1]).long()[pieces > 1].unique().tolist())
     rn_all = residual_norms(task, q, target_at(s))
     gaps = _gaps(q, space)
-    mids = midpoint_residuals(task, target_at, q, s, space)
+    if mids is None:
+        mids = midpoint_residuals(task, target_at, q, s, space)
     return Densified(q, s, rn_all, sorted(bad), float(gaps.max()) if gaps.numel() else 0.0,
                      float(mids.max()) if mids.numel() else 0.0, rounds)
 
