@@ -1,10 +1,9 @@
 """URDF strings, third-party URDF paths and independent SO(3) references for the kinematics tests
 (not a test module). The SO(3) references come from scipy, not from the library."""
-import sysconfig
-from pathlib import Path
-
 import numpy as np
 import torch
+
+from _example_robot_data import MISSING, ROOT, SKIPPED
 
 # A branched robot with what real files contain: package:// meshes (never loaded), a fixed world
 # joint, non-z and unnormalised axes, a prismatic joint, a continuous joint, two fingers (the
@@ -108,18 +107,23 @@ ONE_TIP = """<robot name="r">
 <joint name="f" type="fixed"><parent link="l2"/><child link="flange"/><origin xyz="0 0 0.2"/></joint>
 </robot>"""
 
-_ERD = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
-THIRD_PARTY = {  # name -> (URDF path, base link, end link); installed with PyPI example-robot-data
-    "erd_panda": (_ERD / "panda_description" / "urdf" / "panda.urdf", "panda_link0", "panda_link8"),
-    "ur5": (_ERD / "ur_description" / "urdf" / "ur5_robot.urdf", "base_link", "tool0"),
-    "kinova": (_ERD / "kinova_description" / "robots" / "kinova.urdf", "j2s6s200_link_base", "j2s6s200_end_effector"),
+THIRD_PARTY = {  # name -> (URDF path in example-robot-data's robots folder, base link, end link)
+    "erd_panda": ("panda_description/urdf/panda.urdf", "panda_link0", "panda_link8"),
+    "ur5": ("ur_description/urdf/ur5_robot.urdf", "base_link", "tool0"),
+    "kinova": ("kinova_description/robots/kinova.urdf", "j2s6s200_link_base", "j2s6s200_end_effector"),
 }
 
 
 def third_party(name):
-    """``(path, base, end)`` of a third-party URDF, or None when example-robot-data is not installed."""
-    path, base, end = THIRD_PARTY[name]
-    return (path, base, end) if path.is_file() else None
+    """``(path, base, end)`` of a third-party URDF (paths in ``THIRD_PARTY`` are relative to example-robot-data's
+    robots folder). A missing example-robot-data is an error (see ``_example_robot_data``); with
+    ``TM_SKIP_ERD=1`` the case is left out (None)."""
+    if ROOT is None:
+        if SKIPPED:
+            return None
+        raise RuntimeError(MISSING)
+    rel, base, end = THIRD_PARTY[name]
+    return ROOT / rel, base, end
 
 
 def rotation_matrix(rotvec):

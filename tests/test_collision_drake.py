@@ -15,6 +15,8 @@ import torch
 from torch_manifold import robots
 from torch_manifold.collision import Box, Capsule, CollisionModel, PointCloud, Sphere
 
+from _example_robot_data import robots_dir
+
 ROOT = Path(__file__).resolve().parents[1]
 FOLDED = [0.0, 0.3, 0.0, -2.9, 0.0, 0.4, 0.0]
 READY = [0.0, -0.785398, 0.0, -2.35619, 0.0, 1.5707, 0.785398]
@@ -120,12 +122,7 @@ def test_gripper_in_a_box_is_a_penetration_for_both(panda):
 
 
 def test_ur5_mesh_robot_against_drake_convex_hulls():
-    erd = importlib.util.spec_from_file_location("mesh_tests", Path(__file__).with_name("test_collision_mesh.py"))
-    mod = importlib.util.module_from_spec(erd)
-    erd.loader.exec_module(mod)
-    if mod.ERD is None:
-        pytest.skip("example-robot-data is not installed (pip install example-robot-data)")
-    model = CollisionModel.from_urdf(mod.ERD / "ur_description" / "urdf" / "ur5_robot.urdf", end_link="tool0",
+    model = CollisionModel.from_urdf(robots_dir() / "ur_description" / "urdf" / "ur5_robot.urdf", end_link="tool0",
                                      obstacles=[Sphere([0.4, 0.1, 0.3], 0.1), Box([0.0, 0.5, 0.4], [0.1, 0.1, 0.1]),
                                                 Capsule([-0.4, -0.3, 0.0], [-0.4, -0.3, 0.8], 0.05)])
     scene = ref.build_scene(model)

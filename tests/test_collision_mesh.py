@@ -3,10 +3,6 @@ contain every mesh vertex (meshes read by trimesh, posed by yourdfpy: neither th
 relative and package paths, capsules, missing meshes."""
 from __future__ import annotations
 
-import importlib.util
-import site
-import sys
-import sysconfig
 from pathlib import Path
 
 import numpy as np
@@ -17,28 +13,12 @@ import yourdfpy
 
 from torch_manifold.collision import CollisionError, CollisionModel
 
-
-def example_robot_data() -> Path | None:
-    """``.../share/example-robot-data/robots`` of the installed example-robot-data (cmeel prefix), if any."""
-    bases = [*site.getsitepackages(), sysconfig.get_paths()["purelib"], *sys.path]
-    spec = importlib.util.find_spec("cmeel")
-    if spec is not None and spec.origin:
-        bases.append(str(Path(spec.origin).parents[1]))
-    for base in bases:
-        path = Path(base) / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
-        if path.is_dir():
-            return path
-    return None
-
-
-ERD = example_robot_data()
-needs_erd = pytest.mark.skipif(ERD is None,
-                               reason="example-robot-data is not installed (pip install example-robot-data)")
+from _example_robot_data import robots_dir
 
 
 @pytest.fixture(scope="module")
 def ur5():
-    path = ERD / "ur_description" / "urdf" / "ur5_robot.urdf"
+    path = robots_dir() / "ur_description" / "urdf" / "ur5_robot.urdf"
     return path, CollisionModel.from_urdf(path, end_link="tool0")
 
 
@@ -50,14 +30,13 @@ def _mesh_vertices(urdf_path: Path, link) -> list[np.ndarray]:
         if mesh is None:
             continue
         name = mesh.filename.replace("package://example-robot-data/robots/", "")
-        V = np.asarray(trimesh.load(str(ERD / name), force="mesh").vertices)
+        V = np.asarray(trimesh.load(str(robots_dir() / name), force="mesh").vertices)
         V = V * (np.ones(3) if mesh.scale is None else np.asarray(mesh.scale))
         T = np.eye(4) if col.origin is None else col.origin
         out.append(V @ T[:3, :3].T + T[:3, 3])
     return out
 
 
-@needs_erd
 def test_ur5_spheres_contain_every_mesh_vertex(ur5):
     path, model = ur5
     kinds = {s.kind for shapes in model.geometry.shapes.values() for s in shapes}
