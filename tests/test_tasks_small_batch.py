@@ -146,6 +146,28 @@ def test_numpy_orientation_errors_at_a_half_turn_read_the_axis_from_the_symmetri
     np.testing.assert_allclose(e[3:], 0.0, atol=0)
 
 
+def _rotate(quat, v):
+    """``q v q*`` by quaternion products (an independent reference for the rotation of a unit quaternion)."""
+    def mul(a, b):
+        aw, ax, ay, az = a
+        bw, bx, by, bz = b
+        return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+    w, x, y, z = quat
+    return mul(mul(quat, (0.0, *v)), (w, -x, -y, -z))[1:]
+
+
+def test_numpy_target_rotations_are_the_transposed_rotations_of_the_quaternions():
+    from torch_manifold.tasks.end_error_numpy import rotations_transposed
+
+    quat = np.random.default_rng(3).normal(size=(40, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    Rt = rotations_transposed(quat)
+    for q, M in zip(quat, Rt):
+        R = np.array([_rotate(q, e) for e in np.eye(3)]).T  # columns: the rotated basis vectors
+        np.testing.assert_allclose(M, R.T, atol=1e-14, rtol=0)
+
+
 @pytest.mark.parametrize("theta", [1e-10, 1e-6, 5e-5, 9.9e-5, 1.01e-4, 1e-3, 1.0, 3.0])
 def test_numpy_inverse_left_jacobian_has_the_exact_eigenvalues(theta):
     # J_l^{-1}(e) e = e, and v . J_l^{-1}(e) v = (theta / 2) cot(theta / 2) for unit v perpendicular to e

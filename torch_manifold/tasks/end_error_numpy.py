@@ -250,10 +250,32 @@ class NumpyEndError:
 
 
 def rotations_transposed(quat: np.ndarray) -> np.ndarray:
-    """``R(q)^T (B, 3, 3)`` of unit quaternions ``quat: (B, 4)`` as ``(w, x, y, z)``."""
-    w, x, y, z = np.moveaxis(np.asarray(quat, dtype=np.float64), -1, 0)
-    out = np.empty(w.shape + (3, 3))
-    out[:, 0, 0], out[:, 0, 1], out[:, 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w)
-    out[:, 1, 0], out[:, 1, 1], out[:, 1, 2] = 2 * (x * y - z * w), 1 - 2 * (x * x + z * z), 2 * (y * z + x * w)
-    out[:, 2, 0], out[:, 2, 1], out[:, 2, 2] = 2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)
-    return out
+    """``R(q)^T (B, 3, 3)`` of unit quaternions ``quat: (B, 4)`` as ``(w, x, y, z)``.
+
+    Every entry is linear in the products ``q_a q_b`` (``1 - 2 (y^2 + z^2)``, ``2 (x y + z w)``, ...), so one outer
+    product and one matrix product give them all, with the rounding of the entry-by-entry formula (the factors
+    are powers of two and the zero terms add nothing).
+    """
+    quat = np.asarray(quat, dtype=np.float64)
+    products = (quat[:, :, None] * quat[:, None, :]).reshape(-1, 16)
+    return (products @ _QUAT_WEIGHTS + _QUAT_CONSTANT).reshape(-1, 3, 3)
+
+
+def _quaternion_weights() -> tuple[np.ndarray, np.ndarray]:
+    """``(16, 9)`` weights of the products ``q_a q_b`` (index ``4 a + b``, ``w, x, y, z = 0..3``) and the ``(9,)``
+    constant of the row-major entries of ``R^T``."""
+    w, x, y, z = range(4)
+    terms = {  # entry (i, j) of R^T: [(factor, a, b), ...]
+        (0, 0): [(-2, y, y), (-2, z, z)], (0, 1): [(2, x, y), (2, z, w)], (0, 2): [(2, x, z), (-2, y, w)],
+        (1, 0): [(2, x, y), (-2, z, w)], (1, 1): [(-2, x, x), (-2, z, z)], (1, 2): [(2, y, z), (2, x, w)],
+        (2, 0): [(2, x, z), (2, y, w)], (2, 1): [(2, y, z), (-2, x, w)], (2, 2): [(-2, x, x), (-2, y, y)],
+    }
+    weights, constant = np.zeros((16, 9)), np.zeros(9)
+    for (i, j), entry in terms.items():
+        for factor, a, b in entry:
+            weights[4 * a + b, 3 * i + j] = factor
+        constant[3 * i + j] = 1.0 if i == j else 0.0
+    return weights, constant
+
+
+_QUAT_WEIGHTS, _QUAT_CONSTANT = _quaternion_weights()
