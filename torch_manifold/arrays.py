@@ -21,10 +21,25 @@ try:  # numpy's batched LAPACK solve without the Python-level checks of np.linal
     from numpy.linalg import _umath_linalg
 
     _gufunc_solve: Any = _umath_linalg.solve
+    _gufunc_solve1: Any = _umath_linalg.solve1
 except (ImportError, AttributeError):  # pragma: no cover - a numpy without it falls back to np.linalg.solve
-    _gufunc_solve = None
+    _gufunc_solve = _gufunc_solve1 = None
+
+# the ufunc behind np.clip, without its Python wrapper (np.clip costs 2.5x more on a small row); None: np.clip
+_clip_ufunc: Any = getattr(getattr(getattr(np, "_core", None), "umath", None), "clip", None)
 
 Array = Any  # a torch.Tensor or a numpy.ndarray
+
+
+def solve_vector(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``A x = b`` for one ``A: (m, m)`` and ``b: (m,)`` (LAPACK, without ``np.linalg.solve``'s checks; run inside
+    ``np.errstate`` so that a singular ``A`` gives NaN silently)."""
+    if _gufunc_solve1 is not None:
+        return _gufunc_solve1(A, b)
+    try:  # pragma: no cover - a numpy without the gufunc
+        return np.linalg.solve(A, b)
+    except np.linalg.LinAlgError:  # pragma: no cover
+        return np.full(b.shape, np.nan)
 
 _is_wrapped = getattr(getattr(torch._C, "_functorch", None), "is_functorch_wrapped_tensor", None)
 
@@ -274,7 +289,9 @@ class NumpyOps:
 
     @staticmethod
     def clip(x, lo, hi):
-        return np.clip(x, lo, hi)
+        if _clip_ufunc is None or lo is None or hi is None:
+            return np.clip(x, lo, hi)
+        return _clip_ufunc(x, lo, hi)
 
     @staticmethod
     def nonzero(mask):

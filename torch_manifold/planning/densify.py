@@ -18,8 +18,9 @@ from typing import Callable
 
 import torch
 
-from ..arrays import kernel_for
+from ..arrays import NumpyOps, kernel_for
 from ..solvers import DampedStep, solve
+from ..solvers import rows as row_kernel
 from ..space import JointSpace
 
 Tensor = torch.Tensor
@@ -59,17 +60,22 @@ def project_rows(task, q: Tensor, target: Tensor, tol: float, space: JointSpace,
     Joint limits enforced by ``space`` are kept (see :class:`LimitAware`). Returns ``q (B, n)``,
     ``residual_norm (B,)`` and ``converged (B,)``. Rows already within ``tol`` are returned unchanged. The loop
     runs on the task's kernel (:func:`~torch_manifold.arrays.kernel_for`: numpy arrays when the task offers a
-    numpy kernel, as the samplers do).
+    numpy kernel, as the samplers do); up to :data:`~torch_manifold.solvers.rows.ROW_BY_ROW_MAX` rows on numpy go
+    row by row (:func:`~torch_manifold.solvers.rows.newton_rows`, the same iteration without the batched loop's
+    bookkeeping).
     """
     if q.shape[0] == 0:
         return q, q.new_zeros(0), torch.ones(0, dtype=torch.bool, device=q.device)
     kernel = kernel_for(task)
     xspace = space.for_arrays(kernel.xp)
-    solver_task = LimitAware(kernel, xspace) if space.enforces_limits else kernel
-    res = solve(solver_task, kernel.array(space.constrain(q)), kernel.array(target), tol, max_iter, _NEWTON,
-                rule="freeze", wrap=xspace.constrain)
-    return (kernel.tensor(res.q, q), kernel.tensor(res.residual_norm, q),
-            kernel.tensor(res.converged, q))
+    x, t = kernel.array(space.constrain(q)), kernel.array(target)
+    if kernel.xp is NumpyOps and q.shape[0] <= row_kernel.ROW_BY_ROW_MAX:
+        x, rn, converged = row_kernel.newton_rows(kernel.linearize, x, t, tol, max_iter, xspace)
+    else:
+        solver_task = LimitAware(kernel, xspace) if space.enforces_limits else kernel
+        res = solve(solver_task, x, t, tol, max_iter, _NEWTON, rule="freeze", wrap=xspace.constrain)
+        x, rn, converged = res.q, res.residual_norm, res.converged
+    return kernel.tensor(x, q), kernel.tensor(rn, q), kernel.tensor(converged, q)
 
 
 def residual_norms(task, q: Tensor, target: Tensor) -> Tensor:
