@@ -36,6 +36,7 @@ from ..validation import as_batch
 from . import _kernels_numpy
 from ._kernels import closest_world, self_min, self_pair, self_rows, world_pair, world_rows
 from .errors import CollisionError
+from .motion import lever_arms, variable_rates
 from .robot import RobotSpheres, build_robot_spheres, checkable_pairs
 from .shapes import Obstacle, check_obstacles, pack_obstacles, positive
 from .srdf import disabled_pairs
@@ -116,6 +117,8 @@ class CollisionModel(nn.Module):
     _self_j: Tensor
     _self_rsum: Tensor
     _ob_owner: Tensor
+    _levers: Tensor
+    _rates: Tensor
 
     def __init__(self, chain, urdf: str | os.PathLike, obstacles: Sequence[Obstacle] | None = None,
                  self_collision: bool = True, srdf: str | os.PathLike | None = "auto",
@@ -225,6 +228,14 @@ class CollisionModel(nn.Module):
         self.register_buffer("_self_i", torch.cat(si) if si else empty)
         self.register_buffer("_self_j", torch.cat(sj) if sj else empty)
         self.register_buffer("_self_rsum", self.radii[self._self_i] + self.radii[self._self_j])
+        anchored = np.stack([geo.offsets[int(link)] @ np.append(c, 1.0)
+                             for link, c in zip(geo.sphere_link, geo.centres)])  # centres in their anchor frames
+        levers = lever_arms(self.chain.spec, geo.anchors[geo.sphere_link], anchored[:, :3])
+        self._bounded = levers is not None  # revolute chains: segments can be certified free (motion.py)
+        self.register_buffer("_levers", torch.as_tensor(np.zeros((S, 0)) if levers is None else levers.T.copy(),
+                                                        dtype=dtype, device=device))  # (k, S)
+        self.register_buffer("_rates", torch.as_tensor(variable_rates(self.chain.spec).T.copy(), dtype=dtype,
+                                                       device=device))  # (n, k)
 
     def set_obstacles(self, obstacles: Sequence[Obstacle] | Obstacle | None) -> CollisionModel:
         """Replace the world (a list of shapes, or ``None`` for none); the robot spheres are kept. Returns self."""
@@ -400,6 +411,22 @@ class CollisionModel(nn.Module):
         return CollisionDistances(world, self_d, world_link, world_ob, links)
 
     @torch.no_grad()
+    def motion_bound(self, dq: Tensor) -> Tensor | None:
+        """``(B,)``: the most the clearance can change along the straight joint-space segments ``q -> q + dq``
+        (``dq: (B, n)``, metres; see :mod:`.motion`), or None when the chain has a prismatic joint.
+
+        Every point of such a segment has clearance at least ``(d(q) + d(q + dq) - bound) / 2``.
+        """
+        if not self._bounded:
+            return None
+        travel = (dq.abs().to(self.dtype) @ self._rates) @ self._levers  # (B, S): the most each centre moves
+        bound = travel.new_zeros(dq.shape[0])
+        if self._ob_owner.shape[0]:
+            bound = travel.max(-1).values
+        if self._self_i.shape[0]:
+            bound = torch.maximum(bound, (travel[:, self._self_i] + travel[:, self._self_j]).max(-1).values)
+        return bound
+
     def is_free(self, q: Tensor, margin: float = 0.0) -> Tensor:
         """``(B,)`` bool: clearance ``> margin`` (hard min; conservative, see the module docstring)."""
         return self.forward(q, smooth=None) > float(margin)

@@ -69,6 +69,13 @@ class Clearance:
             return math.nan
         return float(dist.min()) if dist.numel() else math.inf
 
+    def motion_bound(self, dq: Tensor) -> Tensor | None:
+        """``(B,)`` the most the signed distance can change along the straight segments ``q -> q + dq`` (``dq: (B,
+        n)``): a ``CollisionModel``'s :meth:`~torch_manifold.collision.CollisionModel.motion_bound`; None for other
+        checkers (nothing is known about how they vary)."""
+        bound = getattr(self.fn, "motion_bound", None)
+        return bound(dq) if callable(bound) else None
+
     def smooth_distance(self, q: Tensor, temperature: float | None) -> Tensor:
         """Differentiable signed distance ``(B,)`` of ``q: (B, n)`` (a CollisionModel's smooth min when it has one)."""
         if self.fn is None:
@@ -103,12 +110,16 @@ def segment_points(a: Tensor, b: Tensor, pieces: Tensor, space: JointSpace) -> t
     return space.wrap(a[owner] + frac * step[owner]), owner
 
 
-def check_segments(path: Tensor, clearance: Clearance, space: JointSpace, resolution: float
-                   ) -> tuple[Tensor, float]:
+def check_segments(path: Tensor, clearance: Clearance, space: JointSpace, resolution: float,
+                   ends: Tensor | None = None) -> tuple[Tensor, float]:
     """Dense collision check of the straight segments of ``path: (T, n)`` at joint-space ``resolution``.
 
+    With ``ends``, the signed distances ``(T,)`` at the waypoints, and a checker that bounds its own change
+    (:meth:`Clearance.motion_bound`), a segment whose certified clearance ``(d_a + d_b - bound) / 2`` exceeds the
+    margin is free everywhere along it (:mod:`torch_manifold.collision.motion`) and is not sampled.
+
     Returns ``bad (T - 1,)`` bool (the segment, or one of its interior points, is in collision) and the
-    smallest distance over the interior points (``inf``/``nan`` as :meth:`Clearance.min_distance`).
+    smallest distance over the sampled interior points (``inf``/``nan`` as :meth:`Clearance.min_distance`).
     The waypoints themselves are not checked here.
     """
     T = path.shape[0]
@@ -116,8 +127,12 @@ def check_segments(path: Tensor, clearance: Clearance, space: JointSpace, resolu
     if T < 2 or not clearance.active:
         return bad, clearance.min_distance(None) if clearance.active else math.inf
     a, b = path[:-1], path[1:]
-    gaps = torch.linalg.vector_norm(space.wrap(b - a), dim=-1)
-    pieces = torch.ceil(gaps / resolution).long()
+    step = space.wrap(b - a)
+    pieces = torch.ceil(torch.linalg.vector_norm(step, dim=-1) / resolution).long()
+    bound = None if ends is None else clearance.motion_bound(step)
+    if ends is not None and bound is not None:
+        certified = (ends[:-1] + ends[1:] - bound.to(ends)) > 2 * clearance.margin
+        pieces = torch.where(certified, 0, pieces)
     pts, owner = segment_points(a, b, pieces, space)
     free, dist = clearance.check(pts)
     if pts.shape[0]:

@@ -99,9 +99,10 @@ class PathCheck:
 
 
 def check_path(path: Tensor, clearance: Clearance, space: JointSpace, resolution: float) -> PathCheck:
-    """Waypoints ``path: (T, n)`` free and inside the enforced limits; straight segments free at ``resolution``."""
+    """Waypoints ``path: (T, n)`` free and inside the enforced limits; straight segments free at ``resolution``
+    (or certified free by the checker's motion bound, see :func:`.collision.check_segments`)."""
     free, dist = clearance.check(path)
-    seg_bad, seg_min = check_segments(path, clearance, space, resolution)
+    seg_bad, seg_min = check_segments(path, clearance, space, resolution, ends=dist)
     outside = ~space.inside(path)
     lo = clearance.min_distance(dist)
     min_c = min(lo, seg_min) if not (math.isnan(lo) or math.isnan(seg_min)) else math.nan

@@ -25,8 +25,9 @@ class ManifoldPlan:
         success: every check passed (on the manifold where constrained, free, inside the enforced limits).
         reason: ``""`` on success, else one sentence saying what failed.
         max_residual: largest task residual norm over the constrained waypoints (``nan`` without a task).
-        min_clearance: smallest signed distance (m) over the waypoints and the dense segment checks (``inf``
-            without a collision checker, ``nan`` when the checker only answers free / not free).
+        min_clearance: smallest signed distance (m) over the waypoints and the sampled segment points (``inf``
+            without a collision checker, ``nan`` when the checker only answers free / not free); segments a
+            ``CollisionModel``'s motion bound certifies free are not sampled.
         timings: seconds per stage (``"total"`` included).
         targets: ``(T, value_dim)`` the task value each waypoint holds (rows of unconstrained waypoints repeat
             the goal target; see ``constrained``), ``None`` without a task.
