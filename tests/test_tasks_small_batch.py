@@ -371,9 +371,27 @@ def test_inference_mode_and_no_grad_calls_take_pinocchio():
         for _ in range(2):  # no version counter on inference tensors: the by-value cache still serves them
             for a, b in zip(task.linearize(q_inf, target), expected):
                 torch.testing.assert_close(a, b, atol=1e-12, rtol=0)
+        for _ in range(2):  # the validated call too (its last-target memo needs a version counter)
+            for a, b in zip(task.residual_and_jacobian(q_inf, target), expected):
+                torch.testing.assert_close(a, b, atol=1e-12, rtol=0)
     with torch.no_grad():
         target = task.check_target(task(q * 0.5))
         assert task.backend_for(q, target) == "pinocchio"
+
+
+def test_the_validated_call_sees_a_target_changed_in_place():
+    task, ref = robots.load("panda"), robots.load("panda", backend="torch")
+    q = torch.full((1, 7), 0.4, dtype=torch.float64)
+    target = task(q * 0.5)[0].clone()
+    first = task.residual_and_jacobian(q, target)
+    target[:3] += 0.05  # the same tensor object, a new version: neither memo may serve the old constants
+    for a, b in zip(task.residual_and_jacobian(q, target), ref.linearize(q, ref.check_target(target))):
+        torch.testing.assert_close(a, b, atol=1e-12, rtol=0)
+    assert not torch.allclose(first[0], task.residual_and_jacobian(q, target)[0])
+    checked, q_np = task.check_target(target), q.numpy()  # the kernel's own memo of the last checked target
+    r1 = task._small_batch.linearize_checked(q_np, checked)[0].copy()
+    checked[0, 0] += 0.05
+    assert task._small_batch.linearize_checked(q_np, checked)[0][0, 0] == pytest.approx(r1[0, 0] - 0.05, abs=1e-12)
 
 
 @needs_pinocchio

@@ -17,6 +17,7 @@ differently (or cannot read) disables it for good, so answers never depend on th
 """
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import numpy as np
@@ -68,6 +69,7 @@ class PinocchioLinearize:
         self._reference = reference
         self._arrays = arrays
         self._prepared = PreparedCache(error)
+        self._last_target: tuple = (None, None, None)  # (checked target tensor, its version, prepared constants)
         self._n = spec.n
         self.max_batch = max_batch
         self.failure: str | None = None  # why the backend is off, once it is
@@ -88,12 +90,13 @@ class PinocchioLinearize:
         """Forget the built model (after ``.to()``: the torch reference may have changed)."""
         self._chain, self.failure = None, None
         self._prepared.clear()
+        self._last_target = (None, None, None)
         if self._arrays is not None:
             self._arrays.reset()
 
     def __getstate__(self) -> dict:  # pinocchio objects are rebuilt on first use after copy/pickle
         state = self.__dict__.copy()
-        state.update(_chain=None, _prepared=PreparedCache(self._error))
+        state.update(_chain=None, _prepared=PreparedCache(self._error), _last_target=(None, None, None))
         return state
 
     # ------------------------------------------------------------------ dispatch
@@ -132,14 +135,21 @@ class PinocchioLinearize:
         if self._chain is None and not self.ready():
             return None
         q_np = q.numpy().reshape(-1, n)
-        return q_np if np.isfinite(q_np).all() else None
+        # finite entries have a finite sum (an overflowing sum only sends the call to the general path)
+        return q_np if math.isfinite(sum(q_np.ravel().tolist())) else None
 
     def linearize_checked(self, q: np.ndarray, target: Tensor) -> tuple[np.ndarray, np.ndarray] | None:
         """``r (B, m)`` and ``J (B, m, n)`` of rows from :meth:`rows_of` with a checked target ``(1 or B,
         value_dim)``, or None when the target needs the torch path (it requires grad)."""
         if not _plain(target):
             return None
-        return self._linearize(q, self._prepared(target.numpy()))
+        last = self._last_target
+        if last[0] is target and not target.is_inference() and last[1] == target._version:
+            return self._linearize(q, last[2])  # the same checked tensor, unchanged: the same constants
+        prepared = self._prepared(target.numpy())
+        if not target.is_inference():  # inference tensors have no version counter: the by-value cache serves them
+            self._last_target = (target, target._version, prepared)
+        return self._linearize(q, prepared)
 
     def _linearize(self, q: np.ndarray, prepared: PreparedTargets) -> tuple[np.ndarray, np.ndarray]:
         """``r (B, m)`` and ``J (B, m, n)`` of float64 ``q (B, n)``: pinocchio row by row below
