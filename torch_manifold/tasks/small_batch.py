@@ -143,13 +143,18 @@ class PinocchioLinearize:
         value_dim)``, or None when the target needs the torch path (it requires grad)."""
         if not _plain(target):
             return None
+        return self._linearize(q, self._constants(target))
+
+    def _constants(self, target: Tensor) -> PreparedTargets:
+        """The prepared constants of a plain checked target tensor: those of the last call when it is the same
+        tensor, unchanged (by identity and version), else from the by-value cache."""
         last = self._last_target
         if last[0] is target and not target.is_inference() and last[1] == target._version:
-            return self._linearize(q, last[2])  # the same checked tensor, unchanged: the same constants
+            return last[2]
         prepared = self._prepared(target.numpy())
         if not target.is_inference():  # inference tensors have no version counter: the by-value cache serves them
             self._last_target = (target, target._version, prepared)
-        return self._linearize(q, prepared)
+        return prepared
 
     def _linearize(self, q: np.ndarray, prepared: PreparedTargets) -> tuple[np.ndarray, np.ndarray]:
         """``r (B, m)`` and ``J (B, m, n)`` of float64 ``q (B, n)``: pinocchio row by row below
@@ -176,7 +181,7 @@ class PinocchioLinearize:
     def __call__(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
         """``r (B, m)``, ``J (B, m, n)`` of a call :meth:`accepts` took."""
         assert self._chain is not None, "call accepts() first"
-        r, J = self._linearize(q.numpy(), self._prepared(target.numpy()))
+        r, J = self._linearize(q.numpy(), self._constants(target))
         return torch.from_numpy(r), torch.from_numpy(J)
 
     def linearize_numpy(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
