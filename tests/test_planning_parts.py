@@ -4,6 +4,7 @@ import math
 
 import pytest
 import torch
+from _line_rows import rows_near_the_line_family
 
 import torch_manifold as tm
 from torch_manifold import PlanarArm
@@ -73,14 +74,7 @@ def test_densify_reports_the_residual_at_the_final_chord_midpoints():
 
 
 def test_projection_at_a_joint_limit_moves_the_other_joints():
-    from torch_manifold.sampling import paper_line_targets
-
-    space = resolve_space(PANDA)
-    fam = PANDA.check_target(paper_line_targets(30))
-    s = tm.sample_manifold(PANDA, fam, step=0.1, seed=0)
-    q = torch.stack([s.q[s.task_index == t][0] for t in range(30)])
-    g = torch.Generator().manual_seed(0)
-    q = space.constrain(q + 0.01 * torch.randn(q.shape, generator=g, dtype=torch.float64))
+    q, fam, space = rows_near_the_line_family(PANDA)
     plain = solve(PANDA, q, fam, 1e-8, 25, DampedStep(damping=0.0), rule="freeze", wrap=space.constrain)
     stuck = ~plain.converged  # clipped Newton crawls along a bound (row 23: joint 2 on its upper limit)
     assert bool(stuck.any())

@@ -8,11 +8,11 @@ planar arm with wrapped joints; ``project_rows`` sends small batches to it and l
 import numpy as np
 import pytest
 import torch
+from _line_rows import rows_near_the_line_family
 
 import torch_manifold as tm
 from torch_manifold.arrays import NumpyOps, kernel_for
 from torch_manifold.planning import densify
-from torch_manifold.sampling import paper_line_targets
 from torch_manifold.solvers import DampedStep, rows, solve
 from torch_manifold.space import resolve_space
 
@@ -40,13 +40,7 @@ def _assert_twins(task, q, target, tol, max_iter, space):
 
 
 def _panda_rows():
-    """Solutions of the paper's line family pushed off their manifolds, some onto a joint limit."""
-    space = resolve_space(PANDA)
-    fam = PANDA.check_target(paper_line_targets(30))
-    s = tm.sample_manifold(PANDA, fam, step=0.1, seed=0)
-    q = torch.stack([s.q[s.task_index == t][0] for t in range(30)])
-    g = torch.Generator().manual_seed(0)
-    return space.constrain(q + 0.01 * torch.randn(q.shape, generator=g, dtype=torch.float64)), fam, space
+    return rows_near_the_line_family(PANDA)
 
 
 def test_row_by_row_projection_equals_the_batched_loop_at_the_joint_limits():

@@ -388,7 +388,14 @@ def test_the_validated_call_sees_a_target_changed_in_place():
     for a, b in zip(task.residual_and_jacobian(q, target), ref.linearize(q, ref.check_target(target))):
         torch.testing.assert_close(a, b, atol=1e-12, rtol=0)
     assert not torch.allclose(first[0], task.residual_and_jacobian(q, target)[0])
-    checked, q_np = task.check_target(target), q.numpy()  # the kernel's own memo of the last checked target
+
+
+@needs_pinocchio
+def test_the_kernel_sees_its_last_checked_target_changed_in_place():
+    task = robots.load("panda")
+    q = torch.full((1, 7), 0.4, dtype=torch.float64)
+    checked, q_np = task.check_target(task(q * 0.5)), q.numpy()  # the kernel's own memo of the last checked target
+    assert task._small_batch.ready()
     r1 = task._small_batch.linearize_checked(q_np, checked)[0].copy()
     checked[0, 0] += 0.05
     assert task._small_batch.linearize_checked(q_np, checked)[0][0, 0] == pytest.approx(r1[0, 0] - 0.05, abs=1e-12)
