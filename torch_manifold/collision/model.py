@@ -427,6 +427,7 @@ class CollisionModel(nn.Module):
             bound = torch.maximum(bound, (travel[:, self._self_i] + travel[:, self._self_j]).max(-1).values)
         return bound
 
+    @torch.no_grad()
     def is_free(self, q: Tensor, margin: float = 0.0) -> Tensor:
         """``(B,)`` bool: clearance ``> margin`` (hard min; conservative, see the module docstring)."""
         return self.forward(q, smooth=None) > float(margin)
