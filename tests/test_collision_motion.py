@@ -1,7 +1,8 @@
 """The motion bound of CollisionModel (collision/motion.py) and the segment checks that skip what it certifies.
 
 * the lever arms bound every sphere's true lever about every joint axis, with the axes and origins from
-  yourdfpy's forward kinematics (not the model's chain), at random configurations, and are nearly reached;
+  yourdfpy's forward kinematics (not the model's chain), at random configurations, and are nearly reached, on
+  our Panda and example-robot-data's UR5 (mesh geometry);
 * along random straight segments the clearance stays above the certified value (sampled densely), and no
   sphere centre travels farther than its bound;
 * ``check_segments`` with the waypoint distances flags the same segments as the plain dense check while
@@ -14,6 +15,7 @@ import numpy as np
 import pytest
 import torch
 import yourdfpy
+from _example_robot_data import robots_dir
 from _kinematics_urdfs import BRANCHED
 
 from torch_manifold import robots
@@ -44,27 +46,54 @@ def _configs(B, seed):
     return LOWER + (UPPER - LOWER) * torch.rand(B, 7, generator=g, dtype=torch.float64)
 
 
-def _yourdfpy_axes(q):
-    """World joint axes and origins ``(B, 7, 3)`` of the Panda's arm joints by yourdfpy."""
-    urdf = yourdfpy.URDF.load(str(robots.urdf_path("panda")))
-    z, o = np.zeros((len(q), 7, 3)), np.zeros((len(q), 7, 3))
+def _yourdfpy_axes(urdf_path, joint_names, q):
+    """World joint axes and origins ``(B, k, 3)`` of the chain's joints by yourdfpy's forward kinematics."""
+    urdf = yourdfpy.URDF.load(str(urdf_path), load_meshes=False, build_collision_scene_graph=False)
+    k = len(joint_names)
+    z, o = np.zeros((len(q), k, 3)), np.zeros((len(q), k, 3))
     for b, row in enumerate(q.numpy()):
-        urdf.update_cfg({f"panda_joint{i + 1}": float(v) for i, v in enumerate(row)})
-        for j in range(7):
-            joint = urdf.joint_map[f"panda_joint{j + 1}"]
+        urdf.update_cfg(dict(zip(joint_names, row.tolist())))
+        for j, name in enumerate(joint_names):
+            joint = urdf.joint_map[name]
             T = urdf.get_transform(joint.parent) @ joint.origin
-            z[b, j], o[b, j] = T[:3, :3] @ joint.axis, T[:3, 3]
+            z[b, j], o[b, j] = T[:3, :3] @ (joint.axis / np.linalg.norm(joint.axis)), T[:3, 3]
     return z, o
 
 
-def test_the_lever_arms_bound_every_true_lever_and_are_nearly_reached(model):
-    q = torch.cat((torch.zeros(1, 7, dtype=torch.float64), _configs(40, 0)))
-    z, o = _yourdfpy_axes(q)
+def _ur5_urdf():
+    return robots_dir() / "ur_description" / "urdf" / "ur5_robot.urdf"  # fails (or skips) without the data
+
+
+@pytest.fixture(scope="module")
+def ur5():
+    return CollisionModel.from_urdf(_ur5_urdf(), end_link="tool0", obstacles=[Sphere([0.4, 0.1, 0.3], 0.1),
+                                                                      Box([0.0, 0.5, 0.4], [0.1, 0.1, 0.1])])
+
+
+def _robot(request, which):
+    """The model and its URDF: our Panda (with obstacles or self-collision only) or example-robot-data's UR5."""
+    if which == "ur5":
+        return request.getfixturevalue("ur5"), _ur5_urdf()
+    return request.getfixturevalue("model" if which == "world_and_self" else "self_only"), robots.urdf_path("panda")
+
+
+def _random_configs(model, B, seed):
+    if model.n == 7:
+        return _configs(B, seed)
+    g = torch.Generator().manual_seed(seed)
+    return (torch.rand(B, model.n, generator=g, dtype=torch.float64) * 2 - 1) * 3.0
+
+
+@pytest.mark.parametrize("which", ["world_and_self", "ur5"])
+def test_the_lever_arms_bound_every_true_lever_and_are_nearly_reached(request, which):
+    model, urdf_path = _robot(request, which)
+    q = torch.cat((torch.zeros(1, model.n, dtype=torch.float64), _random_configs(model, 40, 0)))
+    z, o = _yourdfpy_axes(urdf_path, model.chain.spec.joint_names, q)
     c = model.sphere_centres(q).numpy()  # (B, S, 3)
-    lever = np.linalg.norm(np.cross(z[:, :, None, :], c[:, None, :, :] - o[:, :, None, :]), axis=-1)  # (B, 7, S)
-    bound = model._levers.numpy()  # (7, S)
-    geo = model.geometry
-    carried = geo.anchors[geo.sphere_link][None, :] > np.arange(7)[:, None]  # (7, S): joint j moves sphere s
+    lever = np.linalg.norm(np.cross(z[:, :, None, :], c[:, None, :, :] - o[:, :, None, :]), axis=-1)  # (B, k, S)
+    bound = model._levers.numpy()  # (k, S)
+    geo, k = model.geometry, model.n
+    carried = geo.anchors[geo.sphere_link][None, :] > np.arange(k)[:, None]  # (k, S): joint j moves sphere s
     assert bool(((lever <= bound[None] + 1e-12) | ~carried[None]).all())
     assert bool((bound[~carried] == 0).all())
     moving = carried
@@ -72,21 +101,21 @@ def test_the_lever_arms_bound_every_true_lever_and_are_nearly_reached(model):
     assert float(np.median(lever.max(0)[moving] / bound[moving])) > 0.5
 
 
-@pytest.mark.parametrize("which", ["world_and_self", "self_only"])
-def test_the_clearance_stays_above_the_certified_value_along_random_segments(model, self_only, which):
-    model = model if which == "world_and_self" else self_only
-    a = _configs(60, 1)
-    b = torch.clamp(a + 0.3 * torch.randn(a.shape, generator=torch.Generator().manual_seed(2), dtype=torch.float64),
-                    LOWER, UPPER)
+@pytest.mark.parametrize("which", ["world_and_self", "self_only", "ur5"])
+def test_the_clearance_stays_above_the_certified_value_along_random_segments(request, which):
+    model, _ = _robot(request, which)
+    a = _random_configs(model, 60, 1)
+    b = a + 0.3 * torch.randn(a.shape, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    b = torch.clamp(b, LOWER, UPPER) if model.n == 7 else b
     t = torch.linspace(0, 1, 101, dtype=torch.float64)
-    pts = a[:, None] + t[None, :, None] * (b - a)[:, None]  # (60, 101, 7)
-    d = model(pts.reshape(-1, 7)).reshape(60, 101)
+    pts = a[:, None] + t[None, :, None] * (b - a)[:, None]  # (60, 101, n)
+    d = model(pts.reshape(-1, model.n)).reshape(60, 101)
     bound = model.motion_bound(b - a)
     certified = (d[:, 0] + d[:, -1] - bound) / 2
     assert bool((d.min(1).values >= certified - 1e-12).all())
     assert bool((bound >= (d[:, 0] - d[:, -1]).abs()).all())
     # no sphere centre travels farther than its share of the bound
-    X = model.sphere_centres(pts.reshape(-1, 7)).reshape(60, 101, -1, 3)
+    X = model.sphere_centres(pts.reshape(-1, model.n)).reshape(60, 101, -1, 3)
     travel = (X[:, 1:] - X[:, :-1]).norm(dim=-1).sum(1)  # (60, S)
     share = ((b - a).abs() @ model._rates) @ model._levers
     assert bool((travel <= share + 1e-12).all())
