@@ -206,3 +206,25 @@ def test_each_layer_is_sampled_from_its_own_tracked_solution(start, monkeypatch)
     ball = lambda q: (q - seeds[2]).norm(dim=-1) - 0.05  # noqa: E731  (the tracking alone is not the plan)
     plan_task_path(PANDA, LINE, start, collision=ball)
     assert seen["q0"].shape == (LINE.shape[0], 1, 7) and torch.equal(seen["q0"][:, 0], seeds)
+
+
+def test_the_energy_step_minimises_the_linearised_path_energy_for_each_pinned_set(start):
+    from torch_manifold.planning.task_path import _EnergyStep
+
+    fam = PANDA.check_target(LINE)
+    s = tm.sample_manifold(PANDA, fam, step=0.2, seed=0, q0=start[None])
+    space = resolve_space(PANDA)
+    rough = torch.stack([start] + [s.q[s.task_index == t][-1] for t in range(1, 4)])
+    J = PANDA.jacobian(rough[1:])  # (3, 6, 7): the tangent spaces, from the public Jacobian
+    tangent = torch.eye(7, dtype=J.dtype) - torch.linalg.pinv(J) @ J  # projectors onto Null(J)
+    step = _EnergyStep(PANDA, rough, fam, space)
+    for held in ([False, False, False], [False, True, False], [True, False, True], [False, False, False]):
+        pinned = torch.tensor(held)
+        d = step(pinned)
+        assert torch.equal(d[pinned], torch.zeros_like(d[pinned]))  # pinned waypoints stay
+        assert float((J @ d[..., None]).abs().max()) < 1e-10  # every move is tangent to its manifold
+        moved = torch.cat((rough[:1], rough[1:] + d)).requires_grad_()
+        (grad,) = torch.autograd.grad(path_energy(moved, space), moved)
+        free = ~pinned
+        # optimal: no tangent direction of a free waypoint lowers the energy (up to the 1e-9 regulariser)
+        assert float((tangent[free] @ grad[1:][free][..., None]).abs().max()) < 1e-7

@@ -237,22 +237,38 @@ def path_energy(q: Tensor, space: JointSpace) -> Tensor:
     return space.wrap(torch.diff(q, dim=0)).square().sum()
 
 
-def _energy_step(task, q: Tensor, family: Tensor, space: JointSpace, pinned: Tensor) -> Tensor:
-    """Displacements ``(T - 1, n)`` of waypoints ``1..T-1`` in their null spaces minimising the path energy of
-    the linearised manifolds: block-tridiagonal normal equations ``H a = -g`` in null coordinates ``a``.
-    ``pinned (T - 1,)``: waypoints held where they are (their basis is zeroed, so the others adapt to them)."""
-    from ..solvers.linalg import null_basis
+class _EnergyStep:
+    """Null-space displacements ``(T - 1, n)`` of waypoints ``1..T-1`` of ``q: (T, n)`` minimising the path energy
+    of the linearised manifolds: block-tridiagonal normal equations ``H a = -g`` in null coordinates ``a``.
 
-    T, n = q.shape
-    _, J = task.linearize(q[1:], family[1:])
-    k = n - J.shape[-2]
-    N = null_basis(J, k) * (~pinned).to(q.dtype)[:, None, None]  # (T-1, n, k)
-    D = space.wrap(q[1:] - q[:-1])  # (T-1, n): segment t = waypoint t -> t+1
-    V = T - 1
-    H = q.new_zeros(V, k, V, k)
-    g = q.new_zeros(V, k)
-    eye = torch.eye(k, dtype=q.dtype, device=q.device)
-    idx = torch.arange(V, device=q.device)
+    ``step(pinned)``: ``pinned (T - 1,)`` waypoints are held where they are (their basis is zeroed, so the others
+    adapt to them). The bases are computed once, and each set of pinned waypoints is solved once: the pinned
+    rounds and the halvings of one refinement iteration ask again for the same few at the same ``q``.
+    """
+
+    def __init__(self, task, q: Tensor, family: Tensor, space: JointSpace) -> None:
+        from ..solvers.linalg import null_basis
+
+        _, J = task.linearize(q[1:], family[1:])
+        self.N = null_basis(J, q.shape[1] - J.shape[-2])  # (T-1, n, k)
+        self.D = space.wrap(q[1:] - q[:-1])  # (T-1, n): segment t = waypoint t -> t+1
+        self._solved: dict[tuple[bool, ...], Tensor] = {}
+
+    def __call__(self, pinned: Tensor) -> Tensor:
+        key = tuple(pinned.tolist())
+        if key not in self._solved:
+            self._solved[key] = _energy_solve(self.N * (~pinned).to(self.N.dtype)[:, None, None], self.D)
+        return self._solved[key]
+
+
+def _energy_solve(N: Tensor, D: Tensor) -> Tensor:
+    """The displacements ``N a`` ``(V, n)`` of bases ``N: (V, n, k)`` that minimise the energy of the segments
+    ``D: (V, n)`` (segment ``t`` ends at waypoint ``t``; the last waypoint has no segment out)."""
+    V, k = N.shape[0], N.shape[-1]
+    H = N.new_zeros(V, k, V, k)
+    g = N.new_zeros(V, k)
+    eye = torch.eye(k, dtype=N.dtype, device=N.device)
+    idx = torch.arange(V, device=N.device)
     H[idx, :, idx, :] = eye  # segment into each waypoint
     H[idx[:-1], :, idx[:-1], :] += eye  # segment out of every waypoint but the last
     C = -(N[:-1].transpose(-1, -2) @ N[1:])  # (V-1, k, k) coupling of consecutive waypoints
@@ -260,7 +276,7 @@ def _energy_step(task, q: Tensor, family: Tensor, space: JointSpace, pinned: Ten
     H[idx[1:], :, idx[:-1], :] = C.transpose(-1, -2)
     g += (N.transpose(-1, -2) @ D.unsqueeze(-1))[..., 0]  # segment t-1 ends at waypoint t
     g[:-1] -= (N[:-1].transpose(-1, -2) @ D[1:].unsqueeze(-1))[..., 0]  # segment t starts at waypoint t
-    Hm = H.reshape(V * k, V * k) + 1e-9 * torch.eye(V * k, dtype=q.dtype, device=q.device)
+    Hm = H.reshape(V * k, V * k) + 1e-9 * torch.eye(V * k, dtype=N.dtype, device=N.device)
     a = torch.linalg.solve(Hm, -g.reshape(-1)).reshape(V, k)
     return (N @ a.unsqueeze(-1))[..., 0]
 
@@ -271,7 +287,7 @@ def smooth_on_manifolds(task, q: Tensor, family: Tensor, space: JointSpace, clea
     """Step 4 of the module docstring on ``q: (T, n)`` (row ``t`` on ``family[t]``'s manifold, row 0 fixed).
 
     Each iteration solves for the null-space displacements that minimise the path energy of the linearised
-    manifolds (:func:`_energy_step`, each row's move capped at ``max_move``), projects the moved waypoints back
+    manifolds (:class:`_EnergyStep`, each row's move capped at ``max_move``), projects the moved waypoints back
     onto their targets and accepts a waypoint's move only if the projection converged, it is free and its
     clearance stays above ``min(old clearance, keep_clearance)`` (so the smoothing does not pull the path onto
     the obstacles); refused waypoints are pinned and the step solved again for the others. A step that moves
@@ -284,12 +300,13 @@ def smooth_on_manifolds(task, q: Tensor, family: Tensor, space: JointSpace, clea
     energy = path_energy(q, space)
     for done in range(1, iterations + 1):  # noqa: B007
         floor = _clearance_floor(clearance, q, keep_clearance)
-        trial = _pinned_step(task, q, family, space, clearance, tol, max_move, floor)
+        step = _EnergyStep(task, q, family, space)
+        trial = _pinned_step(step, task, q, family, space, clearance, tol, max_move, floor)
         e = path_energy(trial, space)
         scale = 1.0
         while not bool(e < energy) and scale > 0.125 and not torch.equal(trial, q):
             scale *= 0.5
-            trial = _pinned_step(task, q, family, space, clearance, tol, max_move * scale, floor)
+            trial = _pinned_step(step, task, q, family, space, clearance, tol, max_move * scale, floor)
             e = path_energy(trial, space)
         if not bool(e < energy):
             break
@@ -309,13 +326,13 @@ def _clearance_floor(clearance: Clearance, q: Tensor, keep_clearance: float) -> 
     return None if dist is None else torch.clamp(dist, max=keep_clearance + clearance.margin)
 
 
-def _pinned_step(task, q: Tensor, family: Tensor, space: JointSpace, clearance: Clearance, tol: float,
-                 max_move: float, floor: Tensor | None, rounds: int = 3) -> Tensor:
+def _pinned_step(step: _EnergyStep, task, q: Tensor, family: Tensor, space: JointSpace, clearance: Clearance,
+                 tol: float, max_move: float, floor: Tensor | None, rounds: int = 3) -> Tensor:
     """One energy step; waypoints whose move is refused are pinned and the step re-solved (``rounds`` times)."""
     pinned = torch.zeros(q.shape[0] - 1, dtype=torch.bool, device=q.device)
     trial = q
     for _ in range(rounds):
-        d = _energy_step(task, q, family, space, pinned)
+        d = step(pinned)
         d = d * (max_move / torch.linalg.vector_norm(d, dim=-1, keepdim=True).clamp_min(max_move))
         trial, ok = _accepted_moves(task, q, d, family, space, clearance, tol, floor)
         refused = ~ok & ~pinned
