@@ -13,6 +13,7 @@ from torch_manifold.planning import Clearance, ManifoldPlan, check_segments
 from torch_manifold.planning.densify import LimitAware, densify_path, project_rows
 from torch_manifold.planning.graph import Graph, radius_edges
 from torch_manifold.planning.targets import align_family, family_interpolator
+from torch_manifold.sampling import paper_line_targets
 from torch_manifold.solvers import DampedStep, solve
 from torch_manifold.space import JointSpace, resolve_space
 
@@ -120,3 +121,26 @@ def test_held_values_stay_on_the_short_arc_when_a_quaternion_flips_sign():
 def test_the_plan_reports_its_length_and_status():
     plan = ManifoldPlan(path=torch.tensor([[0.0, 0.0], [3.0, 4.0]]), success=False, reason="blocked", planner="x")
     assert plan.length == pytest.approx(5.0) and len(plan) == 2 and "blocked" in repr(plan)
+
+
+def test_tracking_on_arrays_is_its_torch_twin_and_stops_before_an_unreachable_target(monkeypatch):
+    import torch_manifold.planning.densify as densify
+    from torch_manifold.arrays import kernel_for
+
+    space = resolve_space(PANDA)
+    fam = PANDA.check_target(paper_line_targets(30)[:8])  # 0.1 m apart along the paper's line
+    s0 = tm.sample_manifold(PANDA, fam[0], step=0.2, seed=0)
+    start = densify.project_rows(PANDA, s0.q[len(s0) // 2][None], fam[:1], 1e-10, space)[0][0]
+    fast = densify.track_rows(PANDA, start, fam, 1e-10, space)
+    assert fast.shape == (8, 7) and torch.equal(fast[0], start)
+    rn = PANDA.residual(fast, fam).norm(dim=-1)
+    assert float(rn.max()) <= 1e-10  # every row on its own target (the validated public residual)
+    assert float((fast[1:] - fast[:-1]).norm(dim=-1).max()) < 0.3  # the branch continued, no jump
+    monkeypatch.setattr(densify, "kernel_for", lambda task: kernel_for(task, "torch"))
+    general = densify.track_rows(PANDA, start, fam, 1e-10, space)
+    assert torch.allclose(fast, general, atol=1e-12, rtol=0)
+    far = fam.clone()
+    far[4, :3] = torch.tensor([3.0, 0.0, 0.4], dtype=torch.float64)  # 3 m away: out of reach
+    monkeypatch.undo()
+    cut = densify.track_rows(PANDA, start, far, 1e-10, space)
+    assert torch.equal(cut, fast[:4])

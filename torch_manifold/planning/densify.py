@@ -14,8 +14,9 @@ long, or the rounds run out.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, cast
 
+import numpy as np
 import torch
 
 from ..arrays import NumpyOps, kernel_for
@@ -76,6 +77,31 @@ def project_rows(task, q: Tensor, target: Tensor, tol: float, space: JointSpace,
         res = solve(solver_task, x, t, tol, max_iter, _NEWTON, rule="freeze", wrap=xspace.constrain)
         x, rn, converged = res.q, res.residual_norm, res.converged
     return kernel.tensor(x, q), kernel.tensor(rn, q), kernel.tensor(converged, q)
+
+
+def track_rows(task, q: Tensor, targets: Tensor, tol: float, space: JointSpace, max_iter: int = 25) -> Tensor:
+    """Sequential Newton continuation of ``q: (n,)`` along checked ``targets: (T, value_dim)``: ``(T', n)``, row 0
+    ``q`` and row ``t`` the projection (:func:`project_rows`) of row ``t - 1`` onto ``targets[t]``, stopping before the
+    first target it does not reach. On a numpy kernel the whole loop stays on arrays (one conversion each way, not
+    one per target); elsewhere it calls :func:`project_rows` target by target (its reference twin)."""
+    kernel = kernel_for(task)
+    if kernel.xp is not NumpyOps:
+        out = [q]
+        for t in range(1, targets.shape[0]):
+            x, _, ok = project_rows(task, out[-1][None], targets[t:t + 1], tol, space, max_iter)
+            if not bool(ok[0]):
+                break
+            out.append(x[0])
+        return torch.stack(out)
+    xspace, family = space.for_arrays(kernel.xp), kernel.array(targets)
+    rows = [kernel.array(q[None])]
+    for t in range(1, targets.shape[0]):
+        row, _, reached = row_kernel.newton_rows(kernel.linearize, cast(np.ndarray, xspace.constrain(rows[-1])),
+                                                 family[t:t + 1], tol, max_iter, xspace)
+        if not reached[0]:
+            break
+        rows.append(row)
+    return kernel.tensor(kernel.xp.concat(rows, 0), q)
 
 
 def residual_norms(task, q: Tensor, target: Tensor) -> Tensor:

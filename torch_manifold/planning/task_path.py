@@ -47,7 +47,7 @@ from .common import (
     endpoint_problem,
     onto_manifold,
 )
-from .densify import densify_path, project_rows
+from .densify import densify_path, project_rows, track_rows
 from .plan import ManifoldPlan, StageClock, failed_plan
 from .targets import align_family, family_interpolator
 
@@ -144,14 +144,8 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
 
 def track_family(task, fam: Tensor, start: Tensor, tol: float, space: JointSpace) -> Tensor:
     """Sequential minimum-norm Newton tracking of the family from ``start``: ``(T', n)`` the converged
-    solutions in order (the tracking stops at the first target it cannot reach)."""
-    out = [start]
-    for t in range(1, fam.shape[0]):
-        q, _, ok = project_rows(task, out[-1][None], fam[t:t + 1], tol, space)
-        if not bool(ok[0]):
-            break
-        out.append(q[0])
-    return torch.stack(out)
+    solutions in order (the tracking stops at the first target it cannot reach; :func:`.densify.track_rows`)."""
+    return track_rows(task, start, fam, tol, space)
 
 
 def _own_seeds(seeds: Tensor, fam: Tensor) -> Tensor:
