@@ -123,6 +123,32 @@ def test_the_plan_reports_its_length_and_status():
     assert plan.length == pytest.approx(5.0) and len(plan) == 2 and "blocked" in repr(plan)
 
 
+def test_the_numpy_lerp_is_the_torch_lerp_bit_for_bit():
+    from torch_manifold.planning.targets import lerp_rows, lerp_rows_torch
+
+    g = torch.Generator().manual_seed(3)
+    for T in (2, 3, 15):
+        table = torch.randn(T, 7, generator=g, dtype=torch.float64)
+        s = torch.cat((torch.rand(300, generator=g, dtype=torch.float64) * (T + 1) - 1,  # outside [0, T-1] too
+                       torch.arange(T, dtype=torch.float64), torch.tensor([T - 1 - 1e-12, 1e-300, -0.0])))
+        ours = lerp_rows(table.numpy(), s.numpy())
+        assert torch.equal(torch.from_numpy(ours), lerp_rows_torch(table, s))
+        inner = (s >= 0) & (s <= T - 1)  # and both are the lerp of the neighbouring rows (computed here)
+        k = s[inner].floor().long().clamp(max=T - 2)
+        u = (s[inner] - k)[:, None]
+        assert torch.allclose(torch.from_numpy(ours)[inner], table[k] + u * (table[k + 1] - table[k]), atol=1e-14)
+
+
+def test_the_held_values_are_the_same_on_both_interpolation_paths():
+    fam = align_family(PANDA, PANDA.check_target(paper_line_targets(6)))
+    at = family_interpolator(PANDA, fam)
+    s = torch.linspace(0, 5, 23, dtype=torch.float64)
+    fast = at(s)  # plain CPU parameters: the numpy lerp
+    general = at(s.clone().requires_grad_())  # a parameter that wants a gradient: the torch lerp
+    assert torch.equal(fast, general.detach())
+    assert torch.equal(fast[::22], fam[[0, 5]])  # the family itself at its own parameters
+
+
 def test_tracking_on_arrays_is_its_torch_twin_and_stops_before_an_unreachable_target(monkeypatch):
     import torch_manifold.planning.densify as densify
     from torch_manifold.arrays import kernel_for

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from typing import Callable
 
+import numpy as np
 import torch
 
 Tensor = torch.Tensor
@@ -46,14 +47,42 @@ def family_interpolator(task, targets: Tensor) -> Callable[[Tensor], Tensor]:
     """``target_at(s: (P,)) -> (P, value_dim)``: the held value at path parameters ``s`` in ``[0, T - 1]``
     (module docstring); ``targets: (T, value_dim)`` already checked and aligned (:func:`align_family`)."""
     T = targets.shape[0]
+    table = targets.detach().numpy() if _plain_cpu(targets) else None
 
     def target_at(s: Tensor) -> Tensor:
-        s = s.to(targets.dtype).clamp(0, T - 1)
-        k = torch.floor(s).long().clamp(max=max(T - 2, 0))
-        u = (s - k.to(s.dtype)).unsqueeze(-1)
         if T == 1:
             return targets.expand(s.shape[0], -1)
-        raw = (1 - u) * targets[k] + u * targets[k + 1]
+        if table is not None and _plain_cpu(s):
+            raw = torch.from_numpy(lerp_rows(table, s.numpy()))
+        else:
+            raw = lerp_rows_torch(targets, s)
         return task.check_target(raw)
 
     return target_at
+
+
+def lerp_rows_torch(table: Tensor, s: Tensor) -> Tensor:
+    """``(1 - u) table[k] + u table[k + 1]`` with ``k = floor(s)``, ``u = s - k`` (``s`` clamped to ``[0, T - 1]``,
+    the last segment ``k = T - 2`` holding ``s = T - 1``): ``(P, value_dim)`` of ``table: (T >= 2, value_dim)``,
+    ``s: (P,)``. :func:`lerp_rows` is its numpy twin (bitwise the same: every operation is one correctly rounded
+    float operation in both)."""
+    T = table.shape[0]
+    s = s.to(table.dtype).clamp(0, T - 1)
+    k = torch.floor(s).long().clamp(max=T - 2)
+    u = (s - k.to(s.dtype)).unsqueeze(-1)
+    return (1 - u) * table[k] + u * table[k + 1]
+
+
+def lerp_rows(table: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """:func:`lerp_rows_torch` on float arrays (a fraction of its cost on a few dozen rows: about 15 torch calls at
+    several microseconds each, against one microsecond per numpy call)."""
+    T = table.shape[0]
+    s = np.clip(s.astype(table.dtype, copy=False), 0, T - 1)
+    k = np.minimum(np.floor(s), T - 2)
+    u = (s - k)[:, None]
+    ki = k.astype(np.int64)
+    return (1 - u) * table[ki] + u * table[ki + 1]
+
+
+def _plain_cpu(t: Tensor) -> bool:
+    return t.device.type == "cpu" and not t.requires_grad
