@@ -60,15 +60,15 @@ def farthest_point_indices(points: Tensor, k: int, first: int = 0) -> Tensor:
     if points.dim() != 2:
         raise ManifoldError(f"points must have shape (N, n), got {tuple(points.shape)}")
     N = points.shape[0]
-    k = min(int(k), N)
+    k, first = min(int(k), N), int(first)
     if k < 1:
         raise ManifoldError("need k >= 1 and at least one point")
-    if not 0 <= int(first) < N:
+    if not 0 <= first < N:
         raise ManifoldError(f"first must index one of the {N} points, got {first}")
     pts = points.detach()
-    if plain_float64(pts):
-        return torch.as_tensor(farthest_rows(pts.numpy(), k, int(first)), device=points.device)
-    return farthest_rows_torch(pts, k, int(first))
+    if plain_float64(pts):  # a CPU tensor: the indices come back on the CPU
+        return torch.from_numpy(farthest_rows(pts.numpy(), k, first))
+    return farthest_rows_torch(pts, k, first)
 
 
 def farthest_rows(points: np.ndarray, k: int, first: int) -> np.ndarray:
