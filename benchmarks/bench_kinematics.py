@@ -20,7 +20,11 @@ samplers call once per iteration) by each backend, beside the kinematics alone:
 * ``pin FK+J``: pinocchio alone, ``computeFrameJacobian`` + the frame placement per row, on a model
   of the same URDF reduced to the arm (the floor any pinocchio-based path pays);
 * ``numpy FK+J``: :class:`~torch_manifold.kinematics.numpy_chain.NumpyChain`, the batched numpy twin of the
-  compiled chain (same algebra, numpy ops instead of torch ops) that the array path uses.
+  compiled chain (same algebra, numpy ops instead of torch ops) that the array path uses;
+* ``arrays numpy`` / ``arrays numba``: the array kernel's residual + Jacobian (what ``numpy kernel`` runs for
+  the pose kind from ``BATCHED_ERROR_ROWS`` on, or at every size with numba) on numpy alone
+  (``ArrayLinearize.numpy_rows``) and as its compiled twin (:mod:`torch_manifold.tasks.fused_kernel`, when
+  numba is installed), and ``numba FK+J``, that twin's kinematics alone.
 
 Table ``planar``: the 3-link planar arm's ``PlanarArm.linearize``, torch path against the numpy
 small-batch kernel (``auto``), and the numpy kernel alone.
@@ -34,6 +38,7 @@ Usage: ``python benchmarks/bench_kinematics.py [--quick] [--threads N]``
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 import time
 
@@ -43,6 +48,9 @@ import torch
 from torch_manifold import PlanarArm, robots
 from torch_manifold.kinematics import CompiledChain, NumpyChain
 from torch_manifold.kinematics.pinocchio_chain import pinocchio_available
+from torch_manifold.tasks.array_kernel import ArrayLinearize
+from torch_manifold.tasks.end_error_numpy import NumpyEndError
+from torch_manifold.tasks.fused_kernel import FusedLinearize, numba_available
 from torch_manifold.tasks.planar import PLANAR_MAX_BATCH
 from torch_manifold.tasks.small_batch import BATCHED_ERROR_ROWS, PINOCCHIO_MAX_BATCH
 
@@ -143,6 +151,10 @@ def linearize_rows(quick: bool, batches: tuple[int, ...]) -> list[dict]:
     target = auto_task.pose_target(torch.tensor([0.5, 0.0, 0.4]), torch.diag(torch.tensor([1.0, -1.0, -1.0])))
     checked = auto_task.check_target(target)
     checked_np = checked.numpy()
+    error = NumpyEndError("pose", range(6), (0.0, 0.0, 1.0))
+    plain = ArrayLinearize(torch_task.chain.spec, error, torch_task.chain.fk_and_jacobian)
+    compiled = FusedLinearize(torch_task.chain.spec, error) if numba_available() else None
+    prepared = plain.prepared(checked_np)
     gen = torch.Generator().manual_seed(1)
     rows = []
     for B in batches:
@@ -154,8 +166,13 @@ def linearize_rows(quick: bool, batches: tuple[int, ...]) -> list[dict]:
         T_ref, Jg_ref = torch_task.chain.fk_and_jacobian(q)
         diff = max(float((r - r_ref).abs().max()), float((J - J_ref).abs().max()),
                    float(np.abs(T_np - T_ref.numpy()).max()), float(np.abs(J_np - Jg_ref.numpy()).max()))
+        if compiled is not None:
+            diff = max(diff, *(float(np.abs(a - b).max()) for a, b in zip(compiled.rows(q_np, prepared),
+                                                                            plain.numpy_rows(q_np, prepared))))
         if diff > 1e-9:
             raise RuntimeError(f"the kinematics backends disagree by {diff:.2e} at B={B}")
+        extra = {} if compiled is None else {"fused": lambda q_np=q_np: compiled.rows(q_np, prepared),
+                                             "fused_fk": lambda q_np=q_np: compiled.fk_and_jacobian(q_np)}
         times = _median_times({
             "torch": lambda q=q: torch_task.linearize(q, checked),
             "pinocchio": lambda q=q: fast_task.linearize(q, checked),
@@ -164,6 +181,8 @@ def linearize_rows(quick: bool, batches: tuple[int, ...]) -> list[dict]:
             "array": lambda q_np=q_np: array_kernel(q_np, checked_np),
             "pin": lambda q_np=q_np: pin_alone(q_np),
             "numpy": lambda q_np=q_np: numpy_kernel(q_np),
+            "plain": lambda q_np=q_np: plain.numpy_rows(q_np, prepared),
+            **extra,
         }, *_settings(quick))
         us = {name: t * 1e6 for name, t in times.items()}
         rows.append({"table": "linearize", "B": B, "torch_us": us["torch"], "pinocchio_us": us["pinocchio"],
@@ -171,7 +190,9 @@ def linearize_rows(quick: bool, batches: tuple[int, ...]) -> list[dict]:
                      "pin_fk_jac_us": us["pin"],
                      "numpy_fk_jac_us": us["numpy"], "auto_backend": auto_task.backend_for(q, checked),
                      "speedup": us["torch"] / us["auto"], "pin_ratio": us["auto"] / us["pin"],
-                     "public_pin_ratio": us["public"] / us["pin"], "max_abs_diff": diff})
+                     "public_pin_ratio": us["public"] / us["pin"], "max_abs_diff": diff,
+                     "arrays_numpy_us": us["plain"], "arrays_numba_us": us.get("fused", math.nan),
+                     "numba_fk_jac_us": us.get("fused_fk", math.nan)})
     return rows
 
 
@@ -229,13 +250,14 @@ def table(rows: list[dict]) -> str:
                   f"{PINOCCHIO_MAX_BATCH}, pinocchio row by row below B = {BATCHED_ERROR_ROWS}, array kinematics from "
                   "there); us per call; ratios: torch / auto and auto (or public) / pinocchio alone.", "",
                   "| B | torch linearize | pinocchio linearize | auto linearize | auto backend "
-                  "| public residual_and_jacobian | numpy kernel | pinocchio FK+J alone | numpy FK+J | torch / auto "
-                  "| auto / pin | public / pin | max abs diff |",
-                  "|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+                  "| public residual_and_jacobian | numpy kernel | pinocchio FK+J alone | numpy FK+J | arrays numpy "
+                  "| arrays numba | numba FK+J | torch / auto | auto / pin | public / pin | max abs diff |",
+                  "|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         lines += [f"| {r['B']} | {r['torch_us']:.1f} | {r['pinocchio_us']:.1f} | {r['auto_us']:.1f} "
                   f"| {r['auto_backend']} | {r['public_us']:.1f} | {r['numpy_kernel_us']:.1f} "
                   f"| {r['pin_fk_jac_us']:.1f} "
-                  f"| {r['numpy_fk_jac_us']:.1f} | {r['speedup']:.1f}x | {r['pin_ratio']:.1f}x "
+                  f"| {r['numpy_fk_jac_us']:.1f} | {r['arrays_numpy_us']:.1f} | {r['arrays_numba_us']:.1f} "
+                  f"| {r['numba_fk_jac_us']:.1f} | {r['speedup']:.1f}x | {r['pin_ratio']:.1f}x "
                   f"| {r['public_pin_ratio']:.1f}x | {r['max_abs_diff']:.1e} |" for r in lin]
     planar = [r for r in rows if r.get("table") == "planar"]
     if planar:

@@ -4,6 +4,8 @@ import pathlib
 
 import pytest
 
+from torch_manifold.tasks.fused_kernel import numba_available
+
 pytest.importorskip("pytorch_kinematics")
 
 
@@ -27,7 +29,7 @@ def test_bench_kinematics_quick_rows():
     lin = [r for r in rows if r["table"] == "linearize"]
     assert [r["B"] for r in lin] == ([1, 4] if pinocchio_available() else [])
     for r in lin:  # the backends were checked to agree before timing
-        assert r["max_abs_diff"] < 1e-9 and r["auto_backend"] == "pinocchio"
+        assert r["max_abs_diff"] < 1e-9 and r["auto_backend"] == ("numba" if numba_available() else "pinocchio")
         timed = ("torch_us", "pinocchio_us", "auto_us", "public_us", "numpy_kernel_us", "pin_fk_jac_us",
                  "numpy_fk_jac_us")
         assert all(r[k] > 0 for k in timed)

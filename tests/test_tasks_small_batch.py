@@ -24,6 +24,7 @@ from torch_manifold.kinematics.pinocchio_chain import pinocchio_available
 from torch_manifold.tasks import small_batch as small_batch_module
 from torch_manifold.tasks.array_kernel import ArrayLinearize
 from torch_manifold.tasks.end_error_numpy import NumpyEndError
+from torch_manifold.tasks.fused_kernel import numba_available
 from torch_manifold.tasks.small_batch import BATCHED_ERROR_ROWS, PINOCCHIO_MAX_BATCH
 
 PANDA = robots.urdf_path("panda")
@@ -31,6 +32,12 @@ KINDS = ["position", "orientation", "pose", "axis", "position+axis"]
 COMPONENTS = {"position": ("z", "x"), "orientation": ("ry",), "pose": ("x", "rz", "ry"), "axis": ("a2",),
               "position+axis": ("y", "a1")}
 needs_pinocchio = pytest.mark.skipif(not pinocchio_available(), reason="pinocchio (the [fast] extra) is not installed")
+AUTO = "numba" if numba_available() else "pinocchio"  # what backend="auto" reports for the calls it takes
+
+
+@pytest.fixture
+def no_numba(monkeypatch):
+    monkeypatch.setenv("TORCH_MANIFOLD_NUMBA", "0")
 
 ROBOTS = {  # name -> (source, end, base)
     "panda": (PANDA, "panda_link8", None),
@@ -256,7 +263,7 @@ def test_the_validated_single_configuration_call_checks_like_the_batched_one_and
 
 # ---------------------------------------------------------------------------- dispatch
 @needs_pinocchio
-def test_auto_takes_plain_cpu_float64_calls_up_to_the_batch_limit():
+def test_auto_takes_plain_cpu_float64_calls_up_to_the_batch_limit(no_numba):
     task = robots.load("panda")
     assert task.backend == "auto"
     target = task.check_target(task(torch.zeros(7, dtype=torch.float64)))
@@ -267,6 +274,26 @@ def test_auto_takes_plain_cpu_float64_calls_up_to_the_batch_limit():
     explicit = robots.load("panda", backend="pinocchio")
     assert explicit.backend_for(torch.zeros(10 * PINOCCHIO_MAX_BATCH, 7, dtype=torch.float64), target) == "pinocchio"
     assert robots.load("panda", backend="torch").backend_for(torch.zeros(1, 7, dtype=torch.float64), target) == "torch"
+
+
+@needs_pinocchio
+@pytest.mark.skipif(not numba_available(), reason="numba (the [fast] extra) is not installed")
+def test_with_numba_auto_sends_every_plain_batch_of_the_array_kinds_to_the_compiled_kernel():
+    task = robots.load("panda")
+    target = task.check_target(task(torch.zeros(7, dtype=torch.float64)))
+    for B in (1, BATCHED_ERROR_ROWS - 1, PINOCCHIO_MAX_BATCH + 1, 10 * PINOCCHIO_MAX_BATCH):
+        assert task.backend_for(torch.zeros(B, 7, dtype=torch.float64), target) == "numba"
+    q = torch.full((3, 7), 0.2, dtype=torch.float64)
+    assert task.backend_for(q.requires_grad_(), target) == "torch"
+    assert task.backend_for(torch.zeros(0, 7, dtype=torch.float64), target) == "torch"
+    explicit = robots.load("panda", backend="pinocchio")  # pinocchio asked for: its rows stay pinocchio's
+    assert explicit.backend_for(torch.zeros(2, 7, dtype=torch.float64), target) == "pinocchio"
+    axis = robots.load("panda", kind="axis")  # no array error: pinocchio rows up to the limit
+    axis_target = axis.check_target(axis(torch.zeros(7, dtype=torch.float64)))
+    assert axis.backend_for(torch.zeros(2, 7, dtype=torch.float64), axis_target) == "pinocchio"
+    big = torch.rand(10 * PINOCCHIO_MAX_BATCH, 7, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    for a, b in zip(task.linearize(big, target), robots.load("panda", backend="torch").linearize(big, target)):
+        torch.testing.assert_close(a, b, atol=1e-12, rtol=0)
 
 
 @needs_pinocchio
@@ -304,14 +331,14 @@ def test_moving_the_task_switches_backends_and_back():
     task = robots.load("panda")
     q = torch.full((1, 7), 0.2, dtype=torch.float64)
     t64 = task.check_target(task(q))
-    assert task.backend_for(q, t64) == "pinocchio"
+    assert task.backend_for(q, t64) == AUTO
     task.float()
     t32 = task.check_target(task(q))
     assert task.backend_for(q.float(), t32) == "torch" and task.backend_for(q, t64) == "torch"
     task.double()  # buffers rounded to float32 on the way: pinocchio's exact URDF values now differ by ~1e-8
     assert task.backend_for(q, t64) == "torch" and "differ from the torch path" in task._small_batch.failure
     fresh = robots.load("panda").to(torch.float64)  # a no-op move keeps the backend
-    assert fresh.backend_for(q, t64) == "pinocchio"
+    assert fresh.backend_for(q, t64) == AUTO
 
 
 @needs_pinocchio
@@ -321,7 +348,7 @@ def test_copies_and_pickles_rebuild_the_backend():
     target = task.check_target(task(torch.zeros(7, dtype=torch.float64)))
     expected = task.linearize(q, target)
     for other in (copy.deepcopy(task), pickle.loads(pickle.dumps(task))):
-        assert other.backend_for(q, target) == "pinocchio"
+        assert other.backend_for(q, target) == AUTO
         for a, b in zip(other.linearize(q, target), expected):
             torch.testing.assert_close(a, b, atol=0, rtol=0)
 
@@ -367,7 +394,7 @@ def test_inference_mode_and_no_grad_calls_take_pinocchio():
     with torch.inference_mode():
         q_inf = torch.full((2, 7), 0.4, dtype=torch.float64)
         target = task.check_target(task(q_inf * 0.5))
-        assert task.backend_for(q_inf, target) == "pinocchio"
+        assert task.backend_for(q_inf, target) == AUTO
         for _ in range(2):  # no version counter on inference tensors: the by-value cache still serves them
             for a, b in zip(task.linearize(q_inf, target), expected):
                 torch.testing.assert_close(a, b, atol=1e-12, rtol=0)
@@ -376,7 +403,7 @@ def test_inference_mode_and_no_grad_calls_take_pinocchio():
                 torch.testing.assert_close(a, b, atol=1e-12, rtol=0)
     with torch.no_grad():
         target = task.check_target(task(q * 0.5))
-        assert task.backend_for(q, target) == "pinocchio"
+        assert task.backend_for(q, target) == AUTO
 
 
 def test_the_validated_call_sees_a_target_changed_in_place():
@@ -457,7 +484,8 @@ def test_numpy_kernel_equals_the_torch_path_on_numpy_arrays(kind):
 @pytest.mark.parametrize("kind", ["pose", "position+axis"])
 def test_numpy_kernel_sends_each_batch_size_to_its_backend(monkeypatch, kind):
     """pinocchio row by row below BATCHED_ERROR_ROWS; array kinematics up to the torch chain's batch-last size, that
-    chain's kinematics beyond (kinds with an array error); pinocchio rows to the limit, then torch (axis kinds)."""
+    chain's kinematics beyond (kinds with an array error; with numba, its compiled twin at every size); pinocchio
+    rows to the limit, then torch (axis kinds)."""
     task = robots.load("panda", kind=kind)
     rows, calls = task._small_batch, []
     assert rows.ready()  # the model is built (and checked against the torch chain) before the spies
@@ -470,13 +498,17 @@ def test_numpy_kernel_sends_each_batch_size_to_its_backend(monkeypatch, kind):
     if rows._arrays is not None:
         spy("arrays", rows._arrays.kinematics, "fk_and_jacobian")
         spy("chain", rows._arrays, "_reference")
+        if rows._arrays.fused is not None:
+            spy("fused", rows._arrays.fused, "rows")
     spy("torch", task, "_torch_linearize")
     kernel = task.numpy_kernel()
     target = task.check_target(task(torch.zeros(7, dtype=torch.float64))).numpy()
     sizes = (1, BATCHED_ERROR_ROWS - 1, BATCHED_ERROR_ROWS, PINOCCHIO_MAX_BATCH + 1, WIDE_BATCH)
     for B in sizes:
         kernel(np.zeros((B, 7)), target)
-    if kind == "pose":
+    if kind == "pose" and rows._arrays.fused is not None:
+        expected = ["fused"] * len(sizes)
+    elif kind == "pose":
         expected = ["rows", "rows", "arrays", "arrays", "chain"]
     else:
         expected = ["rows", "rows", "rows", "torch", "torch"]

@@ -8,7 +8,9 @@ size on, where they are faster) and the error from :meth:`NumpyEndError.batch`. 
 for its larger batches; without pinocchio it is the task's whole numpy kernel
 (:meth:`ChainTask.numpy_kernel <torch_manifold.tasks.chain.ChainTask.numpy_kernel>`). Its first use checks the
 array kinematics against the torch chain (a chain whose buffers were rounded by a float32 round trip no longer
-matches the URDF's exact values), so answers never depend on the kernel.
+matches the URDF's exact values), so answers never depend on the kernel. With numba installed, the same check
+admits the compiled twin (:mod:`.fused_kernel`), which then serves every call; :meth:`ArrayLinearize.numpy_rows`
+stays the plain numpy path.
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ from ..kinematics.compiled import WIDE_BATCH
 from ..kinematics.numpy_chain import NumpyChain
 from ..kinematics.spec import ChainSpec
 from .end_error_numpy import NumpyEndError, PreparedTargets
+from .fused_kernel import FusedLinearize, numba_available
 
 Tensor = torch.Tensor
 
@@ -78,26 +81,44 @@ class ArrayLinearize:
             raise ManifoldError(f"the {error.kind!r} task error has no array form")
         self.kinematics = NumpyChain(spec)
         self.prepared = PreparedCache(error)
-        self._error, self._reference = error, reference
+        self._spec, self._error, self._reference = spec, error, reference
         self.failure: str | None = None  # why the arrays disagree with the torch chain, once checked
+        self.fused: FusedLinearize | None = None  # the compiled twin, when numba is installed and it matches
         self._checked = False
 
     def ready(self) -> bool:
-        """Whether the array kinematics match the torch chain (checked on the first call, then remembered)."""
+        """Whether the array kinematics match the torch chain (checked on the first call, then remembered); the
+        compiled twin (:mod:`.fused_kernel`) is built and checked the same way when numba is installed."""
         if not self._checked:
             gap = kinematics_gap(self.kinematics.fk_and_jacobian, self._reference, self.kinematics.n)
             if gap > SELF_CHECK_TOL:
                 self.failure = f"the array kinematics differ from the torch path by {gap:.1e}"
+            elif numba_available():
+                fused = FusedLinearize(self._spec, self._error)
+                if kinematics_gap(fused.fk_and_jacobian, self._reference, self.kinematics.n) <= SELF_CHECK_TOL:
+                    self.fused = fused
             self._checked = True
         return self.failure is None
 
+    @property
+    def engine(self) -> str:
+        """``"numba"`` (the compiled twin serves the calls) or ``"numpy"``."""
+        return "numba" if self.fused is not None else "numpy"
+
     def reset(self) -> None:
         """Check again on next use (after ``.to()``: the torch chain may have changed)."""
-        self.failure, self._checked = None, False
+        self.failure, self.fused, self._checked = None, None, False
         self.prepared.clear()
 
     def rows(self, q: np.ndarray, prepared: PreparedTargets) -> tuple[np.ndarray, np.ndarray]:
-        """``r, J`` of contiguous float64 ``q (B, n)`` with prepared targets."""
+        """``r, J`` of contiguous float64 ``q (B, n)`` with prepared targets (the compiled twin at any batch when
+        it is there)."""
+        if self.fused is not None:
+            return self.fused.rows(q, prepared)
+        return self.numpy_rows(q, prepared)
+
+    def numpy_rows(self, q: np.ndarray, prepared: PreparedTargets) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`rows` on numpy alone (the compiled twin's reference)."""
         if q.shape[0] < WIDE_BATCH:
             T, Jg = self.kinematics.fk_and_jacobian(q)
         else:

@@ -37,9 +37,13 @@ Backends of :meth:`ChainTask.linearize` (``backend=``): ``"torch"``, the batched
 grad row by row with pinocchio and the error in Python floats (:mod:`torch_manifold.tasks.small_batch`,
 the same values to round-off; from :data:`~torch_manifold.tasks.small_batch.BATCHED_ERROR_ROWS` rows on,
 kinematics and error on arrays instead); ``"auto"`` (default), pinocchio for those calls up to
-:data:`~torch_manifold.tasks.small_batch.PINOCCHIO_MAX_BATCH` rows when it can, else torch. The samplers'
+:data:`~torch_manifold.tasks.small_batch.PINOCCHIO_MAX_BATCH` rows when it can, else torch; with numba (also
+``[fast]``) the compiled array kernel of the position, orientation and pose kinds takes those calls at every
+batch size instead. The samplers'
 numpy loops take :meth:`ChainTask.numpy_kernel`: the pinocchio backend's kernel, or without pinocchio the
-array kernel (:mod:`torch_manifold.tasks.array_kernel`) for the position, orientation and pose kinds.
+array kernel (:mod:`torch_manifold.tasks.array_kernel`) for the position, orientation and pose kinds; with numba
+installed (also ``[fast]``) those kinds' arrays go through its compiled twin at every batch size
+(:mod:`torch_manifold.tasks.fused_kernel`).
 """
 from __future__ import annotations
 
@@ -399,9 +403,12 @@ class ChainTask(TaskMap):
         return arrays
 
     def backend_for(self, q: Tensor, target: Tensor) -> str:
-        """``"pinocchio"`` or ``"torch"``: the backend :meth:`linearize` would use for this call."""
+        """``"numba"`` (the compiled array kernel), ``"pinocchio"`` or ``"torch"``: the backend :meth:`linearize`
+        would use for this call."""
         small_batch = self._small_batch
-        return "pinocchio" if small_batch is not None and small_batch.accepts(q, target) else "torch"
+        if small_batch is None or not small_batch.accepts(q, target):
+            return "torch"
+        return "numba" if small_batch.compiled else "pinocchio"
 
     def _apply(self, fn, *args, **kwargs):
         out = super()._apply(fn, *args, **kwargs)

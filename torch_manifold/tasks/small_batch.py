@@ -60,14 +60,17 @@ class PinocchioLinearize:
         max_batch: largest batch taken (``None``: any).
         arrays: the array kernel of the same task for the batches of :data:`BATCHED_ERROR_ROWS` rows and more
             (None: the kind has no array error, every batch runs row by row).
+        prefer_compiled: when the array kernel has its compiled twin (numba), send it every batch, of any size,
+            instead of pinocchio's rows (``backend="auto"``; ``"pinocchio"`` keeps pinocchio's rows).
     """
 
     def __init__(self, urdf_text: str, spec: ChainSpec, error: NumpyEndError,
                  reference: Callable[[Tensor], tuple[Tensor, Tensor]], max_batch: int | None,
-                 arrays: ArrayLinearize | None) -> None:
+                 arrays: ArrayLinearize | None, prefer_compiled: bool = False) -> None:
         self._urdf_text, self._spec, self._error = urdf_text, spec, error
         self._reference = reference
         self._arrays = arrays
+        self._prefer_compiled = prefer_compiled
         self._prepared = PreparedCache(error)
         self._last_target: tuple = (None, None, None)  # (checked target tensor, its version, prepared constants)
         self._n = spec.n
@@ -113,15 +116,28 @@ class PinocchioLinearize:
         return True
 
     @property
+    def compiled(self) -> bool:
+        """Whether the compiled array kernel takes every call (after :meth:`ready`; see ``prefer_compiled``)."""
+        arrays = self._arrays
+        return self._prefer_compiled and arrays is not None and arrays.fused is not None
+
+    def _limit(self) -> int | None:
+        """The largest batch taken (none for the compiled kernel)."""
+        return None if self.compiled else self.max_batch
+
+    @property
     def error_batchable(self) -> bool:
         """Whether the task error runs on arrays for this kind (:attr:`NumpyEndError.batchable`)."""
         return self._error.batchable
 
     def accepts(self, q: Tensor, target: Tensor) -> bool:
         """Whether this call can go through pinocchio (see the module docstring)."""
-        if not small_batch_eligible(q, target, self.max_batch):
+        if not small_batch_eligible(q, target, None):
             return False
-        return self._chain is not None or self.ready()  # a built model means no failure (reset() unbuilds)
+        if self._chain is None and not self.ready():  # a built model means no failure (reset() unbuilds)
+            return False
+        limit = self._limit()
+        return limit is None or q.shape[0] <= limit
 
     def rows_of(self, q) -> np.ndarray | None:
         """``q`` as a float64 array ``(B, n)`` when it is one configuration ``(n,)`` or a batch ``(B, n)`` this
@@ -130,9 +146,10 @@ class PinocchioLinearize:
         if not isinstance(q, Tensor) or not _plain(q) or _forward_ad._current_level >= 0:
             return None
         shape, n = q.shape, self._n
-        if not (shape == (n,) or (len(shape) == 2 and shape[1] == n and 1 <= shape[0] <= (self.max_batch or shape[0]))):
-            return None
         if self._chain is None and not self.ready():
+            return None
+        limit = self._limit()
+        if not (shape == (n,) or (len(shape) == 2 and shape[1] == n and 1 <= shape[0] <= (limit or shape[0]))):
             return None
         q_np = q.numpy().reshape(-1, n)
         # finite entries have a finite sum (an overflowing sum only sends the call to the general path)
@@ -159,10 +176,12 @@ class PinocchioLinearize:
     def _linearize(self, q: np.ndarray, prepared: PreparedTargets) -> tuple[np.ndarray, np.ndarray]:
         """``r (B, m)`` and ``J (B, m, n)`` of float64 ``q (B, n)``: pinocchio row by row below
         :data:`BATCHED_ERROR_ROWS` rows (and for the kinds without an array error), else batched kinematics
-        and the task error on arrays (:class:`~torch_manifold.tasks.array_kernel.ArrayLinearize`)."""
-        if q.shape[0] < BATCHED_ERROR_ROWS or self._arrays is None:
+        and the task error on arrays (:class:`~torch_manifold.tasks.array_kernel.ArrayLinearize`; with numba,
+        its compiled twin takes every batch)."""
+        arrays = self._arrays
+        if arrays is None or (q.shape[0] < BATCHED_ERROR_ROWS and not self.compiled):
             return self._linearize_rows(q, prepared)
-        return self._arrays.rows(q, prepared)
+        return arrays.rows(q, prepared)
 
     def _linearize_rows(self, q: np.ndarray, prepared: PreparedTargets) -> tuple[np.ndarray, np.ndarray]:
         """The pinocchio loop: ``r (B, m)`` and ``J (B, m, n)`` of ``q (B, n)``, one row at a time."""
@@ -212,8 +231,9 @@ def pinocchio_kernel(chain, error: NumpyEndError, backend: str, usable: bool,
         raise ManifoldError("backend='pinocchio' needs a chain read from a URDF (ChainTask.from_urdf)")
     if not pinocchio_available():
         raise ManifoldError("backend='pinocchio' needs pinocchio: pip install 'torch-manifold[fast]' (PyPI 'pin')")
+    auto = backend == "auto"
     kernel = PinocchioLinearize(text, chain.spec, error, chain.fk_and_jacobian,
-                                PINOCCHIO_MAX_BATCH if backend == "auto" else None, arrays)
+                                PINOCCHIO_MAX_BATCH if auto else None, arrays, prefer_compiled=auto)
     if not usable:
         kernel.failure = f"the chain is {chain.dtype}, not float64 on the CPU"
     elif backend == "pinocchio":

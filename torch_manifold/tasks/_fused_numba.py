@@ -1,0 +1,156 @@
+"""The compiled loops of :mod:`torch_manifold.tasks.fused_kernel` (imported only when numba is installed).
+
+One pass per row: the chain's joint frames ``F_j = F_{j-1} O'_j Rz(t_j)`` (or ``Tz(t_j)``), the end pose
+``F_k T_tail``, the geometric Jacobian (rows linear, angular; mimic columns summed into their master's),
+then the end-link error of :mod:`torch_manifold.tasks.end_error_numpy` (position ``p - p*``, orientation
+``log(R R*^T)`` with ``J_l^{-1}``) and its Jacobian. The formulas are those of the numpy twins, written out
+per entry; ``cache=True`` keeps the machine code between processes.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_SMALL = 1e-4  # as end_error_numpy
+_NEAR_PI_COS = -0.9
+
+
+@njit(cache=True)
+def _row_kinematics(q, b, origins, revolute, variable, multiplier, offset, tail, F, G, axes, points, end):
+    """Joint axes and origins ``(k, 3)`` in the world and the end pose ``end (4, 4)`` of row ``b`` of ``q``."""
+    for i in range(4):
+        for j in range(4):
+            F[i, j] = 1.0 if i == j else 0.0
+    for jt in range(origins.shape[0]):
+        t = q[b, variable[jt]] * multiplier[jt] + offset[jt]
+        O = origins[jt]
+        for i in range(4):
+            for j in range(4):
+                G[i, j] = F[i, 0] * O[0, j] + F[i, 1] * O[1, j] + F[i, 2] * O[2, j] + F[i, 3] * O[3, j]
+        if revolute[jt]:
+            c, s = math.cos(t), math.sin(t)
+            for i in range(4):
+                F[i, 0] = c * G[i, 0] + s * G[i, 1]
+                F[i, 1] = c * G[i, 1] - s * G[i, 0]
+                F[i, 2] = G[i, 2]
+                F[i, 3] = G[i, 3]
+        else:
+            for i in range(4):
+                F[i, 0], F[i, 1], F[i, 2] = G[i, 0], G[i, 1], G[i, 2]
+                F[i, 3] = G[i, 3] + t * G[i, 2]
+        for i in range(3):
+            axes[jt, i] = F[i, 2]
+            points[jt, i] = F[i, 3]
+    for i in range(4):
+        for j in range(4):
+            end[i, j] = F[i, 0] * tail[0, j] + F[i, 1] * tail[1, j] + F[i, 2] * tail[2, j] + F[i, 3] * tail[3, j]
+
+
+@njit(cache=True)
+def _row_jacobian(revolute, variable, multiplier, axes, points, end, Jg):
+    """The geometric Jacobian ``Jg (6, n)`` of one row from its joint axes, origins and end pose."""
+    Jg[:, :] = 0.0
+    for jt in range(axes.shape[0]):
+        v, m = variable[jt], multiplier[jt]
+        za, zb, zc = axes[jt, 0], axes[jt, 1], axes[jt, 2]
+        if revolute[jt]:
+            da, db, dc = end[0, 3] - points[jt, 0], end[1, 3] - points[jt, 1], end[2, 3] - points[jt, 2]
+            Jg[0, v] += m * (zb * dc - zc * db)
+            Jg[1, v] += m * (zc * da - za * dc)
+            Jg[2, v] += m * (za * db - zb * da)
+            Jg[3, v] += m * za
+            Jg[4, v] += m * zb
+            Jg[5, v] += m * zc
+        else:
+            Jg[0, v] += m * za
+            Jg[1, v] += m * zb
+            Jg[2, v] += m * zc
+
+
+@njit(cache=True)
+def fk_and_jacobian(q, origins, revolute, variable, multiplier, offset, tail):
+    """End poses ``(B, 4, 4)`` and geometric Jacobians ``(B, 6, n)`` of float64 ``q (B, n)``."""
+    B, k = q.shape[0], origins.shape[0]
+    F, G = np.empty((4, 4)), np.empty((4, 4))
+    axes, points = np.empty((k, 3)), np.empty((k, 3))
+    end, Jg = np.empty((B, 4, 4)), np.empty((B, 6, q.shape[1]))
+    for b in range(B):
+        _row_kinematics(q, b, origins, revolute, variable, multiplier, offset, tail, F, G, axes, points, end[b])
+        _row_jacobian(revolute, variable, multiplier, axes, points, end[b], Jg[b])
+    return end, Jg
+
+
+@njit(cache=True)
+def _rotation_log(M, e, Jinv):
+    """``e = log(M)`` (3,) and ``J_l^{-1}(e)`` (3, 3) of a rotation ``M (3, 3)`` (end_error_numpy's formulas)."""
+    vx, vy, vz = M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]
+    cos = min(1.0, max(-1.0, 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)))
+    sin = 0.5 * math.sqrt(vx * vx + vy * vy + vz * vz)
+    theta = math.atan2(sin, cos)
+    if cos >= _NEAR_PI_COS:
+        scale = 0.5 * theta / sin if sin > 0.0 else 0.5
+        e[0], e[1], e[2] = scale * vx, scale * vy, scale * vz
+    else:  # near a half turn: the row of (M + M^T)/2 - cos I with the largest diagonal is along the axis
+        k = 0
+        for i in (1, 2):
+            if M[i, i] > M[k, k]:
+                k = i
+        u = np.empty(3)
+        for j in range(3):
+            u[j] = 0.5 * (M[k, j] + M[j, k]) - (cos if j == k else 0.0)
+        norm = max(math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]), 1e-300)
+        scale = theta / norm if u[0] * vx + u[1] * vy + u[2] * vz >= 0.0 else -theta / norm
+        e[0], e[1], e[2] = scale * u[0], scale * u[1], scale * u[2]
+    if theta < _SMALL:
+        c = 1.0 / 12 + theta * theta / 720
+        hcoth = 1.0 - c * theta * theta
+    else:
+        half = 0.5 * theta
+        hcoth = half / math.tan(half)
+        c = (1.0 - hcoth) / (theta * theta)
+    for i in range(3):
+        for j in range(3):
+            Jinv[i, j] = c * e[i] * e[j] + (hcoth if i == j else 0.0)
+    Jinv[0, 1] += 0.5 * e[2]
+    Jinv[0, 2] -= 0.5 * e[1]
+    Jinv[1, 0] -= 0.5 * e[2]
+    Jinv[1, 2] += 0.5 * e[0]
+    Jinv[2, 0] += 0.5 * e[1]
+    Jinv[2, 1] -= 0.5 * e[0]
+
+
+@njit(cache=True)
+def end_error_rows(q, origins, revolute, variable, multiplier, offset, tail, position, orientation,
+                   readers, p_star):
+    """Residuals ``r (B, m)`` and Jacobians ``(B, m, n)`` of the end-link error, every row of the kind
+    (``m`` = 3 position + 3 orientation as flagged), against ``readers (1 or B, 4, 4)`` (``R*^T`` in the upper
+    left block) and ``p_star (1 or B, 3)`` (either may be empty when its part is off)."""
+    B, n, k = q.shape[0], q.shape[1], origins.shape[0]
+    P = 3 if position else 0
+    m = P + (3 if orientation else 0)
+    r, J = np.empty((B, m)), np.empty((B, m, n))
+    F, G, end, Jg = np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4)), np.empty((6, n))
+    axes, points = np.empty((k, 3)), np.empty((k, 3))
+    M, e, Jinv = np.empty((3, 3)), np.empty(3), np.empty((3, 3))
+    for b in range(B):
+        _row_kinematics(q, b, origins, revolute, variable, multiplier, offset, tail, F, G, axes, points, end)
+        _row_jacobian(revolute, variable, multiplier, axes, points, end, Jg)
+        if position:
+            t = 0 if p_star.shape[0] == 1 else b
+            for i in range(3):
+                r[b, i] = end[i, 3] - p_star[t, i]
+                for j in range(n):
+                    J[b, i, j] = Jg[i, j]
+        if orientation:
+            R = readers[0] if readers.shape[0] == 1 else readers[b]
+            for i in range(3):
+                for j in range(3):
+                    M[i, j] = end[i, 0] * R[0, j] + end[i, 1] * R[1, j] + end[i, 2] * R[2, j]
+            _rotation_log(M, e, Jinv)
+            for i in range(3):
+                r[b, P + i] = e[i]
+                for j in range(n):
+                    J[b, P + i, j] = Jinv[i, 0] * Jg[3, j] + Jinv[i, 1] * Jg[4, j] + Jinv[i, 2] * Jg[5, j]
+    return r, J
