@@ -296,12 +296,18 @@ def test_bad_configurations_raise(model):
     assert CollisionModel.from_task(from_text, urdf=text).num_spheres == CollisionModel.from_task(task).num_spheres
 
 
-def test_plain_float64_queries_take_the_numpy_frames_and_equal_the_torch_path(model, monkeypatch):
-    """Clearances, distances and centres of plain CPU float64 configurations come from the numpy twin of the chain;
-    they equal the torch path's, and gradients (q with grad) still flow through torch."""
+@pytest.mark.parametrize("engine", ["numpy", "numba"])
+def test_plain_float64_queries_take_the_numpy_frames_and_equal_the_torch_path(model, monkeypatch, engine):
+    """Clearances, distances and centres of plain CPU float64 configurations come from the numpy twin of the chain
+    (or its compiled twin, with numba); they equal the torch path's, and gradients (q with grad) still flow through
+    torch."""
     q = _configs(300, seed=4)
     assert model._frames_twin.ready()  # checked against the torch chain before the spy
-    twin = model._frames_twin.kinematics
+    if engine == "numba" and model._frames_twin.compiled is None:
+        pytest.skip("numba (the [fast] extra) is not installed")
+    if engine == "numpy":
+        monkeypatch.setattr(model._frames_twin, "compiled", None)
+    twin = model._frames_twin.compiled or model._frames_twin.kinematics
     calls = []
     original = twin.joint_frames
     monkeypatch.setattr(twin, "joint_frames", lambda x: calls.append(x.shape[0]) or original(x))

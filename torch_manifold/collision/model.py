@@ -275,10 +275,11 @@ class CollisionModel(nn.Module):
     def _joint_frames(self, q: Tensor) -> Tensor:
         """``chain.joint_frames(q)`` ``(B, K, 4, 4)``; from the chain's numpy twin
         (:class:`~torch_manifold.kinematics.NumpyChain`, checked against it once) for a plain CPU float64 ``q``
-        outside forward-mode AD, where numpy's stacked matmuls cost about half of torch's."""
+        outside forward-mode AD, where numpy's stacked matmuls cost about half of torch's (and its compiled twin,
+        with numba, a fraction of either)."""
         twin = self._frames_twin
         if twin is not None and plain_float64(q) and _forward_ad._current_level < 0 and twin.ready():
-            return torch.from_numpy(twin.kinematics.joint_frames(q.numpy()))
+            return torch.from_numpy(twin.joint_frames(q.numpy()))
         return self.chain.joint_frames(q)
 
     def _centres(self, q: Tensor) -> Tensor:
@@ -322,7 +323,7 @@ class CollisionModel(nn.Module):
         """:meth:`_chunk` on arrays: the same values and closest pairs, hard or smooth min."""
         assert self._frames_twin is not None
         buf = self._array_buffers()
-        X = _kernels_numpy.centres(buf["_W"], self._frames_twin.kinematics.joint_frames(q), buf["_frames_used"])
+        X = _kernels_numpy.centres(buf["_W"], self._frames_twin.joint_frames(q), buf["_frames_used"])
         B = q.shape[0]
         world, wi = np.full(B, np.inf), np.full(B, -1)
         self_d, si = world.copy(), wi.copy()

@@ -4,12 +4,14 @@
 * :func:`spec_from_urdf` / :func:`spec_from_pk`: read one from a URDF or a pytorch-kinematics chain;
   :func:`tip_links` lists a URDF's candidate end links;
 * :class:`CompiledChain`: the ``nn.Module`` computing ``forward_kinematics`` and ``fk_and_jacobian``;
-  :class:`NumpyChain` is its ``fk_and_jacobian`` on float64 numpy arrays (the samplers' array loops);
+  :class:`NumpyChain` is its ``fk_and_jacobian`` on float64 numpy arrays (the samplers' array loops) and
+  :class:`NumbaChain` the same compiled by numba (``[fast]``; :func:`numba_available`);
 * :class:`OrientationError`: ``log(R R*^T)`` and its Jacobian, fused (used by ``ChainTask``);
 * :class:`PinocchioChain`: the same chain as a reduced pinocchio model, for the optional
   small-batch backend (``pip install 'torch-manifold[fast]'``; :func:`pinocchio_available`).
 """
 from .compiled import WIDE_BATCH, CompiledChain
+from .numba_chain import NumbaChain, numba_available
 from .numpy_chain import NumpyChain
 from .orientation import OrientationError
 from .pinocchio_chain import PinocchioChain, pinocchio_available
@@ -21,6 +23,8 @@ __all__ = [
     "CompiledChain",
     "WIDE_BATCH",
     "NumpyChain",
+    "NumbaChain",
+    "numba_available",
     "OrientationError",
     "PinocchioChain",
     "pinocchio_available",

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from .compiled import local_transform_terms
+from .numba_chain import NumbaChain, numba_available
 from .spec import ChainSpec
 
 
@@ -82,12 +83,18 @@ class NumpyChain:
 class CheckedNumpyChain:
     """A :class:`NumpyChain` that stands in for a ``CompiledChain``'s plain CPU float64 calls once its joint frames
     are checked to equal the chain's (at three configurations, to 1e-9): a float32 chain, or one whose buffers a
-    float32 round trip rounded, keeps the torch path. Call :meth:`reset` after the chain moves (``.to()``)."""
+    float32 round trip rounded, keeps the torch path. With numba installed, its compiled twin
+    (:class:`~torch_manifold.kinematics.numba_chain.NumbaChain`) is checked the same way and then computes
+    :meth:`joint_frames`. Call :meth:`reset` after the chain moves (``.to()``)."""
 
     def __init__(self, chain) -> None:
         self.kinematics = NumpyChain(chain.spec)
+        self.compiled: NumbaChain | None = None
         self._chain = chain
         self._ok: bool | None = None
+
+    def _gap(self, joint_frames, q: np.ndarray, ref: np.ndarray) -> float:
+        return float(np.abs(joint_frames(q) - ref).max())
 
     def ready(self) -> bool:
         if self._ok is None:
@@ -96,8 +103,16 @@ class CheckedNumpyChain:
             if self._ok:
                 q = np.random.default_rng(0).uniform(-2.0, 2.0, size=(3, chain.n))
                 ref = chain.joint_frames(torch.from_numpy(q)).numpy()
-                self._ok = float(np.abs(self.kinematics.joint_frames(q) - ref).max()) <= 1e-9
+                self._ok = self._gap(self.kinematics.joint_frames, q, ref) <= 1e-9
+                if self._ok and numba_available():
+                    compiled = NumbaChain(chain.spec)
+                    self.compiled = compiled if self._gap(compiled.joint_frames, q, ref) <= 1e-9 else None
         return self._ok
 
+    def joint_frames(self, q: np.ndarray) -> np.ndarray:
+        """``(B, k + 2, 4, 4)`` of float64 ``q (B, n)`` (after :meth:`ready`): compiled when it can be."""
+        compiled = self.compiled
+        return self.kinematics.joint_frames(q) if compiled is None else compiled.joint_frames(q)
+
     def reset(self) -> None:
-        self._ok = None
+        self._ok, self.compiled = None, None

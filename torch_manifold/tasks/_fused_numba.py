@@ -1,10 +1,9 @@
-"""The compiled loops of :mod:`torch_manifold.tasks.fused_kernel` (imported only when numba is installed).
+"""The compiled loop of :mod:`torch_manifold.tasks.fused_kernel` (imported only when numba is installed).
 
-One pass per row: the chain's joint frames ``F_j = F_{j-1} O'_j Rz(t_j)`` (or ``Tz(t_j)``), the end pose
-``F_k T_tail``, the geometric Jacobian (rows linear, angular; mimic columns summed into their master's),
-then the end-link error of :mod:`torch_manifold.tasks.end_error_numpy` (position ``p - p*``, orientation
-``log(R R*^T)`` with ``J_l^{-1}``) and its Jacobian. The formulas are those of the numpy twins, written out
-per entry; ``cache=True`` keeps the machine code between processes.
+One pass per row: the chain's kinematics (:mod:`torch_manifold.kinematics._numba_loops`), then the end-link
+error of :mod:`torch_manifold.tasks.end_error_numpy` (position ``p - p*``, orientation ``log(R R*^T)`` with
+``J_l^{-1}``) and its Jacobian. The formulas are those of the numpy twin, written out per entry; ``cache=True``
+keeps the machine code between processes.
 """
 from __future__ import annotations
 
@@ -13,73 +12,10 @@ import math
 import numpy as np
 from numba import njit
 
+from ..kinematics._numba_loops import row_jacobian, row_kinematics
+
 _SMALL = 1e-4  # as end_error_numpy
 _NEAR_PI_COS = -0.9
-
-
-@njit(cache=True)
-def _row_kinematics(q, b, origins, revolute, variable, multiplier, offset, tail, F, G, axes, points, end):
-    """Joint axes and origins ``(k, 3)`` in the world and the end pose ``end (4, 4)`` of row ``b`` of ``q``."""
-    for i in range(4):
-        for j in range(4):
-            F[i, j] = 1.0 if i == j else 0.0
-    for jt in range(origins.shape[0]):
-        t = q[b, variable[jt]] * multiplier[jt] + offset[jt]
-        O = origins[jt]
-        for i in range(4):
-            for j in range(4):
-                G[i, j] = F[i, 0] * O[0, j] + F[i, 1] * O[1, j] + F[i, 2] * O[2, j] + F[i, 3] * O[3, j]
-        if revolute[jt]:
-            c, s = math.cos(t), math.sin(t)
-            for i in range(4):
-                F[i, 0] = c * G[i, 0] + s * G[i, 1]
-                F[i, 1] = c * G[i, 1] - s * G[i, 0]
-                F[i, 2] = G[i, 2]
-                F[i, 3] = G[i, 3]
-        else:
-            for i in range(4):
-                F[i, 0], F[i, 1], F[i, 2] = G[i, 0], G[i, 1], G[i, 2]
-                F[i, 3] = G[i, 3] + t * G[i, 2]
-        for i in range(3):
-            axes[jt, i] = F[i, 2]
-            points[jt, i] = F[i, 3]
-    for i in range(4):
-        for j in range(4):
-            end[i, j] = F[i, 0] * tail[0, j] + F[i, 1] * tail[1, j] + F[i, 2] * tail[2, j] + F[i, 3] * tail[3, j]
-
-
-@njit(cache=True)
-def _row_jacobian(revolute, variable, multiplier, axes, points, end, Jg):
-    """The geometric Jacobian ``Jg (6, n)`` of one row from its joint axes, origins and end pose."""
-    Jg[:, :] = 0.0
-    for jt in range(axes.shape[0]):
-        v, m = variable[jt], multiplier[jt]
-        za, zb, zc = axes[jt, 0], axes[jt, 1], axes[jt, 2]
-        if revolute[jt]:
-            da, db, dc = end[0, 3] - points[jt, 0], end[1, 3] - points[jt, 1], end[2, 3] - points[jt, 2]
-            Jg[0, v] += m * (zb * dc - zc * db)
-            Jg[1, v] += m * (zc * da - za * dc)
-            Jg[2, v] += m * (za * db - zb * da)
-            Jg[3, v] += m * za
-            Jg[4, v] += m * zb
-            Jg[5, v] += m * zc
-        else:
-            Jg[0, v] += m * za
-            Jg[1, v] += m * zb
-            Jg[2, v] += m * zc
-
-
-@njit(cache=True)
-def fk_and_jacobian(q, origins, revolute, variable, multiplier, offset, tail):
-    """End poses ``(B, 4, 4)`` and geometric Jacobians ``(B, 6, n)`` of float64 ``q (B, n)``."""
-    B, k = q.shape[0], origins.shape[0]
-    F, G = np.empty((4, 4)), np.empty((4, 4))
-    axes, points = np.empty((k, 3)), np.empty((k, 3))
-    end, Jg = np.empty((B, 4, 4)), np.empty((B, 6, q.shape[1]))
-    for b in range(B):
-        _row_kinematics(q, b, origins, revolute, variable, multiplier, offset, tail, F, G, axes, points, end[b])
-        _row_jacobian(revolute, variable, multiplier, axes, points, end[b], Jg[b])
-    return end, Jg
 
 
 @njit(cache=True)
@@ -135,8 +71,8 @@ def end_error_rows(q, origins, revolute, variable, multiplier, offset, tail, pos
     axes, points = np.empty((k, 3)), np.empty((k, 3))
     M, e, Jinv = np.empty((3, 3)), np.empty(3), np.empty((3, 3))
     for b in range(B):
-        _row_kinematics(q, b, origins, revolute, variable, multiplier, offset, tail, F, G, axes, points, end)
-        _row_jacobian(revolute, variable, multiplier, axes, points, end, Jg)
+        row_kinematics(q, b, origins, revolute, variable, multiplier, offset, tail, F, G, axes, points, end)
+        row_jacobian(revolute, variable, multiplier, axes, points, end, Jg)
         if position:
             t = 0 if p_star.shape[0] == 1 else b
             for i in range(3):
