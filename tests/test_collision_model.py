@@ -312,14 +312,15 @@ def test_plain_float64_queries_take_the_numpy_frames_and_equal_the_torch_path(mo
     original = twin.joint_frames
     monkeypatch.setattr(twin, "joint_frames", lambda x: calls.append(x.shape[0]) or original(x))
     fast = (model(q, smooth=None), model(q, smooth=0.01), model.sphere_centres(q), model.distances(q).world)
-    assert calls == [300, 300, 300, 300]
+    expected = [300] * (3 if engine == "numba" else 4)  # with numba the smooth query's loop has its own frames
+    assert calls == expected
     monkeypatch.setattr(model, "_frames_twin", None)  # the torch path alone
     reference = (model(q, smooth=None), model(q, smooth=0.01), model.sphere_centres(q), model.distances(q).world)
     for a, b in zip(fast, reference):
         torch.testing.assert_close(a, b, atol=1e-12, rtol=0)
     qg = q[:5].clone().requires_grad_(True)
     model(qg, smooth=0.01).sum().backward()
-    assert qg.grad is not None and bool(torch.isfinite(qg.grad).all()) and calls == [300, 300, 300, 300]
+    assert qg.grad is not None and bool(torch.isfinite(qg.grad).all()) and calls == expected
 
 
 def test_a_chain_rounded_by_a_float32_round_trip_keeps_the_torch_frames():

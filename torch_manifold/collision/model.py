@@ -14,7 +14,11 @@ the hard min's gradient). ``smooth=t`` evaluates every pair with autograd and re
 never above the hard min. Torch throughout: autograd, CUDA and ``.to(dtype)`` work; no host sync except
 the input check. The one exception is a contained fast path: a plain CPU float64 chunk of at most
 :data:`NUMPY_MAX_ROWS` rows (no gradient wanted; hard or smooth min) runs the same formulas on numpy arrays
-(:mod:`._kernels_numpy`), where a clearance query of a few dozen rows costs about half as much.
+(:mod:`._kernels_numpy`), where a clearance query of a few dozen rows costs about half as much; with numba
+installed its smooth queries, and :meth:`CollisionModel.smooth_distance_and_gradient` (the smooth clearance
+with its gradient, what trajectory optimisers need) for any plain CPU float64 batch, run as one compiled loop
+per configuration (:mod:`.compiled_clearance`: about 6 us per Panda configuration with its gradient, against
+about 65 us by autograd).
 """
 from __future__ import annotations
 
@@ -35,6 +39,7 @@ from ..kinematics.numpy_chain import CheckedNumpyChain
 from ..validation import as_batch
 from . import _kernels_numpy
 from ._kernels import closest_world, self_min, self_pair, self_rows, world_pair, world_rows
+from .compiled_clearance import smooth_clearance
 from .errors import CollisionError
 from .motion import lever_arms, variable_rates
 from .robot import RobotSpheres, build_robot_spheres, checkable_pairs
@@ -118,6 +123,8 @@ class CollisionModel(nn.Module):
     _self_rsum: Tensor
     _ob_owner: Tensor
     _levers: Tensor
+    _sphere_anchor: Tensor
+    _sphere_local: Tensor
     _rates: Tensor
 
     def __init__(self, chain, urdf: str | os.PathLike, obstacles: Sequence[Obstacle] | None = None,
@@ -230,6 +237,10 @@ class CollisionModel(nn.Module):
         self.register_buffer("_self_rsum", self.radii[self._self_i] + self.radii[self._self_j])
         anchored = np.stack([geo.offsets[int(link)] @ np.append(c, 1.0)
                              for link, c in zip(geo.sphere_link, geo.centres)])  # centres in their anchor frames
+        self.register_buffer("_sphere_anchor", torch.as_tensor(geo.anchors[geo.sphere_link], dtype=torch.long,
+                                                               device=device))  # (S,) joint frame of each sphere
+        self.register_buffer("_sphere_local", torch.as_tensor(np.ascontiguousarray(anchored[:, :3]), dtype=dtype,
+                                                              device=device))  # (S, 3) centre in that frame
         levers = lever_arms(self.chain.spec, geo.anchors[geo.sphere_link], anchored[:, :3])
         self._bounded = levers is not None  # revolute chains: segments can be certified free (motion.py)
         self.register_buffer("_levers", torch.as_tensor(np.zeros((S, 0)) if levers is None else levers.T.copy(),
@@ -320,9 +331,14 @@ class CollisionModel(nn.Module):
         return cached[1]
 
     def _chunk_on_arrays(self, q: np.ndarray, smooth: float | None, detail: bool) -> tuple[Tensor, ...]:
-        """:meth:`_chunk` on arrays: the same values and closest pairs, hard or smooth min."""
+        """:meth:`_chunk` on arrays: the same values and closest pairs, hard or smooth min (the smooth minima from
+        the compiled loop when numba is there and no closest pair is asked for)."""
         assert self._frames_twin is not None
         buf = self._array_buffers()
+        compiled = self._frames_twin.compiled
+        if compiled is not None and smooth is not None and not detail:
+            world, self_d, _, _ = smooth_clearance(compiled, buf, q, smooth, False)
+            return torch.from_numpy(world), torch.from_numpy(self_d)
         X = _kernels_numpy.centres(buf["_W"], self._frames_twin.joint_frames(q), buf["_frames_used"])
         B = q.shape[0]
         world, wi = np.full(B, np.inf), np.full(B, -1)
@@ -392,6 +408,28 @@ class CollisionModel(nn.Module):
         (world, self_d), single = self._batched(q, t, False)
         out = torch.minimum(world, self_d) if t is None else _softmin(torch.stack((world, self_d)), t)
         return out[0] if single else out
+
+    def smooth_distance_and_gradient(self, q: Tensor, smooth: float | None = None) -> tuple[Tensor, Tensor]:
+        """The smooth clearance ``(B,)`` (``forward(q, smooth)``) and its gradient ``(B, n)`` at ``q: (B, n)``, no
+        graph kept. ``smooth``: the temperature (default: the model's; one is needed). Plain CPU float64
+        configurations take the compiled loop when numba is installed (:mod:`.compiled_clearance`), others one
+        autograd pass; the gradient is zero where there is nothing to check (``+inf`` clearance)."""
+        t = self.smooth if smooth is None else positive(smooth, "smooth")
+        if t is None:
+            raise CollisionError("smooth_distance_and_gradient needs a temperature: pass smooth= (m) or build the "
+                                 "model with smooth=")
+        q, _ = as_batch(q, self.n)
+        q = q.to(device=self.radii.device, dtype=self.dtype)
+        twin = self._frames_twin
+        if (twin is not None and plain_float64(q) and _forward_ad._current_level < 0 and twin.ready()
+                and twin.compiled is not None):
+            _, _, c_np, grad_np = smooth_clearance(twin.compiled, self._array_buffers(), q.numpy(), t, True)
+            return torch.from_numpy(c_np), torch.from_numpy(grad_np)
+        x = q.detach().clone().requires_grad_(True)
+        with torch.enable_grad():
+            c = self(x, smooth=t)
+            (grad,) = torch.autograd.grad(c.sum(), x)
+        return c.detach(), torch.where(torch.isinf(c.detach()).unsqueeze(-1), 0.0, grad)
 
     def distances(self, q: Tensor, smooth: float | None = None) -> CollisionDistances:
         """World and self clearances separately, with which pair is closest (see :class:`CollisionDistances`)."""

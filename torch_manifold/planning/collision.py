@@ -92,6 +92,21 @@ class Clearance:
         return out.to(q.dtype)
 
 
+    def smooth_distance_and_gradient(self, q: Tensor, temperature: float | None) -> tuple[Tensor, Tensor]:
+        """:meth:`smooth_distance` ``(B,)`` and its gradient ``(B, n)`` at ``q: (B, n)``: a CollisionModel's own
+        :meth:`~torch_manifold.collision.CollisionModel.smooth_distance_and_gradient` (compiled with numba), else
+        one autograd pass."""
+        fn = self.fn
+        if temperature is not None and callable(getattr(fn, "smooth_distance_and_gradient", None)):
+            c, grad = fn.smooth_distance_and_gradient(q, temperature)
+            return c.to(q.dtype), grad.to(q.dtype)
+        x = q.detach().requires_grad_(True)
+        with torch.enable_grad():
+            c = self.smooth_distance(x, temperature)
+            (grad,) = torch.autograd.grad(c.sum(), x)
+        return c.detach(), grad
+
+
 def segment_points(a: Tensor, b: Tensor, pieces: Tensor, space: JointSpace) -> tuple[Tensor, Tensor]:
     """Interior points of the straight segments ``a[i] -> b[i]`` (``a, b: (S, n)``), ``pieces[i]`` equal parts each.
 

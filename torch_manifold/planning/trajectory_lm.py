@@ -5,8 +5,9 @@ The cost is a sum of squares ``1/2 sum_i r_i^2`` with
 * terminal: ``r = sqrt(w_m) d(q_H)``, Jacobian ``sqrt(w_m) grad d`` (the field's analytic gradient);
 * smoothness: ``r_t = sqrt(2 w_s) (q_t - q_{t-1})`` (the start fixed): the block-tridiagonal Laplacian;
 * collision: ``r_p = sqrt(2 w_c) relu(safety + margin - c(x_p))`` at every waypoint and segment midpoint,
-  Jacobian ``-sqrt(2 w_c) grad c(x_p)`` (one autograd pass gives every point's gradient: each point's
-  clearance depends on its own configuration only), a midpoint's split half and half on its two waypoints;
+  Jacobian ``-sqrt(2 w_c) grad c(x_p)`` (one gradient pass gives every point's gradient: each point's
+  clearance depends on its own configuration only; compiled with numba, else autograd), a midpoint's split
+  half and half on its two waypoints;
 * joint limits: ``r = sqrt(2 w_l) relu(q - upper)`` and ``relu(lower - q)``, diagonal.
 
 One iteration assembles ``J^T J`` and ``J^T r`` as a dense ``(H n, H n)`` matrix per candidate (``H n`` is
@@ -27,11 +28,9 @@ def _collision_gradients(cost, traj: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     and the active mask ``(B, 2H)``."""
     B, H, n = traj.shape
     full = torch.cat((cost.start.expand(B, 1, -1), traj), 1)
-    pts = torch.cat((traj, 0.5 * (full[:, 1:] + full[:, :-1])), 1).reshape(-1, n).detach().requires_grad_(True)
-    with torch.enable_grad():
-        c = cost.clearance.smooth_distance(pts, cost.temperature)
-        (grad,) = torch.autograd.grad(c.sum(), pts)
-    h = (cost.safety + cost.clearance.margin - c.detach()).reshape(B, 2 * H)
+    pts = torch.cat((traj, 0.5 * (full[:, 1:] + full[:, :-1])), 1).reshape(-1, n).detach()
+    c, grad = cost.clearance.smooth_distance_and_gradient(pts, cost.temperature)
+    h = (cost.safety + cost.clearance.margin - c).reshape(B, 2 * H)
     return h.clamp_min(0.0), grad.reshape(B, 2 * H, n), h > 0
 
 
