@@ -11,18 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..jit import lazy_loop
 from ..kinematics.numba_chain import NumbaChain
 
-_LOOP = None  # the compiled loop, imported on first use
-
-
-def _loop():
-    global _LOOP
-    if _LOOP is None:
-        from ._numba_clearance import smooth_clearance
-
-        _LOOP = smooth_clearance
-    return _LOOP
+_loop = lazy_loop("torch_manifold.collision._numba_clearance", "smooth_clearance")
 
 
 def smooth_clearance(chain: NumbaChain, buf: dict[str, np.ndarray], q: np.ndarray, temperature: float,

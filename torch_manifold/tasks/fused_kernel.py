@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kinematics.numba_chain import NumbaChain, numba_available
+from ..jit import lazy_loop, numba_available
+from ..kinematics.numba_chain import NumbaChain
 from ..kinematics.spec import ChainSpec
 from .end_error_numpy import NumpyEndError, PreparedTargets
 
@@ -18,17 +19,7 @@ __all__ = ["FusedLinearize", "numba_available"]
 
 _NO_ROWS = np.zeros((0, 3))
 _NO_READERS = np.zeros((0, 4, 4))
-_LOOP = None  # the compiled error loop, imported on first use
-
-
-def _error_loop():
-    """``_fused_numba.end_error_rows`` (its import compiles the loop, or loads its cached machine code)."""
-    global _LOOP
-    if _LOOP is None:
-        from ._fused_numba import end_error_rows
-
-        _LOOP = end_error_rows
-    return _LOOP
+_error_loop = lazy_loop("torch_manifold.tasks._fused_numba", "end_error_rows")
 
 
 class FusedLinearize:
