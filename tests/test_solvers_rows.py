@@ -19,6 +19,13 @@ from torch_manifold.space import resolve_space
 PANDA = tm.robots.load("panda", kind="pose")
 
 
+@pytest.fixture(autouse=True)
+def plain_numpy(monkeypatch):
+    """Both twins on numpy's own linear algebra: the compiled damped step (numba) rounds differently, and far from
+    a solution the iterates here carry round-off for several steps (it has its own equivalence tests)."""
+    monkeypatch.setenv("TORCH_MANIFOLD_NUMBA", "0")
+
+
 def _reference(task, q, target, tol, max_iter, space):
     kernel = kernel_for(task)
     xspace = space.for_arrays(kernel.xp)

@@ -6,16 +6,22 @@ imported on first use (the import compiles it, or loads the machine code cached 
 """
 from __future__ import annotations
 
+import functools
 import importlib
 import importlib.util
 import os
 from typing import Any, Callable
 
 
+@functools.cache
+def _numba_installed() -> bool:
+    return importlib.util.find_spec("numba") is not None
+
+
 def numba_available() -> bool:
-    """Whether numba is installed and not switched off by ``TORCH_MANIFOLD_NUMBA=0`` (checked without importing
-    it)."""
-    return os.environ.get("TORCH_MANIFOLD_NUMBA", "1") != "0" and importlib.util.find_spec("numba") is not None
+    """Whether numba is installed (looked up once, without importing it) and not switched off by
+    ``TORCH_MANIFOLD_NUMBA=0`` (read at every call)."""
+    return os.environ.get("TORCH_MANIFOLD_NUMBA", "1") != "0" and _numba_installed()
 
 
 def lazy_loop(module: str, name: str) -> Callable[[], Any]:

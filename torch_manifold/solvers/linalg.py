@@ -9,16 +9,30 @@ Every kernel takes torch tensors or numpy arrays (:mod:`torch_manifold.arrays`) 
 """
 from __future__ import annotations
 
+import numpy as np
+
 from ..arrays import Array, namespace
+from ..jit import lazy_loop, numba_available
+
+_damped_rows = lazy_loop("torch_manifold.solvers._numba_linalg", "damped_rows")
 
 
 def damped_step(J: Array, r: Array, damping: float = 1e-3, damping_floor: float = 1e-12) -> Array:
     """Levenberg-Marquardt step ``dq = -J^T (J J^T + lam I)^{-1} r`` with ``lam = damping ||r||^2 + damping_floor``.
 
-    ``J: (B, m, n)``, ``r: (B, m)`` -> ``dq: (B, n)``.
+    ``J: (B, m, n)``, ``r: (B, m)`` -> ``dq: (B, n)``. Float64 numpy rows take the compiled twin when numba is
+    installed (:mod:`torch_manifold.jit`); :func:`damped_solve` is the plain one.
     """
-    xp = namespace(J)
     lam = damping * (r * r).sum(-1) + damping_floor  # (B,)
+    if isinstance(J, np.ndarray) and J.dtype == np.float64 and r.dtype == np.float64 and numba_available():
+        return _damped_rows()(np.ascontiguousarray(J), np.ascontiguousarray(r), lam)
+    return damped_solve(J, r, lam)
+
+
+def damped_solve(J: Array, r: Array, lam: Array) -> Array:
+    """``-J^T (J J^T + lam I)^{-1} r`` of ``J: (B, m, n)``, ``r: (B, m)``, ``lam: (B,)`` in the arrays' own
+    library (the reference twin of the compiled rows)."""
+    xp = namespace(J)
     Jt = xp.mT(J)
     A = xp.add_diagonal(J @ Jt, lam)  # J J^T + lam I, in place on the fresh product
     return -(Jt @ xp.solve_values(A, r[..., None]))[..., 0]
