@@ -2,7 +2,8 @@
 
 Table ``single``: one manifold per call (medians, one torch thread). For every case the traversal runs on
 the fast path (``backend="auto"``: the loops on numpy arrays and the task's native small-batch kernel where
-it has one) and on the general path (``backend="torch"``), beside the seed's reported time and our batched
+it has one; with numba installed, the compiled twins of the array kinematics, task error and damped step,
+:mod:`torch_manifold.jit`) and on the general path (``backend="torch"``), beside the seed's reported time and our batched
 random IK on the *same* kernels at the *same* sample count (so the ratio compares like with like).
 
 Table ``kd``: manifolds of dimension >= 2: the paper's 2-D example (3-link planar arm, task x = 0.05) at

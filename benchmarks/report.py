@@ -182,7 +182,7 @@ def in_text(gp_rows: list[dict], proj_rows: list[dict], ode_rows: list[dict]) ->
 _HEADLINES = (
     ("speed", "## Sampling at the arithmetic limit",
      "One manifold per call, one torch thread: the fast path (numpy loops, native kinematics where the task "
-     "has them) and the general torch path, beside the seed's time and batched random IK on the same kernels "
+     "has them; with numba, the kinematics, task error and damped steps compiled) and the general torch path, beside the seed's time and batched random IK on the same kernels "
      "at the same sample count; then the k-D runs with their time and peak memory (fresh processes)."),
     ("collision", "## Collision model against Drake",
      "Sphere cover of the URDF collision geometry against Drake's exact signed distances on random "
