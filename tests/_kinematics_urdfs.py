@@ -114,6 +114,33 @@ THIRD_PARTY = {  # name -> (URDF path in example-robot-data's robots folder, bas
 }
 
 
+def chain_cases(extra=None):
+    """``{name: (source, end, base)}``: the Panda (flange, hand TCP, a mimic finger), the branched URDF (prismatic
+    and mimic joints; from its base and from an inner link), the one-tip URDF and the third-party URDFs present,
+    plus ``extra``."""
+    from torch_manifold import robots
+
+    panda = robots.urdf_path("panda")
+    cases = {"panda": (panda, "panda_link8", None), "panda_tcp": (panda, "panda_hand_tcp", None),
+             "panda_rightfinger_mimic": (panda, "panda_rightfinger", None),
+             "branched_prismatic_mimic": (BRANCHED, "finger_b", None), "branched_from_l3": (BRANCHED, "finger_b", "l3"),
+             "one_tip": (ONE_TIP, "flange", None), **(extra or {})}
+    for name in ("erd_panda", "ur5", "kinova"):
+        if third_party(name) is not None:
+            path, base, end = third_party(name)
+            cases[name] = (path, end, base)
+    return cases
+
+
+def random_configurations(chain, B, seed):
+    """``(B, n)`` uniform inside the chain's limits clipped to [-pi, pi] (numpy)."""
+    import math
+
+    lo = chain.lower.clamp(min=-math.pi).numpy()
+    hi = chain.upper.clamp(max=math.pi).numpy()
+    return lo + (hi - lo) * np.random.default_rng(seed).random((B, chain.n))
+
+
 def third_party(name):
     """``(path, base, end)`` of a third-party URDF (paths in ``THIRD_PARTY`` are relative to example-robot-data's
     robots folder). A missing example-robot-data is an error (see ``_example_robot_data``); with

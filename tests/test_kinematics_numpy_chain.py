@@ -1,35 +1,16 @@
 """NumpyChain, the array twin of CompiledChain.fk_and_jacobian: equal to the torch chain on the Panda (flange, a mimic
 finger), prismatic and mimic joints, a chain from an inner base and third-party URDFs; its Jacobian against central
 differences of its own poses."""
-import math
 
 import numpy as np
 import pytest
 import torch
-from _kinematics_urdfs import BRANCHED, ONE_TIP, third_party
+from _kinematics_urdfs import chain_cases, random_configurations
 
-from torch_manifold import robots
-from torch_manifold.kinematics import CompiledChain
-from torch_manifold.kinematics import NumpyChain
+from torch_manifold.kinematics import CompiledChain, NumpyChain
 
-CHAINS = {  # name -> (source, end, base)
-    "panda": (robots.urdf_path("panda"), "panda_link8", None),
-    "panda_tcp": (robots.urdf_path("panda"), "panda_hand_tcp", None),
-    "panda_rightfinger_mimic": (robots.urdf_path("panda"), "panda_rightfinger", None),
-    "branched_prismatic_mimic": (BRANCHED, "finger_b", None),
-    "branched_from_l3": (BRANCHED, "finger_b", "l3"),
-    "one_tip": (ONE_TIP, "flange", None),
-}
-for _name in ("erd_panda", "ur5", "kinova"):
-    if third_party(_name) is not None:
-        _path, _base, _end = third_party(_name)
-        CHAINS[_name] = (_path, _end, _base)
-
-
-def _random_q(chain, B, seed):
-    lo = chain.lower.clamp(min=-math.pi).numpy()
-    hi = chain.upper.clamp(max=math.pi).numpy()
-    return lo + (hi - lo) * np.random.default_rng(seed).random((B, chain.n))
+CHAINS = chain_cases()
+_random_q = random_configurations
 
 
 @pytest.mark.parametrize("name", sorted(CHAINS))

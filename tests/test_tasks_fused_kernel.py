@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from _kinematics_urdfs import BRANCHED, third_party
+from _kinematics_urdfs import chain_cases, random_configurations
 
 from torch_manifold import robots, sample_manifold
 from torch_manifold.tasks import ChainTask
@@ -30,17 +30,9 @@ REVOLUTE_MIMIC = """<robot name="m"><link name="a"/><link name="b"/><link name="
   <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
 </robot>"""
 
-CHAINS = {  # name -> (source, end, base)
-    "panda": (robots.urdf_path("panda"), "panda_link8", None),
-    "panda_rightfinger_mimic": (robots.urdf_path("panda"), "panda_rightfinger", None),
-    "branched_prismatic_mimic": (BRANCHED, "finger_b", None),
-    "branched_from_l3": (BRANCHED, "finger_b", "l3"),
-    "revolute_mimic": (REVOLUTE_MIMIC, "e", None),
-}
-for _name in ("erd_panda", "ur5", "kinova"):
-    if third_party(_name) is not None:
-        _path, _base, _end = third_party(_name)
-        CHAINS[_name] = (_path, _end, _base)
+CHAINS = {name: case for name, case in chain_cases({"revolute_mimic": (REVOLUTE_MIMIC, "e", None)}).items()
+          if name not in ("panda_tcp", "one_tip")}
+
 
 CASES = [(name, kind, None) for name in sorted(CHAINS) for kind in ("position", "orientation", "pose")]
 CASES += [("panda", "pose", ["x", "z", "ry"]), ("branched_prismatic_mimic", "orientation", ["rz", "rx"])]
@@ -53,9 +45,7 @@ def _task(name, kind, components=None, backend="auto"):
 
 
 def _random_q(task, B, seed):
-    lo = task.chain.lower.clamp(min=-math.pi).numpy()
-    hi = task.chain.upper.clamp(max=math.pi).numpy()
-    return lo + (hi - lo) * np.random.default_rng(seed).random((B, task.n))
+    return random_configurations(task.chain, B, seed)
 
 
 def _kernels(task) -> ArrayLinearize:
