@@ -7,7 +7,9 @@ At a batch of one, the torch path costs tens of kernel launches for a few hundre
 shapes, dtype and values (to round-off) as the torch path, which stays the reference twin. From
 :data:`BATCHED_ERROR_ROWS` rows on, the position and orientation kinds take the whole batch at once
 instead: kinematics on arrays (:class:`~torch_manifold.kinematics.numpy_chain.NumpyChain`) and the
-error on arrays, which costs less than a loop over pinocchio there.
+error on arrays, which costs less than a loop over pinocchio there; with numba installed and ``backend="auto"``,
+the compiled twin of that array kernel (:mod:`torch_manifold.tasks.fused_kernel`) takes every batch of those
+kinds, any size, instead.
 
 It takes a call only when nothing the torch path offers is needed (:meth:`PinocchioLinearize.accepts`):
 CPU float64 tensors that do not require grad, outside ``torch.func`` transforms and forward-mode
@@ -131,7 +133,8 @@ class PinocchioLinearize:
         return self._error.batchable
 
     def accepts(self, q: Tensor, target: Tensor) -> bool:
-        """Whether this call can go through pinocchio (see the module docstring)."""
+        """Whether this call can skip torch: pinocchio's rows or, with numba and ``backend="auto"``, the compiled
+        array kernel (see the module docstring)."""
         if not small_batch_eligible(q, target, None):
             return False
         if self._chain is None and not self.ready():  # a built model means no failure (reset() unbuilds)
