@@ -76,6 +76,85 @@ def test_without_a_task_the_field_distance_decides(field):
     assert float(field.query(plan.path[-1:]).distance[0]) <= 1e-2
 
 
+class _Recording:
+    """A field that answers through a GP and records its query batch sizes; no ``samples`` member."""
+
+    def __init__(self, gp):
+        self.gp, self.n, self.lengthscale, self.max_distance = gp, gp.n, gp.lengthscale, float(gp.max_distance)
+        self.batches = []
+
+    def query(self, q):
+        self.batches.append(q.shape[0])
+        return self.gp.query(q)
+
+
+class _WithSamples(_Recording):
+    def __init__(self, gp, samples):
+        super().__init__(gp)
+        self.samples = samples
+
+
+def _gap(a, b):
+    """The largest distance from a row of ``a`` to its nearest row of ``b`` (exact differences, no cdist)."""
+    return float((a[:, None] - b[None]).square().sum(-1).min(-1).values.max().sqrt())
+
+
+@pytest.fixture
+def aims(monkeypatch):
+    """The goals each optimisation starts toward (step 1's output), recorded."""
+    from torch_manifold.planning import to_manifold
+
+    seen, lines = [], to_manifold._straight_lines
+    monkeypatch.setattr(to_manifold, "_straight_lines", lambda start, goals, *a: seen.append(goals) or lines(
+        start, goals, *a))
+    return seen
+
+
+def test_the_goals_are_the_fields_nearest_roomy_samples_without_random_projections(field, aims):
+    start = _free_start(1)
+    known = _WithSamples(field, field.samples)
+    plan = plan_to_manifold(known, start, collision=MODEL, task=PANDA, target=TARGET)
+    assert plan.success, plan.reason
+    assert max(known.batches) < 256  # no batch of random starts was projected
+    samples = field.samples
+    inside = ((samples >= PANDA.lower) & (samples <= PANDA.upper)).all(-1)
+    roomy = samples[inside & (MODEL(samples) > 0.03)]  # the default safety: clear of the collision hinge
+    nearest = torch.sort((roomy - start).square().sum(-1)).values[3 * 8 - 1]  # 3 n_candidates nearest
+    goals = aims[0]
+    assert goals.shape[0] >= 2
+    assert bool(((goals - start).square().sum(-1) <= nearest + 1e-12).all())
+    assert _gap(goals, roomy) <= 1e-12  # each goal is one of them
+    drawn = _Recording(field)
+    plan = plan_to_manifold(drawn, start, collision=MODEL, task=PANDA, target=TARGET)
+    assert plan.success and max(drawn.batches) >= 256  # without samples: drawn by projecting random starts
+
+
+def test_samples_in_collision_or_outside_the_limits_are_never_aimed_at(field, aims):
+    start = _free_start(1)
+    wall = float(start[0]) + 0.2
+    in_wall = start + torch.tensor([0.25, 0, 0, 0, 0, 0, 0], dtype=torch.float64)  # beyond the joint-space wall
+    j = int(torch.argmin(PANDA.upper - start))
+    outside = start.clone()
+    outside[j] = PANDA.upper[j] + 0.01  # the nearest sample of all, but outside the limits
+    known = _WithSamples(field, torch.cat((in_wall[None], outside[None], field.samples)))
+    plan_to_manifold(known, start, collision=lambda q: wall - q[:, 0], task=PANDA, target=TARGET, escalations=0)
+    goals = aims[0]
+    assert bool((goals[:, 0] < wall).all())
+    assert bool(((goals >= PANDA.lower) & (goals <= PANDA.upper)).all())
+    assert _gap(goals, field.samples) <= 1e-12
+
+
+def test_a_field_whose_samples_are_all_in_collision_falls_back_to_drawn_goals(field, aims):
+    start = _free_start(1)
+    blocked = field.samples[:3]
+    cage = lambda q: (q[:, None] - blocked[None]).square().sum(-1).min(-1).values - 1e-6  # noqa: E731
+    known = _WithSamples(field, blocked)
+    plan = plan_to_manifold(known, start, collision=cage, task=PANDA, target=TARGET, escalations=0)
+    assert max(known.batches) >= 256 and len(aims) >= 1
+    assert float(torch.cdist(aims[0], blocked).min()) > 1e-6
+    assert plan.success or plan.reason
+
+
 def test_the_gauss_newton_gradient_is_the_cost_gradient(field):
     space = resolve_space(PANDA)
     start = _free_start(3)
@@ -134,19 +213,23 @@ def test_levenberg_marquardt_candidates_are_independent(field):
     assert bool((cost(together) < cost(init)).all())
 
 
-def test_levenberg_marquardt_stops_at_the_first_iterate_some_candidate_is_ready(field, monkeypatch):
+def test_levenberg_marquardt_stops_at_the_first_iterate_some_candidate_is_ready(field):
     """Stopping from the accepted evaluations gives the first k-iteration result that cost.ready() accepts."""
-    from torch_manifold.planning import trajectory_lm
+    from torch_manifold.planning.trajectory_lm import gauss_newton_trajectory as plain
 
-    plain, calls = trajectory_lm.gauss_newton_trajectory, []
-    monkeypatch.setattr(trajectory_lm, "gauss_newton_trajectory",
-                        lambda cost, init, it, **kw: calls.append((cost, init.clone(), it)) or plain(cost, init, it, **kw))
-    plan_to_manifold(field, _free_start(2), collision=MODEL, task=PANDA, target=TARGET)
-    cost, init, iterations = calls[0]
-    cost.reach = 0.17  # here the first candidate clears every hinge at iteration 3 with its end 0.167 from the manifold
+    start, iterations = _free_start(2), 8
+    g = torch.Generator().manual_seed(2)
+    near = field.samples[torch.argsort((field.samples - start).norm(dim=-1))[:4]]
+    aims = near + 0.05 * torch.randn(4, 7, generator=g, dtype=torch.float64)  # off the manifold: work to do
+    init = start + (torch.arange(1, 13, dtype=torch.float64) / 12)[None, :, None] * (aims - start)[:, None]
+    cost = ReachCost(field, start, Clearance(MODEL), resolve_space(PANDA), 1e4, 1.0, 1e4, 0.03, 0.01)
+    with torch.no_grad():  # reach: the field distance of the best hinge-free candidate after 4 iterations
+        mid = plain(cost, init, 4)
+        clear = (cost.collision(mid) == 0) & (cost.limits(mid) == 0)
+        cost.reach = float(cost._terminal(mid[:, -1])[1][clear].min())
     ready = [cost.ready(plain(cost, init, k)) for k in range(iterations + 1)]
     k = ready.index(True)
-    assert 0 < k < iterations
+    assert 0 < k <= 4 and not ready[0]
     torch.testing.assert_close(plain(cost, init, iterations, stop_when_ready=True), plain(cost, init, k),
                                rtol=0, atol=0)
     cost.reach = 0.0  # never ready: the whole run

@@ -14,7 +14,9 @@ validate a field and its query batch, :func:`query_finite` answers rows the fiel
 
 Optional members a field may have (read with ``getattr``, never required): ``lengthscale`` (the SE kernel's
 ``l``, used by the mean-shift step), ``max_distance`` (the cap of ``distance``: a row at the cap is beyond
-the field's reach), ``dtype`` and ``device`` (else read from an ``nn.Module``'s buffers).
+the field's reach), ``dtype`` and ``device`` (else read from an ``nn.Module``'s buffers), ``samples``
+(configurations ``(N, n)`` known to lie on the manifold, e.g. those it was fitted on: read by
+:func:`field_samples`).
 
 Input rules shared by every layer above (:func:`field_batch`): integer and bool ``q`` are converted to the
 field's dtype (:func:`field_dtype`); a ``q`` on another device than the field is refused with both devices
@@ -113,6 +115,24 @@ def field_device(field: Any) -> torch.device | None:
         for t in _module_tensors(field):
             return t.device
     return None
+
+
+def field_samples(field: Any, n: int) -> Tensor | None:
+    """The optional ``samples`` member of a field: configurations ``(N, n)`` on its manifold (a method or an
+    attribute), ``None`` when the field has none; anything other than a finite floating ``(N, n)`` tensor is
+    refused by name."""
+    samples = getattr(field, "samples", None)
+    if callable(samples):
+        samples = samples()
+    if samples is None:
+        return None
+    if not isinstance(samples, torch.Tensor) or not samples.is_floating_point() or samples.dim() != 2 \
+            or samples.shape[1] != n:
+        raise ManifoldTypeError(f"{type(field).__name__}.samples must be a floating (N, {n}) tensor of "
+                                f"configurations, got {type(samples).__name__} {tuple(getattr(samples, 'shape', ()))}")
+    if samples.numel() and not bool(torch.isfinite(samples).all()):
+        raise ManifoldError(f"{type(field).__name__}.samples contains NaN or inf")
+    return samples.detach()
 
 
 def _module_tensors(module: nn.Module) -> Iterator[Tensor]:

@@ -142,6 +142,17 @@ class SEKernel(nn.Module):
         qp = q.index_select(-1, self._periodic_index)
         return torch.cat((q.index_select(-1, self._free_index), torch.cos(qp), torch.sin(qp)), dim=-1)
 
+    def configurations(self, e: Tensor) -> Tensor:
+        """Inverse of :meth:`features`: ``(..., D) -> (..., n)``; periodic joints of the chordal features come back
+        as ``atan2(sin, cos)`` in ``(-pi, pi]`` (the same angle modulo ``2 pi``), wrap-mode features as they are."""
+        if self._wrap or not self._per_idx:
+            return e
+        nf, npd = len(self._free_idx), len(self._per_idx)
+        angles = torch.atan2(e[..., nf + npd:], e[..., nf:nf + npd])
+        if nf == 0:
+            return angles
+        return torch.cat((e[..., :nf], angles), dim=-1).index_select(-1, self._joint_order)
+
     def pullback(self, q: Tensor, g: Tensor) -> Tensor:
         """Map a feature-space gradient ``g: (..., D)`` to joint space ``(..., n)`` (chain rule of ``e``)."""
         if not self._per_idx:

@@ -237,6 +237,20 @@ class ManifoldGP(nn.Module):
         return int((self.source == torch.arange(self.source.numel(), device=self.source.device)).sum())
 
     @property
+    def samples(self) -> Tensor:
+        """The configurations the model was fitted on, ``(N, n)`` (without wrap mode's images), recovered from the
+        stored features (:meth:`~torch_manifold.gp.kernels.SEKernel.configurations`: periodic joints in
+        ``(-pi, pi]``); ``(0, n)`` before a fit. A field's optional ``samples`` member (:mod:`torch_manifold.field`):
+        points known to lie on the manifold, e.g. the goal candidates of
+        :func:`~torch_manifold.planning.plan_to_manifold`."""
+        X = self.X
+        if self.source.numel():
+            X = X[self.source == torch.arange(self.source.numel(), device=self.source.device)]
+        if X.shape[0] == 0:
+            return X.new_zeros(0, self.n)
+        return self.kernel.configurations(X + self.center)
+
+    @property
     def is_fitted(self) -> bool:
         return self.X.shape[0] > 0
 

@@ -1,9 +1,11 @@
 """``plan_to_manifold``: reach a goal manifold from an arbitrary start around obstacles.
 
-1. *goals*: free configurations on the manifold to aim at: the given ``goals``, else
-   :func:`~torch_manifold.manifold_solutions` (field projection of random starts, exact refinement when a
-   task is given, the collision test applied; those clear of the collision hinge preferred); ``n_candidates``
-   of the ``3 n_candidates`` nearest to the start are kept, spread by farthest-point selection from the nearest;
+1. *goals*: free configurations on the manifold to aim at: the given ``goals``, else the field's own
+   ``samples`` (a fitted :class:`~torch_manifold.ManifoldGP`'s: points the sampler traced, checked nearest to
+   the start first), else (a field without samples, or none free) :func:`~torch_manifold.manifold_solutions`
+   (field projection of random starts, exact refinement when a task is given); the collision test applied and
+   those clear of the collision hinge preferred; ``n_candidates`` of the ``3 n_candidates`` nearest to the start
+   are kept, spread by farthest-point selection from the nearest;
 2. *init*: one straight joint-space trajectory of ``horizon`` waypoints from the start to each goal;
 3. *optimise*: all candidates at once, the cost of :class:`ReachCost` (field terminal distance, collision
    hinge through the smooth min at the waypoints and the segment midpoints, smoothness, joint-limit hinge)
@@ -29,7 +31,7 @@ from typing import Any
 import torch
 
 from ..errors import ManifoldError, ManifoldTypeError
-from ..field import check_field, field_dtype, query_finite
+from ..field import check_field, field_dtype, field_samples, query_finite
 from ..space import JointSpace, resolve_space
 from ..validation import as_batch
 from .collision import Clearance, segment_points
@@ -125,7 +127,8 @@ def plan_to_manifold(field, q_start: Tensor, collision: Any = None, task=None, t
             distances (m); a bool checker is refused by ``method="optim"`` (no gradient).
         task, target: the exact manifold (together): the last waypoint is polished onto it and ``tol`` holds.
         method: ``"optim"`` (torch.optim LBFGS on the waypoints) or ``"mppi"`` (pytorch-mppi rollouts).
-        goals: ``(K, n)`` free configurations on the manifold to aim at (default: drawn from the field).
+        goals: ``(K, n)`` free configurations on the manifold to aim at (default: the field's samples, else drawn
+            from the field).
         n_candidates: trajectories optimised at once (toward the nearest goals).
         horizon: waypoints optimised after the start; iterations: LBFGS steps (MPPI: control steps / 10).
         manifold_weight, smoothness_weight, collision_weight: the cost's weights (:class:`ReachCost`).
@@ -138,7 +141,7 @@ def plan_to_manifold(field, q_start: Tensor, collision: Any = None, task=None, t
         periodic, respect_limits: the joint space (as the sampler; needs ``task`` for limits).
         escalations: times the optimisation is resumed with 10x collision and manifold weights when no candidate
             passed.
-        seed: random seed of the goal search.
+        seed: random seed of the goal search from the field (a field without usable samples).
         mppi_options: keywords of :func:`~torch_manifold.integrations.mppi.make_mppi` (``method="mppi"``).
     """
     clock = StageClock()
@@ -216,33 +219,72 @@ def _goals(field, start: Tensor, goals: Tensor | None, task, tgt: Tensor | None,
            space: JointSpace, k: int, seed: int | None, roomy: float) -> tuple[Tensor, str | None]:
     """``k`` free goal configurations near ``start`` (step 1) or why there are none; goals with clearance above
     ``roomy`` (outside the collision hinge) are preferred when the checker reports distances."""
-    from ..projection import manifold_solutions
-
-    if goals is None:
-        gen = torch.Generator().manual_seed(int(seed)) if seed is not None else None
-        try:
-            sol = manifold_solutions(field, max(4 * k, 16), task=task, target=None if tgt is None else tgt[0],
-                                     generator=gen, dtype=start.dtype, device=start.device,
-                                     collision=clearance.free if clearance.active else None)
-        except RuntimeError as err:
-            return start[None], f"no free goal configuration on the manifold was found ({err})"
-        cand = sol.q
-    else:
-        cand = goals.detach().to(start.dtype).reshape(-1, start.shape[0])
-        cand = cand[clearance.free(cand) & space.inside(cand)]
-        if cand.shape[0] == 0:
-            return start[None], "none of the given goals is free and inside the joint limits"
     from ..projection import farthest_point_indices
 
-    if clearance.active:
-        _, dist = clearance.check(cand)
-        if dist is not None and bool((dist > roomy).any()):
-            cand = cand[dist > roomy]
+    if goals is not None:
+        cand, dist = _usable(goals.detach().to(start.dtype).reshape(-1, start.shape[0]), clearance, space)
+        if cand.shape[0] == 0:
+            return start[None], "none of the given goals is free and inside the joint limits"
+    else:
+        cand, dist = _known_goals(field, start, clearance, space, 3 * k, roomy)
+        if cand.shape[0] == 0:
+            cand, why = _drawn_goals(field, start, task, tgt, clearance, k, seed)
+            if why:
+                return start[None], why
+            dist = clearance.check(cand)[1]
+    if dist is not None and bool((dist > roomy).any()):
+        cand = cand[dist > roomy]
     near = cand[torch.argsort(space.sqdist(cand, start[None]))[:3 * k]]  # the nearest, spread out
     picked = near[farthest_point_indices(near, k)]
     d = space.sqdist(picked[:, None], picked[None])
     keep = ~torch.triu(d < 1e-4, diagonal=1).any(0)  # drop repeats (within 0.01 rad of an earlier pick)
     return picked[keep], None
+
+
+def _usable(cand: Tensor, clearance: Clearance, space: JointSpace) -> tuple[Tensor, Tensor | None]:
+    """The rows of ``cand: (K, n)`` that are free and inside the limits, and their clearance (``None`` when the
+    checker reports none)."""
+    cand = cand[space.inside(cand)]
+    free, dist = clearance.check(cand)
+    return cand[free], None if dist is None else dist[free]
+
+
+def _known_goals(field, start: Tensor, clearance: Clearance, space: JointSpace, want: int,
+                 roomy: float) -> tuple[Tensor, Tensor | None]:
+    """Goal candidates from the field's own ``samples`` (:func:`~torch_manifold.field.field_samples`), nearest to
+    ``start`` first, checked in growing chunks until ``want`` of them have clearance above ``roomy`` (free, for a
+    checker without distances) or all were checked: ``(K, n)`` free rows and their clearance; empty when the
+    field has no samples or none is usable."""
+    known = field_samples(field, start.shape[0])
+    if known is None or known.shape[0] == 0:
+        return start[:0], None
+    known = known.to(device=start.device, dtype=start.dtype)
+    known = known[torch.argsort(space.sqdist(known, start[None]))]
+    rows, dists, found, chunk, at = [], [], 0, max(4 * want, 64), 0
+    while at < known.shape[0] and found < want:
+        cand, dist = _usable(known[at:at + chunk], clearance, space)
+        rows.append(cand)
+        if dist is not None:
+            dists.append(dist)
+        found += cand.shape[0] if dist is None else int((dist > roomy).sum())
+        at, chunk = at + chunk, 2 * chunk
+    return torch.cat(rows), torch.cat(dists) if dists else None
+
+
+def _drawn_goals(field, start: Tensor, task, tgt: Tensor | None, clearance: Clearance, k: int,
+                 seed: int | None) -> tuple[Tensor, str | None]:
+    """Goal candidates drawn from the field by :func:`~torch_manifold.manifold_solutions` (a field without usable
+    samples), or why there are none."""
+    from ..projection import manifold_solutions
+
+    gen = torch.Generator().manual_seed(int(seed)) if seed is not None else None
+    try:
+        sol = manifold_solutions(field, max(4 * k, 16), task=task, target=None if tgt is None else tgt[0],
+                                 generator=gen, dtype=start.dtype, device=start.device,
+                                 collision=clearance.free if clearance.active else None)
+    except RuntimeError as err:
+        return start[None], f"no free goal configuration on the manifold was found ({err})"
+    return sol.q, None
 
 
 def _straight_lines(start: Tensor, goals: Tensor, horizon: int, space: JointSpace) -> Tensor:
