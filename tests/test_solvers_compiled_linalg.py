@@ -60,3 +60,24 @@ def test_only_float64_arrays_take_the_compiled_step(monkeypatch):
     monkeypatch.setenv("TORCH_MANIFOLD_NUMBA", "0")
     linalg.damped_step(J, r)
     assert calls == [1]
+
+
+@pytest.mark.parametrize("n", [2, 3, 7, 9])
+def test_the_compiled_bordered_null_direction_equals_the_plain_one_and_the_svd(n):
+    from torch_manifold.solvers._numba_linalg import bordered_null_row
+
+    rng = np.random.default_rng(n)
+    J = rng.normal(size=(30, n - 1, n))
+    v_ref = rng.normal(size=(30, n))
+    plain = linalg.null_direction(J, v_ref)
+    A, out, piv = np.empty((n, n)), np.empty(n), np.empty(n, dtype=np.int64)
+    for b in range(30):
+        assert bordered_null_row(J[b], v_ref[b], A, out, piv)
+        np.testing.assert_allclose(out, plain[b], rtol=0, atol=1e-12)
+        w = np.linalg.svd(J[b])[2][-1]  # the SVD's null direction, on v_ref's side
+        np.testing.assert_allclose(out, w * np.sign(w @ v_ref[b]), rtol=0, atol=1e-10)
+        assert out @ v_ref[b] > 0 and abs(np.linalg.norm(out) - 1.0) < 1e-14
+    assert not bordered_null_row(J[0], np.zeros(n), A, out, piv)  # [J; 0] is singular: left to the SVD fallback
+    bad = J[0].copy()
+    bad[0, -1] = np.nan
+    assert not bordered_null_row(bad, v_ref[0], A, out, piv)  # not finite: the fallback too

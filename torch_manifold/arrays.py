@@ -352,10 +352,13 @@ def namespace(x: Array) -> Ops:
 
 @dataclass(frozen=True)
 class Kernel:
-    """A task's residual-and-Jacobian map in one array type: ``linearize(q (B, n), target) -> (r, J)``."""
+    """A task's residual-and-Jacobian map in one array type: ``linearize(q (B, n), target) -> (r, J)``; ``compiled``
+    (numpy kernels of the compiled array kernel only): ``target -> CompiledError | None``, the arguments with which
+    a compiled loop evaluates the same rows itself (:class:`~torch_manifold.tasks.fused_kernel.CompiledError`)."""
 
     linearize: Callable[[Array, Array], tuple[Array, Array]]
     xp: Ops
+    compiled: Callable[[Array], Any] | None = None
 
     def array(self, t: torch.Tensor) -> Array:
         """A torch tensor in this kernel's array type."""
@@ -384,5 +387,5 @@ def kernel_for(task, backend: str = "auto") -> Kernel:
         raise ManifoldError(f"backend='numpy' needs a CPU float64 task with a numpy kernel; "
                             f"{type(task).__name__} offers none here")
     if fast is not None:
-        return Kernel(fast, NumpyOps)
+        return Kernel(fast, NumpyOps, getattr(fast, "compiled_error", None))
     return Kernel(task.linearize, TorchOps)

@@ -31,6 +31,7 @@ from ..solvers import DampedStep, solve
 from ..solvers.linalg import null_direction, start_direction
 from ..space import JointSpace
 from .closure import ClosureBank
+from .compiled_corrector import compiled_correct
 
 Tensor = torch.Tensor
 
@@ -148,6 +149,10 @@ def correct(kernel: Kernel, q_pred: Array, w: _Walkers, opts: TraceOptions, spac
     an accepted sample comes with its next prediction already evaluated. ``start``: ``(r, J)`` at ``q_pred``.
     """
     step, rule, iters = opts.corrector()
+    fast = compiled_correct(kernel, q_pred, w.target, w.v, w.active, step, rule, iters, opts.tol, space, opts.step,
+                            opts.predictor == "secant", start)
+    if fast is not None:
+        return fast
     inactive = ~w.active
     v_now = w.v
 

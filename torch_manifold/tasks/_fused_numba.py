@@ -58,35 +58,50 @@ def _rotation_log(M, e, Jinv):
 
 
 @njit(cache=True)
+def workspace(n, k):
+    """Scratch arrays of :func:`error_row` for ``n`` variables and ``k`` moving joints."""
+    return (np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4)), np.empty((6, n)), np.empty((k, 3)),
+            np.empty((k, 3)), np.empty((3, 3)), np.empty(3), np.empty((3, 3)))
+
+
+@njit(cache=True)
+def error_row(q, b, origins, revolute, variable, multiplier, offset, tail, position, orientation, readers,
+              p_star, t, work, r, J):
+    """Row ``b`` of :func:`end_error_rows` against target row ``t`` into ``r (m,)``, ``J (m, n)``."""
+    F, G, end, Jg, axes, points, M, e, Jinv = work
+    n = q.shape[1]
+    P = 3 if position else 0
+    row_kinematics(q, b, origins, revolute, variable, multiplier, offset, tail, F, G, axes, points, end)
+    row_jacobian(revolute, variable, multiplier, axes, points, end, Jg)
+    if position:
+        for i in range(3):
+            r[i] = end[i, 3] - p_star[t, i]
+            for j in range(n):
+                J[i, j] = Jg[i, j]
+    if orientation:
+        R = readers[t]
+        for i in range(3):
+            for j in range(3):
+                M[i, j] = end[i, 0] * R[0, j] + end[i, 1] * R[1, j] + end[i, 2] * R[2, j]
+        _rotation_log(M, e, Jinv)
+        for i in range(3):
+            r[P + i] = e[i]
+            for j in range(n):
+                J[P + i, j] = Jinv[i, 0] * Jg[3, j] + Jinv[i, 1] * Jg[4, j] + Jinv[i, 2] * Jg[5, j]
+
+
+@njit(cache=True)
 def end_error_rows(q, origins, revolute, variable, multiplier, offset, tail, position, orientation,
                    readers, p_star):
     """Residuals ``r (B, m)`` and Jacobians ``(B, m, n)`` of the end-link error, every row of the kind
     (``m`` = 3 position + 3 orientation as flagged), against ``readers (1 or B, 4, 4)`` (``R*^T`` in the upper
     left block) and ``p_star (1 or B, 3)`` (either may be empty when its part is off)."""
-    B, n, k = q.shape[0], q.shape[1], origins.shape[0]
-    P = 3 if position else 0
-    m = P + (3 if orientation else 0)
+    B, n = q.shape[0], q.shape[1]
+    m = (3 if position else 0) + (3 if orientation else 0)
     r, J = np.empty((B, m)), np.empty((B, m, n))
-    F, G, end, Jg = np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4)), np.empty((6, n))
-    axes, points = np.empty((k, 3)), np.empty((k, 3))
-    M, e, Jinv = np.empty((3, 3)), np.empty(3), np.empty((3, 3))
+    work = workspace(n, origins.shape[0])
+    single = max(readers.shape[0], p_star.shape[0]) == 1
     for b in range(B):
-        row_kinematics(q, b, origins, revolute, variable, multiplier, offset, tail, F, G, axes, points, end)
-        row_jacobian(revolute, variable, multiplier, axes, points, end, Jg)
-        if position:
-            t = 0 if p_star.shape[0] == 1 else b
-            for i in range(3):
-                r[b, i] = end[i, 3] - p_star[t, i]
-                for j in range(n):
-                    J[b, i, j] = Jg[i, j]
-        if orientation:
-            R = readers[0] if readers.shape[0] == 1 else readers[b]
-            for i in range(3):
-                for j in range(3):
-                    M[i, j] = end[i, 0] * R[0, j] + end[i, 1] * R[1, j] + end[i, 2] * R[2, j]
-            _rotation_log(M, e, Jinv)
-            for i in range(3):
-                r[b, P + i] = e[i]
-                for j in range(n):
-                    J[b, P + i, j] = Jinv[i, 0] * Jg[3, j] + Jinv[i, 1] * Jg[4, j] + Jinv[i, 2] * Jg[5, j]
+        error_row(q, b, origins, revolute, variable, multiplier, offset, tail, position, orientation, readers,
+                  p_star, 0 if single else b, work, r[b], J[b])
     return r, J

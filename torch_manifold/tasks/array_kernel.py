@@ -24,7 +24,7 @@ from ..kinematics.compiled import WIDE_BATCH
 from ..kinematics.numpy_chain import NumpyChain
 from ..kinematics.spec import ChainSpec
 from .end_error_numpy import NumpyEndError, PreparedTargets
-from .fused_kernel import FusedLinearize, numba_available
+from .fused_kernel import CompiledError, FusedLinearize, numba_available
 
 Tensor = torch.Tensor
 
@@ -125,6 +125,13 @@ class ArrayLinearize:
             T_ref, J_ref = self._reference(torch.from_numpy(q))
             T, Jg = T_ref.numpy(), J_ref.numpy()
         return self._error.batch(T, Jg, prepared)
+
+    def compiled_error(self, target: np.ndarray) -> CompiledError | None:
+        """The compiled twin's loop arguments for float64 ``target (1 or B, value_dim)`` (after :meth:`ready`),
+        None when the numpy rows serve the calls (no numba, or its check failed)."""
+        if self.fused is None or not numba_available():
+            return None
+        return self.fused.loop_arguments(self.prepared(np.asarray(target, dtype=np.float64)))
 
     def __call__(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``r, J`` of float64 arrays ``q (B, n)``, ``target (1 or B, value_dim)`` (after :meth:`ready`)."""

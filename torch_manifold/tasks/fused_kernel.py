@@ -8,6 +8,8 @@ round-off) and the path without numba. Set ``TORCH_MANIFOLD_NUMBA=0`` to keep nu
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from ..jit import lazy_loop, numba_available
@@ -15,11 +17,25 @@ from ..kinematics.numba_chain import NumbaChain
 from ..kinematics.spec import ChainSpec
 from .end_error_numpy import NumpyEndError, PreparedTargets
 
-__all__ = ["FusedLinearize", "numba_available"]
+__all__ = ["CompiledError", "FusedLinearize", "numba_available"]
 
 _NO_ROWS = np.zeros((0, 3))
 _NO_READERS = np.zeros((0, 4, 4))
 _error_loop = lazy_loop("torch_manifold.tasks._fused_numba", "end_error_rows")
+
+
+class CompiledError(NamedTuple):
+    """What a compiled loop needs to evaluate a task's rows itself (the arguments of
+    :func:`~torch_manifold.tasks._fused_numba.error_row`): the chain's arrays, which error parts are on, the
+    prepared targets (``readers (1 or B, 4, 4)``, ``p_star (1 or B, 3)``, either empty when its part is off) and
+    the residual rows kept (``rows (m,)`` int64 of the full error)."""
+
+    chain: tuple
+    position: bool
+    orientation: bool
+    readers: np.ndarray
+    p_star: np.ndarray
+    rows: np.ndarray
 
 
 class FusedLinearize:
@@ -33,6 +49,7 @@ class FusedLinearize:
         self._orientation = error.kind in ("orientation", "pose")
         count = (3 if self._position else 0) + (3 if self._orientation else 0)
         self._rows = None if error.rows == list(range(count)) else np.asarray(error.rows, dtype=np.int64)
+        self._all_rows = np.arange(count, dtype=np.int64)
 
     def fk_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """End poses ``(B, 4, 4)`` and geometric Jacobians ``(B, 6, n)`` of float64 ``q (B, n)``."""
@@ -47,3 +64,10 @@ class FusedLinearize:
         if self._rows is None:
             return r, J
         return r[:, self._rows], J[:, self._rows]
+
+    def loop_arguments(self, prepared: PreparedTargets) -> CompiledError:
+        """The :class:`CompiledError` of targets prepared by :meth:`NumpyEndError.prepare`."""
+        return CompiledError(self.kinematics.arrays, self._position, self._orientation,
+                             _NO_READERS if prepared.readers is None else prepared.readers,
+                             _NO_ROWS if prepared.p_star is None else prepared.p_star,
+                             self._all_rows if self._rows is None else self._rows)

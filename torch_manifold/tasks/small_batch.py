@@ -32,6 +32,7 @@ from ..kinematics.pinocchio_chain import PinocchioChain, pinocchio_available
 from ..kinematics.spec import ChainSpec
 from .array_kernel import SELF_CHECK_TOL, ArrayLinearize, PreparedCache, kinematics_gap
 from .end_error_numpy import NumpyEndError, PreparedTargets
+from .fused_kernel import CompiledError
 
 Tensor = torch.Tensor
 
@@ -206,6 +207,12 @@ class PinocchioLinearize:
         r, J = self._linearize(q.numpy(), self._constants(target))
         return torch.from_numpy(r), torch.from_numpy(J)
 
+    def compiled_error(self, target: np.ndarray) -> CompiledError | None:
+        """The compiled array kernel's loop arguments for float64 ``target (1 or B, value_dim)`` when it takes every
+        call (:attr:`compiled`), else None."""
+        arrays = self._arrays
+        return arrays.compiled_error(target) if self.compiled and arrays is not None else None
+
     def linearize_numpy(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The same on float64 numpy arrays ``q (B, n)``, ``target (1 or B, value_dim)`` (after :meth:`ready`), any
         batch for the :attr:`error_batchable` kinds."""
@@ -244,24 +251,39 @@ def pinocchio_kernel(chain, error: NumpyEndError, backend: str, usable: bool,
     return kernel
 
 
-def numpy_linearize(kernel: PinocchioLinearize, torch_linearize: Callable[[Tensor, Tensor], tuple[Tensor, Tensor]]):
+def numpy_linearize(kernel: PinocchioLinearize,
+                    torch_linearize: Callable[[Tensor, Tensor], tuple[Tensor, Tensor]]) -> NumpyLinearize:
     """``(q (B, n), target) -> (r, J)`` on float64 numpy arrays: ``kernel`` (any batch for the kinds with an array
     error, else up to its batch limit), ``torch_linearize`` (the task's torch path) beyond it."""
-    limit, batched = kernel.max_batch, kernel.error_batchable
-    last: list = [None, None]  # the last target (a private copy) and its torch twin
+    return NumpyLinearize(kernel, torch_linearize)
 
-    def torch_target(target: np.ndarray) -> Tensor:
+
+class NumpyLinearize:
+    """The callable of :func:`numpy_linearize`, with the compiled kernel's loop arguments
+    (:meth:`compiled_error`) for the loops that evaluate the task themselves."""
+
+    def __init__(self, kernel: PinocchioLinearize,
+                 torch_linearize: Callable[[Tensor, Tensor], tuple[Tensor, Tensor]]) -> None:
+        self._kernel, self._torch_linearize = kernel, torch_linearize
+        self._limit, self._batched = kernel.max_batch, kernel.error_batchable
+        self._last: list = [None, None]  # the last target (a private copy) and its torch twin
+
+    def _torch_target(self, target: np.ndarray) -> Tensor:
         """The same tensor for equal targets, so the torch path's per-target preparation is cached."""
+        last = self._last
         if last[0] is not None and last[0].shape == target.shape and np.array_equal(last[0], target):
             return last[1]
         twin = torch.from_numpy(np.array(target, dtype=np.float64))
         last[0], last[1] = twin.numpy(), twin
         return twin
 
-    def linearize(q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if batched or limit is None or q.shape[0] <= limit:
-            return kernel.linearize_numpy(q, target)
-        r, J = torch_linearize(torch.from_numpy(np.ascontiguousarray(q, dtype=np.float64)), torch_target(target))
+    def __call__(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self._batched or self._limit is None or q.shape[0] <= self._limit:
+            return self._kernel.linearize_numpy(q, target)
+        r, J = self._torch_linearize(torch.from_numpy(np.ascontiguousarray(q, dtype=np.float64)),
+                                     self._torch_target(target))
         return r.numpy(), J.numpy()
 
-    return linearize
+    def compiled_error(self, target: np.ndarray) -> CompiledError | None:
+        """See :meth:`PinocchioLinearize.compiled_error`."""
+        return self._kernel.compiled_error(target)
