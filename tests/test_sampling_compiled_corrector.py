@@ -172,3 +172,31 @@ def test_traversals_on_third_party_urdfs_a_component_subset_and_mimic_joints(mon
     assert branched.n == 5
     q = (0.6 * branched.lower.clamp(min=-3.0) + 0.4 * branched.upper.clamp(max=3.0))[None]
     _traversals(monkeypatch, branched, branched(q), step=0.1, respect_limits=False, max_steps=200, on_budget="ignore")
+
+
+@pytest.mark.parametrize("links,components,target", [((0.3, 0.25, 0.2), ("x", "y"), (0.3, 0.4)),
+                                                      ((0.5, 0.4), ("x",), (0.3,)),
+                                                      ((0.3, 0.25, 0.2), ("y", "x"), (0.2, 0.35))])
+def test_planar_arm_traversals_take_the_compiled_corrector(monkeypatch, links, components, target):
+    arm = tm.PlanarArm(links, components=components)
+    for step in (1.0, 0.1):
+        _traversals(monkeypatch, arm, torch.tensor(target, dtype=torch.float64), step=step)
+
+
+def test_the_planar_arms_chain_description_is_checked_against_its_arrays(monkeypatch):
+    from torch_manifold.tasks import _fused_numba, planar
+
+    arm = tm.PlanarArm((0.3, 0.25, 0.2))
+    kernel = arm.numpy_kernel()
+    desc = kernel.compiled_error(np.array([[0.3, 0.4]]))
+    assert desc is not None and desc.p_star.tolist() == [[0.3, 0.4, 0.0]] and desc.rows.tolist() == [0, 1]
+    q = np.random.default_rng(3).uniform(-3, 3, size=(20, 3))
+    r, J = kernel(q, np.array([[0.3, 0.4]]))
+    r_c, J_c = _fused_numba.end_error_rows(q, *desc.chain, True, False, desc.readers, desc.p_star)
+    np.testing.assert_allclose(r_c[:, :2], r, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(J_c[:, :2], J, rtol=0, atol=1e-14)
+    wrong = planar.PlanarArrays(np.array([0.3, 0.25, 0.2]), np.array([0, 1]))
+    chain = wrong._chain_arrays()
+    monkeypatch.setattr(wrong, "_chain_arrays", lambda: (chain[0], chain[1], chain[2], chain[3], chain[4],
+                                                         np.eye(4)))  # the tip link dropped
+    assert wrong.compiled_error(np.array([[0.3, 0.4]])) is None

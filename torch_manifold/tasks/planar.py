@@ -7,7 +7,9 @@ import numpy as np
 import torch
 
 from ..errors import ManifoldError
+from ..jit import lazy_loop, numba_available
 from .base import TaskMap, _version
+from .fused_kernel import CompiledError
 from .small_batch import small_batch_eligible
 
 Tensor = torch.Tensor
@@ -18,6 +20,9 @@ PLANAR_MAX_BATCH = 512
 """Largest batch that ``PlanarArm(backend="auto")`` sends through its numpy kernel in ``linearize`` (above
 it the torch path is faster; measured in ``benchmarks/bench_kinematics.py``)."""
 BACKENDS = ("auto", "torch")
+_NO_READERS = np.zeros((0, 4, 4))
+_CHECK_TOL = 1e-12  # the compiled chain's rows against the arrays' (round-off only)
+_error_loop = lazy_loop("torch_manifold.tasks._fused_numba", "end_error_rows")
 
 
 class PlanarArm(TaskMap):
@@ -87,43 +92,26 @@ class PlanarArm(TaskMap):
         through :meth:`numpy_kernel` (the same numbers to round-off), everything else through torch.
         """
         if self.backend == "auto" and small_batch_eligible(q, target, PLANAR_MAX_BATCH):
-            r, J = self._numpy_linearize()(q.numpy(), target.numpy())
-            return torch.from_numpy(r), torch.from_numpy(J)
+            r_np, J_np = self._numpy_linearize()(q.numpy(), target.numpy())
+            return torch.from_numpy(r_np), torch.from_numpy(J_np)
         xy, J = self._xy_and_jacobian(q)
         return xy.index_select(-1, self._rows) - target, J.index_select(-2, self._rows)
 
-    def _numpy_linearize(self):
+    def _numpy_linearize(self) -> PlanarArrays:
         """:meth:`numpy_kernel`, rebuilt when the link lengths change (``load_state_dict``, ``.to``)."""
         lengths = self.link_lengths
         version = _version(lengths)
         memo = self._numpy_memo
         if memo is None or memo[0] is not lengths or memo[1] != version or version is None:
-            memo = self._numpy_memo = (lengths, version, self.numpy_kernel())
+            memo = self._numpy_memo = (lengths, version, PlanarArrays(lengths.detach().cpu().numpy(),
+                                                                      self._rows.cpu().numpy()))
         return memo[2]
 
-    def numpy_kernel(self):
+    def numpy_kernel(self) -> PlanarArrays:
         """The same ``linearize`` on numpy arrays (the samplers' small-batch fast path, see
-        :mod:`torch_manifold.arrays`): ``(q (B, n), target (1 or B, m)) -> (r (B, m), J (B, m, n))``."""
-        lengths = self.link_lengths.detach().cpu().numpy()[::-1].copy()  # tip first: tails are cumulative sums
-        rows = self._rows.cpu().numpy()
-        both = rows.tolist() == [0, 1]
-        add = np.add
-
-        def linearize(q, target):
-            phi = add.accumulate(q, -1)[:, ::-1]  # absolute link angles, tip first
-            sc = np.empty((q.shape[0], 2, q.shape[1]))
-            sc[:, 0], sc[:, 1] = np.sin(phi), np.cos(phi)
-            sc *= lengths
-            # tails: d x / d q_j = -sum_{i >= j} l_i sin(phi_i), d y / d q_j = sum_{i >= j} l_i cos(phi_i)
-            J = np.empty_like(sc)
-            J[:, :, ::-1] = add.accumulate(sc, -1)
-            J[:, 0] *= -1.0
-            xy = J[:, ::-1, 0] * _FLIP  # the full tails are the tip position (x, y) = (J[1, 0], -J[0, 0])
-            if both:
-                return xy - target, J
-            return xy[:, rows] - target, J[:, rows]
-
-        return linearize
+        :mod:`torch_manifold.arrays`): ``(q (B, n), target (1 or B, m)) -> (r (B, m), J (B, m, n))``, with the
+        compiled loops' arguments (:meth:`PlanarArrays.compiled_error`)."""
+        return self._numpy_linearize()
 
     def joint_positions(self, q: Tensor) -> Tensor:
         """Base, joint and tip positions ``(B, n + 1, 2)`` for drawing the arm."""
@@ -135,3 +123,64 @@ class PlanarArm(TaskMap):
 
     def extra_repr(self) -> str:
         return f"link_lengths={self.link_lengths.tolist()}, components={self.components}"
+
+
+class PlanarArrays:
+    """:meth:`PlanarArm.numpy_kernel`: ``r (B, m)``, ``J (B, m, n)`` of float64 arrays from cumulative angle sums.
+
+    :meth:`compiled_error` describes the same arm to the compiled loops (numba) as a serial chain: revolute
+    joints about ``z``, joint ``j`` at ``x = l_{j-1}`` in the previous link's frame, the tip at ``x = l_n``; the
+    position error's rows of the task's components. It is checked against these arrays once (None if they
+    differ, or without numba).
+    """
+
+    def __init__(self, link_lengths: np.ndarray, rows: np.ndarray) -> None:
+        self._lengths = np.asarray(link_lengths, dtype=np.float64)
+        self._tip_first = self._lengths[::-1].copy()  # tails are cumulative sums from the tip
+        self._rows = np.asarray(rows, dtype=np.int64)
+        self._both = self._rows.tolist() == [0, 1]
+        self._chain: tuple | None = None
+        self._checked = False
+
+    def __call__(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        add = np.add
+        phi = add.accumulate(q, -1)[:, ::-1]  # absolute link angles, tip first
+        sc = np.empty((q.shape[0], 2, q.shape[1]))
+        sc[:, 0], sc[:, 1] = np.sin(phi), np.cos(phi)
+        sc *= self._tip_first
+        # tails: d x / d q_j = -sum_{i >= j} l_i sin(phi_i), d y / d q_j = sum_{i >= j} l_i cos(phi_i)
+        J = np.empty_like(sc)
+        J[:, :, ::-1] = add.accumulate(sc, -1)
+        J[:, 0] *= -1.0
+        xy = J[:, ::-1, 0] * _FLIP  # the full tails are the tip position (x, y) = (J[1, 0], -J[0, 0])
+        if self._both:
+            return xy - target, J
+        return xy[:, self._rows] - target, J[:, self._rows]
+
+    def _chain_arrays(self) -> tuple:
+        n = self._lengths.shape[0]
+        origins = np.tile(np.eye(4), (n, 1, 1))
+        origins[1:, 0, 3] = self._lengths[:-1]
+        tail = np.eye(4)
+        tail[0, 3] = self._lengths[-1]
+        return (origins, np.ones(n, dtype=np.bool_), np.arange(n, dtype=np.int64), np.ones(n), np.zeros(n), tail)
+
+    def compiled_error(self, target: np.ndarray) -> CompiledError | None:
+        """The compiled loops' description of this arm for float64 ``target (1 or B, m)`` (class docstring)."""
+        if not numba_available():
+            return None
+        if not self._checked:
+            self._checked = True
+            chain = self._chain_arrays()
+            q = np.random.default_rng(0).uniform(-3.0, 3.0, size=(3, self._lengths.shape[0]))
+            zero = np.zeros((1, self._rows.shape[0]))
+            r, J = self(q, zero)
+            probe = CompiledError(chain, True, False, _NO_READERS, np.zeros((1, 3)), self._rows)
+            r_c, J_c = _error_loop()(q, *chain, True, False, probe.readers, probe.p_star)
+            if max(np.abs(r_c[:, self._rows] - r).max(), np.abs(J_c[:, self._rows] - J).max()) <= _CHECK_TOL:
+                self._chain = chain
+        if self._chain is None:
+            return None
+        p_star = np.zeros((target.shape[0], 3))
+        p_star[:, self._rows] = target
+        return CompiledError(self._chain, True, False, _NO_READERS, p_star, self._rows)
