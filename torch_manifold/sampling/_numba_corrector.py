@@ -13,39 +13,9 @@ import math
 import numpy as np
 from numba import njit
 
-from ..solvers._numba_linalg import bordered_null_row, damped_row
-from ..tasks._fused_numba import error_row, workspace
-
-_TWO_PI = 2.0 * math.pi
-
-
-@njit(cache=True, error_model="numpy")
-def _evaluate(q, b, chain, position, orientation, readers, p_star, t, rows, work, full_r, full_J, r, J):
-    """``r (m,)``, ``J (m, n)`` of row ``b`` of ``q``: the end-link error's rows ``rows`` against target row ``t``."""
-    origins, revolute, variable, multiplier, offset, tail = chain
-    error_row(q, b, origins, revolute, variable, multiplier, offset, tail, position, orientation, readers, p_star,
-              t, work, full_r, full_J)
-    for i in range(rows.shape[0]):
-        r[i] = full_r[rows[i]]
-        J[i, :] = full_J[rows[i]]
-
-
-@njit(cache=True, error_model="numpy")
-def _sumsq(x):
-    acc = 0.0
-    for i in range(x.shape[0]):
-        acc += x[i] * x[i]
-    return acc
-
-
-@njit(cache=True, error_model="numpy")
-def _wrap(x, mode, mask):
-    """``x (n,)`` in place: periodic joints (mode 1: all, 2: ``mask``) to ``[-pi, pi)``, as ``JointSpace.wrap``."""
-    if mode == 0:
-        return
-    for j in range(x.shape[0]):
-        if mode == 1 or mask[j]:
-            x[j] = np.remainder(x[j] + math.pi, _TWO_PI) - math.pi
+from ..solvers._numba_linalg import bordered_null_row
+from ..solvers._numba_solve import evaluate, project, step_row, sumsq
+from ..tasks._fused_numba import workspace
 
 
 @njit(cache=True, error_model="numpy")
@@ -65,11 +35,11 @@ def correct_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p
         if evaluated:
             r[b], J[b] = r0[b], J0[b]
         else:
-            _evaluate(q, b, chain, position, orientation, readers, p_star, 0 if single else b, rows, work, full_r,
+            evaluate(q, b, chain, position, orientation, readers, p_star, 0 if single else b, rows, work, full_r,
                       full_J, r[b], J[b])
     rn, finished = np.empty(W), np.zeros(W, dtype=np.bool_)
     for b in range(W):
-        rn[b] = math.sqrt(_sumsq(r[b]))
+        rn[b] = math.sqrt(sumsq(r[b]))
         finished[b] = rn[b] <= tol
     rn0 = rn.copy()
     A, y, piv = np.empty((m, m)), np.empty(m), np.empty(m, dtype=np.int64)
@@ -77,13 +47,12 @@ def correct_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p
     d = np.empty((W, n))
     if crossing:
         for b in range(W):
-            damped_row(J[b], r[b], damping * _sumsq(r[b]) + floor, A, y, piv, d[b])
-            for j in range(n):
-                d[b, j] *= gain
+            step_row(J[b], r[b], damping, floor, -1.0, gain, A, y, piv, d[b])
     q_look, r_look, J_look = np.zeros((W, n)), np.zeros((W, m)), np.zeros((W, m, n))
     v_look, valid = np.zeros((W, n)), np.zeros(W, dtype=np.bool_)
     dq, q_try, v_next, q_ahead = np.empty(n), np.empty((1, n)), np.empty(n), np.empty((1, n))
     r_try, J_try, r_ahead, J_ahead, d_try = np.empty(m), np.empty((m, n)), np.empty(m), np.empty((m, n)), np.empty(n)
+    no_limit = np.zeros(n)
     it = 0
     while it < max_iter:
         done = True
@@ -99,13 +68,10 @@ def correct_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p
             if crossing:
                 dq[:] = d[b]
             else:
-                damped_row(J[b], r[b], damping * _sumsq(r[b]) + floor, A, y, piv, dq)
-                if gain != 1.0:
-                    for j in range(n):
-                        dq[j] *= gain
+                step_row(J[b], r[b], damping, floor, -1.0, gain, A, y, piv, dq)
             for j in range(n):
                 q_try[0, j] = q[b, j] + dq[j]
-            _wrap(q_try[0], wrap_mode, mask)
+            project(q_try[0], wrap_mode, mask, False, no_limit, no_limit)
             if not bordered_null_row(J[b], v_now[b], B_n, v_next, piv_n) and active[b]:
                 return q, r, J, rn, finished, it, rn0, q_look, r_look, J_look, v_look, valid, False
             for j in range(n):
@@ -113,17 +79,16 @@ def correct_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p
                     q_ahead[0, j] = q_try[0, j] + (1.5 * step) * v_next[j] - (0.5 * step) * v_now[b, j]
                 else:
                     q_ahead[0, j] = q_try[0, j] + step * v_next[j]
-            _evaluate(q_try, 0, chain, position, orientation, readers, p_star, t, rows, work, full_r, full_J, r_try,
+            evaluate(q_try, 0, chain, position, orientation, readers, p_star, t, rows, work, full_r, full_J, r_try,
                       J_try)
-            _evaluate(q_ahead, 0, chain, position, orientation, readers, p_star, t, rows, work, full_r, full_J,
+            evaluate(q_ahead, 0, chain, position, orientation, readers, p_star, t, rows, work, full_r, full_J,
                       r_ahead, J_ahead)
-            rn_try = math.sqrt(_sumsq(r_try))
+            rn_try = math.sqrt(sumsq(r_try))
             stop = rn_try <= tol
             if crossing:
-                damped_row(J_try, r_try, damping * _sumsq(r_try) + floor, A, y, piv, d_try)
+                step_row(J_try, r_try, damping, floor, -1.0, gain, A, y, piv, d_try)
                 dot = 0.0
                 for j in range(n):
-                    d_try[j] *= gain
                     dot += dq[j] * d_try[j]
                 stop = stop or dot < 0.0
             if not finished[b]:

@@ -12,7 +12,7 @@ import torch
 
 from ..arrays import Kernel
 from ..errors import UnreachableTargetError
-from ..solvers import DampedStep, solve
+from ..solvers import DampedStep, FinishedInGroups, solve
 from ..space import JointSpace
 
 Tensor = torch.Tensor
@@ -57,12 +57,9 @@ def solve_guesses(kernel: Kernel, targets: Tensor, q: Tensor, tol: float, max_it
     t = targets if T == 1 else targets.repeat_interleave(S, 0)
     sp = space.for_arrays(kernel.xp)
 
-    def enough(finished) -> bool:
-        counts = finished.reshape(T, S).sum(1)
-        return bool((counts >= (S if need is None else need)).all())
-
     res = solve(kernel, sp.constrain(kernel.array(q.reshape(T * S, n))), kernel.array(t), tol, max_iter,
-                DampedStep(damping=damping, max_step=0.5), "freeze", wrap=sp.constrain, enough=enough)
+                DampedStep(damping=damping, max_step=0.5), "freeze", wrap=sp.constrain,
+                enough=FinishedInGroups(S, S if need is None else need))
     qs, conv, rn = (kernel.tensor(x, q) for x in (res.q, res.converged, res.residual_norm))
     rn = torch.nan_to_num(rn, nan=float("inf")).view(T, S)
     return Guesses(qs.view(T, S, n), conv.view(T, S), rn.min(1).values, res.iterations)

@@ -6,12 +6,13 @@
 * :class:`DampedStep` - the displacement of one iteration (damping, damping floor, step cap, gain);
 * :mod:`.linalg` - damped steps, null-space bases and the tracer's sign-continuous null direction.
 """
-from .least_squares import RULES, DampedStep, SolveResult, solve
+from .least_squares import RULES, DampedStep, FinishedInGroups, SolveResult, solve
 from .linalg import canonical_null_direction, clamp_norm, damped_step, null_basis, null_direction
 
 __all__ = [
     "solve",
     "DampedStep",
+    "FinishedInGroups",
     "SolveResult",
     "RULES",
     "damped_step",

@@ -15,10 +15,13 @@ the *step* for a displacement and the *rule* which rows take it and which are fi
   - ``"crossing"``: every step is taken; a row is finished at ``||r|| <= tol`` or at the first iterate whose
     step points against the previous one (``d_prev . d < 0``: the manifold was crossed, the zigzag test).
 
-The loop ends when every row is finished (or an ``enough`` test on the finished mask says so) or after
-``max_iter`` steps. ``active_set=True`` evaluates only unfinished rows (worth it for large batches where
-most rows finish early); otherwise rows are masked, which costs fewer ops on small batches. Both give the
-same rows.
+The loop ends when every row is finished (or an ``enough`` test on the finished mask says so, e.g.
+:class:`FinishedInGroups`) or after ``max_iter`` steps. ``active_set=True`` evaluates only unfinished rows (worth
+it for large batches where most rows finish early); otherwise rows are masked, which costs fewer ops on small
+batches. Both give the same rows.
+
+Where the task is a compiled array kernel (``Kernel.compiled``), the loop without a look-ahead runs as one
+compiled call (:mod:`.compiled_solve`, numba), the loop below its reference twin.
 
 Two hooks let a caller that needs more evaluations of the same task batch them into the loop's calls (the
 tracer uses both; they never change the rows the loop returns): ``start=(r, J)`` at ``q`` skips the first
@@ -33,6 +36,7 @@ from typing import Any, Callable
 
 from ..arrays import Array, namespace
 from ..errors import ManifoldError
+from .compiled_solve import compiled_solve
 from .linalg import clamp_norm, damped_step
 
 Tensor = Array  # torch tensors or numpy arrays (torch_manifold.arrays)
@@ -103,6 +107,28 @@ def _all(finished: Tensor) -> bool:
     return bool(finished.all())
 
 
+@dataclass(frozen=True)
+class FinishedInGroups:
+    """An ``enough`` test of :func:`solve`: every group of ``size`` consecutive rows has ``need`` finished rows
+    (e.g. ``size`` guesses per target, ``need`` solutions of each). The compiled loop reads it as data."""
+
+    size: int
+    need: int
+
+    def __call__(self, finished: Tensor) -> bool:
+        counts = finished.reshape(-1, self.size).sum(1)
+        return bool((counts >= self.need).all())
+
+
+def _groups(enough: Callable[[Tensor], bool], rows: int) -> tuple[int, int] | None:
+    """``(size, need)`` of the tests the compiled loop reads, None for any other."""
+    if enough is _all:
+        return rows, rows
+    if isinstance(enough, FinishedInGroups) and enough.size >= 1 and rows % enough.size == 0:
+        return enough.size, enough.need
+    return None
+
+
 def _rows(x: Tensor | None, idx: Tensor | None) -> Tensor | None:
     return x if x is None or idx is None else x[idx]
 
@@ -144,6 +170,10 @@ def solve(
         raise ManifoldError(f"rule must be one of {RULES}, got {rule!r}")
     if lookahead is not None and active_set:
         raise ManifoldError("lookahead evaluations need the masked loop (active_set=False)")
+    if lookahead is None:
+        fast = compiled_solve(task, q, target, tol, max_iter, step, rule, wrap, _groups(enough, q.shape[0]), start)
+        if fast is not None:
+            return fast
     with namespace(q).quiet():
         return _loop(task, q, target, tol, max_iter, step, rule, _identity if wrap is None else wrap, enough,
                      active_set, start, lookahead)

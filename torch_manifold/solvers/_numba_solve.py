@@ -1,0 +1,144 @@
+"""The compiled loop of :mod:`torch_manifold.solvers.compiled_solve` and the per-row pieces it shares with the
+traversal's compiled corrector (imported only when numba is installed).
+
+:func:`solve_rows` is the masked :func:`~torch_manifold.solvers.solve` loop without a look-ahead written out per
+row: the damped step (clipped, scaled by the gain), the joint wrap and clip, the task's end-link error
+(:func:`~torch_manifold.tasks._fused_numba.error_row`) and the ``"freeze"``, ``"halving"`` or ``"crossing"`` rule.
+Rows advance in lock step, so the iteration count and the stopping test (every row, or ``need`` finished rows in
+every group of ``group`` consecutive rows) are those of the plain loop.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..tasks._fused_numba import error_row, workspace
+from ._numba_linalg import damped_row
+
+_TWO_PI = 2.0 * math.pi
+FREEZE, HALVING, CROSSING = 0, 1, 2
+
+
+@njit(cache=True, error_model="numpy")
+def evaluate(q, b, chain, position, orientation, readers, p_star, t, rows, work, full_r, full_J, r, J):
+    """``r (m,)``, ``J (m, n)`` of row ``b`` of ``q``: the end-link error's rows ``rows`` against target row ``t``."""
+    origins, revolute, variable, multiplier, offset, tail = chain
+    error_row(q, b, origins, revolute, variable, multiplier, offset, tail, position, orientation, readers, p_star,
+              t, work, full_r, full_J)
+    for i in range(rows.shape[0]):
+        r[i] = full_r[rows[i]]
+        J[i, :] = full_J[rows[i]]
+
+
+@njit(cache=True, error_model="numpy")
+def sumsq(x):
+    acc = 0.0
+    for i in range(x.shape[0]):
+        acc += x[i] * x[i]
+    return acc
+
+
+@njit(cache=True, error_model="numpy")
+def project(x, mode, mask, clip, lower, upper):
+    """``x (n,)`` in place as ``JointSpace.wrap`` (mode 1: every joint, 2: ``mask``; 0: none) and, with ``clip``,
+    ``JointSpace.constrain`` (then clipped to ``[lower, upper]``)."""
+    for j in range(x.shape[0]):
+        if mode == 1 or (mode == 2 and mask[j]):
+            x[j] = np.remainder(x[j] + math.pi, _TWO_PI) - math.pi
+        if clip:
+            if x[j] < lower[j]:
+                x[j] = lower[j]
+            elif x[j] > upper[j]:
+                x[j] = upper[j]
+
+
+@njit(cache=True, error_model="numpy")
+def step_row(J, r, damping, floor, max_step, gain, A, y, piv, out):
+    """``out <- gain * clip(-J^T (J J^T + lam I)^{-1} r)``, ``lam = damping |r|^2 + floor``, clipped to norm
+    ``max_step`` when it is positive (``DampedStep``)."""
+    damped_row(J, r, damping * sumsq(r) + floor, A, y, piv, out)
+    if max_step > 0.0:
+        scale = max_step / (math.sqrt(sumsq(out)) + 1e-300)
+        if not scale >= 1.0:  # NaN scales too, as numpy's clip
+            for j in range(out.shape[0]):
+                out[j] *= scale
+    if gain != 1.0:
+        for j in range(out.shape[0]):
+            out[j] *= gain
+
+
+@njit(cache=True, error_model="numpy")
+def _enough(finished, group, need):
+    for g in range(finished.shape[0] // group):
+        count = 0
+        for b in range(g * group, (g + 1) * group):
+            count += finished[b]
+        if count < need:
+            return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def solve_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_star, rows, tol, max_iter,
+               damping, floor, max_step, gain, rule, wrap_mode, mask, clip, lower, upper, group, need):
+    """Solve every row of ``q0 (B, n)`` (``r0, J0`` at it when ``evaluated``); returns
+    ``q, r, J, rn, finished, iterations, rn0``."""
+    B, n = q0.shape
+    m = rows.shape[0]
+    single = max(readers.shape[0], p_star.shape[0]) == 1
+    q, r, J = q0.copy(), np.empty((B, m)), np.empty((B, m, n))
+    work = workspace(n, chain[0].shape[0])
+    m_full = (3 if position else 0) + (3 if orientation else 0)
+    full_r, full_J = np.empty(m_full), np.empty((m_full, n))
+    for b in range(B):
+        if evaluated:
+            r[b], J[b] = r0[b], J0[b]
+        else:
+            evaluate(q, b, chain, position, orientation, readers, p_star, 0 if single else b, rows, work, full_r,
+                     full_J, r[b], J[b])
+    rn, finished, scale = np.empty(B), np.zeros(B, dtype=np.bool_), np.ones(B)
+    for b in range(B):
+        rn[b] = math.sqrt(sumsq(r[b]))
+        finished[b] = rn[b] <= tol
+    rn0 = rn.copy()
+    A, y, piv = np.empty((m, m)), np.empty(m), np.empty(m, dtype=np.int64)
+    d = np.empty((B, n))
+    if rule == CROSSING:
+        for b in range(B):
+            step_row(J[b], r[b], damping, floor, max_step, gain, A, y, piv, d[b])
+    dq, q_try, r_try, J_try, d_try = np.empty(n), np.empty((1, n)), np.empty(m), np.empty((m, n)), np.empty(n)
+    it = 0
+    while it < max_iter and not _enough(finished, group, need):
+        it += 1
+        for b in range(B):
+            if finished[b]:  # the masked loop's trials of finished rows are never taken
+                continue
+            if rule == CROSSING:
+                dq[:] = d[b]
+            else:
+                step_row(J[b], r[b], damping, floor, max_step, gain, A, y, piv, dq)
+            s = scale[b] if rule == HALVING else 1.0
+            for j in range(n):
+                q_try[0, j] = q[b, j] + s * dq[j] if rule == HALVING else q[b, j] + dq[j]
+            project(q_try[0], wrap_mode, mask, clip, lower, upper)
+            evaluate(q_try, 0, chain, position, orientation, readers, p_star, 0 if single else b, rows, work, full_r,
+                     full_J, r_try, J_try)
+            rn_try = math.sqrt(sumsq(r_try))
+            take, stop = True, rn_try <= tol
+            if rule == HALVING:
+                take = math.isfinite(rn_try) and rn_try < rn[b]
+                stop = take and stop
+                scale[b] = min(scale[b] * 2.0, 1.0) if take else scale[b] * 0.5
+            elif rule == CROSSING:
+                step_row(J_try, r_try, damping, floor, max_step, gain, A, y, piv, d_try)
+                dot = 0.0
+                for j in range(n):
+                    dot += dq[j] * d_try[j]
+                stop = stop or dot < 0.0
+                d[b] = d_try
+            if take:
+                q[b], r[b], J[b], rn[b] = q_try[0], r_try, J_try, rn_try
+            finished[b] = stop
+    return q, r, J, rn, finished, it, rn0
