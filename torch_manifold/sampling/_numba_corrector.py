@@ -14,8 +14,7 @@ import numpy as np
 from numba import njit
 
 from ..solvers._numba_linalg import bordered_null_row
-from ..solvers._numba_solve import evaluate, project, step_row, sumsq
-from ..tasks._fused_numba import workspace
+from ..solvers._numba_solve import evaluate, project, start_rows, step_row, sumsq
 
 
 @njit(cache=True, error_model="numpy")
@@ -26,22 +25,8 @@ def correct_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p
     active row's bordered system was singular, the caller runs the plain loop instead)."""
     W, n = q0.shape
     m = rows.shape[0]
-    single = max(readers.shape[0], p_star.shape[0]) == 1
-    q, r, J = q0.copy(), np.empty((W, m)), np.empty((W, m, n))
-    work = workspace(n, chain[0].shape[0])
-    m_full = (3 if position else 0) + (3 if orientation else 0)
-    full_r, full_J = np.empty(m_full), np.empty((m_full, n))
-    for b in range(W):
-        if evaluated:
-            r[b], J[b] = r0[b], J0[b]
-        else:
-            evaluate(q, b, chain, position, orientation, readers, p_star, 0 if single else b, rows, work, full_r,
-                      full_J, r[b], J[b])
-    rn, finished = np.empty(W), np.zeros(W, dtype=np.bool_)
-    for b in range(W):
-        rn[b] = math.sqrt(sumsq(r[b]))
-        finished[b] = rn[b] <= tol
-    rn0 = rn.copy()
+    q, r, J, rn, finished, rn0, single, work, full_r, full_J = start_rows(
+        q0, r0, J0, evaluated, chain, position, orientation, readers, p_star, rows, tol)
     A, y, piv = np.empty((m, m)), np.empty(m), np.empty(m, dtype=np.int64)
     B_n, piv_n = np.empty((n, n)), np.empty(n, dtype=np.int64)
     d = np.empty((W, n))

@@ -81,10 +81,10 @@ def _enough(finished, group, need):
 
 
 @njit(cache=True, error_model="numpy")
-def solve_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_star, rows, tol, max_iter,
-               damping, floor, max_step, gain, rule, wrap_mode, mask, clip, lower, upper, group, need):
-    """Solve every row of ``q0 (B, n)`` (``r0, J0`` at it when ``evaluated``); returns
-    ``q, r, J, rn, finished, iterations, rn0``."""
+def start_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_star, rows, tol):
+    """The loops' starting state: ``q`` (a copy of ``q0 (B, n)``), ``r, J`` (``r0, J0`` when ``evaluated``, else the
+    task's rows), ``rn``, ``finished`` (``rn <= tol``), ``rn0``, whether one target row serves all, and the
+    scratch of :func:`evaluate`."""
     B, n = q0.shape
     m = rows.shape[0]
     single = max(readers.shape[0], p_star.shape[0]) == 1
@@ -98,11 +98,23 @@ def solve_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_s
         else:
             evaluate(q, b, chain, position, orientation, readers, p_star, 0 if single else b, rows, work, full_r,
                      full_J, r[b], J[b])
-    rn, finished, scale = np.empty(B), np.zeros(B, dtype=np.bool_), np.ones(B)
+    rn, finished = np.empty(B), np.zeros(B, dtype=np.bool_)
     for b in range(B):
         rn[b] = math.sqrt(sumsq(r[b]))
         finished[b] = rn[b] <= tol
-    rn0 = rn.copy()
+    return q, r, J, rn, finished, rn.copy(), single, work, full_r, full_J
+
+
+@njit(cache=True, error_model="numpy")
+def solve_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_star, rows, tol, max_iter,
+               damping, floor, max_step, gain, rule, wrap_mode, mask, clip, lower, upper, group, need):
+    """Solve every row of ``q0 (B, n)`` (``r0, J0`` at it when ``evaluated``); returns
+    ``q, r, J, rn, finished, iterations, rn0``."""
+    B, n = q0.shape
+    m = rows.shape[0]
+    q, r, J, rn, finished, rn0, single, work, full_r, full_J = start_rows(
+        q0, r0, J0, evaluated, chain, position, orientation, readers, p_star, rows, tol)
+    scale = np.ones(B)
     A, y, piv = np.empty((m, m)), np.empty(m), np.empty(m, dtype=np.int64)
     d = np.empty((B, n))
     if rule == CROSSING:
