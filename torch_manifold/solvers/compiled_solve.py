@@ -40,12 +40,11 @@ def projection(wrap: Callable | None, n: int) -> tuple | None:
 
 
 def compiled_solve(task: Any, q: Any, target: Any, tol: float, max_iter: int, step: Any, rule: str,
-                   wrap: Callable | None, groups: tuple[int, int] | None, start: tuple | None) -> Any:
-    """The :class:`~torch_manifold.solvers.SolveResult` of ``solve`` (arguments as there; ``groups``: ``(size,
+                   wrap: Callable | None, groups: tuple[int, int] | None, start: tuple | None) -> tuple | None:
+    """The fields of ``solve``'s :class:`~torch_manifold.solvers.SolveResult` (``q, residual, jacobian,
+    residual_norm, converged, finished, iterations, start_residual_norm``; arguments as there, ``groups``: ``(size,
     need)`` of the early stop, None for an ``enough`` test the loop cannot read) or None when the compiled loop
     cannot serve this call (module docstring)."""
-    from .least_squares import SolveResult
-
     if not isinstance(task, Kernel) or task.compiled is None or groups is None or rule not in _RULES \
             or not isinstance(q, np.ndarray) or q.dtype != np.float64 or q.ndim != 2 or q.shape[0] == 0 \
             or not numba_available():
@@ -63,4 +62,4 @@ def compiled_solve(task: Any, q: Any, target: Any, tol: float, max_iter: int, st
         args.readers, args.p_star, args.rows, float(tol), int(max_iter), float(step.damping),
         float(step.damping_floor), max_step, float(step.gain), _RULES[rule], *proj, int(groups[0]), int(groups[1]))
     finite = np.isfinite(rn)
-    return SolveResult(q, r, J, rn, (rn <= tol) & finite, finished & finite, int(it), rn0, None)
+    return q, r, J, rn, (rn <= tol) & finite, finished & finite, int(it), rn0

@@ -173,7 +173,7 @@ def solve(
     if lookahead is None:
         fast = compiled_solve(task, q, target, tol, max_iter, step, rule, wrap, _groups(enough, q.shape[0]), start)
         if fast is not None:
-            return fast
+            return SolveResult(*fast)
     with namespace(q).quiet():
         return _loop(task, q, target, tol, max_iter, step, rule, _identity if wrap is None else wrap, enough,
                      active_set, start, lookahead)
