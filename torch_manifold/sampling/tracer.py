@@ -147,6 +147,8 @@ def correct(kernel: Kernel, q_pred: Array, w: _Walkers, opts: TraceOptions, spac
     Every correction is evaluated together with the prediction of the *next* step from it (the solver's
     look-ahead): the tangent there is the null direction of the Jacobian the correction was taken from, so
     an accepted sample comes with its next prediction already evaluated. ``start``: ``(r, J)`` at ``q_pred``.
+    With the compiled array kernel the whole correction is one compiled call (:mod:`.compiled_corrector`), this
+    loop its twin.
     """
     step, rule, iters = opts.corrector()
     fast = compiled_correct(kernel, q_pred, w.target, w.v, w.active, step, rule, iters, opts.tol, space, opts.step,

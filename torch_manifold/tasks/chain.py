@@ -62,7 +62,7 @@ from .array_kernel import ArrayLinearize
 from .axis import axis_alignment_error
 from .base import SEED_RANGE_PRISMATIC, TaskMap
 from .end_error_numpy import NumpyEndError
-from .small_batch import PinocchioLinearize, dtype_and_device_ok, numpy_linearize, pinocchio_kernel
+from .small_batch import NumpyLinearize, PinocchioLinearize, dtype_and_device_ok, pinocchio_kernel
 
 Tensor = torch.Tensor
 
@@ -396,7 +396,7 @@ class ChainTask(TaskMap):
         """
         small_batch = self._small_batch
         if small_batch is not None and small_batch.ready():
-            return numpy_linearize(small_batch, self._torch_linearize)
+            return NumpyLinearize(small_batch, self._torch_linearize)
         arrays = self._arrays
         if self.backend != "auto" or arrays is None or not dtype_and_device_ok(self) or not arrays.ready():
             return None

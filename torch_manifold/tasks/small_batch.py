@@ -251,16 +251,10 @@ def pinocchio_kernel(chain, error: NumpyEndError, backend: str, usable: bool,
     return kernel
 
 
-def numpy_linearize(kernel: PinocchioLinearize,
-                    torch_linearize: Callable[[Tensor, Tensor], tuple[Tensor, Tensor]]) -> NumpyLinearize:
-    """``(q (B, n), target) -> (r, J)`` on float64 numpy arrays: ``kernel`` (any batch for the kinds with an array
-    error, else up to its batch limit), ``torch_linearize`` (the task's torch path) beyond it."""
-    return NumpyLinearize(kernel, torch_linearize)
-
-
 class NumpyLinearize:
-    """The callable of :func:`numpy_linearize`, with the compiled kernel's loop arguments
-    (:meth:`compiled_error`) for the loops that evaluate the task themselves."""
+    """``(q (B, n), target) -> (r, J)`` on float64 numpy arrays: ``kernel`` (any batch for the kinds with an array
+    error, else up to its batch limit), ``torch_linearize`` (the task's torch path) beyond it; with the compiled
+    kernel's loop arguments (:meth:`compiled_error`) for the loops that evaluate the task themselves."""
 
     def __init__(self, kernel: PinocchioLinearize,
                  torch_linearize: Callable[[Tensor, Tensor], tuple[Tensor, Tensor]]) -> None:
