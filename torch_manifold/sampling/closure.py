@@ -68,10 +68,14 @@ class ClosureBank:
         lin = e[..., 2 * len(self.per_idx):]
         return (lin * lin).sum(-1) + 0.5 * self.const
 
+    def reserve(self, k: int) -> None:
+        """Make room for the samples of steps ``0 .. k`` (at most ``max_steps``)."""
+        while (min(k, self.max_steps) + 1) * self.P > self.embT.shape[-1]:
+            self._grow()
+
     def store(self, k: int, e: Array, valid: Array | None) -> None:
         """Store embedded samples ``e: (G, P, E)`` as step ``k``; ``valid: (G, P)`` bool or None (all valid)."""
-        if (k + 1) * self.P > self.embT.shape[-1]:
-            self._grow()
+        self.reserve(k)
         if valid is not None:
             e = self.xp.where(valid[..., None], e, float("nan"))
         cols = slice(k * self.P, (k + 1) * self.P)

@@ -31,7 +31,7 @@ from ..solvers import DampedStep, solve
 from ..solvers.linalg import null_direction, start_direction
 from ..space import JointSpace
 from .closure import ClosureBank
-from .compiled_corrector import compiled_correct
+from .compiled_walk import CompiledWalk
 
 Tensor = torch.Tensor
 
@@ -147,14 +147,8 @@ def correct(kernel: Kernel, q_pred: Array, w: _Walkers, opts: TraceOptions, spac
     Every correction is evaluated together with the prediction of the *next* step from it (the solver's
     look-ahead): the tangent there is the null direction of the Jacobian the correction was taken from, so
     an accepted sample comes with its next prediction already evaluated. ``start``: ``(r, J)`` at ``q_pred``.
-    With the compiled array kernel the whole correction is one compiled call (:mod:`.compiled_corrector`), this
-    loop its twin.
     """
     step, rule, iters = opts.corrector()
-    fast = compiled_correct(kernel, q_pred, w.target, w.v, w.active, step, rule, iters, opts.tol, space, opts.step,
-                            opts.predictor == "secant", start)
-    if fast is not None:
-        return fast
     inactive = ~w.active
     v_now = w.v
 
@@ -295,21 +289,38 @@ def trace_curves(kernel: Kernel, q0: Tensor, target: Tensor, opts: TraceOptions,
 
 def _walk(kernel: Kernel, w: _Walkers, bank: ClosureBank, h: _History, opts: TraceOptions, sp: JointSpace,
           G: int, n: int) -> int:
-    """Advance every walker until all have stopped or the budget is spent; the steps taken."""
+    """Advance every walker until all have stopped or the budget is spent; the steps taken.
+
+    With the compiled array kernel the steps run as one compiled call (:mod:`.compiled_walk`), :func:`step` its
+    twin; a step the compiled walk leaves (a singular bordered system) runs plain and the compiled walk goes on.
+    """
     k = 0
     q_pred, start = predict(w, opts), None
-    for k in range(1, opts.max_steps + 1):
-        res = correct(kernel, q_pred, w, opts, sp, start)
-        ok = accept(w, res, opts, sp)
-        emb = bank.embed(res.q.reshape(G, w.P, n))
-        closes = close(bank, w, emb, k, ok, opts.step)
-        bank.store(k, emb, ok.reshape(G, w.P))
-        h.q.append(res.q)
-        h.rn.append(res.residual_norm)
-        h.valid.append(ok)
-        w.closed |= closes
-        w.active = ok & ~closes
-        if not bool(w.active.any()):
-            break
-        q_pred, start = advance(w, res, opts)
+    fast = CompiledWalk.for_run(kernel, w.target, opts, sp, w.P)
+    while k < opts.max_steps and bool(w.active.any()):
+        if fast is not None:
+            k, q_pred, start = fast.steps(w, bank, h, q_pred, start, k)
+            if k >= opts.max_steps or not bool(w.active.any()):
+                break
+        k += 1
+        q_pred, start = step(kernel, w, bank, h, k, q_pred, start, opts, sp)
     return k
+
+
+def step(kernel: Kernel, w: _Walkers, bank: ClosureBank, h: _History, k: int, q_pred: Array, start,
+         opts: TraceOptions, sp: JointSpace):
+    """Step ``k`` of every walker from its predictions ``q_pred (W, n)`` (``start``: ``(r, J)`` there, or None):
+    correct, accept, close, store; returns the next predictions and their evaluation (or None)."""
+    res = correct(kernel, q_pred, w, opts, sp, start)
+    ok = accept(w, res, opts, sp)
+    emb = bank.embed(res.q.reshape(w.G, w.P, -1))
+    closes = close(bank, w, emb, k, ok, opts.step)
+    bank.store(k, emb, ok.reshape(w.G, w.P))
+    h.q.append(res.q)
+    h.rn.append(res.residual_norm)
+    h.valid.append(ok)
+    w.closed |= closes
+    w.active = ok & ~closes
+    if not bool(w.active.any()):
+        return q_pred, None
+    return advance(w, res, opts)

@@ -1,0 +1,211 @@
+"""The compiled loop of :mod:`torch_manifold.sampling.compiled_walk` (imported only when numba is installed).
+
+The tracer's step (:func:`torch_manifold.sampling.tracer.step`) written out per walker: the correction (damped
+Newton or zigzag with the look-ahead prediction from the bordered null direction), the acceptance, the closure
+test against the stored samples of the walker's group, the store, the next tangent and the next prediction. A
+walker's correction depends on its own row only (a finished row never moves again), so walking the rows one at a
+time gives the samples of the plain loop's lock step.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..solvers._numba_linalg import bordered_null_row
+from ..solvers._numba_solve import evaluate, project, step_row, sumsq
+from ..tasks._fused_numba import workspace
+
+
+@njit(cache=True, error_model="numpy")
+def scratch(n, m, moving):
+    """Scratch arrays of :func:`correct_row` for ``n`` variables, ``m`` residual rows, ``moving`` chain joints."""
+    m_full = 6
+    return (np.empty((m, m)), np.empty(m), np.empty(m, dtype=np.int64), np.empty((n, n)), np.empty(n, dtype=np.int64),
+            np.empty(n), np.empty(n), np.empty(n), np.zeros(n), workspace(n, moving), np.empty(m_full),
+            np.empty((m_full, n)))
+
+
+@njit(cache=True, error_model="numpy")
+def correct_row(q, r, J, b, v_now, task, t, tol, max_iter, damping, floor, gain, crossing, wrap_mode, mask,
+                secant, beta, look_q, look_r, look_J, look_v, sc):
+    """Correct row ``b`` of ``q (W, n)`` in place (``r, J`` at it on entry, at the corrected row on exit); the
+    look-ahead row into ``look_*[b]``. Returns ``residual norm, finished, iterations, singular`` (singular: the
+    bordered system of the null direction had no answer; the row is then left mid-way)."""
+    chain, position, orientation, readers, p_star, rows = task
+    A, y, piv, B_n, piv_n, d, dq, d_try, no_limit, work, full_r, full_J = sc
+    n = q.shape[1]
+    rn = math.sqrt(sumsq(r[b]))
+    finished = rn <= tol
+    if crossing:
+        step_row(J[b], r[b], damping, floor, -1.0, gain, A, y, piv, d)
+    it = 0
+    while not finished and it < max_iter:
+        it += 1
+        if crossing:
+            dq[:] = d
+        else:
+            step_row(J[b], r[b], damping, floor, -1.0, gain, A, y, piv, dq)
+        if not bordered_null_row(J[b], v_now[b], B_n, look_v[b], piv_n):
+            return rn, finished, it, True
+        for j in range(n):
+            q[b, j] += dq[j]
+        project(q[b], wrap_mode, mask, False, no_limit, no_limit)
+        for j in range(n):
+            if secant:
+                look_q[b, j] = q[b, j] + (1.5 * beta) * look_v[b, j] - (0.5 * beta) * v_now[b, j]
+            else:
+                look_q[b, j] = q[b, j] + beta * look_v[b, j]
+        evaluate(q, b, chain, position, orientation, readers, p_star, t, rows, work, full_r, full_J, r[b], J[b])
+        evaluate(look_q, b, chain, position, orientation, readers, p_star, t, rows, work, full_r, full_J,
+                 look_r[b], look_J[b])
+        rn = math.sqrt(sumsq(r[b]))
+        finished = rn <= tol
+        if crossing:
+            step_row(J[b], r[b], damping, floor, -1.0, gain, A, y, piv, d_try)
+            dot = 0.0
+            for j in range(n):
+                dot += dq[j] * d_try[j]
+            finished = finished or dot < 0.0
+            d[:] = d_try
+    return rn, finished, it, False
+
+
+@njit(cache=True, error_model="numpy")
+def embed_row(q, per_idx, lin_idx, out):
+    """``out (E,)``: the closure embedding of ``q (n,)`` (``cos``, ``sin`` of the periodic joints, the others)."""
+    k = per_idx.shape[0]
+    for i in range(k):
+        out[i] = math.cos(q[per_idx[i]])
+        out[k + i] = math.sin(q[per_idx[i]])
+    for i in range(lin_idx.shape[0]):
+        out[2 * k + i] = q[lin_idx[i]]
+
+
+@njit(cache=True, error_model="numpy")
+def lin_sq(e, start, const):
+    """``|e[start:]|^2 + const / 2`` (``ClosureBank._lin_sq``)."""
+    acc = 0.0
+    for i in range(start, e.shape[0]):
+        acc += e[i] * e[i]
+    return acc + 0.5 * const
+
+
+@njit(cache=True, error_model="numpy")
+def closure_row(e, g, p, k, P, skip, embT, sq, all_periodic, lin_start, const, beta, pair):
+    """Whether the embedded sample ``e (E,)`` of walker ``p`` of group ``g`` at step ``k`` lies within ``beta`` of
+    an eligible stored sample (``ClosureBank.hits``); ``pair (P,)`` marks the walkers it met."""
+    E = e.shape[0]
+    e_sq = 0.0 if all_periodic else lin_sq(e, lin_start, const)
+    hit = False
+    for j in range(k):
+        for p2 in range(P):
+            if (p2 == p and k - j < skip) or (p2 == (p ^ 1) and j + k < skip):  # too near along the path
+                continue
+            col = j * P + p2
+            dots = 0.0
+            for i in range(E):
+                dots += e[i] * embT[g, i, col]
+            if all_periodic:
+                near = dots > 0.5 * (const - beta * beta)
+            else:
+                near = (e_sq + sq[g, 0, col]) - 2.0 * dots < beta * beta
+            if near:
+                pair[p2] = True
+                hit = True
+    return hit
+
+
+@njit(cache=True, error_model="numpy")
+def walk_rows(task, q_pred, r_pred, J_pred, have, q, v, v_prev, active, closed, at_limit, met, embT, sq,
+              all_periodic, per_idx, lin_idx, const, k0, k_end, P, skip, beta, secant, tol, max_iter, damping,
+              floor, gain, crossing, zigzag, wrap_mode, mask, limits, lower, upper, q_hist, rn_hist, valid_hist):
+    """Steps ``k0 + 1 .. k_end`` of every walker, every array updated in place (the tracer's state and closure
+    bank; the samples, residual norms and acceptance of each step into row ``k - k0 - 1`` of the histories).
+    Returns the last step completed and whether the walk stopped before its next step because an active walker's
+    bordered null-direction system was singular (nothing of that step is stored: the caller runs it)."""
+    W, n = q.shape
+    m = task[5].shape[0]
+    single = max(task[3].shape[0], task[4].shape[0]) == 1
+    sc = scratch(n, m, task[0][0].shape[0])
+    E = embT.shape[1]
+    lin_start = 2 * per_idx.shape[0]
+    q_new, r_new, J_new = np.empty((W, n)), np.empty((W, m)), np.empty((W, m, n))
+    look_q, look_r, look_J, look_v = np.empty((W, n)), np.empty((W, m)), np.empty((W, m, n)), np.empty((W, n))
+    v_new, e = np.empty((W, n)), np.empty((W, E))
+    rn, looked, ok, stops = np.empty(W), np.zeros(W, dtype=np.bool_), np.zeros(W, dtype=np.bool_), \
+        np.zeros(W, dtype=np.bool_)
+    pair = np.zeros((W, P), dtype=np.bool_)
+    outside = np.zeros(W, dtype=np.bool_)
+    for k in range(k0 + 1, k_end + 1):
+        for b in range(W):  # correct: nothing is stored until every active walker has its answer
+            q_new[b] = q_pred[b]
+            rn[b], looked[b], ok[b], stops[b], outside[b] = math.nan, False, False, False, False
+            pair[b] = False
+            if not active[b]:
+                continue
+            t = 0 if single else b
+            if have[b]:
+                r_new[b], J_new[b] = r_pred[b], J_pred[b]
+            else:
+                evaluate(q_new, b, task[0], task[1], task[2], task[3], task[4], t, task[5], sc[9], sc[10], sc[11],
+                         r_new[b], J_new[b])
+            rn0 = math.sqrt(sumsq(r_new[b]))
+            rn[b], finished, it, singular = correct_row(q_new, r_new, J_new, b, v, task, t, tol, max_iter, damping,
+                                                        floor, gain, crossing, wrap_mode, mask, secant, beta,
+                                                        look_q, look_r, look_J, look_v, sc)
+            if singular:
+                return k - 1, True
+            looked[b] = it > 0
+            accept = finished and math.isfinite(rn[b]) and (not zigzag or rn[b] <= rn0)
+            if accept and limits:
+                for j in range(n):
+                    if not (lower[j] <= q_new[b, j] <= upper[j]):
+                        outside[b] = True
+                accept = not outside[b]
+            ok[b] = accept
+            if accept:
+                embed_row(q_new[b], per_idx, lin_idx, e[b])
+                stops[b] = closure_row(e[b], b // P, b % P, k, P, skip, embT, sq, all_periodic, lin_start, const,
+                                       beta, pair[b])
+                if not stops[b]:  # the walker goes on: its next tangent
+                    if looked[b]:
+                        v_new[b] = look_v[b]
+                    elif not bordered_null_row(J_new[b], v[b], sc[3], v_new[b], sc[4]):
+                        return k - 1, True
+        moving = False
+        for b in range(W):  # store the step
+            g, p = b // P, b % P
+            col = k * P + p
+            for i in range(E):
+                embT[g, i, col] = e[b, i] if ok[b] else math.nan
+            if not all_periodic:
+                sq[g, 0, col] = lin_sq(e[b], lin_start, const) if ok[b] else math.nan
+            for p2 in range(P):
+                met[g, p, p2] = met[g, p, p2] or pair[b, p2]
+            closed[b] = closed[b] or stops[b]
+            at_limit[b] = at_limit[b] or outside[b]
+            q_hist[k - k0 - 1, b] = q_new[b]
+            rn_hist[k - k0 - 1, b] = rn[b]
+            valid_hist[k - k0 - 1, b] = ok[b]
+            active[b] = ok[b] and not stops[b]
+            if not active[b]:
+                continue
+            moving = True
+            for j in range(n):
+                q[b, j] = q_new[b, j]
+                v_prev[b, j] = v[b, j]
+                v[b, j] = v_new[b, j]
+            have[b] = looked[b]
+            if looked[b]:
+                q_pred[b], r_pred[b], J_pred[b] = look_q[b], look_r[b], look_J[b]
+            else:
+                for j in range(n):
+                    if secant:
+                        q_pred[b, j] = q[b, j] + (1.5 * beta) * v[b, j] - (0.5 * beta) * v_prev[b, j]
+                    else:
+                        q_pred[b, j] = q[b, j] + beta * v[b, j]
+        if not moving:
+            return k, False
+    return k_end, False

@@ -1,0 +1,89 @@
+"""The compiled twin of the tracer's steps: many steps of every walker in one machine-code call (numba, the
+``[fast]`` extra), where one plain step (:func:`torch_manifold.sampling.tracer.step`) makes ~60 array calls.
+
+It serves when the run's kernel evaluates the task with the compiled array kernel (``Kernel.compiled``: the
+position, orientation and pose kinds of a URDF chain and the planar arm, on float64 numpy arrays); otherwise every
+step runs plain. It reads and writes the plain loop's own state (the walkers, the closure bank, the history), so
+the two hand over at any step: when an active walker's bordered null-direction system is singular (the plain loop
+then takes the SVD fallback) the compiled walk stops before that step and the plain step runs it. Tests hold the
+samples, diagnostics and components of the two equal. ``TORCH_MANIFOLD_NUMBA=0`` keeps it off.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..arrays import Array, Kernel
+from ..jit import lazy_loop, numba_available
+from ..space import JointSpace
+from .closure import ClosureBank
+
+_loop = lazy_loop("torch_manifold.sampling._numba_walk", "walk_rows")
+_FIRST_CHUNK = 64
+
+
+def _copy(x: Array, dtype=np.float64) -> np.ndarray:
+    return np.array(x, dtype=dtype, order="C")
+
+
+class CompiledWalk:
+    """The compiled steps of one run (built by :meth:`for_run`, which says whether it can serve)."""
+
+    def __init__(self, task: tuple, opts: Any, space: JointSpace, P: int) -> None:
+        self._task = task
+        self._opts = opts
+        step, rule, iters = opts.corrector()
+        self._solver = (float(opts.tol), int(iters), float(step.damping), float(step.damping_floor), float(step.gain),
+                        rule == "crossing", opts.method == "zigzag")
+        self._wrap = (0 if space.none else 1 if space.mask is None else 2,
+                      np.zeros(0, dtype=np.bool_) if space.mask is None else np.asarray(space.mask, dtype=np.bool_))
+        limits = bool(opts.respect_limits) and space.enforces_limits
+        self._limits = (limits, _copy(space.lower) if limits else np.zeros(0), _copy(space.upper) if limits
+                        else np.zeros(0))
+        self._P = P
+
+    @classmethod
+    def for_run(cls, kernel: Kernel, target: Array, opts: Any, space: JointSpace, P: int) -> CompiledWalk | None:
+        """The compiled walk of a run with walkers' targets ``target (1 or W, value_dim)`` and ``P`` walkers per
+        group, or None when it cannot serve (module docstring)."""
+        step, rule, _ = opts.corrector()
+        if kernel.compiled is None or rule not in ("freeze", "crossing") or step.max_step is not None \
+                or not isinstance(target, np.ndarray) or not numba_available():
+            return None
+        args = kernel.compiled(target)
+        if args is None:
+            return None
+        return cls((args.chain, args.position, args.orientation, args.readers, args.p_star, args.rows), opts, space, P)
+
+    def steps(self, w: Any, bank: ClosureBank, h: Any, q_pred: Array, start: tuple[Array, Array] | None,
+              k: int) -> tuple[int, Array, tuple[Array, Array] | None]:
+        """Walk on from step ``k`` (next predictions ``q_pred (W, n)``, evaluated as ``start = (r, J)`` or not) until
+        every walker has stopped, the budget is spent or a step must run plain; updates the walkers ``w``, the bank
+        and the history ``h`` as the plain steps do. Returns the last step completed and the next predictions."""
+        W, n = q_pred.shape
+        m = self._task[5].shape[0]
+        q_pred = _copy(q_pred)
+        if start is None:
+            r_pred, J_pred, have = np.zeros((W, m)), np.zeros((W, m, n)), np.zeros(W, dtype=np.bool_)
+        else:
+            r_pred, J_pred, have = _copy(start[0]), _copy(start[1]), np.ones(W, dtype=np.bool_)
+        state = [_copy(w.q), _copy(w.v), _copy(w.v_prev)] + [_copy(x, np.bool_) for x in
+                                                               (w.active, w.closed, w.at_limit, w.met)]
+        opts, loop, bailed = self._opts, _loop(), False
+        while k < opts.max_steps and not bailed and bool(state[3].any()):
+            k_end = min(opts.max_steps, k + max(_FIRST_CHUNK, k))
+            bank.reserve(k_end)
+            hist = np.empty((k_end - k, W, n)), np.empty((k_end - k, W)), np.zeros((k_end - k, W), dtype=np.bool_)
+            sq = bank.sq if bank.sq is not None else np.zeros((1, 1, 0))
+            done, bailed = loop(self._task, q_pred, r_pred, J_pred, have, *state, bank.embT, sq, bank.sq is None,
+                                bank.per_idx, bank.lin_idx, bank.const, k, k_end, self._P, bank.skip,
+                                float(opts.step), opts.predictor == "secant", *self._solver, *self._wrap,
+                                *self._limits, *hist)
+            for hx, seq in zip(hist, (h.q, h.rn, h.valid)):
+                seq.extend(hx[: done - k])
+            k = done
+        w.q, w.v, w.v_prev, w.active, w.closed, w.at_limit, w.met = state
+        care = state[3]
+        next_start = (r_pred, J_pred) if bool(have[care].all()) else None
+        return k, q_pred, next_start
