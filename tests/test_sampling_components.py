@@ -64,3 +64,25 @@ def test_several_starts_find_both_circles_without_restarts():
     for c in range(2):
         q = s.q[s.component == c]
         assert bool(((q[:, 0] > 0) == (q[0, 0] > 0)).all())  # one circle per component
+
+
+def test_one_start_per_group_joins_its_two_walks_as_the_general_closure_does():
+    """``join_components``'s shortcut for one start per group (P = 2) against its transitive closure."""
+    import numpy as np
+    from types import SimpleNamespace
+
+    from torch_manifold.arrays import NumpyOps, TorchOps
+    from torch_manifold.sampling import tracer
+
+    def closure_only(w):  # the general path on the same walkers, seen as P = 2 without the shortcut
+        wide = SimpleNamespace(xp=w.xp, G=w.G, P=4, q=w.q, used=w.xp.concat((w.used.reshape(-1, 2),
+                               w.xp.flags((w.G, 2), w.q)), -1).reshape(-1), met=w.xp.zeros((w.G, 4, 4), w.met))
+        piece, count = tracer.join_components(wide)
+        return piece[:, :2], count
+
+    for xp, mk in ((NumpyOps, np.array), (TorchOps, torch.tensor)):
+        used = mk([True, True, False, False, True, True])
+        w = SimpleNamespace(xp=xp, G=3, P=2, q=mk(np.zeros((6, 3))), used=used, met=mk(np.zeros((3, 2, 2), bool)))
+        fast, slow = tracer.join_components(w), closure_only(w)
+        assert (fast[0] == slow[0]).all() and (fast[1] == slow[1]).all()
+        assert fast[1].tolist() == [1, 0, 1]

@@ -208,6 +208,9 @@ def join_components(w: _Walkers) -> tuple[Array, Array]:
     """Component of each walker within its group ``(G, P)`` and components per group ``(G,)``."""
     xp, G, P = w.xp, w.G, w.P
     p = xp.arange(P, w.q)
+    if P == 2:  # one start per group: its two walks are one component (the closure below gives the same)
+        count = xp.astype_like(w.used.reshape(G, P)[:, 0], p)
+        return xp.repeat(count[:, None] - 1, 2, 1), count
     pairs = (p[:, None] == p[None, :]) | ((p[:, None] ^ 1) == p[None, :])  # same start: connected
     reach = xp.astype_like(w.met | xp.mT(w.met) | pairs, w.q)
     for _ in range(max(1, (P - 1).bit_length())):  # transitive closure by repeated squaring
