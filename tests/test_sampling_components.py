@@ -68,8 +68,9 @@ def test_several_starts_find_both_circles_without_restarts():
 
 def test_one_start_per_group_joins_its_two_walks_as_the_general_closure_does():
     """``join_components``'s shortcut for one start per group (P = 2) against its transitive closure."""
-    import numpy as np
     from types import SimpleNamespace
+
+    import numpy as np
 
     from torch_manifold.arrays import NumpyOps, TorchOps
     from torch_manifold.sampling import tracer

@@ -118,6 +118,85 @@ def closure_row(e, g, p, k, P, skip, embT, sq, all_periodic, lin_start, const, b
 
 
 @njit(cache=True, error_model="numpy")
+def walker_step(b, k, task, t, pred, state, bank, solver, limits, new, look, sc):
+    """Step ``k`` of active walker ``b`` into the ``new`` arrays (nothing of the run's state changes): correct,
+    accept, test closure and, when it goes on, its next tangent. False: a bordered system was singular."""
+    q_pred, r_pred, J_pred, have = pred
+    v = state[1]
+    embT, sq, all_periodic, per_idx, lin_idx, const, P, skip = bank
+    tol, max_iter, damping, floor, gain, crossing, zigzag, wrap_mode, mask, secant, beta = solver
+    q_new, r_new, J_new, rn, looked, ok, stops, outside, pair, v_new, e = new
+    n = q_new.shape[1]
+    q_new[b] = q_pred[b]
+    if have[b]:
+        r_new[b], J_new[b] = r_pred[b], J_pred[b]
+    else:
+        evaluate(q_new, b, task[0], task[1], task[2], task[3], task[4], t, task[5], sc[9], sc[10], sc[11], r_new[b],
+                 J_new[b])
+    rn0 = math.sqrt(sumsq(r_new[b]))
+    rn[b], finished, it, singular = correct_row(q_new, r_new, J_new, b, v, task, t, tol, max_iter, damping, floor,
+                                                gain, crossing, wrap_mode, mask, secant, beta, look[0], look[1],
+                                                look[2], look[3], sc)
+    if singular:
+        return False
+    looked[b] = it > 0
+    ok[b] = finished and math.isfinite(rn[b]) and (not zigzag or rn[b] <= rn0)
+    if ok[b] and limits[0]:
+        for j in range(n):
+            if not (limits[1][j] <= q_new[b, j] <= limits[2][j]):
+                outside[b] = True
+        ok[b] = not outside[b]
+    if not ok[b]:
+        return True
+    embed_row(q_new[b], per_idx, lin_idx, e[b])
+    stops[b] = closure_row(e[b], b // P, b % P, k, P, skip, embT, sq, all_periodic, 2 * per_idx.shape[0], const,
+                           beta, pair[b])
+    if stops[b]:
+        return True
+    if looked[b]:
+        v_new[b] = look[3][b]
+        return True
+    return bordered_null_row(J_new[b], v[b], sc[3], v_new[b], sc[4])
+
+
+@njit(cache=True, error_model="numpy")
+def store_row(b, k, k0, pred, state, bank, secant, beta, new, look, hist):
+    """Commit walker ``b``'s step ``k``: the bank's column, the history row, why it stopped, and for a walker that
+    goes on its sample, tangents and next prediction. Returns whether it goes on."""
+    q_pred, r_pred, J_pred, have = pred
+    q, v, v_prev, active, closed, at_limit, met = state
+    embT, sq, all_periodic, per_idx, lin_idx, const, P, skip = bank
+    q_new, r_new, J_new, rn, looked, ok, stops, outside, pair, v_new, e = new
+    n = q.shape[1]
+    g, p = b // P, b % P
+    col = k * P + p
+    for i in range(e.shape[1]):
+        embT[g, i, col] = e[b, i] if ok[b] else math.nan
+    if not all_periodic:
+        sq[g, 0, col] = lin_sq(e[b], 2 * per_idx.shape[0], const) if ok[b] else math.nan
+    for p2 in range(P):
+        met[g, p, p2] = met[g, p, p2] or pair[b, p2]
+    closed[b] = closed[b] or stops[b]
+    at_limit[b] = at_limit[b] or outside[b]
+    hist[0][k - k0 - 1, b], hist[1][k - k0 - 1, b], hist[2][k - k0 - 1, b] = q_new[b], rn[b], ok[b]
+    active[b] = ok[b] and not stops[b]
+    if not active[b]:
+        return False
+    for j in range(n):
+        q[b, j], v_prev[b, j], v[b, j] = q_new[b, j], v[b, j], v_new[b, j]
+    have[b] = looked[b]
+    if looked[b]:
+        q_pred[b], r_pred[b], J_pred[b] = look[0][b], look[1][b], look[2][b]
+        return True
+    for j in range(n):
+        if secant:
+            q_pred[b, j] = q[b, j] + (1.5 * beta) * v[b, j] - (0.5 * beta) * v_prev[b, j]
+        else:
+            q_pred[b, j] = q[b, j] + beta * v[b, j]
+    return True
+
+
+@njit(cache=True, error_model="numpy")
 def walk_rows(task, q_pred, r_pred, J_pred, have, q, v, v_prev, active, closed, at_limit, met, embT, sq,
               all_periodic, per_idx, lin_idx, const, k0, k_end, P, skip, beta, secant, tol, max_iter, damping,
               floor, gain, crossing, zigzag, wrap_mode, mask, limits, lower, upper, q_hist, rn_hist, valid_hist):
@@ -129,83 +208,24 @@ def walk_rows(task, q_pred, r_pred, J_pred, have, q, v, v_prev, active, closed, 
     m = task[5].shape[0]
     single = max(task[3].shape[0], task[4].shape[0]) == 1
     sc = scratch(n, m, task[0][0].shape[0])
-    E = embT.shape[1]
-    lin_start = 2 * per_idx.shape[0]
-    q_new, r_new, J_new = np.empty((W, n)), np.empty((W, m)), np.empty((W, m, n))
-    look_q, look_r, look_J, look_v = np.empty((W, n)), np.empty((W, m)), np.empty((W, m, n)), np.empty((W, n))
-    v_new, e = np.empty((W, n)), np.empty((W, E))
-    rn, looked, ok, stops = np.empty(W), np.zeros(W, dtype=np.bool_), np.zeros(W, dtype=np.bool_), \
-        np.zeros(W, dtype=np.bool_)
-    pair = np.zeros((W, P), dtype=np.bool_)
-    outside = np.zeros(W, dtype=np.bool_)
+    pred, state = (q_pred, r_pred, J_pred, have), (q, v, v_prev, active, closed, at_limit, met)
+    bank = (embT, sq, all_periodic, per_idx, lin_idx, const, P, skip)
+    solver = (tol, max_iter, damping, floor, gain, crossing, zigzag, wrap_mode, mask, secant, beta)
+    new = (np.empty((W, n)), np.empty((W, m)), np.empty((W, m, n)), np.empty(W), np.zeros(W, dtype=np.bool_),
+           np.zeros(W, dtype=np.bool_), np.zeros(W, dtype=np.bool_), np.zeros(W, dtype=np.bool_),
+           np.zeros((W, P), dtype=np.bool_), np.empty((W, n)), np.empty((W, embT.shape[1])))
+    look = (np.empty((W, n)), np.empty((W, m)), np.empty((W, m, n)), np.empty((W, n)))
     for k in range(k0 + 1, k_end + 1):
-        for b in range(W):  # correct: nothing is stored until every active walker has its answer
-            q_new[b] = q_pred[b]
-            rn[b], looked[b], ok[b], stops[b], outside[b] = math.nan, False, False, False, False
-            pair[b] = False
-            if not active[b]:
-                continue
-            t = 0 if single else b
-            if have[b]:
-                r_new[b], J_new[b] = r_pred[b], J_pred[b]
-            else:
-                evaluate(q_new, b, task[0], task[1], task[2], task[3], task[4], t, task[5], sc[9], sc[10], sc[11],
-                         r_new[b], J_new[b])
-            rn0 = math.sqrt(sumsq(r_new[b]))
-            rn[b], finished, it, singular = correct_row(q_new, r_new, J_new, b, v, task, t, tol, max_iter, damping,
-                                                        floor, gain, crossing, wrap_mode, mask, secant, beta,
-                                                        look_q, look_r, look_J, look_v, sc)
-            if singular:
+        for b in range(W):  # nothing is stored until every active walker has its answer
+            new[0][b], new[3][b] = q_pred[b], math.nan
+            new[4][b], new[5][b], new[6][b], new[7][b], new[8][b] = False, False, False, False, False
+            if active[b] and not walker_step(b, k, task, 0 if single else b, pred, state, bank, solver,
+                                             (limits, lower, upper), new, look, sc):
                 return k - 1, True
-            looked[b] = it > 0
-            accept = finished and math.isfinite(rn[b]) and (not zigzag or rn[b] <= rn0)
-            if accept and limits:
-                for j in range(n):
-                    if not (lower[j] <= q_new[b, j] <= upper[j]):
-                        outside[b] = True
-                accept = not outside[b]
-            ok[b] = accept
-            if accept:
-                embed_row(q_new[b], per_idx, lin_idx, e[b])
-                stops[b] = closure_row(e[b], b // P, b % P, k, P, skip, embT, sq, all_periodic, lin_start, const,
-                                       beta, pair[b])
-                if not stops[b]:  # the walker goes on: its next tangent
-                    if looked[b]:
-                        v_new[b] = look_v[b]
-                    elif not bordered_null_row(J_new[b], v[b], sc[3], v_new[b], sc[4]):
-                        return k - 1, True
         moving = False
-        for b in range(W):  # store the step
-            g, p = b // P, b % P
-            col = k * P + p
-            for i in range(E):
-                embT[g, i, col] = e[b, i] if ok[b] else math.nan
-            if not all_periodic:
-                sq[g, 0, col] = lin_sq(e[b], lin_start, const) if ok[b] else math.nan
-            for p2 in range(P):
-                met[g, p, p2] = met[g, p, p2] or pair[b, p2]
-            closed[b] = closed[b] or stops[b]
-            at_limit[b] = at_limit[b] or outside[b]
-            q_hist[k - k0 - 1, b] = q_new[b]
-            rn_hist[k - k0 - 1, b] = rn[b]
-            valid_hist[k - k0 - 1, b] = ok[b]
-            active[b] = ok[b] and not stops[b]
-            if not active[b]:
-                continue
-            moving = True
-            for j in range(n):
-                q[b, j] = q_new[b, j]
-                v_prev[b, j] = v[b, j]
-                v[b, j] = v_new[b, j]
-            have[b] = looked[b]
-            if looked[b]:
-                q_pred[b], r_pred[b], J_pred[b] = look_q[b], look_r[b], look_J[b]
-            else:
-                for j in range(n):
-                    if secant:
-                        q_pred[b, j] = q[b, j] + (1.5 * beta) * v[b, j] - (0.5 * beta) * v_prev[b, j]
-                    else:
-                        q_pred[b, j] = q[b, j] + beta * v[b, j]
+        for b in range(W):
+            moving = store_row(b, k, k0, pred, state, bank, secant, beta, new, look, (q_hist, rn_hist, valid_hist)) \
+                or moving
         if not moving:
             return k, False
     return k_end, False
