@@ -129,11 +129,11 @@ def test_an_overshooting_zigzag_correction_is_refused_as_the_plain_step_does(mon
 
 @pytest.mark.parametrize("where", ["tangent", "correction"])
 def test_a_singular_bordered_system_hands_that_step_to_the_plain_step(monkeypatch, where):
-    """Walker 1 (the second direction from the start) gets a zero tangent, so every bordered system ``[J; 0]`` of
-    it is exactly singular: with a zero previous tangent too its prediction is the start itself and the singular
-    system is its next tangent's; with the previous tangent kept (secant) the prediction is off the manifold and
-    the correction's look-ahead meets it. The compiled walk stops before step 1, the plain step takes it (the SVD
-    fallback) and the compiled walk goes on from step 2."""
+    """Walker 1 (the second direction from the start) gets a zero tangent, so its next tangent's bordered system
+    ``[J; 0]`` is exactly singular: with a zero previous tangent too its prediction is the start itself (no
+    correction, J at the sample); with the previous tangent kept (secant) the prediction is off the manifold (J of
+    the last correction, the plain loop's look-ahead). The compiled walk stops before step 1, the plain step takes
+    it (the SVD fallback) and the compiled walk goes on from step 2."""
     init = tracer._Walkers.__init__
 
     def zero_tangent(self, *a):

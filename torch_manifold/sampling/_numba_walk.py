@@ -1,10 +1,13 @@
 """The compiled loop of :mod:`torch_manifold.sampling.compiled_walk` (imported only when numba is installed).
 
 The tracer's step (:func:`torch_manifold.sampling.tracer.step`) written out per walker: the correction (damped
-Newton or zigzag with the look-ahead prediction from the bordered null direction), the acceptance, the closure
-test against the stored samples of the walker's group, the store, the next tangent and the next prediction. A
-walker's correction depends on its own row only (a finished row never moves again), so walking the rows one at a
-time gives the samples of the plain loop's lock step.
+Newton or zigzag), the acceptance, the closure test against the stored samples of the walker's group, the store,
+the next tangent (the bordered null direction of the Jacobian the last correction was taken from, or at the sample
+when it needed none) and the next prediction. A walker's correction depends on its own row only (a finished row
+never moves again), so walking the rows one at a time gives the samples of the plain loop's lock step. The plain
+loop evaluates every correction together with the prediction it would make from it (one batched task call); one
+row at a time, the next step evaluates that prediction once, so a step costs one task evaluation per iteration
+plus one.
 """
 from __future__ import annotations
 
@@ -20,21 +23,21 @@ from ..tasks._fused_numba import workspace
 
 @njit(cache=True, error_model="numpy")
 def scratch(n, m, moving):
-    """Scratch arrays of :func:`correct_row` for ``n`` variables, ``m`` residual rows, ``moving`` chain joints."""
+    """Scratch arrays of :func:`correct_row` and :func:`walker_step` for ``n`` variables, ``m`` residual rows,
+    ``moving`` chain joints."""
     m_full = 6
     return (np.empty((m, m)), np.empty(m), np.empty(m, dtype=np.int64), np.empty((n, n)), np.empty(n, dtype=np.int64),
             np.empty(n), np.empty(n), np.empty(n), np.zeros(n), workspace(n, moving), np.empty(m_full),
-            np.empty((m_full, n)))
+            np.empty((m_full, n)), np.empty((m, n)))
 
 
 @njit(cache=True, error_model="numpy")
-def correct_row(q, r, J, b, v_now, task, t, tol, max_iter, damping, floor, gain, crossing, wrap_mode, mask,
-                secant, beta, look_q, look_r, look_J, look_v, sc):
-    """Correct row ``b`` of ``q (W, n)`` in place (``r, J`` at it on entry, at the corrected row on exit); the
-    look-ahead row into ``look_*[b]``. Returns ``residual norm, finished, iterations, singular`` (singular: the
-    bordered system of the null direction had no answer; the row is then left mid-way)."""
+def correct_row(q, r, J, b, task, t, tol, max_iter, damping, floor, gain, crossing, wrap_mode, mask, sc):
+    """Correct row ``b`` of ``q (W, n)`` in place (``r, J`` at it on entry, at the corrected row on exit; the
+    Jacobian the last correction was taken from in ``sc[12]``). Returns ``residual norm, finished, iterations``."""
     chain, position, orientation, readers, p_star, rows = task
-    A, y, piv, B_n, piv_n, d, dq, d_try, no_limit, work, full_r, full_J = sc
+    A, y, piv, d, dq, d_try, no_limit, work, full_r, full_J, J_before = (sc[0], sc[1], sc[2], sc[5], sc[6], sc[7],
+                                                                         sc[8], sc[9], sc[10], sc[11], sc[12])
     n = q.shape[1]
     rn = math.sqrt(sumsq(r[b]))
     finished = rn <= tol
@@ -47,19 +50,11 @@ def correct_row(q, r, J, b, v_now, task, t, tol, max_iter, damping, floor, gain,
             dq[:] = d
         else:
             step_row(J[b], r[b], damping, floor, -1.0, gain, A, y, piv, dq)
-        if not bordered_null_row(J[b], v_now[b], B_n, look_v[b], piv_n):
-            return rn, finished, it, True
+        J_before[:] = J[b]
         for j in range(n):
             q[b, j] += dq[j]
         project(q[b], wrap_mode, mask, False, no_limit, no_limit)
-        for j in range(n):
-            if secant:
-                look_q[b, j] = q[b, j] + (1.5 * beta) * look_v[b, j] - (0.5 * beta) * v_now[b, j]
-            else:
-                look_q[b, j] = q[b, j] + beta * look_v[b, j]
         evaluate(q, b, chain, position, orientation, readers, p_star, t, rows, work, full_r, full_J, r[b], J[b])
-        evaluate(look_q, b, chain, position, orientation, readers, p_star, t, rows, work, full_r, full_J,
-                 look_r[b], look_J[b])
         rn = math.sqrt(sumsq(r[b]))
         finished = rn <= tol
         if crossing:
@@ -69,7 +64,7 @@ def correct_row(q, r, J, b, v_now, task, t, tol, max_iter, damping, floor, gain,
                 dot += dq[j] * d_try[j]
             finished = finished or dot < 0.0
             d[:] = d_try
-    return rn, finished, it, False
+    return rn, finished, it
 
 
 @njit(cache=True, error_model="numpy")
@@ -118,28 +113,20 @@ def closure_row(e, g, p, k, P, skip, embT, sq, all_periodic, lin_start, const, b
 
 
 @njit(cache=True, error_model="numpy")
-def walker_step(b, k, task, t, pred, state, bank, solver, limits, new, look, sc):
+def walker_step(b, k, task, t, q_pred, v, bank, solver, limits, new, sc):
     """Step ``k`` of active walker ``b`` into the ``new`` arrays (nothing of the run's state changes): correct,
-    accept, test closure and, when it goes on, its next tangent. False: a bordered system was singular."""
-    q_pred, r_pred, J_pred, have = pred
-    v = state[1]
-    embT, sq, all_periodic, per_idx, lin_idx, const, P, skip = bank
-    tol, max_iter, damping, floor, gain, crossing, zigzag, wrap_mode, mask, secant, beta = solver
-    q_new, r_new, J_new, rn, looked, ok, stops, outside, pair, v_new, e = new
+    accept, test closure and, when it goes on, its next tangent. False: that tangent's bordered system was
+    singular."""
+    embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta = bank
+    tol, max_iter, damping, floor, gain, crossing, zigzag, wrap_mode, mask = solver
+    q_new, r_new, J_new, rn, ok, stops, outside, pair, v_new, e = new
     n = q_new.shape[1]
     q_new[b] = q_pred[b]
-    if have[b]:
-        r_new[b], J_new[b] = r_pred[b], J_pred[b]
-    else:
-        evaluate(q_new, b, task[0], task[1], task[2], task[3], task[4], t, task[5], sc[9], sc[10], sc[11], r_new[b],
-                 J_new[b])
+    evaluate(q_new, b, task[0], task[1], task[2], task[3], task[4], t, task[5], sc[9], sc[10], sc[11], r_new[b],
+             J_new[b])
     rn0 = math.sqrt(sumsq(r_new[b]))
-    rn[b], finished, it, singular = correct_row(q_new, r_new, J_new, b, v, task, t, tol, max_iter, damping, floor,
-                                                gain, crossing, wrap_mode, mask, secant, beta, look[0], look[1],
-                                                look[2], look[3], sc)
-    if singular:
-        return False
-    looked[b] = it > 0
+    rn[b], finished, it = correct_row(q_new, r_new, J_new, b, task, t, tol, max_iter, damping, floor, gain, crossing,
+                                      wrap_mode, mask, sc)
     ok[b] = finished and math.isfinite(rn[b]) and (not zigzag or rn[b] <= rn0)
     if ok[b] and limits[0]:
         for j in range(n):
@@ -153,20 +140,16 @@ def walker_step(b, k, task, t, pred, state, bank, solver, limits, new, look, sc)
                            beta, pair[b])
     if stops[b]:
         return True
-    if looked[b]:
-        v_new[b] = look[3][b]
-        return True
-    return bordered_null_row(J_new[b], v[b], sc[3], v_new[b], sc[4])
+    return bordered_null_row(sc[12] if it > 0 else J_new[b], v[b], sc[3], v_new[b], sc[4])
 
 
 @njit(cache=True, error_model="numpy")
-def store_row(b, k, k0, pred, state, bank, secant, beta, new, look, hist):
+def store_row(b, k, k0, q_pred, state, bank, secant, new, hist):
     """Commit walker ``b``'s step ``k``: the bank's column, the history row, why it stopped, and for a walker that
     goes on its sample, tangents and next prediction. Returns whether it goes on."""
-    q_pred, r_pred, J_pred, have = pred
     q, v, v_prev, active, closed, at_limit, met = state
-    embT, sq, all_periodic, per_idx, lin_idx, const, P, skip = bank
-    q_new, r_new, J_new, rn, looked, ok, stops, outside, pair, v_new, e = new
+    embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta = bank
+    q_new, r_new, J_new, rn, ok, stops, outside, pair, v_new, e = new
     n = q.shape[1]
     g, p = b // P, b % P
     col = k * P + p
@@ -184,11 +167,6 @@ def store_row(b, k, k0, pred, state, bank, secant, beta, new, look, hist):
         return False
     for j in range(n):
         q[b, j], v_prev[b, j], v[b, j] = q_new[b, j], v[b, j], v_new[b, j]
-    have[b] = looked[b]
-    if looked[b]:
-        q_pred[b], r_pred[b], J_pred[b] = look[0][b], look[1][b], look[2][b]
-        return True
-    for j in range(n):
         if secant:
             q_pred[b, j] = q[b, j] + (1.5 * beta) * v[b, j] - (0.5 * beta) * v_prev[b, j]
         else:
@@ -197,35 +175,34 @@ def store_row(b, k, k0, pred, state, bank, secant, beta, new, look, hist):
 
 
 @njit(cache=True, error_model="numpy")
-def walk_rows(task, q_pred, r_pred, J_pred, have, q, v, v_prev, active, closed, at_limit, met, embT, sq,
-              all_periodic, per_idx, lin_idx, const, k0, k_end, P, skip, beta, secant, tol, max_iter, damping,
-              floor, gain, crossing, zigzag, wrap_mode, mask, limits, lower, upper, q_hist, rn_hist, valid_hist):
-    """Steps ``k0 + 1 .. k_end`` of every walker, every array updated in place (the tracer's state and closure
-    bank; the samples, residual norms and acceptance of each step into row ``k - k0 - 1`` of the histories).
-    Returns the last step completed and whether the walk stopped before its next step because an active walker's
-    bordered null-direction system was singular (nothing of that step is stored: the caller runs it)."""
+def walk_rows(task, q_pred, q, v, v_prev, active, closed, at_limit, met, embT, sq, all_periodic, per_idx, lin_idx,
+              const, k0, k_end, P, skip, beta, secant, tol, max_iter, damping, floor, gain, crossing, zigzag,
+              wrap_mode, mask, limits, lower, upper, q_hist, rn_hist, valid_hist):
+    """Steps ``k0 + 1 .. k_end`` of every walker from its predictions ``q_pred (W, n)``, every array updated in
+    place (the predictions, the tracer's state and closure bank; the samples, residual norms and acceptance of
+    each step into row ``k - k0 - 1`` of the histories). Returns the last step completed and whether the walk
+    stopped before its next step because an active walker's bordered null-direction system was singular (nothing
+    of that step is stored: the caller runs it)."""
     W, n = q.shape
     m = task[5].shape[0]
     single = max(task[3].shape[0], task[4].shape[0]) == 1
     sc = scratch(n, m, task[0][0].shape[0])
-    pred, state = (q_pred, r_pred, J_pred, have), (q, v, v_prev, active, closed, at_limit, met)
-    bank = (embT, sq, all_periodic, per_idx, lin_idx, const, P, skip)
-    solver = (tol, max_iter, damping, floor, gain, crossing, zigzag, wrap_mode, mask, secant, beta)
+    state = (q, v, v_prev, active, closed, at_limit, met)
+    bank = (embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta)
+    solver = (tol, max_iter, damping, floor, gain, crossing, zigzag, wrap_mode, mask)
     new = (np.empty((W, n)), np.empty((W, m)), np.empty((W, m, n)), np.empty(W), np.zeros(W, dtype=np.bool_),
-           np.zeros(W, dtype=np.bool_), np.zeros(W, dtype=np.bool_), np.zeros(W, dtype=np.bool_),
-           np.zeros((W, P), dtype=np.bool_), np.empty((W, n)), np.empty((W, embT.shape[1])))
-    look = (np.empty((W, n)), np.empty((W, m)), np.empty((W, m, n)), np.empty((W, n)))
+           np.zeros(W, dtype=np.bool_), np.zeros(W, dtype=np.bool_), np.zeros((W, P), dtype=np.bool_),
+           np.empty((W, n)), np.empty((W, embT.shape[1])))
     for k in range(k0 + 1, k_end + 1):
         for b in range(W):  # nothing is stored until every active walker has its answer
             new[0][b], new[3][b] = q_pred[b], math.nan
-            new[4][b], new[5][b], new[6][b], new[7][b], new[8][b] = False, False, False, False, False
-            if active[b] and not walker_step(b, k, task, 0 if single else b, pred, state, bank, solver,
-                                             (limits, lower, upper), new, look, sc):
+            new[4][b], new[5][b], new[6][b], new[7][b] = False, False, False, False
+            if active[b] and not walker_step(b, k, task, 0 if single else b, q_pred, v, bank, solver,
+                                             (limits, lower, upper), new, sc):
                 return k - 1, True
         moving = False
         for b in range(W):
-            moving = store_row(b, k, k0, pred, state, bank, secant, beta, new, look, (q_hist, rn_hist, valid_hist)) \
-                or moving
+            moving = store_row(b, k, k0, q_pred, state, bank, secant, new, (q_hist, rn_hist, valid_hist)) or moving
         if not moving:
             return k, False
     return k_end, False

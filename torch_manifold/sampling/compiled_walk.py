@@ -56,18 +56,12 @@ class CompiledWalk:
             return None
         return cls((args.chain, args.position, args.orientation, args.readers, args.p_star, args.rows), opts, space, P)
 
-    def steps(self, w: Any, bank: ClosureBank, h: Any, q_pred: Array, start: tuple[Array, Array] | None,
-              k: int) -> tuple[int, Array, tuple[Array, Array] | None]:
-        """Walk on from step ``k`` (next predictions ``q_pred (W, n)``, evaluated as ``start = (r, J)`` or not) until
-        every walker has stopped, the budget is spent or a step must run plain; updates the walkers ``w``, the bank
-        and the history ``h`` as the plain steps do. Returns the last step completed and the next predictions."""
+    def steps(self, w: Any, bank: ClosureBank, h: Any, q_pred: Array, k: int) -> tuple[int, Array]:
+        """Walk on from step ``k`` (next predictions ``q_pred (W, n)``) until every walker has stopped, the budget is
+        spent or a step must run plain; updates the walkers ``w``, the bank and the history ``h`` as the plain steps
+        do. Returns the last step completed and the next predictions."""
         W, n = q_pred.shape
-        m = self._task[5].shape[0]
         q_pred = _copy(q_pred)
-        if start is None:
-            r_pred, J_pred, have = np.zeros((W, m)), np.zeros((W, m, n)), np.zeros(W, dtype=np.bool_)
-        else:
-            r_pred, J_pred, have = _copy(start[0]), _copy(start[1]), np.ones(W, dtype=np.bool_)
         state = [_copy(w.q), _copy(w.v), _copy(w.v_prev)] + [_copy(x, np.bool_) for x in
                                                                (w.active, w.closed, w.at_limit, w.met)]
         opts, loop, bailed = self._opts, _loop(), False
@@ -76,14 +70,11 @@ class CompiledWalk:
             bank.reserve(k_end)
             hist = np.empty((k_end - k, W, n)), np.empty((k_end - k, W)), np.zeros((k_end - k, W), dtype=np.bool_)
             sq = bank.sq if bank.sq is not None else np.zeros((1, 1, 0))
-            done, bailed = loop(self._task, q_pred, r_pred, J_pred, have, *state, bank.embT, sq, bank.sq is None,
-                                bank.per_idx, bank.lin_idx, bank.const, k, k_end, self._P, bank.skip,
-                                float(opts.step), opts.predictor == "secant", *self._solver, *self._wrap,
-                                *self._limits, *hist)
+            done, bailed = loop(self._task, q_pred, *state, bank.embT, sq, bank.sq is None, bank.per_idx,
+                                bank.lin_idx, bank.const, k, k_end, self._P, bank.skip, float(opts.step),
+                                opts.predictor == "secant", *self._solver, *self._wrap, *self._limits, *hist)
             for hx, seq in zip(hist, (h.q, h.rn, h.valid)):
                 seq.extend(hx[: done - k])
             k = done
         w.q, w.v, w.v_prev, w.active, w.closed, w.at_limit, w.met = state
-        care = state[3]
-        next_start = (r_pred, J_pred) if bool(have[care].all()) else None
-        return k, q_pred, next_start
+        return k, q_pred

@@ -302,7 +302,8 @@ def _walk(kernel: Kernel, w: _Walkers, bank: ClosureBank, h: _History, opts: Tra
     fast = CompiledWalk.for_run(kernel, w.target, opts, sp, w.P)
     while k < opts.max_steps and bool(w.active.any()):
         if fast is not None:
-            k, q_pred, start = fast.steps(w, bank, h, q_pred, start, k)
+            k, q_pred = fast.steps(w, bank, h, q_pred, k)
+            start = None  # the plain step evaluates the predictions itself
             if k >= opts.max_steps or not bool(w.active.any()):
                 break
         k += 1
