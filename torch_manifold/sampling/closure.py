@@ -39,22 +39,23 @@ class ClosureBank:
         cap = min(max_steps + 1, 64)
         self.embT = xp.zeros((G, self.E, cap * P), like)
         self.sq = None if self.all_periodic else xp.zeros((G, 1, cap * P), like)
-        self._masks(P, max_steps, closure_skip, like)
+        self.skip = closure_skip
+        self._like = like
+        self._window: Array | None = None  # built by the first closure test (the compiled walk needs none)
 
-    def _masks(self, P: int, max_steps: int, skip: int, like: Array) -> None:
+    def _masks(self, P: int, max_steps: int, skip: int, like: Array) -> Array:
         """Static walker relations and the sliding window of own-path exclusions."""
         xp = self.xp
         p = xp.arange(P, like)
         self.same = (p[:, None] == p[None, :])[:, None, :]  # (P, 1, P): query walker, step, stored walker
         self.partner = ((p[:, None] ^ 1) == p[None, :])[:, None, :]
         self.other = ~(self.same | self.partner)
-        self.skip = skip
         self.tail = tail = max(skip - 1, 0)
         # from step `skip` on, a stored step j counts for every walker but its own while j > k - skip:
         # the mask of step k is the last k P columns of `window`
         own_tail = xp.concat([~self.same[:, 0, :]] * tail, -1) if tail else xp.flags((P, 0), like)
-        self.window = xp.concat((xp.flags((P, max_steps * P), like, True), own_tail), -1)
         self.steps = xp.arange(max_steps + 1, like).reshape(1, -1, 1)
+        return xp.concat((xp.flags((P, max_steps * P), like, True), own_tail), -1)
 
     def embed(self, q: Array) -> Array:
         """``q: (G, P, n)`` -> embedded ``(G, P, E)``."""
@@ -92,8 +93,10 @@ class ClosureBank:
 
     def eligible(self, k: int) -> Array:
         """``(P, k P)`` bool: which stored (step, walker) pairs count for each walker's sample of step ``k``."""
+        if self._window is None:
+            self._window = self._masks(self.P, self.max_steps, self.skip, self._like)
         if k >= self.skip:
-            return self.window[:, (self.max_steps + self.tail - k) * self.P:]
+            return self._window[:, (self.max_steps + self.tail - k) * self.P:]
         near = self.partner & (self.steps[:, :k] >= self.skip - k)  # own samples: none yet count
         return (near | self.other).reshape(self.P, k * self.P)
 

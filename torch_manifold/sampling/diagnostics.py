@@ -46,9 +46,10 @@ def _short_loops(samples: ManifoldSamples) -> list[tuple[int, int]]:
     if closed is None:
         return []
     key = samples.task_index * (samples.n_components + 1) + samples.component
-    ids, counts = torch.unique(key, return_counts=True)
+    counts = torch.bincount(key)
+    ids = counts.nonzero().squeeze(-1)
     out = []
-    for k, c in zip(ids.tolist(), counts.tolist()):
+    for k, c in zip(ids.tolist(), counts[ids].tolist()):
         target = k // (samples.n_components + 1)
         if c < MIN_LOOP_SAMPLES and bool(closed[target]):
             out.append((target, c))
