@@ -19,6 +19,9 @@ One Python iteration advances every walker by one step:
    It also stops when it leaves the joint limits (``respect_limits``), when its correction fails, or when
    the step budget runs out; the partner keeps going, so an open arc is covered in both directions.
 5. *join* the walks of a group that met into components, and *assemble* the samples in path order.
+
+Steps 1-4 are :func:`step`, written in the array vocabulary (torch or numpy); with the compiled array kernel they
+run as one compiled call per run instead (:mod:`.compiled_walk`, held equal to :func:`step` by tests).
 """
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The compiled loop of :mod:`torch_manifold.solvers.compiled_solve` and the per-row pieces it shares with the
-traversal's compiled corrector (imported only when numba is installed).
+traversal's compiled walk (imported only when numba is installed).
 
 :func:`solve_rows` is the masked :func:`~torch_manifold.solvers.solve` loop without a look-ahead written out per
 row: the damped step (clipped, scaled by the gain), the joint wrap and clip, the task's end-link error
