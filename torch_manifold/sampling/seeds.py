@@ -60,9 +60,10 @@ def solve_guesses(kernel: Kernel, targets: Tensor, q: Tensor, tol: float, max_it
     res = solve(kernel, sp.constrain(kernel.array(q.reshape(T * S, n))), kernel.array(t), tol, max_iter,
                 DampedStep(damping=damping, max_step=0.5), "freeze", wrap=sp.constrain,
                 enough=FinishedInGroups(S, S if need is None else need))
-    qs, conv, rn = (kernel.tensor(x, q) for x in (res.q, res.converged, res.residual_norm))
-    rn = torch.nan_to_num(rn, nan=float("inf")).view(T, S)
-    return Guesses(qs.view(T, S, n), conv.view(T, S), rn.min(1).values, res.iterations)
+    xp = kernel.xp
+    best = xp.amin(xp.where(res.residual_norm == res.residual_norm, res.residual_norm, float("inf")).reshape(T, S), -1)
+    qs, conv, best = (kernel.tensor(x, q) for x in (res.q, res.converged, best))  # NaN residuals count as inf
+    return Guesses(qs.view(T, S, n), conv.view(T, S), best, res.iterations)
 
 
 #: guesses per target solved in the first round of the initial search (the rest only where they are needed)
@@ -93,10 +94,8 @@ def _staged(kernel: Kernel, targets: Tensor, guesses: Tensor, tol: float, max_it
     k = min(S, FIRST_ROUND) if need == 1 else S  # several distinct starts need the guesses' spread
     first = solve_guesses(kernel, targets, guesses[:, :k], tol, max_iter, damping, space, need)
     lacking = first.converged.sum(1) < need
-    if k == S:
+    if k == S or not bool(lacking.any()):  # unsolved slots would only add unconverged guesses
         return first
-    if not bool(lacking.any()):
-        return _merge(first, None, lacking, guesses)
     t = targets if targets.shape[0] == 1 else targets[lacking]
     rest = solve_guesses(kernel, t, guesses[lacking, k:], tol, max_iter, damping, space, need)
     return _merge(first, rest, lacking, guesses)

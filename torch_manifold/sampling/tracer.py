@@ -249,12 +249,13 @@ def assemble(h: _History, w: _Walkers, steps: int, space: JointSpace, like: Tens
     piece = xp.repeat(piece_w.reshape(G, S, 2)[:, :, :1], 2 * kk, 2)
     closed, active = w.closed.reshape(G, P), w.active.reshape(G, P)
     failed = ~w.closed & ~w.active & ~w.at_limit & w.used
-    out = dict(q=along_path(h.q)[mask], residual_norm=along_path(h.rn)[mask], start=start[mask], piece=piece[mask],
+    q = space.for_arrays(xp).wrap(along_path(h.q)[mask])
+    out = dict(q=q, residual_norm=along_path(h.rn)[mask], start=start[mask], piece=piece[mask],
                n_pieces=n_pieces, closed=closed.any(-1), budget_hit=active.any(-1), failed=failed.reshape(G, P).sum(-1),
                at_limit=w.at_limit.reshape(G, P).sum(-1),
                conditioning=xp.amin(xp.where(w.used.reshape(G, S, 2)[:, :, 0], w.conditioning.reshape(G, S), 1.0), -1))
     t = {k: xp.to_torch(v, like) for k, v in out.items()}
-    return CurveTrace(q=space.wrap(t["q"]), residual_norm=t["residual_norm"], start=t["start"].long(),
+    return CurveTrace(q=t["q"], residual_norm=t["residual_norm"], start=t["start"].long(),
                       piece=t["piece"].long(), n_pieces=t["n_pieces"].long(), closed=t["closed"],
                       budget_hit=t["budget_hit"], failed=t["failed"].long(), at_limit=t["at_limit"].long(),
                       conditioning=t["conditioning"], steps=steps)
