@@ -70,7 +70,7 @@ def solve_guesses(kernel: Kernel, targets: Tensor, q: Tensor, tol: float, max_it
 FIRST_ROUND = 4
 
 
-def _merge(first: Guesses, rest: Guesses | None, lacking: Tensor, guesses: Tensor) -> Guesses:
+def _merge(first: Guesses, rest: Guesses, lacking: Tensor, guesses: Tensor) -> Guesses:
     """The guesses of both rounds as one :class:`Guesses` over all ``S`` slots (unsolved slots: not converged)."""
     T, S, _ = guesses.shape
     k = first.q.shape[1]
@@ -79,8 +79,6 @@ def _merge(first: Guesses, rest: Guesses | None, lacking: Tensor, guesses: Tenso
     conv = torch.zeros(T, S, dtype=torch.bool, device=guesses.device)
     conv[:, :k] = first.converged
     best = first.best_residual.clone()
-    if rest is None:
-        return Guesses(q, conv, best, first.iterations)
     q[lacking, k:] = rest.q
     conv[lacking, k:] = rest.converged
     best[lacking] = torch.minimum(best[lacking], rest.best_residual)
@@ -93,8 +91,10 @@ def _staged(kernel: Kernel, targets: Tensor, guesses: Tensor, tol: float, max_it
     S = guesses.shape[1]
     k = min(S, FIRST_ROUND) if need == 1 else S  # several distinct starts need the guesses' spread
     first = solve_guesses(kernel, targets, guesses[:, :k], tol, max_iter, damping, space, need)
+    if k == S:
+        return first
     lacking = first.converged.sum(1) < need
-    if k == S or not bool(lacking.any()):  # unsolved slots would only add unconverged guesses
+    if not bool(lacking.any()):  # the unsolved slots would only add unconverged guesses
         return first
     t = targets if targets.shape[0] == 1 else targets[lacking]
     rest = solve_guesses(kernel, t, guesses[lacking, k:], tol, max_iter, damping, space, need)
