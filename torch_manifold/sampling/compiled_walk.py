@@ -1,5 +1,6 @@
 """The compiled twin of the tracer's steps: many steps of every walker in one machine-code call (numba, the
-``[fast]`` extra), where one plain step (:func:`torch_manifold.sampling.tracer.step`) makes ~60 array calls.
+``[fast]`` extra). One plain step (:func:`torch_manifold.sampling.tracer.step`) is dozens of array calls around a
+few microseconds of arithmetic per walker: on the Panda's pose manifold about 0.5 ms a step, against 26 us here.
 
 It serves when the run's kernel evaluates the task with the compiled array kernel (``Kernel.compiled``: the
 position, orientation and pose kinds of a URDF chain and the planar arm, on float64 numpy arrays); otherwise every
