@@ -82,7 +82,7 @@ def _enough(finished, group, need):
 
 @njit(cache=True, error_model="numpy")
 def start_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_star, rows, tol):
-    """The loops' starting state: ``q`` (a copy of ``q0 (B, n)``), ``r, J`` (``r0, J0`` when ``evaluated``, else the
+    """The solve loop's starting state: ``q`` (a copy of ``q0 (B, n)``), ``r, J`` (``r0, J0`` when ``evaluated``, else the
     task's rows), ``rn``, ``finished`` (``rn <= tol``), ``rn0``, whether one target row serves all, and the
     scratch of :func:`evaluate`."""
     B, n = q0.shape
