@@ -82,9 +82,9 @@ def _enough(finished, group, need):
 
 @njit(cache=True, error_model="numpy")
 def start_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_star, rows, tol):
-    """The solve loop's starting state: ``q`` (a copy of ``q0 (B, n)``), ``r, J`` (``r0, J0`` when ``evaluated``, else the
-    task's rows), ``rn``, ``finished`` (``rn <= tol``), ``rn0``, whether one target row serves all, and the
-    scratch of :func:`evaluate`."""
+    """The solve loop's starting state: ``q`` (a copy of ``q0 (B, n)``), ``r, J`` (``r0, J0`` when
+    ``evaluated``, else the task's rows), ``rn``, ``finished`` (``rn <= tol``), ``rn0``, whether one target row
+    serves all, and the scratch of :func:`evaluate`."""
     B, n = q0.shape
     m = rows.shape[0]
     single = max(readers.shape[0], p_star.shape[0]) == 1
