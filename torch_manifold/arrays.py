@@ -86,6 +86,11 @@ class TorchOps:
         return torch.full(shape, value, dtype=torch.bool, device=like.device)
 
     @staticmethod
+    def indices(shape, like):
+        """Zeros of the index dtype (counts, labels) on ``like``'s device."""
+        return torch.zeros(shape, dtype=torch.long, device=like.device)
+
+    @staticmethod
     def arange(n: int, like):
         return torch.arange(n, device=like.device)
 
@@ -216,6 +221,11 @@ class NumpyOps:
     @staticmethod
     def flags(shape, like, value: bool = False):
         return np.full(shape, value, dtype=bool)
+
+    @staticmethod
+    def indices(shape, like):
+        """Zeros of the index dtype (counts, labels)."""
+        return np.zeros(shape, dtype=np.int64)
 
     @staticmethod
     def arange(n: int, like):

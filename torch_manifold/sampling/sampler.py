@@ -7,6 +7,7 @@ from typing import Any
 
 import torch
 
+from ..arrays import Array
 from ..space import min_distance_within_groups
 from .diagnostics import budget_message, degeneracy_warnings, emit
 from .free_arcs import mark_free
@@ -22,16 +23,16 @@ Tensor = torch.Tensor
 
 @dataclass
 class _Pieces:
-    """Samples collected over the rounds of the component search."""
+    """Samples collected over the rounds of the component search (the kernel's arrays)."""
 
-    q: list[Tensor] = field(default_factory=list)
-    rn: list[Tensor] = field(default_factory=list)
-    target: list[Tensor] = field(default_factory=list)
-    component: list[Tensor] = field(default_factory=list)
+    q: list[Array] = field(default_factory=list)
+    rn: list[Array] = field(default_factory=list)
+    target: list[Array] = field(default_factory=list)
+    component: list[Array] = field(default_factory=list)
     info: list[dict[str, Any]] = field(default_factory=list)
-    closed: Tensor | None = None  # (T,) some 1-D walk of the target closed
-    starts: Tensor | None = None  # (T_reached, S, n) the starts of the first round
-    conditioning: Tensor | None = None  # (T,) sigma_min / sigma_max of the Jacobian at the first start
+    closed: Array | None = None  # (T,) some 1-D walk of the target closed
+    starts: Array | None = None  # (T_reached, S, n) the starts of the first round
+    conditioning: Array | None = None  # (T,) sigma_min / sigma_max of the Jacobian at the first start
 
 
 def sample_manifold(task, target: Tensor, method: str = "newton", step: float = 0.5, *, tol: float = 1e-6,
@@ -134,7 +135,7 @@ def sample_manifold(task, target: Tensor, method: str = "newton", step: float = 
 
         raise ManifoldTypeError(f"sample_manifold() got unexpected keyword arguments {sorted(unknown)}")
     run = resolve_run(task, target, method, step, options)
-    found = initial_search(task, run.kernel, run.targets, run.n_guesses, run.q0, run.trace.tol, run.init_iter,
+    found = initial_search(task, run.kernel, run.target_array, run.n_guesses, run.q0, run.trace.tol, run.init_iter,
                            run.damping, run.space, run.generator, need=min(run.n_walk_starts, run.n_guesses),
                            skip_unreachable=run.on_unreachable == "skip")
     pieces, counts, budget = _trace_components(run, found)
@@ -152,9 +153,11 @@ _KEYWORDS = ("tol", "q0", "n_guesses", "init_iter", "max_components", "n_compone
              "backend")
 
 
-def _traverse(run: Run, starts: Tensor, owner: Tensor, mask: Tensor | None):
-    """One round: samples, residuals, target index, component within the round, pieces per owner, info."""
-    targets = run.targets if run.targets.shape[0] == 1 else run.targets[owner]
+def _traverse(run: Run, starts: Array, owner: Array, mask: Array | None):
+    """One round: samples, residuals, target index, component within the round, pieces per owner, info (the
+    kernel's arrays)."""
+    xp = run.kernel.xp
+    targets = run.target_array if run.targets.shape[0] == 1 else run.target_array[owner]
     if run.manifold_dim == 1:
         with progress_bar(run.progress, "tracing", run.trace.max_steps) as bar:
             tr = trace_curves(run.kernel, starts, targets, run.trace, run.space, mask)
@@ -162,31 +165,35 @@ def _traverse(run: Run, starts: Tensor, owner: Tensor, mask: Tensor | None):
         info = {"closed": tr.closed, "budget_hit": tr.budget_hit, "failed_walks": tr.failed,
                 "limit_stops": tr.at_limit, "steps": tr.steps, "conditioning": tr.conditioning}
         return tr.q, tr.residual_norm, owner[tr.start], tr.piece, tr.n_pieces, tr.budget_hit, info
-    with progress_bar(run.progress, "exploring", run.max_samples) as bar:
-        fr = explore_frontier(run.task, starts.reshape(-1, run.task.n), targets, run.trace, run.max_samples,
-                              run.dedup, run.space, progress=bar)
-    info = {"budget_hit": fr.budget_hit, "waves": fr.waves, "conditioning": fr.conditioning}
-    n_pieces = torch.ones(starts.shape[0], dtype=torch.long, device=starts.device)
-    return fr.q, fr.residual_norm, owner[fr.start], torch.zeros_like(fr.start), n_pieces, fr.budget_hit, info
+    tensor = run.kernel.tensor
+    with progress_bar(run.progress, "exploring", run.max_samples) as bar:  # the frontier runs on torch
+        fr = explore_frontier(run.task, tensor(starts, run.targets).reshape(-1, run.task.n),
+                              tensor(targets, run.targets), run.trace, run.max_samples, run.dedup, run.space,
+                              progress=bar)
+    q, rn, start, budget_hit, cond = (run.kernel.array(x) for x in (fr.q, fr.residual_norm, fr.start, fr.budget_hit,
+                                                                     fr.conditioning))
+    info = {"budget_hit": budget_hit, "waves": fr.waves, "conditioning": cond}
+    return q, rn, owner[start], xp.indices(start.shape, q), xp.indices(owner.shape, q) + 1, budget_hit, info
 
 
-def _trace_components(run: Run, found: Guesses) -> tuple[_Pieces, Tensor, Tensor]:
-    """Trace the first component of every reached target, then further ones from the restart pool."""
+def _trace_components(run: Run, found: Guesses) -> tuple[_Pieces, Array, Array]:
+    """Trace the first component of every reached target, then further ones from the restart pool (the kernel's
+    arrays: the bookkeeping of a small run costs what numpy's calls cost, not torch's)."""
     T = run.targets.shape[0]
-    dev = run.task.device
+    xp = run.kernel.xp
     reached = found.reached
     starts, mask = distinct_starts(found, run.n_walk_starts, 2.0 * run.trace.step, run.space)
-    owner = reached.nonzero().squeeze(-1)
-    starts, smask = starts[owner], mask[owner]
+    owner = xp.nonzero(reached)
+    if owner.shape[0] < T:
+        starts, mask = starts[owner], mask[owner]
     first_starts = starts
-    smask_opt: Tensor | None = smask if run.n_walk_starts > 1 else None
-    counts = torch.zeros(T, dtype=torch.long, device=dev)
-    budget = torch.zeros(T, dtype=torch.bool, device=dev)
-    closed = torch.zeros(T, dtype=torch.bool, device=dev)
+    smask: Array | None = mask if run.n_walk_starts > 1 else None
+    counts = xp.indices((T,), starts)
+    budget, closed = xp.flags((T,), starts), xp.flags((T,), starts)
     pieces = _Pieces()
     pool = None
     while True:
-        q, rn, ti, piece, n_pieces, bh, info = _traverse(run, starts, owner, smask_opt)
+        q, rn, ti, piece, n_pieces, bh, info = _traverse(run, starts, owner, smask)
         pieces.q.append(q)
         pieces.rn.append(rn)
         pieces.target.append(ti)
@@ -196,63 +203,79 @@ def _trace_components(run: Run, found: Guesses) -> tuple[_Pieces, Tensor, Tensor
         if "closed" in info:
             closed[owner[info["closed"]]] = True
         counts[owner] += n_pieces
-        if bool((counts >= run.max_components)[reached].all()):
+        if bool((counts[reached] >= run.max_components).all()):
             break
         if pool is None:  # restart guesses, solved once for the whole component search
-            pool = restart_pool(run.task, run.kernel, run.targets, run.n_component_guesses, run.trace.tol,
+            pool = restart_pool(run.task, run.kernel, run.target_array, run.n_component_guesses, run.trace.tol,
                                 run.init_iter, run.damping, run.space, run.generator)
         pool, picked = _next_starts(run, pool, pieces, counts, reached)
         if picked is None:
             break
         owner, starts = picked
-        smask_opt = None
+        smask = None
     pieces.closed = closed
     pieces.starts = first_starts
-    pieces.conditioning = torch.full((T,), float("nan"), dtype=run.task.dtype, device=dev)
-    pieces.conditioning[reached] = pieces.info[0]["conditioning"].to(run.task.dtype)
+    pieces.conditioning = xp.zeros((T,), starts) + float("nan")
+    pieces.conditioning[reached] = pieces.info[0]["conditioning"]
     return pieces, counts, budget
 
 
-def _next_starts(run: Run, pool: tuple[Tensor, Tensor], pieces: _Pieces, counts: Tensor, reached: Tensor):
-    """The first pool configuration per target farther than ``beta`` from its samples (a new component)."""
+def _next_starts(run: Run, pool: tuple[Array, Array], pieces: _Pieces, counts: Array, reached: Array):
+    """The first pool configuration per target farther than ``beta`` from its samples (a new component); the pool
+    ``(Q, n)`` configurations, ``(Q,)`` targets is sorted by target and stays so."""
     pool_q, pool_t = pool
     if pool_q.shape[0] == 0:
         return pool, None
-    dist = min_distance_within_groups(pool_q, pool_t, torch.cat(pieces.q), torch.cat(pieces.target), run.space)
+    xp, tensor, like = run.kernel.xp, run.kernel.tensor, run.targets
+    dist = run.kernel.array(min_distance_within_groups(
+        tensor(pool_q, like), tensor(pool_t, like), tensor(xp.concat(pieces.q), like),
+        tensor(xp.concat(pieces.target), like), run.space))
     uncovered = (dist > run.trace.step) & (counts[pool_t] < run.max_components) & reached[pool_t]
     pool_q, pool_t = pool_q[uncovered], pool_t[uncovered]
     if pool_q.shape[0] == 0:
         return (pool_q, pool_t), None
-    T = run.targets.shape[0]
-    idx = torch.arange(pool_q.shape[0], device=pool_q.device)
-    pick = torch.full((T,), pool_q.shape[0], dtype=torch.long, device=pool_q.device)
-    pick = pick.scatter_reduce(0, pool_t, idx, "amin")
-    owner = (pick < pool_q.shape[0]).nonzero().squeeze(-1)
-    chosen = pick[owner]
-    keep = torch.ones(pool_q.shape[0], dtype=torch.bool, device=pool_q.device)
+    first = xp.flags(pool_t.shape, pool_t, True)  # the pool is sorted by target: its first row per target
+    first[1:] = pool_t[1:] != pool_t[:-1]
+    chosen = xp.nonzero(first)
+    owner = pool_t[chosen]
+    keep = xp.flags((pool_q.shape[0],), pool_q, True)
     keep[chosen] = False
     return (pool_q[keep], pool_t[keep]), (owner, pool_q[chosen])
 
 
-def _assemble(run: Run, found: Guesses, pieces: _Pieces, counts: Tensor, budget: Tensor,
+def _assemble(run: Run, found: Guesses, pieces: _Pieces, counts: Array, budget: Array,
               t_start: float) -> ManifoldSamples:
-    """The :class:`ManifoldSamples` of the run, after its warnings."""
-    unreachable = (~found.reached).nonzero().squeeze(-1).tolist()
+    """The :class:`ManifoldSamples` of the run (torch, converted once here), after its warnings."""
+    xp = run.kernel.xp
+    unreachable = xp.nonzero(~found.reached).tolist()
+    cat = xp.concat
+    q, rn, component, target, counts_t, budget_t = _torch(run, cat(pieces.q), cat(pieces.rn), cat(pieces.component),
+                                                          cat(pieces.target), counts, budget)
     samples = ManifoldSamples(
-        q=torch.cat(pieces.q), residual_norm=torch.cat(pieces.rn), component=torch.cat(pieces.component),
-        task_index=torch.cat(pieces.target), targets=run.targets, n_components=int(counts.max()),
-        method=run.trace.method, settings=_settings(run, found, pieces, budget, unreachable), elapsed=0.0,
-        components_per_target=counts)
+        q=q, residual_norm=rn, component=component, task_index=target, targets=run.targets,
+        n_components=int(counts.max()), method=run.trace.method,
+        settings=_settings(run, found, pieces, budget_t, unreachable), elapsed=0.0, components_per_target=counts_t)
     if bool(budget.any()):
-        emit(budget_message(run, budget), run.on_budget)
+        emit(budget_message(run, budget_t), run.on_budget)
     for message in degeneracy_warnings(run, samples, unreachable):
         emit(message, "warn")
     samples.elapsed = time.perf_counter() - t_start
     return samples
 
 
+def _torch(run: Run, *arrays: Array) -> list[Tensor]:
+    """The kernel's arrays as torch tensors on the task's device."""
+    return [run.kernel.tensor(x, run.targets) for x in arrays]
+
+
+def _info(run: Run, info: dict[str, Any]) -> dict[str, Any]:
+    """A traversal's diagnostics with its arrays as torch tensors."""
+    return {k: v if isinstance(v, int) else run.kernel.tensor(v, run.targets) for k, v in info.items()}
+
+
 def _settings(run: Run, found: Guesses, pieces: _Pieces, budget: Tensor, unreachable: list[int]) -> dict:
     t = run.trace
+    closed, starts, conditioning = _torch(run, pieces.closed, pieces.starts, pieces.conditioning)
     return dict(
         step=t.step, tol=t.tol, n_guesses=run.n_guesses, init_iter=run.init_iter, max_components=run.max_components,
         n_component_guesses=run.n_component_guesses, respect_limits=t.respect_limits, max_steps=t.max_steps,
@@ -260,6 +283,6 @@ def _settings(run: Run, found: Guesses, pieces: _Pieces, budget: Tensor, unreach
         closure_skip=t.closure_skip, dedup=run.dedup, damping=run.damping, n_walk_starts=run.n_walk_starts,
         seed=run.seed, backend=run.kernel.xp.name, periodic=run.space.periodic, predictor=t.predictor,
         manifold_dim=run.manifold_dim,
-        init_iterations=found.iterations, budget_hit=budget, traversals=pieces.info, unreachable=unreachable,
-        closed=pieces.closed, starts=pieces.starts, start_conditioning=pieces.conditioning,
+        init_iterations=found.iterations, budget_hit=budget, traversals=[_info(run, i) for i in pieces.info],
+        unreachable=unreachable, closed=closed, starts=starts, start_conditioning=conditioning,
     )

@@ -22,11 +22,13 @@ RENAMED = {"n_seeds": "n_guesses", "n_restarts": "n_component_guesses", "n_start
 
 @dataclass(frozen=True)
 class Run:
-    """Everything a sampling run needs, resolved once: the task, targets, space and settings."""
+    """Everything a sampling run needs, resolved once: the task, targets (torch and the kernel's arrays), space and
+    settings."""
 
     task: Any
     kernel: Kernel
     targets: Tensor
+    target_array: Any
     q0: Tensor | None
     trace: TraceOptions
     space: JointSpace
@@ -126,7 +128,9 @@ def resolve_run(task, target: Tensor, method: str, step: float, options: dict[st
     dedup = float(o["dedup"])
     if not 0.0 < dedup <= 2.0 or math.isnan(dedup):
         raise ManifoldError(f"dedup must be in (0, 2] (a fraction of the step), got {o['dedup']!r}")
-    return Run(task=task, kernel=kernel_for(task, o["backend"]), targets=targets, q0=q0, trace=trace, space=space,
+    kernel = kernel_for(task, o["backend"])
+    return Run(task=task, kernel=kernel, targets=targets, target_array=kernel.array(targets), q0=q0, trace=trace,
+               space=space,
                generator=_generator(o["seed"], task.device), n_guesses=int(o["n_guesses"]),
                init_iter=int(o["init_iter"]), max_components=int(o["max_components"]),
                n_component_guesses=int(o["n_component_guesses"]),

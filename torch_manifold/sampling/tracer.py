@@ -27,16 +27,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
-
 from ..arrays import Array, Kernel
 from ..solvers import DampedStep, solve
 from ..solvers.linalg import null_direction, start_direction
 from ..space import JointSpace
 from .closure import ClosureBank
 from .compiled_walk import CompiledWalk
-
-Tensor = torch.Tensor
 
 METHODS = ("newton", "zigzag")
 PREDICTORS = ("secant", "tangent")
@@ -81,7 +77,7 @@ class TraceOptions:
 
 @dataclass
 class CurveTrace:
-    """Raw output of :func:`trace_curves` (``G`` groups).
+    """Raw output of :func:`trace_curves` (``G`` groups), in the kernel's arrays.
 
     Attributes:
         q: ``(N, n)`` samples in path order per start; residual_norm: ``(N,)``; start: ``(N,)`` group index.
@@ -95,16 +91,16 @@ class CurveTrace:
         steps: Python iterations run.
     """
 
-    q: Tensor
-    residual_norm: Tensor
-    start: Tensor
-    piece: Tensor
-    n_pieces: Tensor
-    closed: Tensor
-    budget_hit: Tensor
-    failed: Tensor
-    at_limit: Tensor
-    conditioning: Tensor
+    q: Array
+    residual_norm: Array
+    start: Array
+    piece: Array
+    n_pieces: Array
+    closed: Array
+    budget_hit: Array
+    failed: Array
+    at_limit: Array
+    conditioning: Array
     steps: int
 
 
@@ -233,8 +229,8 @@ class _History:
     valid: list
 
 
-def assemble(h: _History, w: _Walkers, steps: int, space: JointSpace, like: Tensor) -> CurveTrace:
-    """Samples in path order per start (side 1 reversed, then side 0) and the per-group diagnostics (torch)."""
+def assemble(h: _History, w: _Walkers, steps: int, space: JointSpace) -> CurveTrace:
+    """Samples in path order per start (side 1 reversed, then side 0) and the per-group diagnostics."""
     xp, G, P = w.xp, w.G, w.P
     S = P // 2
     kk = len(h.q)
@@ -249,49 +245,43 @@ def assemble(h: _History, w: _Walkers, steps: int, space: JointSpace, like: Tens
     piece = xp.repeat(piece_w.reshape(G, S, 2)[:, :, :1], 2 * kk, 2)
     closed, active = w.closed.reshape(G, P), w.active.reshape(G, P)
     failed = ~w.closed & ~w.active & ~w.at_limit & w.used
-    q = space.for_arrays(xp).wrap(along_path(h.q)[mask])
-    out = dict(q=q, residual_norm=along_path(h.rn)[mask], start=start[mask], piece=piece[mask],
-               n_pieces=n_pieces, closed=closed.any(-1), budget_hit=active.any(-1), failed=failed.reshape(G, P).sum(-1),
-               at_limit=w.at_limit.reshape(G, P).sum(-1),
-               conditioning=xp.amin(xp.where(w.used.reshape(G, S, 2)[:, :, 0], w.conditioning.reshape(G, S), 1.0), -1))
-    t = {k: xp.to_torch(v, like) for k, v in out.items()}
-    return CurveTrace(q=t["q"], residual_norm=t["residual_norm"], start=t["start"].long(),
-                      piece=t["piece"].long(), n_pieces=t["n_pieces"].long(), closed=t["closed"],
-                      budget_hit=t["budget_hit"], failed=t["failed"].long(), at_limit=t["at_limit"].long(),
-                      conditioning=t["conditioning"], steps=steps)
+    conditioning = xp.amin(xp.where(w.used.reshape(G, S, 2)[:, :, 0], w.conditioning.reshape(G, S), 1.0), -1)
+    return CurveTrace(q=space.for_arrays(xp).wrap(along_path(h.q)[mask]), residual_norm=along_path(h.rn)[mask],
+                      start=start[mask], piece=piece[mask], n_pieces=n_pieces, closed=closed.any(-1),
+                      budget_hit=active.any(-1), failed=failed.reshape(G, P).sum(-1),
+                      at_limit=w.at_limit.reshape(G, P).sum(-1), conditioning=conditioning, steps=steps)
 
 
-def trace_curves(kernel: Kernel, q0: Tensor, target: Tensor, opts: TraceOptions, space: JointSpace,
-                 start_mask: Tensor | None = None) -> CurveTrace:
+def trace_curves(kernel: Kernel, q0: Array, target: Array, opts: TraceOptions, space: JointSpace,
+                 start_mask: Array | None = None) -> CurveTrace:
     """Trace the 1-D manifolds through ``G`` groups of starts in one batched loop (module docstring).
 
     Args:
         kernel: the task's residual-and-Jacobian kernel (:func:`torch_manifold.arrays.kernel_for`); the loop runs
             in its array type (numpy on the small-batch fast path).
-        q0: ``(G, n)`` or ``(G, S, n)`` starts on the manifold (torch); the ``S`` starts of a group share a target
-            and close on each other's samples, so starts spread over a loop cut the steps about ``S``-fold.
-        target: ``(1 or G, value_dim)`` validated targets (torch).
+        q0: ``(G, n)`` or ``(G, S, n)`` starts on the manifold; the ``S`` starts of a group share a target and
+            close on each other's samples, so starts spread over a loop cut the steps about ``S``-fold.
+        target: ``(1 or G, value_dim)`` validated targets.
         opts: the traversal settings.
         space: which joints wrap and which limits are enforced.
         start_mask: ``(G, S)`` bool, starts to use (the others are padding and never walk).
 
-    Returns a :class:`CurveTrace` of torch tensors.
+    Every array (in and out) is of the kernel's type.
     """
-    like = q0
-    q0 = q0.unsqueeze(1) if q0.dim() == 2 else q0
-    G, S, n = q0.shape
-    use_t = torch.ones(G, S, dtype=torch.bool, device=q0.device) if start_mask is None else start_mask
     xp = kernel.xp
+    q0 = q0[:, None] if q0.ndim == 2 else q0
+    G, S, n = q0.shape
+    use = xp.flags((G, S), q0, True) if start_mask is None else start_mask
     sp = space.for_arrays(xp)
-    w = _Walkers(kernel, kernel.array(q0), kernel.array(target), kernel.array(use_t))
-    bank = ClosureBank(xp, kernel.array(space.periodic), G, w.P, opts.max_steps, opts.closure_skip, w.q)
+    w = _Walkers(kernel, q0, target, use)
+    bank = ClosureBank(xp, sp.periodic, G, w.P, opts.max_steps, opts.closure_skip, w.q)
     first = xp.flags((G, w.P), w.q)
     first[:, 0::2] = w.used.reshape(G, w.P)[:, 0::2]  # each start is stored once (side 0)
     h = _History([w.q], [w.rn0], [first.reshape(-1)])
     bank.store(0, bank.embed(w.q.reshape(G, w.P, n)), first)
     with xp.quiet():
         k = _walk(kernel, w, bank, h, opts, sp, G, n)
-    return assemble(h, w, k, space, like)
+    return assemble(h, w, k, space)
 
 
 def _walk(kernel: Kernel, w: _Walkers, bank: ClosureBank, h: _History, opts: TraceOptions, sp: JointSpace,
