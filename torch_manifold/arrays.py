@@ -107,6 +107,10 @@ class TorchOps:
         return x.mT
 
     @staticmethod
+    def swapaxes(x, a: int, b: int):
+        return x.transpose(a, b)
+
+    @staticmethod
     def solve(A, b):
         """Batched ``A x = b``: ``x`` and ``ok (B,)`` (False where ``A`` is singular)."""
         x, info = torch.linalg.solve_ex(A, b)
@@ -187,6 +191,10 @@ class TorchOps:
         return x.cumsum(axis)
 
     @staticmethod
+    def bincount(x):
+        return torch.bincount(x)
+
+    @staticmethod
     def to_torch(x, like: torch.Tensor) -> torch.Tensor:
         return x
 
@@ -242,6 +250,10 @@ class NumpyOps:
     @staticmethod
     def mT(x):
         return np.swapaxes(x, -1, -2)
+
+    @staticmethod
+    def swapaxes(x, a: int, b: int):
+        return np.swapaxes(x, a, b)
 
     @staticmethod
     def solve(A, b):
@@ -344,8 +356,13 @@ class NumpyOps:
         return np.cumsum(x, axis)
 
     @staticmethod
+    def bincount(x):
+        return np.bincount(x)
+
+    @staticmethod
     def to_torch(x, like: torch.Tensor) -> torch.Tensor:
-        return torch.from_numpy(np.ascontiguousarray(x)).to(like.device)
+        t = torch.from_numpy(np.ascontiguousarray(x))
+        return t if like.is_cpu else t.to(like.device)
 
     @staticmethod
     def from_torch(t: torch.Tensor):

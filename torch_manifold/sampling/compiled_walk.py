@@ -74,8 +74,8 @@ class CompiledWalk:
             done, bailed = loop(self._task, q_pred, *state, bank.embT, sq, bank.sq is None, bank.per_idx,
                                 bank.lin_idx, bank.const, k, k_end, self._P, bank.skip, float(opts.step),
                                 opts.predictor == "secant", *self._solver, *self._wrap, *self._limits, *hist)
-            for hx, seq in zip(hist, (h.q, h.rn, h.valid)):
-                seq.extend(hx[: done - k])
+            for hx, blocks in zip(hist, (h.q, h.rn, h.valid)):
+                blocks.append(hx[: done - k])
             k = done
         w.q, w.v, w.v_prev, w.active, w.closed, w.at_limit, w.met = state
         return k, q_pred

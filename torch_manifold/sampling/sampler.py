@@ -9,7 +9,7 @@ import torch
 
 from ..arrays import Array
 from ..space import min_distance_within_groups
-from .diagnostics import budget_message, degeneracy_warnings, emit
+from .diagnostics import Outcome, budget_message, degeneracy_warnings, emit
 from .free_arcs import mark_free
 from .frontier import explore_frontier
 from .progress import progress_bar
@@ -247,18 +247,21 @@ def _assemble(run: Run, found: Guesses, pieces: _Pieces, counts: Array, budget: 
               t_start: float) -> ManifoldSamples:
     """The :class:`ManifoldSamples` of the run (torch, converted once here), after its warnings."""
     xp = run.kernel.xp
-    unreachable = xp.nonzero(~found.reached).tolist()
     cat = xp.concat
-    q, rn, component, target, counts_t, budget_t = _torch(run, cat(pieces.q), cat(pieces.rn), cat(pieces.component),
-                                                          cat(pieces.target), counts, budget)
+    q, rn, component, target = cat(pieces.q), cat(pieces.rn), cat(pieces.component), cat(pieces.target)
+    unreachable = xp.nonzero(~found.reached).tolist()
+    failed = sum(int(i["failed_walks"].sum()) for i in pieces.info if "failed_walks" in i)
+    outcome = Outcome(target, component, int(counts.max()), pieces.closed if run.manifold_dim == 1 else None,
+                      pieces.conditioning, failed, unreachable)
+    if bool(budget.any()):
+        emit(budget_message(run, budget), run.on_budget)
+    for message in degeneracy_warnings(run, outcome):
+        emit(message, "warn")
+    q, rn, component, target, counts_t, budget_t = _torch(run, q, rn, component, target, counts, budget)
     samples = ManifoldSamples(
         q=q, residual_norm=rn, component=component, task_index=target, targets=run.targets,
-        n_components=int(counts.max()), method=run.trace.method,
+        n_components=outcome.n_components, method=run.trace.method,
         settings=_settings(run, found, pieces, budget_t, unreachable), elapsed=0.0, components_per_target=counts_t)
-    if bool(budget.any()):
-        emit(budget_message(run, budget_t), run.on_budget)
-    for message in degeneracy_warnings(run, samples, unreachable):
-        emit(message, "warn")
     samples.elapsed = time.perf_counter() - t_start
     return samples
 

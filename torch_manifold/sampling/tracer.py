@@ -222,7 +222,8 @@ def join_components(w: _Walkers) -> tuple[Array, Array]:
 
 @dataclass
 class _History:
-    """Samples ``(W, n)``, residual norms and validity of every step (one entry per step)."""
+    """Samples ``(k_i, W, n)``, residual norms ``(k_i, W)`` and validity ``(k_i, W)`` of the steps, one block per
+    stretch of steps (a plain step adds a block of one, the compiled walk one per call)."""
 
     q: list
     rn: list
@@ -233,16 +234,17 @@ def assemble(h: _History, w: _Walkers, steps: int, space: JointSpace) -> CurveTr
     """Samples in path order per start (side 1 reversed, then side 0) and the per-group diagnostics."""
     xp, G, P = w.xp, w.G, w.P
     S = P // 2
-    kk = len(h.q)
 
-    def along_path(x):  # (kk, W, ...) -> (G, S, 2 kk, ...)
-        x = xp.stack(x, 1).reshape(G, S, 2, kk, *x[0].shape[1:])
+    def along_path(blocks):  # [(k_i, W, ...)] -> (G, S, 2 kk, ...)
+        x = xp.swapaxes(blocks[0] if len(blocks) == 1 else xp.concat(blocks), 0, 1)
+        x = x.reshape(G, S, 2, *x.shape[1:])
         return xp.concat((xp.flip(x[:, :, 1], 2), x[:, :, 0]), 2)
 
     mask = along_path(h.valid)
     piece_w, n_pieces = join_components(w)
-    start = xp.repeat(xp.repeat(xp.arange(G, w.q).reshape(G, 1, 1), S, 1), 2 * kk, 2)
-    piece = xp.repeat(piece_w.reshape(G, S, 2)[:, :, :1], 2 * kk, 2)
+    kk = mask.shape[-1]  # 2 x the steps stored
+    start = xp.repeat(xp.repeat(xp.arange(G, w.q).reshape(G, 1, 1), S, 1), kk, 2)
+    piece = xp.repeat(piece_w.reshape(G, S, 2)[:, :, :1], kk, 2)
     closed, active = w.closed.reshape(G, P), w.active.reshape(G, P)
     failed = ~w.closed & ~w.active & ~w.at_limit & w.used
     conditioning = xp.amin(xp.where(w.used.reshape(G, S, 2)[:, :, 0], w.conditioning.reshape(G, S), 1.0), -1)
@@ -277,7 +279,7 @@ def trace_curves(kernel: Kernel, q0: Array, target: Array, opts: TraceOptions, s
     bank = ClosureBank(xp, sp.periodic, G, w.P, opts.max_steps, opts.closure_skip, w.q)
     first = xp.flags((G, w.P), w.q)
     first[:, 0::2] = w.used.reshape(G, w.P)[:, 0::2]  # each start is stored once (side 0)
-    h = _History([w.q], [w.rn0], [first.reshape(-1)])
+    h = _History([w.q[None]], [w.rn0[None]], [first.reshape(1, -1)])
     bank.store(0, bank.embed(w.q.reshape(G, w.P, n)), first)
     with xp.quiet():
         k = _walk(kernel, w, bank, h, opts, sp, G, n)
@@ -314,9 +316,9 @@ def step(kernel: Kernel, w: _Walkers, bank: ClosureBank, h: _History, k: int, q_
     emb = bank.embed(res.q.reshape(w.G, w.P, -1))
     closes = close(bank, w, emb, k, ok, opts.step)
     bank.store(k, emb, ok.reshape(w.G, w.P))
-    h.q.append(res.q)
-    h.rn.append(res.residual_norm)
-    h.valid.append(ok)
+    h.q.append(res.q[None])
+    h.rn.append(res.residual_norm[None])
+    h.valid.append(ok[None])
     w.closed |= closes
     w.active = ok & ~closes
     if not bool(w.active.any()):
