@@ -29,7 +29,7 @@ def _frames(q, b, origins, revolute, variable, multiplier, offset, tail, F, G):
             F[0, i, j] = 1.0 if i == j else 0.0
     for jt in range(k):
         F[jt + 1] = F[jt]
-        _advance(F[jt + 1], G, origins[jt], revolute[jt], q[b, variable[jt]] * multiplier[jt] + offset[jt])
+        _advance(F[jt + 1], G, origins, jt, revolute[jt], q[b, variable[jt]] * multiplier[jt] + offset[jt])
     _times(F[k], tail, F[k + 1])
 
 

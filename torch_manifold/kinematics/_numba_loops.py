@@ -14,48 +14,55 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
-def _advance(F, G, O, revolute, t):
-    """``F <- F O Rz(t)`` (revolute) or ``F O Tz(t)`` (prismatic), ``G`` a scratch ``(4, 4)``."""
-    for i in range(4):
-        for j in range(4):
-            G[i, j] = F[i, 0] * O[0, j] + F[i, 1] * O[1, j] + F[i, 2] * O[2, j] + F[i, 3] * O[3, j]
+@njit(cache=True, inline="always")
+def _advance(F, G, origins, jt, revolute, t):
+    """``F <- F O_jt Rz(t)`` (revolute) or ``F O_jt Tz(t)`` (prismatic) of rigid transforms ``(4, 4)``: their last
+    row is ``(0, 0, 0, 1)``, so only the top three rows are computed (``F``'s last row is left as it is); ``G`` a
+    scratch ``(4, 4)``. The joint origin is read in place from ``origins (k, 4, 4)`` (no view per joint)."""
+    for i in range(3):
+        f0, f1, f2 = F[i, 0], F[i, 1], F[i, 2]
+        for j in range(3):
+            G[i, j] = f0 * origins[jt, 0, j] + f1 * origins[jt, 1, j] + f2 * origins[jt, 2, j]
+        G[i, 3] = f0 * origins[jt, 0, 3] + f1 * origins[jt, 1, 3] + f2 * origins[jt, 2, 3] + F[i, 3]
     if revolute:
         c, s = math.cos(t), math.sin(t)
-        for i in range(4):
+        for i in range(3):
             F[i, 0] = c * G[i, 0] + s * G[i, 1]
             F[i, 1] = c * G[i, 1] - s * G[i, 0]
             F[i, 2] = G[i, 2]
             F[i, 3] = G[i, 3]
     else:
-        for i in range(4):
+        for i in range(3):
             F[i, 0], F[i, 1], F[i, 2] = G[i, 0], G[i, 1], G[i, 2]
             F[i, 3] = G[i, 3] + t * G[i, 2]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _times(A, B, out):
-    """``out <- A B`` of ``(4, 4)`` matrices."""
-    for i in range(4):
-        for j in range(4):
-            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j] + A[i, 3] * B[3, j]
+    """``out <- A B`` of rigid transforms ``(4, 4)`` (the last row ``(0, 0, 0, 1)`` is written, not computed)."""
+    for i in range(3):
+        a0, a1, a2 = A[i, 0], A[i, 1], A[i, 2]
+        for j in range(3):
+            out[i, j] = a0 * B[0, j] + a1 * B[1, j] + a2 * B[2, j]
+        out[i, 3] = a0 * B[0, 3] + a1 * B[1, 3] + a2 * B[2, 3] + A[i, 3]
+    out[3, 0], out[3, 1], out[3, 2], out[3, 3] = 0.0, 0.0, 0.0, 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def row_kinematics(q, b, origins, revolute, variable, multiplier, offset, tail, F, G, axes, points, end):
     """World joint axes and origins ``(k, 3)`` and the end pose ``end (4, 4)`` of row ``b`` of ``q``."""
     for i in range(4):
         for j in range(4):
             F[i, j] = 1.0 if i == j else 0.0
     for jt in range(origins.shape[0]):
-        _advance(F, G, origins[jt], revolute[jt], q[b, variable[jt]] * multiplier[jt] + offset[jt])
+        _advance(F, G, origins, jt, revolute[jt], q[b, variable[jt]] * multiplier[jt] + offset[jt])
         for i in range(3):
             axes[jt, i] = F[i, 2]
             points[jt, i] = F[i, 3]
     _times(F, tail, end)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def row_jacobian(revolute, variable, multiplier, axes, points, end, Jg):
     """The geometric Jacobian ``Jg (6, n)`` of one row from its joint axes, origins and end pose."""
     Jg[:, :] = 0.0
@@ -102,6 +109,6 @@ def joint_frames(q, origins, revolute, variable, multiplier, offset, tail):
                 F[i, j] = 1.0 if i == j else 0.0
         for jt in range(k):
             out[b, jt + 1] = out[b, jt]
-            _advance(out[b, jt + 1], G, origins[jt], revolute[jt], q[b, variable[jt]] * multiplier[jt] + offset[jt])
+            _advance(out[b, jt + 1], G, origins, jt, revolute[jt], q[b, variable[jt]] * multiplier[jt] + offset[jt])
         _times(out[b, k], tail, out[b, k + 1])
     return out

@@ -64,7 +64,7 @@ def workspace(n, k):
             np.empty((k, 3)), np.empty((3, 3)), np.empty(3), np.empty((3, 3)))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def error_row(q, b, origins, revolute, variable, multiplier, offset, tail, position, orientation, readers,
               p_star, t, work, r, J):
     """Row ``b`` of :func:`end_error_rows` against target row ``t`` into ``r (m,)``, ``J (m, n)``."""
