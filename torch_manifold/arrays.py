@@ -22,8 +22,9 @@ try:  # numpy's batched LAPACK solve without the Python-level checks of np.linal
 
     _gufunc_solve: Any = _umath_linalg.solve
     _gufunc_solve1: Any = _umath_linalg.solve1
-except (ImportError, AttributeError):  # pragma: no cover - a numpy without it falls back to np.linalg.solve
-    _gufunc_solve = _gufunc_solve1 = None
+    _gufunc_svd: Any = _umath_linalg.svd_f  # the full SVD behind np.linalg.svd (NaN rows give NaN, not an error)
+except (ImportError, AttributeError):  # pragma: no cover - a numpy without it falls back to np.linalg
+    _gufunc_solve = _gufunc_solve1 = _gufunc_svd = None
 
 # the ufunc behind np.clip, without its Python wrapper (np.clip costs 2.5x more on a small row); None: np.clip
 _clip_ufunc: Any = getattr(getattr(getattr(np, "_core", None), "umath", None), "clip", None)
@@ -297,12 +298,13 @@ class NumpyOps:
 
     @staticmethod
     def null_basis(J, k: int):
-        return np.swapaxes(np.linalg.svd(J, full_matrices=True)[2][:, -k:, :], -1, -2)
+        return np.swapaxes(NumpyOps.svd(J)[1][:, -k:, :], -1, -2)
 
     @staticmethod
     def svd(J):
-        """Singular values ``(B, m)`` (descending) and right singular vectors ``Vh (B, n, n)``."""
-        _, S, Vh = np.linalg.svd(J, full_matrices=True)
+        """Singular values ``(B, m)`` (descending) and right singular vectors ``Vh (B, n, n)`` (run inside
+        :meth:`quiet` where a row may hold NaN)."""
+        _, S, Vh = np.linalg.svd(J, full_matrices=True) if _gufunc_svd is None else _gufunc_svd(J)
         return S, Vh
 
     @staticmethod

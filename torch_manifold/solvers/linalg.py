@@ -61,8 +61,8 @@ def start_direction(J: Array) -> tuple[Array, Array]:
     xp = namespace(J)
     S, Vh = xp.svd(J)
     v = Vh[:, -1, :]
-    big = xp.argmax(abs(v), -1)[..., None]
-    return v * xp.sign(xp.take(v, big, -1)), S[:, -1] / (S[:, 0] + 1e-300)
+    lead = v[xp.arange(v.shape[0], v), xp.argmax(abs(v), -1)]  # the entry of largest magnitude, made positive
+    return v * xp.sign(lead)[:, None], S[:, -1] / (S[:, 0] + 1e-300)
 
 
 def null_direction(J: Array, v_ref: Array, care: Array | None = None) -> Array:
