@@ -99,3 +99,13 @@ def test_float32_task_and_samples_to():
     assert s64.q.dtype == torch.float64 and s64.component.dtype == torch.long and len(s64) == len(s)
     part = s64.select(s64.residual_norm < 1e-6)
     assert len(part) == int((s.residual_norm < 1e-6).sum()) and len(s64.for_target(0)) == len(s)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_random_ik_names_the_best_residual_of_an_unreachable_target(backend):
+    """Beyond the arm's reach (0.75 m) the nearest any guess gets is the reach itself: residual 2.0 - 0.75."""
+    from torch_manifold.errors import UnreachableTargetError
+
+    targets = torch.tensor([[0.3, 0.4], [2.0, 0.0]], dtype=torch.float64)
+    with pytest.raises(UnreachableTargetError, match=r"target 1 looks unreachable.*best residual 1\.25 "):
+        random_ik_samples(ARM, targets, 4, seed=0, max_rounds=2, backend=backend)

@@ -192,8 +192,8 @@ class TorchOps:
         return x.cumsum(axis)
 
     @staticmethod
-    def bincount(x):
-        return torch.bincount(x)
+    def bincount(x, minlength: int = 0):
+        return torch.bincount(x, minlength=minlength)
 
     @staticmethod
     def to_torch(x, like: torch.Tensor) -> torch.Tensor:
@@ -358,8 +358,8 @@ class NumpyOps:
         return np.cumsum(x, axis)
 
     @staticmethod
-    def bincount(x):
-        return np.bincount(x)
+    def bincount(x, minlength: int = 0):
+        return np.bincount(x, minlength=minlength)
 
     @staticmethod
     def to_torch(x, like: torch.Tensor) -> torch.Tensor:

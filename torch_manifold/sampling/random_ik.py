@@ -1,12 +1,13 @@
 """The paper's baseline: solutions of IK from random seeds (no traversal)."""
 from __future__ import annotations
 
+import math
 import time
 import warnings
 
 import torch
 
-from ..arrays import Kernel, kernel_for
+from ..arrays import Array, Kernel, kernel_for
 from ..errors import ManifoldError, ManifoldWarning, UnreachableTargetError
 from ..solvers import DampedStep, solve
 from ..space import resolve_space
@@ -18,22 +19,28 @@ from .seeds import random_configurations
 Tensor = torch.Tensor
 
 
-def _solve_round(kernel: Kernel, q: Tensor, t: Tensor, per_target: bool, tol: float, step: DampedStep,
-                 max_iter: int, space, sequential: bool) -> tuple[Tensor, Tensor, Tensor]:
-    """Solve the guesses ``q: (R, n)`` of one round (torch in and out): configurations, residual norms and
-    the converged mask."""
-    xp = kernel.xp
-    sp = space.for_arrays(xp)
-    qa, ta = kernel.array(q), kernel.array(t)
+def _solve_round(kernel: Kernel, q: Array, t: Array, per_target: bool, tol: float, step: DampedStep,
+                 max_iter: int, space, sequential: bool) -> tuple[Array, Array, Array]:
+    """Solve the guesses ``q: (R, n)`` of one round (the kernel's arrays in and out): configurations, residual
+    norms and the converged mask."""
     if sequential:
-        outs = [solve(kernel, qa[i:i + 1], ta[i:i + 1] if per_target else ta, tol, max_iter, step, "freeze",
-                      wrap=sp.constrain) for i in range(q.shape[0])]
-        parts = [xp.concat([getattr(o, k) for o in outs]) for k in ("q", "residual_norm", "converged")]
-    else:
-        res = solve(kernel, qa, ta, tol, max_iter, step, "freeze", wrap=sp.constrain)
-        parts = [res.q, res.residual_norm, res.converged]
-    rq, rn, ok = (kernel.tensor(x, q) for x in parts)
-    return rq, rn, ok
+        outs = [solve(kernel, q[i:i + 1], t[i:i + 1] if per_target else t, tol, max_iter, step, "freeze",
+                      wrap=space.constrain) for i in range(q.shape[0])]
+        return tuple(kernel.xp.concat([getattr(o, k) for o in outs]) for k in ("q", "residual_norm", "converged"))
+    res = solve(kernel, q, t, tol, max_iter, step, "freeze", wrap=space.constrain)
+    return res.q, res.residual_norm, res.converged
+
+
+def _best_residual(tried: list[tuple[Array, Array]], target: int) -> float:
+    """The smallest residual norm of ``target``'s guesses over the rounds ``(target index, residual norm)`` (NaN
+    residuals never count; inf when there is none)."""
+    best = math.inf
+    for ti, rn in tried:
+        r = rn[ti == target]
+        r = r[r == r]
+        if r.shape[0]:
+            best = min(best, float(r.min()))
+    return best
 
 
 def random_ik_samples(
@@ -92,37 +99,37 @@ def random_ik_samples(
         gen = torch.Generator(device=task.device)
         gen.manual_seed(int(seed))
     step = DampedStep(damping=float(damping), max_step=float(max_step))
-    have = torch.zeros(T, dtype=torch.long, device=task.device)
-    qs, rns, tis = [], [], []
-    best = torch.full((T,), float("inf"), dtype=task.dtype, device=task.device)
+    xp, ta, sp = kernel.xp, kernel.array(targets), space.for_arrays(kernel.xp)  # the loop runs in the kernel's arrays
+    have = xp.indices((T,), ta)
+    qs, rns, tis, tried = [], [], [], []
     rounds = 0
     for rounds in range(1, max_rounds + 1):  # noqa: B007 - the last value is reported
-        need = (n_samples - have).clamp(min=0)
+        need = n_samples - have
         total = int(need.sum())
         if total == 0:
             break
-        ti = torch.repeat_interleave(torch.arange(T, device=task.device), need)
-        q = space.constrain(random_configurations(task, total, gen))
-        t = targets if T == 1 else targets[ti]
-        rq, rn, ok = _solve_round(kernel, q, t, T > 1, tol, step, int(max_iter), space, sequential)
-        best = best.scatter_reduce(0, ti, torch.nan_to_num(rn, nan=float("inf")), "amin")
+        ti = xp.repeat(xp.arange(T, ta), need, 0)
+        q = sp.constrain(kernel.array(random_configurations(task, total, gen)))
+        rq, rn, ok = _solve_round(kernel, q, ta if T == 1 else ta[ti], T > 1, tol, step, int(max_iter), sp,
+                                  sequential)
         qs.append(rq[ok])
         rns.append(rn[ok])
         tis.append(ti[ok])
-        have = have + torch.bincount(ti[ok], minlength=T)
+        tried.append((ti, rn))
+        have = have + xp.bincount(ti[ok], minlength=T)
     if bool((have == 0).any()):
-        bad = int((have == 0).nonzero()[0, 0])
+        bad = int(xp.nonzero(have == 0)[0])
         raise UnreachableTargetError(
             f"target {bad} looks unreachable: no random guess converged in {rounds} rounds; best residual "
-            f"{float(best[bad]):.3g} (tol {tol:g})"
+            f"{_best_residual(tried, bad):.3g} (tol {tol:g})"
         )
     if bool((have < n_samples).any()):
         warnings.warn(f"random_ik_samples: only {int(have.min())} of {n_samples} guesses converged for some target",
                       ManifoldWarning, stacklevel=2)
-    ti = torch.cat(tis)
+    q, rn, ti = (kernel.tensor(xp.concat(x), targets) for x in (qs, rns, tis))
     return ManifoldSamples(
-        q=torch.cat(qs),
-        residual_norm=torch.cat(rns),
+        q=q,
+        residual_norm=rn,
         component=torch.zeros_like(ti),
         task_index=ti,
         targets=targets,
