@@ -54,6 +54,19 @@ def test_numpy_fast_path_equals_the_torch_path(method):
     assert a.q.shape == b.q.shape
     assert float((a.q - b.q).abs().max()) <= 1e-12
     assert torch.equal(a.component, b.component) and torch.equal(a.task_index, b.task_index)
+    assert torch.equal(a.components_per_target, b.components_per_target)
+    # the numpy path converts its bookkeeping to torch once at the end: the same tensors, dtypes and values
+    for key in ("closed", "budget_hit", "start_conditioning", "starts"):
+        x, y = a.settings[key], b.settings[key]
+        assert x.dtype == y.dtype and x.shape == y.shape and torch.allclose(x.double(), y.double(), atol=1e-12)
+    for ta, tb in zip(a.settings["traversals"], b.settings["traversals"], strict=True):
+        assert ta.keys() == tb.keys()
+        for key in ta:
+            x, y = ta[key], tb[key]
+            if isinstance(x, int):
+                assert x == y
+            else:
+                assert x.dtype == y.dtype and torch.allclose(x.double(), y.double(), atol=1e-12)
 
 
 def test_predictions_already_on_the_manifold_need_no_correction():

@@ -1,6 +1,7 @@
 """One small array vocabulary for torch tensors and numpy arrays: the hot loops' fast-path switch.
 
-The solver loop, the tracer and the frontier are written once, against the namespace returned by
+The solver loop, the tracer, the frontier and the samplers' bookkeeping (initial search, components, assembly,
+random IK) are written once, against the namespace returned by
 :func:`namespace` (plus the operators and methods torch and numpy share: ``+ - * / @``, comparisons,
 ``& | ~``, indexing, ``reshape``, ``.sum(axis)``, ``.any()``, ``.all()``). On small batches the per-step
 cost is interpreter and dispatch overhead, not arithmetic, and a numpy call costs 2-5 times less than the

@@ -1,4 +1,9 @@
-"""``sample_manifold``: resolve settings, initial search, trace, components, assemble."""
+"""``sample_manifold``: resolve settings, initial search, trace, components, assemble.
+
+Between the validated arguments and the returned :class:`ManifoldSamples` every stage works in the arrays of the
+run's kernel (numpy on the small-batch fast path, torch otherwise): on a small run the glue between the stages
+costs what a numpy call costs, and the result is converted to torch once, in :func:`_assemble`.
+"""
 from __future__ import annotations
 
 import time
