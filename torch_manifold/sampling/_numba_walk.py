@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 
 from ..solvers._numba_linalg import bordered_null_row
-from ..solvers._numba_solve import evaluate, project, step_row, sumsq
+from ..solvers._numba_solve import copy_into, evaluate, project, step_row, sumsq
 from ..tasks._fused_numba import workspace
 
 
@@ -47,10 +47,10 @@ def correct_row(q, r, J, b, task, t, tol, max_iter, damping, floor, gain, crossi
     while not finished and it < max_iter:
         it += 1
         if crossing:
-            dq[:] = d
+            copy_into(dq, d)
         else:
             step_row(J[b], r[b], damping, floor, -1.0, gain, A, y, piv, dq)
-        J_before[:] = J[b]
+        copy_into(J_before, J[b])
         for j in range(n):
             q[b, j] += dq[j]
         project(q[b], wrap_mode, mask, False, no_limit, no_limit)
@@ -63,7 +63,7 @@ def correct_row(q, r, J, b, task, t, tol, max_iter, damping, floor, gain, crossi
             for j in range(n):
                 dot += dq[j] * d_try[j]
             finished = finished or dot < 0.0
-            d[:] = d_try
+            copy_into(d, d_try)
     return rn, finished, it
 
 
@@ -121,7 +121,7 @@ def walker_step(b, k, task, t, q_pred, v, bank, solver, limits, new, sc):
     tol, max_iter, damping, floor, gain, crossing, zigzag, wrap_mode, mask = solver
     q_new, r_new, J_new, rn, ok, stops, outside, pair, v_new, e = new
     n = q_new.shape[1]
-    q_new[b] = q_pred[b]
+    copy_into(q_new[b], q_pred[b])
     evaluate(q_new, b, task[0], task[1], task[2], task[3], task[4], t, task[5], sc[9], sc[10], sc[11], r_new[b],
              J_new[b])
     rn0 = math.sqrt(sumsq(r_new[b]))
@@ -161,7 +161,8 @@ def store_row(b, k, k0, q_pred, state, bank, secant, new, hist):
         met[g, p, p2] = met[g, p, p2] or pair[b, p2]
     closed[b] = closed[b] or stops[b]
     at_limit[b] = at_limit[b] or outside[b]
-    hist[0][k - k0 - 1, b], hist[1][k - k0 - 1, b], hist[2][k - k0 - 1, b] = q_new[b], rn[b], ok[b]
+    copy_into(hist[0][k - k0 - 1, b], q_new[b])
+    hist[1][k - k0 - 1, b], hist[2][k - k0 - 1, b] = rn[b], ok[b]
     active[b] = ok[b] and not stops[b]
     if not active[b]:
         return False
@@ -195,7 +196,8 @@ def walk_rows(task, q_pred, q, v, v_prev, active, closed, at_limit, met, embT, s
            np.empty((W, n)), np.empty((W, embT.shape[1])))
     for k in range(k0 + 1, k_end + 1):
         for b in range(W):  # nothing is stored until every active walker has its answer
-            new[0][b], new[3][b] = q_pred[b], math.nan
+            copy_into(new[0][b], q_pred[b])
+            new[3][b] = math.nan
             new[4][b], new[5][b], new[6][b], new[7][b] = False, False, False, False
             if active[b] and not walker_step(b, k, task, 0 if single else b, q_pred, v, bank, solver,
                                              (limits, lower, upper), new, sc):

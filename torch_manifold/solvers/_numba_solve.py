@@ -22,6 +22,15 @@ FREEZE, HALVING, CROSSING = 0, 1, 2
 
 
 @njit(cache=True, error_model="numpy")
+def copy_into(dst, src):
+    """``dst[...] = src`` of two C-contiguous arrays of the same size, entry by entry: numpy's array assignment
+    compiles its shape checks with their error messages (string formatting), seconds of a cold compile."""
+    d, s = dst.reshape(dst.size), src.reshape(src.size)
+    for i in range(d.shape[0]):
+        d[i] = s[i]
+
+
+@njit(cache=True, error_model="numpy")
 def evaluate(q, b, chain, position, orientation, readers, p_star, t, rows, work, full_r, full_J, r, J):
     """``r (m,)``, ``J (m, n)`` of row ``b`` of ``q``: the end-link error's rows ``rows`` against target row ``t``."""
     origins, revolute, variable, multiplier, offset, tail = chain
@@ -29,7 +38,7 @@ def evaluate(q, b, chain, position, orientation, readers, p_star, t, rows, work,
               t, work, full_r, full_J)
     for i in range(rows.shape[0]):
         r[i] = full_r[rows[i]]
-        J[i, :] = full_J[rows[i]]
+        copy_into(J[i], full_J[rows[i]])
 
 
 @njit(cache=True, error_model="numpy")
@@ -94,7 +103,8 @@ def start_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_s
     full_r, full_J = np.empty(m_full), np.empty((m_full, n))
     for b in range(B):
         if evaluated:
-            r[b], J[b] = r0[b], J0[b]
+            copy_into(r[b], r0[b])
+            copy_into(J[b], J0[b])
         else:
             evaluate(q, b, chain, position, orientation, readers, p_star, 0 if single else b, rows, work, full_r,
                      full_J, r[b], J[b])
@@ -120,7 +130,8 @@ def solve_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_s
     if rule == CROSSING:
         for b in range(B):
             step_row(J[b], r[b], damping, floor, max_step, gain, A, y, piv, d[b])
-    dq, q_try, r_try, J_try, d_try = np.empty(n), np.empty((1, n)), np.empty(m), np.empty((m, n)), np.empty(n)
+    # trials are rows of a (B, n) array, so every evaluation has the same argument types (one compiled variant)
+    dq, q_try, r_try, J_try, d_try = np.empty(n), np.empty((B, n)), np.empty(m), np.empty((m, n)), np.empty(n)
     it = 0
     while it < max_iter and not _enough(finished, group, need):
         it += 1
@@ -128,14 +139,14 @@ def solve_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_s
             if finished[b]:  # the masked loop's trials of finished rows are never taken
                 continue
             if rule == CROSSING:
-                dq[:] = d[b]
+                copy_into(dq, d[b])
             else:
                 step_row(J[b], r[b], damping, floor, max_step, gain, A, y, piv, dq)
             s = scale[b] if rule == HALVING else 1.0
             for j in range(n):
-                q_try[0, j] = q[b, j] + s * dq[j] if rule == HALVING else q[b, j] + dq[j]
-            project(q_try[0], wrap_mode, mask, clip, lower, upper)
-            evaluate(q_try, 0, chain, position, orientation, readers, p_star, 0 if single else b, rows, work, full_r,
+                q_try[b, j] = q[b, j] + s * dq[j] if rule == HALVING else q[b, j] + dq[j]
+            project(q_try[b], wrap_mode, mask, clip, lower, upper)
+            evaluate(q_try, b, chain, position, orientation, readers, p_star, 0 if single else b, rows, work, full_r,
                      full_J, r_try, J_try)
             rn_try = math.sqrt(sumsq(r_try))
             take, stop = True, rn_try <= tol
@@ -149,8 +160,11 @@ def solve_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_s
                 for j in range(n):
                     dot += dq[j] * d_try[j]
                 stop = stop or dot < 0.0
-                d[b] = d_try
+                copy_into(d[b], d_try)
             if take:
-                q[b], r[b], J[b], rn[b] = q_try[0], r_try, J_try, rn_try
+                copy_into(q[b], q_try[b])
+                copy_into(r[b], r_try)
+                copy_into(J[b], J_try)
+                rn[b] = rn_try
             finished[b] = stop
     return q, r, J, rn, finished, it, rn0
