@@ -4,7 +4,10 @@ is installed).
 Per row: the joint frames ``F_j = F_{j-1} O'_j Rz(t_j)`` (or ``Tz(t_j)``) with ``t_j = multiplier_j q[variable_j]
 + offset_j``, the end pose ``F_k T_tail`` and the geometric Jacobian (rows linear, angular; a mimic joint's column
 added to its master's). The algebra of :class:`~torch_manifold.kinematics.NumpyChain`, written out per entry;
-``cache=True`` keeps the machine code between processes.
+``cache=True`` keeps the machine code between processes. The per-row functions are inlined into their callers in
+other modules (``inline="always"``), and numba's disk cache checks only each function's own file: after editing
+this file in a source checkout, delete the ``__pycache__/*.nbi`` and ``*.nbc`` files of the package (an install
+rewrites every file, which invalidates them all).
 """
 from __future__ import annotations
 
