@@ -31,8 +31,17 @@ def _plain(m):
 
 
 def _spy(m, calls):
-    steps = CompiledWalk.steps
-    m.setattr(CompiledWalk, "steps", lambda self, *a: calls.append(1) or steps(self, *a))
+    """Record the compiled walk's calls: ``"steps"`` (a stretch of steps) or ``"trace"`` (a whole traversal of one
+    start per group: ``"trace"`` when it finished, ``"bailed"`` when it handed the run to the plain trace)."""
+    steps, trace = CompiledWalk.steps, CompiledWalk.trace
+
+    def traced(self, *a):
+        out = trace(self, *a)
+        calls.append("trace" if out is not None else "bailed")
+        return out
+
+    m.setattr(CompiledWalk, "steps", lambda self, *a: calls.append("steps") or steps(self, *a))
+    m.setattr(CompiledWalk, "trace", traced)
 
 
 def _assert_same(fast, slow):
@@ -50,7 +59,9 @@ def _traversals(monkeypatch, task, target, min_samples=10, **kw):
     with monkeypatch.context() as m:
         _spy(m, calls)
         fast = tm.sample_manifold(task, target, seed=0, **kw)
-    assert calls  # the compiled walk took the steps
+    assert calls and calls[-1] in ("steps", "trace")  # the compiled walk took the steps
+    if kw.get("n_walk_starts", 1) == 1:
+        assert calls[0] == "trace"  # one start per target: the whole traversal in one compiled call
     with monkeypatch.context() as m:
         _plain(m)
         slow = tm.sample_manifold(task, target, seed=0, **kw)
@@ -145,17 +156,83 @@ def test_a_singular_bordered_system_hands_that_step_to_the_plain_step(monkeypatc
             self.v_prev = self.v
 
     monkeypatch.setattr(tracer._Walkers, "__init__", zero_tangent)
+    monkeypatch.setattr(tracer, "_trace_compiled", lambda *a: None)  # the walkers are set up in Python
     plain_steps, compiled_calls, step = [], [], tracer.step
     with monkeypatch.context() as m:
         m.setattr(tracer, "step", lambda *a: plain_steps.append(a[4]) or step(*a))
         _spy(m, compiled_calls)
         fast = tm.sample_manifold(PANDA, PANDA(Q0[None]), seed=0, step=0.4, periodic=True)
-    assert plain_steps == [1] and len(compiled_calls) == 2
+    assert plain_steps == [1] and compiled_calls == ["steps", "steps"]
     with monkeypatch.context() as m:
         _plain(m)
         slow = tm.sample_manifold(PANDA, PANDA(Q0[None]), seed=0, step=0.4, periodic=True)
     assert len(fast) > 10
     _assert_same(fast, slow)
+
+
+def test_a_traversal_the_single_call_cannot_finish_runs_plainly(monkeypatch):
+    """Zero start directions make every walker's first bordered system ``[J; 0]`` singular: the single compiled call
+    gives the run up (nothing of it is kept), the plain trace runs it (its compiled walk hands step 1 to the plain
+    step's SVD fallback) and the samples are those of the plain loop."""
+    direction = tracer.start_direction
+    monkeypatch.setattr(tracer, "start_direction", lambda J: (0.0 * direction(J)[0], direction(J)[1]))
+    calls, plain_steps, step = [], [], tracer.step
+    with monkeypatch.context() as m:
+        m.setattr(tracer, "step", lambda *a: plain_steps.append(a[4]) or step(*a))
+        _spy(m, calls)
+        fast = tm.sample_manifold(PANDA, PANDA(Q0[None]), seed=0, step=0.4, periodic=True)
+    assert calls == ["bailed", "steps", "steps"] and plain_steps == [1]
+    with monkeypatch.context() as m:
+        _plain(m)
+        slow = tm.sample_manifold(PANDA, PANDA(Q0[None]), seed=0, step=0.4, periodic=True)
+    assert len(fast) > 10
+    _assert_same(fast, slow)
+
+
+@pytest.mark.parametrize("case", ["planar", "family", "limits", "budget"])
+def test_the_single_call_gives_the_stepwise_compiled_walks_trace(monkeypatch, case):
+    """Every field of the tracer's output (values and dtypes) from the single compiled call equals the one from the
+    walkers set up in Python and the compiled walk called per stretch of steps."""
+    arm = tm.PlanarArm((0.3, 0.25, 0.2))
+    task, target, kw = {
+        "planar": (arm, torch.tensor([[0.3, 0.4]]), dict(step=0.05)),
+        "family": (arm, torch.tensor([[0.3, 0.4], [0.2, 0.3], [0.45, 0.1]]), dict(step=0.2)),
+        "limits": (PANDA, PANDA(Q0[None]), dict(step=0.3, periodic=False, respect_limits=True)),
+        "budget": (PANDA, PANDA(Q0[None]), dict(step=0.2, periodic=True, max_steps=7)),
+    }[case]
+    target = target.to(torch.float64)
+    run = tm.sample_manifold(task, target, seed=0, on_budget="ignore", **kw)
+    kernel = kernel_for(task)
+    space = resolve_space(task, kw.pop("periodic", None), kw.pop("respect_limits", None)).for_arrays(NumpyOps)
+    opts = tracer.TraceOptions(respect_limits=space.enforces_limits, **kw)
+    t, starts = kernel.array(task.check_target(target)), kernel.array(run.settings["starts"][:, 0])
+    one = tracer.trace_curves(kernel, starts, t, opts, space)
+    monkeypatch.setattr(tracer, "_trace_compiled", lambda *a: None)
+    steps = tracer.trace_curves(kernel, starts, t, opts, space)
+    for name in ("q", "residual_norm", "start", "piece", "n_pieces", "closed", "budget_hit", "failed", "at_limit",
+                 "conditioning"):
+        a, b = getattr(one, name), getattr(steps, name)
+        assert a.dtype == b.dtype and a.shape == b.shape, name
+        np.testing.assert_array_equal(a, b, err_msg=name)
+    assert one.steps == steps.steps
+    assert (case == "budget") == bool(one.budget_hit.all()) and (case != "limits" or int(one.at_limit.sum()) >= 1)
+
+
+def test_the_single_calls_bank_and_histories_grow_keeping_what_they_hold():
+    """The closure bank widens and the histories lengthen between chunks of steps: what they held stays, the new
+    room is zero (bank) or unset (histories; their validity False)."""
+    from torch_manifold.sampling._numba_walk import _lengthened, _widened
+
+    rng = np.random.default_rng(0)
+    bank = rng.standard_normal((2, 5, 8))
+    np.testing.assert_array_equal(_widened(bank, 13), np.concatenate((bank, np.zeros((2, 5, 5))), -1))
+    qh, rh, vh = rng.standard_normal((4, 2, 3)), rng.standard_normal((4, 2)), rng.random((4, 2)) > 0.5
+    q2, r2, v2 = _lengthened(qh, rh, vh, 9)
+    assert q2.shape == (9, 2, 3) and r2.shape == (9, 2) and v2.shape == (9, 2)
+    np.testing.assert_array_equal(q2[:4], qh)
+    np.testing.assert_array_equal(r2[:4], rh)
+    np.testing.assert_array_equal(v2[:4], vh)
+    assert not v2[4:].any()
 
 
 @pytest.mark.parametrize("periodic", ["all", "some"])

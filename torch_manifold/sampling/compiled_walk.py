@@ -7,7 +7,10 @@ position, orientation and pose kinds of a URDF chain and the planar arm, on floa
 step runs plain. It reads and writes the plain loop's own state (the walkers, the closure bank, the history), so
 the two hand over at any step: when an active walker's bordered null-direction system is singular (the plain loop
 then takes the SVD fallback) the compiled walk stops before that step and the plain step runs it. Tests hold the
-samples, diagnostics and components of the two equal. ``TORCH_MANIFOLD_NUMBA=0`` keeps it off.
+samples, diagnostics and components of the two equal. With one start per group (the default) :meth:`CompiledWalk.trace`
+runs the whole traversal in one call: the walkers' step 0, the steps and the assembly in path order (the start
+direction comes in from the plain code); a run it cannot finish is traced plainly from the start.
+``TORCH_MANIFOLD_NUMBA=0`` keeps it off.
 """
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ from ..space import JointSpace
 from .closure import ClosureBank
 
 _loop = lazy_loop("torch_manifold.sampling._numba_walk", "walk_rows")
+_trace = lazy_loop("torch_manifold.sampling._numba_walk", "trace_rows")
 _FIRST_CHUNK = 64
 
 
@@ -56,6 +60,20 @@ class CompiledWalk:
         if args is None:
             return None
         return cls((args.chain, args.position, args.orientation, args.readers, args.p_star, args.rows), opts, space, P)
+
+    def trace(self, start: Array, v0: Array, rn0: Array, periodic: Array) -> tuple | None:
+        """The whole traversal of one start per group in one compiled call (the walkers' setup, the walk and the
+        assembly of :func:`~torch_manifold.sampling.tracer.trace_curves`): ``start (G, n)``, their start directions
+        ``v0 (G, n)`` and residual norms ``rn0 (G,)``, ``periodic (n,)`` bool. Returns ``q (N, n)``, ``rn (N,)``,
+        ``group (N,)``, per group ``closed``, ``budget_hit``, ``failed``, ``at_limit`` and the steps run, or None
+        when an active walker's bordered null-direction system was singular (the plain trace then runs)."""
+        opts = self._opts
+        per_idx, lin_idx = np.nonzero(periodic)[0], np.nonzero(~periodic)[0]
+        *out, bailed = _trace()(self._task, _copy(start), _copy(v0), _copy(rn0), per_idx, lin_idx,
+                                2.0 * float(periodic.sum()), bool(periodic.all()), int(opts.max_steps),
+                                int(opts.closure_skip), float(opts.step), opts.predictor == "secant", *self._solver,
+                                *self._wrap, *self._limits)
+        return None if bailed else tuple(out)
 
     def steps(self, w: Any, bank: ClosureBank, h: Any, q_pred: Array, k: int) -> tuple[int, Array]:
         """Walk on from step ``k`` (next predictions ``q_pred (W, n)``) until every walker has stopped, the budget is

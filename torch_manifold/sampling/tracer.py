@@ -21,7 +21,8 @@ One Python iteration advances every walker by one step:
 5. *join* the walks of a group that met into components, and *assemble* the samples in path order.
 
 Steps 1-4 are :func:`step`, written in the array vocabulary (torch or numpy); with the compiled array kernel they
-run as one compiled call per run instead (:mod:`.compiled_walk`, held equal to :func:`step` by tests).
+run as one compiled call per run instead (:mod:`.compiled_walk`, held equal to :func:`step` by tests), and with one
+start per group that call also sets the walkers up and assembles the samples (:func:`_trace_compiled`).
 """
 from __future__ import annotations
 
@@ -273,8 +274,12 @@ def trace_curves(kernel: Kernel, q0: Array, target: Array, opts: TraceOptions, s
     xp = kernel.xp
     q0 = q0[:, None] if q0.ndim == 2 else q0
     G, S, n = q0.shape
-    use = xp.flags((G, S), q0, True) if start_mask is None else start_mask
     sp = space.for_arrays(xp)
+    if S == 1 and start_mask is None:
+        traced = _trace_compiled(kernel, q0[:, 0], target, opts, sp)
+        if traced is not None:
+            return traced
+    use = xp.flags((G, S), q0, True) if start_mask is None else start_mask
     w = _Walkers(kernel, q0, target, use)
     bank = ClosureBank(xp, sp.periodic, G, w.P, opts.max_steps, opts.closure_skip, w.q)
     first = xp.flags((G, w.P), w.q)
@@ -284,6 +289,26 @@ def trace_curves(kernel: Kernel, q0: Array, target: Array, opts: TraceOptions, s
     with xp.quiet():
         k = _walk(kernel, w, bank, h, opts, sp, G, n)
     return assemble(h, w, k, space)
+
+
+def _trace_compiled(kernel: Kernel, start: Array, target: Array, opts: TraceOptions,
+                    sp: JointSpace) -> CurveTrace | None:
+    """One start per group ``start (G, n)`` traced in one compiled call (:meth:`CompiledWalk.trace`: the walkers'
+    setup, every step and the assembly); None when the compiled walk cannot serve or must hand a step to the plain
+    one (the plain trace then runs, with the same samples)."""
+    xp = kernel.xp
+    fast = CompiledWalk.for_run(kernel, target if target.shape[0] == 1 else xp.repeat(target, 2, 0), opts, sp, 2)
+    if fast is None:
+        return None
+    r0, J0 = kernel.linearize(start, target)
+    v0, conditioning = start_direction(J0)
+    out = fast.trace(start, v0, xp.norm(r0), sp.periodic)
+    if out is None:
+        return None
+    q, rn, group, closed, budget_hit, failed, at_limit, steps = out
+    return CurveTrace(q=q, residual_norm=rn, start=group, piece=xp.indices(group.shape, q),
+                      n_pieces=xp.indices(closed.shape, q) + 1, closed=closed, budget_hit=budget_hit, failed=failed,
+                      at_limit=at_limit, conditioning=conditioning, steps=steps)
 
 
 def _walk(kernel: Kernel, w: _Walkers, bank: ClosureBank, h: _History, opts: TraceOptions, sp: JointSpace,
