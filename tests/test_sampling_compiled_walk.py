@@ -61,7 +61,7 @@ def _traversals(monkeypatch, task, target, min_samples=10, **kw):
         fast = tm.sample_manifold(task, target, seed=0, **kw)
     assert calls and calls[-1] in ("steps", "trace")  # the compiled walk took the steps
     if kw.get("n_walk_starts", 1) == 1:
-        assert calls[0] == "trace"  # one start per target: the whole traversal in one compiled call
+        assert calls[0] == "trace"  # one start per target: setup, steps and assembly compiled
     with monkeypatch.context() as m:
         _plain(m)
         slow = tm.sample_manifold(task, target, seed=0, **kw)
@@ -170,9 +170,9 @@ def test_a_singular_bordered_system_hands_that_step_to_the_plain_step(monkeypatc
     _assert_same(fast, slow)
 
 
-def test_a_traversal_the_single_call_cannot_finish_runs_plainly(monkeypatch):
-    """Zero start directions make every walker's first bordered system ``[J; 0]`` singular: the single compiled call
-    gives the run up (nothing of it is kept), the plain trace runs it (its compiled walk hands step 1 to the plain
+def test_a_traversal_the_compiled_trace_cannot_finish_runs_plainly(monkeypatch):
+    """Zero start directions make every walker's first bordered system ``[J; 0]`` singular: the compiled trace gives
+    the run up (nothing of it is kept), the plain trace runs it (its compiled walk hands step 1 to the plain
     step's SVD fallback) and the samples are those of the plain loop."""
     direction = tracer.start_direction
     monkeypatch.setattr(tracer, "start_direction", lambda J: (0.0 * direction(J)[0], direction(J)[1]))
@@ -190,8 +190,8 @@ def test_a_traversal_the_single_call_cannot_finish_runs_plainly(monkeypatch):
 
 
 @pytest.mark.parametrize("case", ["planar", "family", "limits", "budget"])
-def test_the_single_call_gives_the_stepwise_compiled_walks_trace(monkeypatch, case):
-    """Every field of the tracer's output (values and dtypes) from the single compiled call equals the one from the
+def test_the_compiled_trace_gives_the_trace_of_python_walkers_and_compiled_steps(monkeypatch, case):
+    """Every field of the tracer's output (values and dtypes) from the compiled trace equals the one from the
     walkers set up in Python and the compiled walk called per stretch of steps."""
     arm = tm.PlanarArm((0.3, 0.25, 0.2))
     task, target, kw = {
@@ -218,21 +218,21 @@ def test_the_single_call_gives_the_stepwise_compiled_walks_trace(monkeypatch, ca
     assert (case == "budget") == bool(one.budget_hit.all()) and (case != "limits" or int(one.at_limit.sum()) >= 1)
 
 
-def test_the_single_calls_bank_and_histories_grow_keeping_what_they_hold():
+def test_the_compiled_traces_bank_and_histories_grow_keeping_what_they_hold():
     """The closure bank widens and the histories lengthen between chunks of steps: what they held stays, the new
-    room is zero (bank) or unset (histories; their validity False)."""
-    from torch_manifold.sampling._numba_walk import _lengthened, _widened
+    room is zero (so a history's validity is False there), at least doubling and never past the budget."""
+    from torch_manifold.sampling.compiled_walk import extended
 
     rng = np.random.default_rng(0)
     bank = rng.standard_normal((2, 5, 8))
-    np.testing.assert_array_equal(_widened(bank, 13), np.concatenate((bank, np.zeros((2, 5, 5))), -1))
-    qh, rh, vh = rng.standard_normal((4, 2, 3)), rng.standard_normal((4, 2)), rng.random((4, 2)) > 0.5
-    q2, r2, v2 = _lengthened(qh, rh, vh, 9)
-    assert q2.shape == (9, 2, 3) and r2.shape == (9, 2) and v2.shape == (9, 2)
-    np.testing.assert_array_equal(q2[:4], qh)
-    np.testing.assert_array_equal(r2[:4], rh)
-    np.testing.assert_array_equal(v2[:4], vh)
-    assert not v2[4:].any()
+    np.testing.assert_array_equal(extended(bank, 13, -1, 100), np.concatenate((bank, np.zeros((2, 5, 8))), -1))
+    np.testing.assert_array_equal(extended(bank, 20, -1, 100), np.concatenate((bank, np.zeros((2, 5, 12))), -1))
+    assert extended(bank, 13, -1, 14).shape == (2, 5, 14) and extended(bank, 6, -1, 14) is bank
+    valid = rng.random((4, 2)) > 0.5
+    longer = extended(valid, 5, 0, 100)
+    assert longer.dtype == np.bool_ and longer.shape == (8, 2)
+    np.testing.assert_array_equal(longer[:4], valid)
+    assert not longer[4:].any()
 
 
 @pytest.mark.parametrize("periodic", ["all", "some"])

@@ -210,41 +210,24 @@ def walk_rows(task, q_pred, q, v, v_prev, active, closed, at_limit, met, embT, s
     return k_end, False
 
 
-@njit(cache=True, error_model="numpy")
-def _widened(x, cols):
-    """``x (A, B, c)`` with its last axis widened to ``cols`` (new entries zero)."""
-    out = np.zeros((x.shape[0], x.shape[1], cols))
-    for a in range(x.shape[0]):
-        for i in range(x.shape[1]):
-            for c in range(x.shape[2]):
-                out[a, i, c] = x[a, i, c]
-    return out
-
 
 @njit(cache=True, error_model="numpy")
-def _lengthened(qh, rh, vh, rows):
-    """The histories ``(H, W, n)``, ``(H, W)``, ``(H, W)`` with room for ``rows`` steps (the first ``H`` kept)."""
-    H, W, n = qh.shape
-    q2, r2, v2 = np.empty((rows, W, n)), np.empty((rows, W)), np.zeros((rows, W), dtype=np.bool_)
-    for s in range(H):
-        for b in range(W):
-            copy_into(q2[s, b], qh[s, b])
-            r2[s, b], v2[s, b] = rh[s, b], vh[s, b]
-    return q2, r2, v2
-
-
-@njit(cache=True, error_model="numpy")
-def _first_step(start, v0, rn0, per_idx, lin_idx, const, all_periodic, cols, rows):
+def first_step(start, v0, rn0, per_idx, lin_idx, const, all_periodic, cols, rows, beta, secant):
     """Step 0 of one start per group (``tracer._Walkers`` with ``S = 1``): both walkers of group ``g`` (``2 g``
-    along ``+v0``, ``2 g + 1`` along ``-v0``) at its start, the start stored once (walker ``2 g``) in a closure bank
-    of ``cols`` columns and in histories of ``rows`` steps."""
+    along ``+v0``, ``2 g + 1`` along ``-v0``) at its start ``start (G, n)``, their tangents, their first predictions,
+    the start stored once (walker ``2 g``) in a closure bank of ``cols`` columns and in histories of ``rows`` steps.
+    Returns ``q, v, q_pred (W, n)``, the bank's ``embT, sq`` and the histories ``q (rows, W, n)``, ``rn``, ``valid``."""
     G, n = start.shape
     W = 2 * G
-    q, v = np.empty((W, n)), np.empty((W, n))
+    q, v, q_pred = np.empty((W, n)), np.empty((W, n)), np.empty((W, n))
     for b in range(W):
         sign = 1.0 if b % 2 == 0 else -1.0
         for j in range(n):
             q[b, j], v[b, j] = start[b // 2, j], sign * v0[b // 2, j]
+            if secant:  # v_prev = v at the start, as the plain predictor computes it
+                q_pred[b, j] = q[b, j] + (1.5 * beta) * v[b, j] - (0.5 * beta) * v[b, j]
+            else:
+                q_pred[b, j] = q[b, j] + beta * v[b, j]
     E = 2 * per_idx.shape[0] + lin_idx.shape[0]
     embT = np.zeros((G, E, cols))
     sq = np.zeros((1, 1, 0)) if all_periodic else np.zeros((G, 1, cols))
@@ -259,13 +242,15 @@ def _first_step(start, v0, rn0, per_idx, lin_idx, const, all_periodic, cols, row
     for b in range(W):
         copy_into(qh[0, b], q[b])
         rh[0, b], vh[0, b] = rn0[b // 2], b % 2 == 0
-    return q, v, embT, sq, qh, rh, vh
+    return q, v, q_pred, embT, sq, qh, rh, vh
 
 
 @njit(cache=True, error_model="numpy")
-def _along_paths(qh, rh, vh, steps, wrap_mode, mask):
-    """The stored samples in path order per group (walker ``2 g + 1``'s reversed, then walker ``2 g``'s), wrapped:
-    ``q (N, n)``, residual norms ``(N,)`` and group ``(N,)`` (``tracer.assemble`` with ``S = 1``)."""
+def along_paths(qh, rh, vh, steps, wrap_mode, mask, closed, active, at_limit):
+    """The stored samples of steps ``0 .. steps`` in path order per group (walker ``2 g + 1``'s reversed, then walker
+    ``2 g``'s), wrapped: ``q (N, n)``, residual norms ``(N,)``, group ``(N,)``, and per group ``closed``,
+    ``budget_hit``, ``failed`` and ``at_limit`` from the walkers' flags ``(W,)`` (``tracer.assemble`` with
+    ``S = 1``)."""
     W, n = qh.shape[1], qh.shape[2]
     N = 0
     for s in range(steps + 1):
@@ -282,48 +267,7 @@ def _along_paths(qh, rh, vh, steps, wrap_mode, mask):
                 project(q[i], wrap_mode, mask, False, no_limit, no_limit)
                 rn[i], group[i] = rh[row, b], b // 2
                 i += 1
-    return q, rn, group
-
-
-@njit(cache=True, error_model="numpy")
-def trace_rows(task, start, v0, rn0, per_idx, lin_idx, const, all_periodic, max_steps, skip, beta, secant, tol,
-               max_iter, damping, floor, gain, crossing, zigzag, wrap_mode, mask, limits, lower, upper):
-    """The whole 1-D traversal of one start per group: the walkers' step 0, :func:`walk_rows` in growing chunks
-    (as ``CompiledWalk.steps`` calls it) and the assembly in path order. ``start (G, n)`` on the manifold, ``v0
-    (G, n)`` its start directions, ``rn0 (G,)`` its residual norms. Returns ``q (N, n)``, ``rn (N,)``, ``group
-    (N,)``, per group ``closed``, ``budget_hit``, ``failed`` and ``at_limit`` (as ``tracer.assemble``), the steps
-    run and whether an active walker's bordered null-direction system was singular (nothing else is then valid:
-    the caller traces plainly)."""
-    G, n = start.shape
-    W, P = 2 * G, 2
-    cols = min(max_steps + 1, 64) * P
-    q, v, embT, sq, qh, rh, vh = _first_step(start, v0, rn0, per_idx, lin_idx, const, all_periodic, cols,
-                                             min(max_steps + 1, 65))
-    v_prev = v.copy()
-    q_pred = np.empty((W, n))
-    for b in range(W):
-        for j in range(n):
-            if secant:
-                q_pred[b, j] = q[b, j] + (1.5 * beta) * v[b, j] - (0.5 * beta) * v_prev[b, j]
-            else:
-                q_pred[b, j] = q[b, j] + beta * v[b, j]
-    active = np.ones(W, dtype=np.bool_)
-    closed, at_limit = np.zeros(W, dtype=np.bool_), np.zeros(W, dtype=np.bool_)
-    met = np.zeros((G, P, P), dtype=np.bool_)
-    k, bailed = 0, False
-    while k < max_steps and not bailed and active.any():
-        k_end = min(max_steps, k + max(64, k))
-        if embT.shape[2] < (k_end + 1) * P:
-            wide = min(max(2 * embT.shape[2], (k_end + 1) * P), (max_steps + 1) * P)
-            embT = _widened(embT, wide)
-            sq = sq if all_periodic else _widened(sq, wide)
-        if qh.shape[0] < k_end + 1:
-            qh, rh, vh = _lengthened(qh, rh, vh, min(max(2 * qh.shape[0], k_end + 1), max_steps + 1))
-        k, bailed = walk_rows(task, q_pred, q, v, v_prev, active, closed, at_limit, met, embT, sq, all_periodic,
-                              per_idx, lin_idx, const, k, k_end, P, skip, beta, secant, tol, max_iter, damping, floor,
-                              gain, crossing, zigzag, wrap_mode, mask, limits, lower, upper, qh[k + 1:k_end + 1],
-                              rh[k + 1:k_end + 1], vh[k + 1:k_end + 1])
-    qs, rn, group = _along_paths(qh, rh, vh, k, wrap_mode, mask)
+    G = W // 2
     closed_g, budget_g = np.zeros(G, dtype=np.bool_), np.zeros(G, dtype=np.bool_)
     failed, limit_stops = np.zeros(G, dtype=np.int64), np.zeros(G, dtype=np.int64)
     for b in range(W):
@@ -332,4 +276,4 @@ def trace_rows(task, start, v0, rn0, per_idx, lin_idx, const, all_periodic, max_
         budget_g[g] = budget_g[g] or active[b]
         failed[g] += not closed[b] and not active[b] and not at_limit[b]
         limit_stops[g] += at_limit[b]
-    return qs, rn, group, closed_g, budget_g, failed, limit_stops, k, bailed
+    return q, rn, group, closed_g, budget_g, failed, limit_stops

@@ -22,7 +22,7 @@ One Python iteration advances every walker by one step:
 
 Steps 1-4 are :func:`step`, written in the array vocabulary (torch or numpy); with the compiled array kernel they
 run as one compiled call per run instead (:mod:`.compiled_walk`, held equal to :func:`step` by tests), and with one
-start per group that call also sets the walkers up and assembles the samples (:func:`_trace_compiled`).
+start per group the walkers' setup and the assembly are compiled too (:func:`_trace_compiled`).
 """
 from __future__ import annotations
 
@@ -293,8 +293,8 @@ def trace_curves(kernel: Kernel, q0: Array, target: Array, opts: TraceOptions, s
 
 def _trace_compiled(kernel: Kernel, start: Array, target: Array, opts: TraceOptions,
                     sp: JointSpace) -> CurveTrace | None:
-    """One start per group ``start (G, n)`` traced in one compiled call (:meth:`CompiledWalk.trace`: the walkers'
-    setup, every step and the assembly); None when the compiled walk cannot serve or must hand a step to the plain
+    """One start per group ``start (G, n)`` traced by the compiled walk with the walkers' setup and the assembly
+    compiled too (:meth:`CompiledWalk.trace`); None when the compiled walk cannot serve or must hand a step to the plain
     one (the plain trace then runs, with the same samples)."""
     xp = kernel.xp
     fast = CompiledWalk.for_run(kernel, target if target.shape[0] == 1 else xp.repeat(target, 2, 0), opts, sp, 2)
