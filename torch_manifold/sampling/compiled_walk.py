@@ -86,17 +86,18 @@ class CompiledWalk:
         W, P, beta, secant = 2 * G, 2, float(opts.step), opts.predictor == "secant"
         per_idx, lin_idx = np.nonzero(periodic)[0], np.nonzero(~periodic)[0]
         const, all_periodic = 2.0 * float(periodic.sum()), bool(periodic.all())
-        q, v, q_pred, embT, sq, qh, rh, vh = _first()(
-            _copy(start), _copy(v0), _copy(rn0), per_idx, lin_idx, const, all_periodic,
-            min(opts.max_steps + 1, _FIRST_CHUNK) * P, min(opts.max_steps, _FIRST_CHUNK) + 1, beta, secant)
+        rows = self._chunk_end(0) + 1  # the bank and the histories hold steps 0 .. the first chunk's last
+        q, v, q_pred, embT, sq, qh, rh, vh = _first()(_copy(start), _copy(v0), _copy(rn0), per_idx, lin_idx, const,
+                                                      all_periodic, rows * P, rows, beta, secant)
         v_prev, active = v.copy(), np.ones(W, dtype=np.bool_)
         closed, at_limit, met = np.zeros(W, dtype=np.bool_), np.zeros(W, dtype=np.bool_), np.zeros((G, P, P), np.bool_)
         state, k, bailed = (q, v, v_prev, active, closed, at_limit, met), 0, False
         while k < opts.max_steps and not bailed and active.any():
             k_end = self._chunk_end(k)
-            cols, most = (k_end + 1) * P, (opts.max_steps + 1) * P
-            embT, sq = extended(embT, cols, -1, most), sq if all_periodic else extended(sq, cols, -1, most)
-            qh, rh, vh = (extended(x, k_end + 1, 0, opts.max_steps + 1) for x in (qh, rh, vh))
+            if qh.shape[0] <= k_end:  # the bank grows with the histories: P columns per row
+                cols, most = (k_end + 1) * P, (opts.max_steps + 1) * P
+                embT, sq = extended(embT, cols, -1, most), sq if all_periodic else extended(sq, cols, -1, most)
+                qh, rh, vh = (extended(x, k_end + 1, 0, opts.max_steps + 1) for x in (qh, rh, vh))
             k, bailed = self._chunk(q_pred, state, (embT, sq, all_periodic, per_idx, lin_idx, const), k, k_end, P,
                                     (qh[k + 1:k_end + 1], rh[k + 1:k_end + 1], vh[k + 1:k_end + 1]))
         if bailed:

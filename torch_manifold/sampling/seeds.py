@@ -142,6 +142,8 @@ def distinct_starts(found: Guesses, count: int, min_distance: float, space: Join
     T = cand.shape[0]
     rows = xp.arange(T, cand)
     first = xp.argmax(ok * 1, 1)
+    if count == 1:
+        return cand[rows, first][:, None], ok.any(1)[:, None]
     chosen, have = [first], [ok.any(1)]
     free = xp.copy(ok)
     sp = space.for_arrays(xp)
