@@ -3,8 +3,9 @@
 Table ``single``: one manifold per call (medians, one torch thread). For every case the traversal runs on
 the fast path (``backend="auto"``: the loops on numpy arrays and the task's native small-batch kernel where
 it has one; with numba installed, the compiled twins of the array kinematics, task error and damped step,
-:mod:`torch_manifold.jit`) and on the general path (``backend="torch"``), beside the seed's reported time and our batched
-random IK on the *same* kernels at the *same* sample count (so the ratio compares like with like).
+:mod:`torch_manifold.jit`) and on the general path (``backend="torch"``), beside the seed's reported time and our
+random IK on the *same* kernels at the *same* sample count (so the ratio compares like with like), batched and with
+one IK call per solution (``sequential=True``: the seed's baseline, which its 0.25-0.44 ratios were taken against).
 
 Table ``kd``: manifolds of dimension >= 2: the paper's 2-D example (3-link planar arm, task x = 0.05) at
 step 0.1 with the budget raised (its area by quadrature against the sample count) and the Panda position
@@ -24,6 +25,7 @@ import subprocess
 import sys
 import time
 import warnings
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -91,14 +93,16 @@ def single_rows(quick: bool) -> list[dict]:
         out = {"table": "single", "case": name, "seed_ms": seed_ms}
         for backend in ("auto", "torch"):
             count = len(sample_manifold(task, target, seed=0, backend=backend, **kw))
-            t, t_rik, s, r = _median_pair(
-                lambda: sample_manifold(task, target, seed=0, backend=backend, **kw),  # noqa: B023
-                lambda: random_ik_samples(task, target, count, seed=1, backend=backend,  # noqa: B023
-                                          periodic=kw.get("periodic")), repeats)
+            rik = partial(random_ik_samples, task, target, count, seed=1, backend=backend, periodic=kw.get("periodic"))
+            t, t_rik, s, r = _median_pair(partial(sample_manifold, task, target, seed=0, backend=backend, **kw), rik,
+                                          repeats)
             key = "fast" if backend == "auto" else "general"
             out.update({f"{key}_ms": 1e3 * t, f"{key}_rik_ms": 1e3 * t_rik, f"{key}_ratio_rik": t / t_rik,
                         f"{key}_backend": s.settings["backend"], "samples": len(s),
                         f"{key}_residual": float(s.residual_norm.max())})
+            if backend == "auto":  # the seed's baseline: one IK call per solution, on the same kernels
+                _, t_seq, _, _ = _median_pair(lambda: None, partial(rik, sequential=True), max(3, repeats // 3))
+                out.update({"seq_rik_ms": 1e3 * t_seq, "ratio_seq_rik": t / t_seq})
         rows.append(out)
     return rows
 
@@ -204,12 +208,14 @@ def _f(x, spec=".3g") -> str:
 def tables(rows: list[dict]) -> str:
     """Markdown tables of the rows."""
     out = ["| case | samples | seed ms | fast ms | general ms | fast / seed | RIK (same kernels) ms | "
-           "traversal / RIK | general RIK ms | general / RIK | max residual |", "|" + "---|" * 11]
+           "traversal / RIK | sequential RIK ms | traversal / sequential RIK | general RIK ms | general / RIK | "
+           "max residual |", "|" + "---|" * 13]
     for r in (r for r in rows if r["table"] == "single"):
         seed = r["seed_ms"]
         out.append(f"| {r['case']} | {r['samples']} | {_f(seed)} | {_f(r['fast_ms'])} ({r['fast_backend']}) | "
                    f"{_f(r['general_ms'])} | {_f(r['fast_ms'] / seed, '.2f') if seed else '-'} | "
-                   f"{_f(r['fast_rik_ms'])} | {_f(r['fast_ratio_rik'], '.2f')} | {_f(r['general_rik_ms'])} | "
+                   f"{_f(r['fast_rik_ms'])} | {_f(r['fast_ratio_rik'], '.2f')} | {_f(r['seq_rik_ms'])} | "
+                   f"{_f(r['ratio_seq_rik'], '.2f')} | {_f(r['general_rik_ms'])} | "
                    f"{_f(r['general_ratio_rik'], '.2f')} | {_f(r['fast_residual'], '.1e')} |")
     kd = [r for r in rows if r["table"] == "kd"]
     if kd:
