@@ -23,10 +23,11 @@ FREEZE, HALVING, CROSSING = 0, 1, 2
 
 @njit(cache=True, error_model="numpy")
 def copy_into(dst, src):
-    """``dst[...] = src`` of two C-contiguous arrays of the same size, entry by entry: numpy's array assignment
-    compiles its shape checks with their error messages (string formatting), seconds of a cold compile."""
-    d, s = dst.reshape(dst.size), src.reshape(src.size)
-    for i in range(d.shape[0]):
+    """``dst[...] = src`` of two arrays of the same size, entry by entry in C order: numpy's array assignment
+    compiles its shape checks with their error messages (string formatting), seconds of a cold compile, and a
+    reshaped view costs a runtime helper call (~0.1 us, many per walker step) where the flat iterators cost none."""
+    d, s = dst.flat, src.flat
+    for i in range(dst.size):
         d[i] = s[i]
 
 
