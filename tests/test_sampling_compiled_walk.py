@@ -260,7 +260,7 @@ def test_the_compiled_closure_test_equals_the_banks(periodic, skip):
                     np.testing.assert_allclose(e_row, e[g, p], rtol=0, atol=1e-15)
                     sq = bank.sq if bank.sq is not None else np.zeros((1, 1, 0))
                     hit = closure_row(e_row, g, p, k, P, skip, bank.embT, sq, bank.sq is None,
-                                      2 * len(bank.per_idx), bank.const, beta, pair)
+                                      2 * len(bank.per_idx), bank.const, beta, pair, np.empty(k * P))
                     np.testing.assert_array_equal(pair, hits[g, p])
                     assert hit == bool(hits[g, p].any())
                     seen, asked = seen + int(hit), asked + 1

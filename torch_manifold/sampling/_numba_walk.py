@@ -88,10 +88,18 @@ def lin_sq(e, start, const):
 
 
 @njit(cache=True, error_model="numpy")
-def closure_row(e, g, p, k, P, skip, embT, sq, all_periodic, lin_start, const, beta, pair):
+def closure_row(e, g, p, k, P, skip, embT, sq, all_periodic, lin_start, const, beta, pair, dots):
     """Whether the embedded sample ``e (E,)`` of walker ``p`` of group ``g`` at step ``k`` lies within ``beta`` of
-    an eligible stored sample (``ClosureBank.hits``); ``pair (P,)`` marks the walkers it met."""
-    E = e.shape[0]
+    an eligible stored sample (``ClosureBank.hits``); ``pair (P,)`` marks the walkers it met. The products with
+    every stored sample go into ``dots (>= k P,)`` one bank row at a time (contiguous columns: the cost of a long
+    walk's closure tests, which grows with its length)."""
+    cols = k * P
+    for c in range(cols):
+        dots[c] = 0.0
+    for i in range(e.shape[0]):
+        ei = e[i]
+        for c in range(cols):
+            dots[c] += ei * embT[g, i, c]
     e_sq = 0.0 if all_periodic else lin_sq(e, lin_start, const)
     hit = False
     for j in range(k):
@@ -99,13 +107,10 @@ def closure_row(e, g, p, k, P, skip, embT, sq, all_periodic, lin_start, const, b
             if (p2 == p and k - j < skip) or (p2 == (p ^ 1) and j + k < skip):  # too near along the path
                 continue
             col = j * P + p2
-            dots = 0.0
-            for i in range(E):
-                dots += e[i] * embT[g, i, col]
             if all_periodic:
-                near = dots > 0.5 * (const - beta * beta)
+                near = dots[col] > 0.5 * (const - beta * beta)
             else:
-                near = (e_sq + sq[g, 0, col]) - 2.0 * dots < beta * beta
+                near = (e_sq + sq[g, 0, col]) - 2.0 * dots[col] < beta * beta
             if near:
                 pair[p2] = True
                 hit = True
@@ -117,7 +122,7 @@ def walker_step(b, k, task, t, q_pred, v, bank, solver, limits, new, sc):
     """Step ``k`` of active walker ``b`` into the ``new`` arrays (nothing of the run's state changes): correct,
     accept, test closure and, when it goes on, its next tangent. False: that tangent's bordered system was
     singular."""
-    embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta = bank
+    embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta, dots = bank
     tol, max_iter, damping, floor, gain, crossing, zigzag, wrap_mode, mask = solver
     q_new, r_new, J_new, rn, ok, stops, outside, pair, v_new, e = new
     n = q_new.shape[1]
@@ -137,7 +142,7 @@ def walker_step(b, k, task, t, q_pred, v, bank, solver, limits, new, sc):
         return True
     embed_row(q_new[b], per_idx, lin_idx, e[b])
     stops[b] = closure_row(e[b], b // P, b % P, k, P, skip, embT, sq, all_periodic, 2 * per_idx.shape[0], const,
-                           beta, pair[b])
+                           beta, pair[b], dots)
     if stops[b]:
         return True
     return bordered_null_row(sc[12] if it > 0 else J_new[b], v[b], sc[3], v_new[b], sc[4])
@@ -148,7 +153,7 @@ def store_row(b, k, k0, q_pred, state, bank, secant, new, hist):
     """Commit walker ``b``'s step ``k``: the bank's column, the history row, why it stopped, and for a walker that
     goes on its sample, tangents and next prediction. Returns whether it goes on."""
     q, v, v_prev, active, closed, at_limit, met = state
-    embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta = bank
+    embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta, _ = bank
     q_new, r_new, J_new, rn, ok, stops, outside, pair, v_new, e = new
     n = q.shape[1]
     g, p = b // P, b % P
@@ -189,7 +194,7 @@ def walk_rows(task, q_pred, q, v, v_prev, active, closed, at_limit, met, embT, s
     single = max(task[3].shape[0], task[4].shape[0]) == 1
     sc = scratch(n, m, task[0][0].shape[0])
     state = (q, v, v_prev, active, closed, at_limit, met)
-    bank = (embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta)
+    bank = (embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta, np.empty(embT.shape[2]))
     solver = (tol, max_iter, damping, floor, gain, crossing, zigzag, wrap_mode, mask)
     new = (np.empty((W, n)), np.empty((W, m)), np.empty((W, m, n)), np.empty(W), np.zeros(W, dtype=np.bool_),
            np.zeros(W, dtype=np.bool_), np.zeros(W, dtype=np.bool_), np.zeros((W, P), dtype=np.bool_),
