@@ -215,7 +215,6 @@ def walk_rows(task, q_pred, q, v, v_prev, active, closed, at_limit, met, embT, s
     return k_end, False
 
 
-
 @njit(cache=True, error_model="numpy")
 def first_step(start, v0, rn0, per_idx, lin_idx, const, all_periodic, cols, rows, beta, secant):
     """Step 0 of one start per group (``tracer._Walkers`` with ``S = 1``): both walkers of group ``g`` (``2 g``
