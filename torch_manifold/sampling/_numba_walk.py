@@ -8,6 +8,10 @@ never moves again), so walking the rows one at a time gives the samples of the p
 loop evaluates every correction together with the prediction it would make from it (one batched task call); one
 row at a time, the next step evaluates that prediction once, so a step costs one task evaluation per iteration
 plus one.
+
+With one start per group, :func:`first_step` (the walkers at their starts, the first predictions, the start stored)
+and :func:`along_paths` (the samples in path order, the per-group diagnostics) replace the tracer's Python setup and
+assembly around the :func:`walk_rows` calls.
 """
 from __future__ import annotations
 
