@@ -15,6 +15,13 @@ from __future__ import annotations
 from ..arrays import Array, Ops
 
 
+def embedding_layout(xp: Ops, periodic: Array) -> tuple[Array, Array, bool, float]:
+    """How samples are embedded for the closure test (module docstring): the indices of the periodic joints (their
+    ``cos``, ``sin`` first) and of the others, whether every joint is periodic, and ``|e|^2`` over the periodic part
+    (``2 x`` their count)."""
+    return xp.nonzero(periodic), xp.nonzero(~periodic), bool(periodic.all()), 2.0 * float(periodic.sum())
+
+
 class ClosureBank:
     """Stored samples of ``G`` groups of ``P`` walkers (walker ``p = 2 s + side``), one column block per step.
 
@@ -29,10 +36,7 @@ class ClosureBank:
     def __init__(self, xp: Ops, periodic: Array, G: int, P: int, max_steps: int, closure_skip: int,
                  like: Array) -> None:
         self.xp = xp
-        self.per_idx = xp.nonzero(periodic)
-        self.lin_idx = xp.nonzero(~periodic)
-        self.all_periodic = bool(periodic.all())
-        self.const = 2.0 * float(periodic.sum())  # |e|^2 over the periodic part
+        self.per_idx, self.lin_idx, self.all_periodic, self.const = embedding_layout(xp, periodic)
         self.G, self.P = G, P
         self.E = 2 * len(self.per_idx) + len(self.lin_idx)
         self.max_steps = max_steps

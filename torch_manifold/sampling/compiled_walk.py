@@ -19,10 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from ..arrays import Array, Kernel
+from ..arrays import Array, Kernel, NumpyOps
 from ..jit import lazy_loop, numba_available
 from ..space import JointSpace
-from .closure import ClosureBank
+from .closure import ClosureBank, embedding_layout
 
 _loop = lazy_loop("torch_manifold.sampling._numba_walk", "walk_rows")
 _first = lazy_loop("torch_manifold.sampling._numba_walk", "first_step")
@@ -84,8 +84,7 @@ class CompiledWalk:
         opts = self._opts
         G, n = start.shape
         W, P, beta, secant = 2 * G, 2, float(opts.step), opts.predictor == "secant"
-        per_idx, lin_idx = np.nonzero(periodic)[0], np.nonzero(~periodic)[0]
-        const, all_periodic = 2.0 * float(periodic.sum()), bool(periodic.all())
+        per_idx, lin_idx, all_periodic, const = embedding_layout(NumpyOps, periodic)
         rows = self._chunk_end(0) + 1  # the bank and the histories hold steps 0 .. the first chunk's last
         q, v, q_pred, embT, sq, qh, rh, vh = _first()(_copy(start), _copy(v0), _copy(rn0), per_idx, lin_idx, const,
                                                       all_periodic, rows * P, rows, beta, secant)
