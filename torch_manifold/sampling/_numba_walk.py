@@ -20,6 +20,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ..jit import leaf
 from ..solvers._numba_linalg import bordered_null_row
 from ..solvers._numba_solve import copy_into, evaluate, project, step_row, sumsq
 from ..tasks._fused_numba import workspace
@@ -35,7 +36,7 @@ def scratch(n, m, moving):
             np.empty((m_full, n)), np.empty((m, n)))
 
 
-@njit(cache=True, error_model="numpy")
+@leaf(error_model="numpy")
 def correct_row(q, r, J, b, task, t, tol, max_iter, damping, floor, gain, crossing, wrap_mode, mask, sc):
     """Correct row ``b`` of ``q (W, n)`` in place (``r, J`` at it on entry, at the corrected row on exit; the
     Jacobian the last correction was taken from in ``sc[12]``). Returns ``residual norm, finished, iterations``."""
@@ -71,7 +72,7 @@ def correct_row(q, r, J, b, task, t, tol, max_iter, damping, floor, gain, crossi
     return rn, finished, it
 
 
-@njit(cache=True, error_model="numpy")
+@leaf(error_model="numpy")
 def embed_row(q, per_idx, lin_idx, out):
     """``out (E,)``: the closure embedding of ``q (n,)`` (``cos``, ``sin`` of the periodic joints, the others)."""
     k = per_idx.shape[0]
@@ -82,7 +83,7 @@ def embed_row(q, per_idx, lin_idx, out):
         out[2 * k + i] = q[lin_idx[i]]
 
 
-@njit(cache=True, error_model="numpy")
+@leaf(error_model="numpy")
 def lin_sq(e, start, const):
     """``|e[start:]|^2 + const / 2`` (``ClosureBank._lin_sq``)."""
     acc = 0.0
@@ -91,7 +92,7 @@ def lin_sq(e, start, const):
     return acc + 0.5 * const
 
 
-@njit(cache=True, error_model="numpy")
+@leaf(error_model="numpy")
 def closure_row(e, g, p, k, P, skip, embT, sq, all_periodic, lin_start, const, beta, pair, dots):
     """Whether the embedded sample ``e (E,)`` of walker ``p`` of group ``g`` at step ``k`` lies within ``beta`` of
     an eligible stored sample (``ClosureBank.hits``); ``pair (P,)`` marks the walkers it met. The products with
@@ -121,7 +122,7 @@ def closure_row(e, g, p, k, P, skip, embT, sq, all_periodic, lin_start, const, b
     return hit
 
 
-@njit(cache=True, error_model="numpy")
+@leaf(error_model="numpy")
 def walker_step(b, k, task, t, q_pred, v, bank, solver, limits, new, sc):
     """Step ``k`` of active walker ``b`` into the ``new`` arrays (nothing of the run's state changes): correct,
     accept, test closure and, when it goes on, its next tangent. False: that tangent's bordered system was
@@ -152,7 +153,7 @@ def walker_step(b, k, task, t, q_pred, v, bank, solver, limits, new, sc):
     return bordered_null_row(sc[12] if it > 0 else J_new[b], v[b], sc[3], v_new[b], sc[4])
 
 
-@njit(cache=True, error_model="numpy")
+@leaf(error_model="numpy")
 def store_row(b, k, k0, q_pred, state, bank, secant, new, hist):
     """Commit walker ``b``'s step ``k``: the bank's column, the history row, why it stopped, and for a walker that
     goes on its sample, tangents and next prediction. Returns whether it goes on."""
@@ -195,25 +196,33 @@ def walk_rows(task, q_pred, q, v, v_prev, active, closed, at_limit, met, embT, s
     of that step is stored: the caller runs it)."""
     W, n = q.shape
     m = task[5].shape[0]
-    single = max(task[3].shape[0], task[4].shape[0]) == 1
     sc = scratch(n, m, task[0][0].shape[0])
-    state = (q, v, v_prev, active, closed, at_limit, met)
     bank = (embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta, np.empty(embT.shape[2]))
     solver = (tol, max_iter, damping, floor, gain, crossing, zigzag, wrap_mode, mask)
     new = (np.empty((W, n)), np.empty((W, m)), np.empty((W, m, n)), np.empty(W), np.zeros(W, dtype=np.bool_),
            np.zeros(W, dtype=np.bool_), np.zeros(W, dtype=np.bool_), np.zeros((W, P), dtype=np.bool_),
            np.empty((W, n)), np.empty((W, embT.shape[1])))
+    return walk_steps(task, q_pred, (q, v, v_prev, active, closed, at_limit, met), bank, solver,
+                      (limits, lower, upper), k0, k_end, secant, new, sc, (q_hist, rn_hist, valid_hist))
+
+
+@leaf(error_model="numpy")
+def walk_steps(task, q_pred, state, bank, solver, limits, k0, k_end, secant, new, sc, hist):
+    """The loop of :func:`walk_rows` on the scratch it allocated (``new``: a step's answers per walker, ``sc``: the
+    corrections' scratch)."""
+    active, W = state[3], q_pred.shape[0]
+    single = max(task[3].shape[0], task[4].shape[0]) == 1
     for k in range(k0 + 1, k_end + 1):
         for b in range(W):  # nothing is stored until every active walker has its answer
             copy_into(new[0][b], q_pred[b])
             new[3][b] = math.nan
             new[4][b], new[5][b], new[6][b], new[7][b] = False, False, False, False
-            if active[b] and not walker_step(b, k, task, 0 if single else b, q_pred, v, bank, solver,
-                                             (limits, lower, upper), new, sc):
+            if active[b] and not walker_step(b, k, task, 0 if single else b, q_pred, state[1], bank, solver, limits,
+                                             new, sc):
                 return k - 1, True
         moving = False
         for b in range(W):
-            moving = store_row(b, k, k0, q_pred, state, bank, secant, new, (q_hist, rn_hist, valid_hist)) or moving
+            moving = store_row(b, k, k0, q_pred, state, bank, secant, new, hist) or moving
         if not moving:
             return k, False
     return k_end, False

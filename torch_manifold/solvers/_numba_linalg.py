@@ -9,8 +9,10 @@ import math
 import numpy as np
 from numba import njit
 
+from ..jit import leaf
 
-@njit(cache=True, error_model="numpy")
+
+@leaf(error_model="numpy")
 def _lu_solve(A, y, piv):
     """``y <- A^{-1} y`` of a square ``A`` (overwritten by its LU factors, partial pivoting); False when a pivot
     is exactly zero (``y`` is then left unfinished)."""
@@ -48,7 +50,7 @@ def _lu_solve(A, y, piv):
     return True
 
 
-@njit(cache=True, error_model="numpy")
+@leaf(error_model="numpy")
 def damped_row(J, r, lam, A, y, piv, out):
     """``out <- -J^T (J J^T + lam I)^{-1} r`` of one row: ``J (m, n)``, ``r (m,)``; ``A (m, m)``, ``y (m,)``,
     ``piv (m,)`` scratch."""
@@ -82,7 +84,7 @@ def damped_rows(J, r, lam):
     return out
 
 
-@njit(cache=True, error_model="numpy")
+@leaf(error_model="numpy")
 def bordered_null_row(J, v_ref, A, out, piv):
     """The unit null direction of ``J (n - 1, n)`` with ``v_ref . out > 0``: ``[J; v_ref^T] y = e_n``,
     ``out = y / |y|``; False where that system is singular or the answer is not finite (the caller falls back to

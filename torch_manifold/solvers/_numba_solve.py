@@ -14,6 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ..jit import leaf
 from ..tasks._fused_numba import error_row, workspace
 from ._numba_linalg import damped_row
 
@@ -21,7 +22,7 @@ _TWO_PI = 2.0 * math.pi
 FREEZE, HALVING, CROSSING = 0, 1, 2
 
 
-@njit(cache=True, error_model="numpy")
+@leaf(error_model="numpy")
 def copy_into(dst, src):
     """``dst[...] = src`` of two arrays of the same size, entry by entry in C order: numpy's array assignment
     compiles its shape checks with their error messages (string formatting), seconds of a cold compile, and a
@@ -31,7 +32,7 @@ def copy_into(dst, src):
         d[i] = s[i]
 
 
-@njit(cache=True, error_model="numpy")
+@leaf(error_model="numpy")
 def evaluate(q, b, chain, position, orientation, readers, p_star, t, rows, work, full_r, full_J, r, J):
     """``r (m,)``, ``J (m, n)`` of row ``b`` of ``q``: the end-link error's rows ``rows`` against target row ``t``."""
     origins, revolute, variable, multiplier, offset, tail = chain
@@ -42,7 +43,7 @@ def evaluate(q, b, chain, position, orientation, readers, p_star, t, rows, work,
         copy_into(J[i], full_J[rows[i]])
 
 
-@njit(cache=True, error_model="numpy")
+@leaf(error_model="numpy")
 def sumsq(x):
     acc = 0.0
     for i in range(x.shape[0]):
@@ -50,7 +51,7 @@ def sumsq(x):
     return acc
 
 
-@njit(cache=True, error_model="numpy")
+@leaf(error_model="numpy")
 def project(x, mode, mask, clip, lower, upper):
     """``x (n,)`` in place as ``JointSpace.wrap`` (mode 1: every joint, 2: ``mask``; 0: none) and, with ``clip``,
     ``JointSpace.constrain`` (then clipped to ``[lower, upper]``)."""
@@ -64,7 +65,7 @@ def project(x, mode, mask, clip, lower, upper):
                 x[j] = upper[j]
 
 
-@njit(cache=True, error_model="numpy")
+@leaf(error_model="numpy")
 def step_row(J, r, damping, floor, max_step, gain, A, y, piv, out):
     """``out <- gain * clip(-J^T (J J^T + lam I)^{-1} r)``, ``lam = damping |r|^2 + floor``, clipped to norm
     ``max_step`` when it is positive (``DampedStep``)."""
@@ -79,7 +80,7 @@ def step_row(J, r, damping, floor, max_step, gain, A, y, piv, out):
             out[j] *= gain
 
 
-@njit(cache=True, error_model="numpy")
+@leaf(error_model="numpy")
 def _enough(finished, group, need):
     for g in range(finished.shape[0] // group):
         count = 0
@@ -125,14 +126,26 @@ def solve_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_s
     m = rows.shape[0]
     q, r, J, rn, finished, rn0, single, work, full_r, full_J = start_rows(
         q0, r0, J0, evaluated, chain, position, orientation, readers, p_star, rows, tol)
-    scale = np.ones(B)
-    A, y, piv = np.empty((m, m)), np.empty(m), np.empty(m, dtype=np.int64)
-    d = np.empty((B, n))
+    # trials are rows of a (B, n) array, so every evaluation has the same argument types (one compiled variant)
+    sc = (np.ones(B), np.empty((B, n)), np.empty((m, m)), np.empty(m), np.empty(m, dtype=np.int64), np.empty(n),
+          np.empty((B, n)), np.empty(m), np.empty((m, n)), np.empty(n), work, full_r, full_J)
+    task = (chain, position, orientation, readers, p_star, rows, single)
+    it = iterate_rows(q, r, J, rn, finished, task, (tol, max_iter, damping, floor, max_step, gain, rule),
+                      (wrap_mode, mask, clip, lower, upper), group, need, sc)
+    return q, r, J, rn, finished, it, rn0
+
+
+@leaf(error_model="numpy")
+def iterate_rows(q, r, J, rn, finished, task, solver, space, group, need, sc):
+    """The iterations of :func:`solve_rows` on the scratch it allocated; returns how many ran."""
+    chain, position, orientation, readers, p_star, rows, single = task
+    tol, max_iter, damping, floor, max_step, gain, rule = solver
+    wrap_mode, mask, clip, lower, upper = space
+    scale, d, A, y, piv, dq, q_try, r_try, J_try, d_try, work, full_r, full_J = sc
+    B, n = q.shape
     if rule == CROSSING:
         for b in range(B):
             step_row(J[b], r[b], damping, floor, max_step, gain, A, y, piv, d[b])
-    # trials are rows of a (B, n) array, so every evaluation has the same argument types (one compiled variant)
-    dq, q_try, r_try, J_try, d_try = np.empty(n), np.empty((B, n)), np.empty(m), np.empty((m, n)), np.empty(n)
     it = 0
     while it < max_iter and not _enough(finished, group, need):
         it += 1
@@ -168,4 +181,4 @@ def solve_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_s
                 copy_into(J[b], J_try)
                 rn[b] = rn_try
             finished[b] = stop
-    return q, r, J, rn, finished, it, rn0
+    return it

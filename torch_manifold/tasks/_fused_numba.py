@@ -12,15 +12,17 @@ import math
 import numpy as np
 from numba import njit
 
+from ..jit import leaf
 from ..kinematics._numba_loops import row_jacobian, row_kinematics
 
 _SMALL = 1e-4  # as end_error_numpy
 _NEAR_PI_COS = -0.9
 
 
-@njit(cache=True)
-def _rotation_log(M, e, Jinv):
-    """``e = log(M)`` (3,) and ``J_l^{-1}(e)`` (3, 3) of a rotation ``M (3, 3)`` (end_error_numpy's formulas)."""
+@leaf()
+def _rotation_log(M, e, Jinv, u):
+    """``e = log(M)`` (3,) and ``J_l^{-1}(e)`` (3, 3) of a rotation ``M (3, 3)`` (end_error_numpy's formulas);
+    ``u (3,)`` scratch."""
     vx, vy, vz = M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]
     cos = min(1.0, max(-1.0, 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)))
     sin = 0.5 * math.sqrt(vx * vx + vy * vy + vz * vz)
@@ -33,7 +35,6 @@ def _rotation_log(M, e, Jinv):
         for i in (1, 2):
             if M[i, i] > M[k, k]:
                 k = i
-        u = np.empty(3)
         for j in range(3):
             u[j] = 0.5 * (M[k, j] + M[j, k]) - (cos if j == k else 0.0)
         norm = max(math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]), 1e-300)
@@ -61,14 +62,14 @@ def _rotation_log(M, e, Jinv):
 def workspace(n, k):
     """Scratch arrays of :func:`error_row` for ``n`` variables and ``k`` moving joints."""
     return (np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4)), np.empty((6, n)), np.empty((k, 3)),
-            np.empty((k, 3)), np.empty((3, 3)), np.empty(3), np.empty((3, 3)))
+            np.empty((k, 3)), np.empty((3, 3)), np.empty(3), np.empty((3, 3)), np.empty(3))
 
 
 @njit(cache=True, inline="always")
 def error_row(q, b, origins, revolute, variable, multiplier, offset, tail, position, orientation, readers,
               p_star, t, work, r, J):
     """Row ``b`` of :func:`end_error_rows` against target row ``t`` into ``r (m,)``, ``J (m, n)``."""
-    F, G, end, Jg, axes, points, M, e, Jinv = work
+    F, G, end, Jg, axes, points, M, e, Jinv, u = work
     n = q.shape[1]
     P = 3 if position else 0
     row_kinematics(q, b, origins, revolute, variable, multiplier, offset, tail, F, G, axes, points, end)
@@ -83,7 +84,7 @@ def error_row(q, b, origins, revolute, variable, multiplier, offset, tail, posit
         for i in range(3):
             for j in range(3):
                 M[i, j] = end[i, 0] * R[0, j] + end[i, 1] * R[1, j] + end[i, 2] * R[2, j]
-        _rotation_log(M, e, Jinv)
+        _rotation_log(M, e, Jinv, u)
         for i in range(3):
             r[P + i] = e[i]
             for j in range(n):

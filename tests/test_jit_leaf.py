@@ -1,0 +1,93 @@
+"""The compiled helpers built without reference counting (:func:`torch_manifold.jit.leaf`) against their contract.
+
+A leaf hands back no array: an array it returned would carry a reference nobody counted, which its caller frees
+(the process aborts, or memory is freed under a live array). Both checks run in a fresh process with an empty numba
+cache, so every leaf is compiled there and its signatures can be read (a cached caller loads without them): the
+return type of every compiled leaf holds no array, and numba's allocation counts balance over repeated traversals
+and random IK (nothing leaks, nothing is freed twice). The samples themselves are held to the plain numpy loops by
+the compiled-walk and compiled-solve tests.
+"""
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from torch_manifold.jit import numba_available
+
+pytestmark = pytest.mark.skipif(not numba_available(), reason="numba not installed or switched off")
+
+_SCRIPT = textwrap.dedent("""
+    import gc, json, torch
+    import torch_manifold as tm
+    from numba.core import types
+    from numba.core.options import DefaultOptions
+    from numba.core.runtime import rtsys
+    from torch_manifold import robots
+    from torch_manifold.jit import LEAVES
+
+    arm = tm.PlanarArm((0.3, 0.25, 0.2))
+    planar = torch.tensor([0.3, 0.4], dtype=torch.float64)
+    panda = robots.load("panda", kind="pose")
+    pose = panda(torch.tensor([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.78], dtype=torch.float64))
+
+    def work():
+        tm.sample_manifold(arm, planar, step=0.1, seed=0)
+        tm.sample_manifold(arm, planar, method="zigzag", step=0.3, seed=0)
+        tm.sample_manifold(panda, pose, step=0.5, periodic=True, seed=0)
+        tm.sample_manifold(panda, pose, step=0.5, seed=0)  # the Panda's joint limits enforced
+        tm.random_ik_samples(panda, pose, 20, seed=1, periodic=True)
+        tm.random_ik_samples(arm, planar, 20, seed=1)
+
+    def outstanding():
+        gc.collect()
+        s = rtsys.get_allocation_stats()
+        return [s.alloc - s.free, s.mi_alloc - s.mi_free]
+
+    def arrays_in(t):
+        if isinstance(t, types.Array):
+            return True
+        return isinstance(t, types.BaseTuple) and any(arrays_in(x) for x in t.types)
+
+    work()
+    before = outstanding()
+    for _ in range(3):
+        work()
+    after = outstanding()
+    leaves = {}
+    for d in LEAVES:
+        for sig in d.nopython_signatures:
+            leaves.setdefault(d.py_func.__qualname__, []).append(
+                [str(sig.return_type), arrays_in(sig.return_type), d.targetoptions.get("_nrt", True)])
+    print(json.dumps({"before": before, "after": after, "leaves": leaves,
+                      "offered": hasattr(DefaultOptions, "_nrt")}))
+""")
+
+_HOT = {"walk_steps", "walker_step", "correct_row", "closure_row", "store_row", "iterate_rows", "evaluate",
+        "step_row", "damped_row", "_lu_solve", "bordered_null_row", "_rotation_log", "copy_into"}
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path_factory.mktemp("numba_cache")), NUMBA_NRT_STATS="1")
+    out = subprocess.run([sys.executable, "-c", _SCRIPT], capture_output=True, text=True, env=env, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_no_compiled_leaf_returns_an_array(report):
+    leaves = report["leaves"]
+    assert _HOT <= set(leaves), f"not compiled by the workload: {_HOT - set(leaves)}"
+    bad = {name: sigs for name, sigs in leaves.items() if any(returns_array for _, returns_array, _ in sigs)}
+    assert not bad
+
+
+def test_leaves_are_built_without_reference_counting_where_numba_offers_it(report):
+    flags = {nrt for sigs in report["leaves"].values() for _, _, nrt in sigs}
+    assert flags == ({False} if report["offered"] else {True})
+
+
+def test_numbas_allocation_counts_balance_over_repeated_runs(report):
+    assert report["after"] == report["before"]
