@@ -3,9 +3,9 @@
 A leaf hands back no array: an array it returned would carry a reference nobody counted, which its caller frees
 (the process aborts, or memory is freed under a live array). Both checks run in a fresh process with an empty numba
 cache, so every leaf is compiled there and its signatures can be read (a cached caller loads without them): the
-return type of every compiled leaf holds no array, and numba's allocation counts balance over repeated traversals
-and random IK (nothing leaks, nothing is freed twice). The samples themselves are held to the plain numpy loops by
-the compiled-walk and compiled-solve tests.
+return type of every compiled leaf holds no array, and numba's allocation counts balance over repeated traversals,
+random IK and collision queries (nothing leaks, nothing is freed twice). The samples themselves are held to the
+plain numpy loops by the compiled-walk, compiled-solve and compiled-clearance tests.
 """
 import json
 import os
@@ -26,12 +26,16 @@ _SCRIPT = textwrap.dedent("""
     from numba.core.options import DefaultOptions
     from numba.core.runtime import rtsys
     from torch_manifold import robots
+    from torch_manifold.collision import Box, CollisionModel, Sphere
     from torch_manifold.jit import LEAVES
 
     arm = tm.PlanarArm((0.3, 0.25, 0.2))
     planar = torch.tensor([0.3, 0.4], dtype=torch.float64)
     panda = robots.load("panda", kind="pose")
     pose = panda(torch.tensor([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.78], dtype=torch.float64))
+    model = CollisionModel.from_task(robots.load("panda"), obstacles=[
+        Sphere([0.45, 0.1, 0.5], 0.1), Box([0.5, 0.0, 0.3], [0.15, 0.15, 0.15])])
+    q_free = torch.linspace(-1.0, 1.0, 70, dtype=torch.float64).reshape(10, 7)
 
     def work():
         tm.sample_manifold(arm, planar, step=0.1, seed=0)
@@ -40,6 +44,7 @@ _SCRIPT = textwrap.dedent("""
         tm.sample_manifold(panda, pose, step=0.5, seed=0)  # the Panda's joint limits enforced
         tm.random_ik_samples(panda, pose, 20, seed=1, periodic=True)
         tm.random_ik_samples(arm, planar, 20, seed=1)
+        model.smooth_distance_and_gradient(q_free, smooth=0.01)
 
     def outstanding():
         gc.collect()
@@ -66,7 +71,8 @@ _SCRIPT = textwrap.dedent("""
 """)
 
 _HOT = {"walk_steps", "walker_step", "correct_row", "closure_row", "store_row", "iterate_rows", "evaluate",
-        "step_row", "damped_row", "_lu_solve", "bordered_null_row", "_rotation_log", "copy_into"}
+        "step_row", "damped_row", "_lu_solve", "bordered_null_row", "_rotation_log", "copy_into",
+        "_frames", "_world_rows", "_soft", "_joint_gradient"}
 
 
 @pytest.fixture(scope="module")

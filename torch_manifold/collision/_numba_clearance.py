@@ -14,13 +14,14 @@ import math
 import numpy as np
 from numba import njit
 
+from ..jit import leaf
 from ..kinematics._numba_loops import _advance, _times
 
 EPS = 1e-12  # as _kernels.EPS
 _EPS2 = EPS * EPS
 
 
-@njit(cache=True)
+@leaf()
 def _frames(q, b, origins, revolute, variable, multiplier, offset, tail, F, G):
     """Joint frames ``F (k + 2, 4, 4)`` of row ``b`` (base, each joint after its motion, end link)."""
     k = origins.shape[0]
@@ -28,19 +29,21 @@ def _frames(q, b, origins, revolute, variable, multiplier, offset, tail, F, G):
         for j in range(4):
             F[0, i, j] = 1.0 if i == j else 0.0
     for jt in range(k):
-        F[jt + 1] = F[jt]
+        for i in range(4):  # a loop: an array assignment may copy through a temporary, which a leaf cannot allocate
+            for j in range(4):
+                F[jt + 1, i, j] = F[jt, i, j]
         _advance(F[jt + 1], G, origins, jt, revolute[jt], q[b, variable[jt]] * multiplier[jt] + offset[jt])
     _times(F[k], tail, F[k + 1])
 
 
-@njit(cache=True)
+@leaf()
 def _box_axis(X, s, c, R, half, o, i):
     """Coordinate ``p_i`` of centre ``s`` in box ``o``'s frame and ``e_i = |p_i| - half_i``."""
     p = R[o, 0, i] * (X[s, 0] - c[o, 0]) + R[o, 1, i] * (X[s, 1] - c[o, 1]) + R[o, 2, i] * (X[s, 2] - c[o, 2])
     return p, abs(p) - half[o, i]
 
 
-@njit(cache=True)
+@leaf()
 def _box_slope(p, e, root, inside_axis):
     """``d d / d p_i`` of one box axis (outside part, plus the inside part on the axis nearest to the face)."""
     sign = 1.0 if p > 0.0 else (-1.0 if p < 0.0 else 0.0)
@@ -48,7 +51,7 @@ def _box_slope(p, e, root, inside_axis):
     return slope + sign if inside_axis else slope
 
 
-@njit(cache=True)
+@leaf()
 def _box(X, s, c, R, half, o, rho, g, r):
     """Box ``o``'s SDF minus ``rho`` at centre ``s``; its gradient in ``g[r]``."""
     p0, e0 = _box_axis(X, s, c, R, half, o, 0)
@@ -65,7 +68,7 @@ def _box(X, s, c, R, half, o, rho, g, r):
     return root - EPS + min(top, 0.0) - rho
 
 
-@njit(cache=True)
+@leaf()
 def _capsule(X, s, a, d, o, rsum, g, r):
     """Segment ``a_o + t d_o`` distance minus ``rsum`` at centre ``s``; its gradient in ``g[r]``."""
     v0, v1, v2 = X[s, 0] - a[o, 0], X[s, 1] - a[o, 1], X[s, 2] - a[o, 2]
@@ -80,7 +83,7 @@ def _capsule(X, s, a, d, o, rsum, g, r):
     return root - EPS - rsum
 
 
-@njit(cache=True)
+@leaf()
 def _soft(d, count, t, w):
     """``-t log sum exp(-d / t)`` of ``d[:count]`` and its weights in ``w`` (``+inf`` and zero weights when
     there is nothing)."""
@@ -98,7 +101,7 @@ def _soft(d, count, t, w):
     return m - t * math.log(total)
 
 
-@njit(cache=True)
+@leaf()
 def _ball(X, s, c0, c1, c2, rsum, g, r):
     """``|X_s - c| - rsum``; its gradient in ``g[r]``."""
     v0, v1, v2 = X[s, 0] - c0, X[s, 1] - c1, X[s, 2] - c2
@@ -107,7 +110,7 @@ def _ball(X, s, c0, c1, c2, rsum, g, r):
     return root - EPS - rsum
 
 
-@njit(cache=True)
+@leaf()
 def _world_rows(X, sph_c, sph_rsum, box_c, box_R, box_h, rho, cap_a, cap_d, cap_rsum, dw, gw):
     """Every world row ``element * S + sphere`` (spheres, boxes, capsules) into ``dw``, gradients into ``gw``."""
     S = X.shape[0]
@@ -127,7 +130,7 @@ def _world_rows(X, sph_c, sph_rsum, box_c, box_R, box_h, rho, cap_a, cap_d, cap_
     return r
 
 
-@njit(cache=True)
+@leaf()
 def _joint_gradient(F, revolute, variable, multiplier, anchor, X, gX, Gf, Mf, out):
     """``out (n,)`` += the joint-space gradient of sphere gradients ``gX (S, 3)`` at centres ``X (S, 3)``."""
     k = revolute.shape[0]
