@@ -235,24 +235,43 @@ def test_the_compiled_traces_bank_and_histories_grow_keeping_what_they_hold():
     assert not longer[4:].any()
 
 
+def _paths(rng, steps, G, P, n, beta):
+    """Walkers along smooth loops of different radii and phases (consecutive samples about ``beta / 2`` apart),
+    so the compiled closure test's search along the path passes over most stored samples."""
+    t = np.arange(steps + 1)[:, None, None, None] * (beta / 2)
+    radius = rng.uniform(0.5, 1.5, (1, G, P, 1))
+    phase = rng.uniform(0, 2 * np.pi, (1, G, P, 1)) + np.arange(n) * 0.7
+    return radius * np.sin(t / radius + phase) + np.array([3.0, 0.0, -3.0])
+
+
 @pytest.mark.parametrize("periodic", ["all", "some"])
-@pytest.mark.parametrize("skip", [0, 1, 3])
-def test_the_compiled_closure_test_equals_the_banks(periodic, skip):
-    """``closure_row`` against :meth:`ClosureBank.hits` on clustered random samples (hits near the threshold,
-    invalid stored samples, every step and walker), so the eligibility rules and both distance forms are held."""
-    from torch_manifold.sampling._numba_walk import closure_row, embed_row
+@pytest.mark.parametrize("layout, skip", [("clusters", 0), ("clusters", 1), ("clusters", 3), ("paths", 3),
+                                          ("paths", 5)])  # on a path a skip under 3 makes every sample close
+def test_the_compiled_closure_test_equals_the_banks(periodic, skip, layout):
+    """``closure_row`` against :meth:`ClosureBank.hits`: on clustered random samples (hits near the threshold,
+    invalid stored samples, every step and walker), so the eligibility rules and both distance forms are held,
+    and on long smooth paths (walkers that stop, loops that meet), where its search passes over most samples."""
+    from torch_manifold.sampling._numba_walk import closure_row, embed_row, path_lengths
     from torch_manifold.sampling.closure import ClosureBank
 
     rng = np.random.default_rng(skip)
-    G, P, n, beta, steps = 2, 4, 3, 0.5, 7
+    G, P, n, beta = 2, 4, 3, 0.5
+    steps = 7 if layout == "clusters" else 120
     per = np.array([True, True, True]) if periodic == "all" else np.array([True, False, True])
     bank = ClosureBank(NumpyOps, per, G, P, steps, skip, np.zeros(1))
-    qs = 0.3 * rng.standard_normal((steps + 1, G, P, n)) + np.array([3.0, 0.0, -3.0])  # around the seam
+    if layout == "clusters":
+        qs = 0.3 * rng.standard_normal((steps + 1, G, P, n)) + np.array([3.0, 0.0, -3.0])  # around the seam
+        valid = rng.random((steps + 1, G, P)) > 0.2
+    else:
+        qs = _paths(rng, steps, G, P, n, beta)
+        valid = np.arange(steps + 1)[:, None, None] < rng.integers(steps // 2, steps + 2, (G, P))  # some stop
+    path, last = np.empty((G, bank.embT.shape[-1])), np.empty((G, P), dtype=np.int64)
     seen, asked = 0, 0
     for k in range(steps + 1):
         e = bank.embed(qs[k])
         if k >= 1:
             hits = bank.hits(e, k, beta).any(2)
+            path_lengths(bank.embT, k, P, path, last)
             for g in range(G):
                 for p in range(P):
                     e_row, pair = np.empty(bank.E), np.zeros(P, dtype=np.bool_)
@@ -260,11 +279,13 @@ def test_the_compiled_closure_test_equals_the_banks(periodic, skip):
                     np.testing.assert_allclose(e_row, e[g, p], rtol=0, atol=1e-15)
                     sq = bank.sq if bank.sq is not None else np.zeros((1, 1, 0))
                     hit = closure_row(e_row, g, p, k, P, skip, bank.embT, sq, bank.sq is None,
-                                      2 * len(bank.per_idx), bank.const, beta, pair, np.empty(k * P))
+                                      2 * len(bank.per_idx), bank.const, beta, pair, path, last)
                     np.testing.assert_array_equal(pair, hits[g, p])
                     assert hit == bool(hits[g, p].any())
                     seen, asked = seen + int(hit), asked + 1
-        bank.store(k, e, rng.random((G, P)) > 0.2)
+        bank.store(k, e, valid[k])
+        if bank.embT.shape[-1] > path.shape[-1]:
+            path = np.empty((G, bank.embT.shape[-1]))
     assert 0 < seen < asked  # the draw tests both answers
 
 

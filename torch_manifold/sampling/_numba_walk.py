@@ -92,33 +92,80 @@ def lin_sq(e, start, const):
     return acc + 0.5 * const
 
 
+_MARGIN = 1e-9  # a stored sample is passed over only when it is provably this much farther than beta
+
+
 @leaf(error_model="numpy")
-def closure_row(e, g, p, k, P, skip, embT, sq, all_periodic, lin_start, const, beta, pair, dots):
+def extend_path(embT, g, j, p, P, path, last):
+    """Walker ``p``'s arc length up to its stored column of step ``j`` (just written) into ``path (G, >= (j + 1) P)``:
+    the length up to its previous valid column plus the chord to it (0 at its first); an invalid (NaN) column gets
+    the length so far, so every walker's lengths are non-decreasing. ``last (G, P)``: each walker's last valid step
+    (-1: none yet)."""
+    col, prev = j * P + p, last[g, p] * P + p
+    if math.isnan(embT[g, 0, col]):  # not a sample
+        path[g, col] = path[g, prev] if last[g, p] >= 0 else 0.0
+        return
+    chord = 0.0
+    if last[g, p] >= 0:
+        for i in range(embT.shape[1]):
+            d = embT[g, i, col] - embT[g, i, prev]
+            chord += d * d
+    path[g, col] = path[g, prev] + math.sqrt(chord) if last[g, p] >= 0 else 0.0
+    last[g, p] = j
+
+
+@leaf(error_model="numpy")
+def path_lengths(embT, steps, P, path, last):
+    """:func:`extend_path` over the stored steps ``0 .. steps - 1`` of every walker (``last`` filled with -1)."""
+    for g in range(embT.shape[0]):
+        for p in range(P):
+            last[g, p] = -1
+            for j in range(steps):
+                extend_path(embT, g, j, p, P, path, last)
+
+
+@leaf(error_model="numpy")
+def _first_reaching(path, g, p, P, lo, hi, target):
+    """The first step ``j`` in ``lo .. hi`` with ``path[g, j P + p] >= target`` (``hi + 1`` if none)."""
+    while lo <= hi:
+        mid = (lo + hi) // 2
+        if path[g, mid * P + p] >= target:
+            hi = mid - 1
+        else:
+            lo = mid + 1
+    return lo
+
+
+@leaf(error_model="numpy")
+def closure_row(e, g, p, k, P, skip, embT, sq, all_periodic, lin_start, const, beta, pair, path, last):
     """Whether the embedded sample ``e (E,)`` of walker ``p`` of group ``g`` at step ``k`` lies within ``beta`` of
-    an eligible stored sample (``ClosureBank.hits``); ``pair (P,)`` marks the walkers it met. The products with
-    every stored sample go into ``dots (>= k P,)`` one bank row at a time (contiguous columns: the cost of a long
-    walk's closure tests, which grows with its length)."""
-    cols = k * P
-    for c in range(cols):
-        dots[c] = 0.0
-    for i in range(e.shape[0]):
-        ei = e[i]
-        for c in range(cols):
-            dots[c] += ei * embT[g, i, c]
+    an eligible stored sample (``ClosureBank.hits``); ``pair (P,)`` marks the walkers it met.
+
+    Each walker's stored samples are searched along its path: a sample at distance ``D`` rules out every later
+    one less than ``D - beta`` further along the path (the triangle inequality on the path's chords, ``path``,
+    ``last`` of :func:`extend_path`), which a binary search on the arc lengths passes over. A long walk then tests
+    a few samples per step instead of all of them; the samples it does test get the bank's own arithmetic."""
     e_sq = 0.0 if all_periodic else lin_sq(e, lin_start, const)
     hit = False
-    for j in range(k):
-        for p2 in range(P):
-            if (p2 == p and k - j < skip) or (p2 == (p ^ 1) and j + k < skip):  # too near along the path
-                continue
+    for p2 in range(P):
+        lo = max(0, skip - k) if p2 == (p ^ 1) else 0  # the partner's samples near the start do not count
+        hi = min(k - 1, last[g, p2], k - skip if p2 == p else k - 1)  # nor the walker's own last ones
+        j = lo
+        while j <= hi:
             col = j * P + p2
+            dot = 0.0
+            for i in range(e.shape[0]):
+                dot += e[i] * embT[g, i, col]
             if all_periodic:
-                near = dots[col] > 0.5 * (const - beta * beta)
+                near, d2 = dot > 0.5 * (const - beta * beta), const - 2.0 * dot
             else:
-                near = (e_sq + sq[g, 0, col]) - 2.0 * dots[col] < beta * beta
+                d2 = (e_sq + sq[g, 0, col]) - 2.0 * dot
+                near = d2 < beta * beta
             if near:
-                pair[p2] = True
-                hit = True
+                pair[p2], hit = True, True
+                break
+            reach = math.sqrt(d2) - beta - _MARGIN if d2 > 0.0 else 0.0  # NaN: not a sample, reach 0
+            j = _first_reaching(path, g, p2, P, j + 1, hi, path[g, col] + reach) if reach > 0.0 else j + 1
     return hit
 
 
@@ -127,7 +174,7 @@ def walker_step(b, k, task, t, q_pred, v, bank, solver, limits, new, sc):
     """Step ``k`` of active walker ``b`` into the ``new`` arrays (nothing of the run's state changes): correct,
     accept, test closure and, when it goes on, its next tangent. False: that tangent's bordered system was
     singular."""
-    embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta, dots = bank
+    embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta, path, last = bank
     tol, max_iter, damping, floor, gain, crossing, zigzag, wrap_mode, mask = solver
     q_new, r_new, J_new, rn, ok, stops, outside, pair, v_new, e = new
     n = q_new.shape[1]
@@ -147,7 +194,7 @@ def walker_step(b, k, task, t, q_pred, v, bank, solver, limits, new, sc):
         return True
     embed_row(q_new[b], per_idx, lin_idx, e[b])
     stops[b] = closure_row(e[b], b // P, b % P, k, P, skip, embT, sq, all_periodic, 2 * per_idx.shape[0], const,
-                           beta, pair[b], dots)
+                           beta, pair[b], path, last)
     if stops[b]:
         return True
     return bordered_null_row(sc[12] if it > 0 else J_new[b], v[b], sc[3], v_new[b], sc[4])
@@ -158,7 +205,7 @@ def store_row(b, k, k0, q_pred, state, bank, secant, new, hist):
     """Commit walker ``b``'s step ``k``: the bank's column, the history row, why it stopped, and for a walker that
     goes on its sample, tangents and next prediction. Returns whether it goes on."""
     q, v, v_prev, active, closed, at_limit, met = state
-    embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta, _ = bank
+    embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta, path, last = bank
     q_new, r_new, J_new, rn, ok, stops, outside, pair, v_new, e = new
     n = q.shape[1]
     g, p = b // P, b % P
@@ -167,6 +214,7 @@ def store_row(b, k, k0, q_pred, state, bank, secant, new, hist):
         embT[g, i, col] = e[b, i] if ok[b] else math.nan
     if not all_periodic:
         sq[g, 0, col] = lin_sq(e[b], 2 * per_idx.shape[0], const) if ok[b] else math.nan
+    extend_path(embT, g, k, p, P, path, last)
     for p2 in range(P):
         met[g, p, p2] = met[g, p, p2] or pair[b, p2]
     closed[b] = closed[b] or stops[b]
@@ -197,7 +245,9 @@ def walk_rows(task, q_pred, q, v, v_prev, active, closed, at_limit, met, embT, s
     W, n = q.shape
     m = task[5].shape[0]
     sc = scratch(n, m, task[0][0].shape[0])
-    bank = (embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta, np.empty(embT.shape[2]))
+    path, last = np.empty((embT.shape[0], embT.shape[2])), np.empty((embT.shape[0], P), dtype=np.int64)
+    path_lengths(embT, k0 + 1, P, path, last)
+    bank = (embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta, path, last)
     solver = (tol, max_iter, damping, floor, gain, crossing, zigzag, wrap_mode, mask)
     new = (np.empty((W, n)), np.empty((W, m)), np.empty((W, m, n)), np.empty(W), np.zeros(W, dtype=np.bool_),
            np.zeros(W, dtype=np.bool_), np.zeros(W, dtype=np.bool_), np.zeros((W, P), dtype=np.bool_),
