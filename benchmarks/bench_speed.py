@@ -73,6 +73,8 @@ def _cases(quick: bool) -> list[tuple[str, object, torch.Tensor, dict, float | N
     betas = (0.5,) if quick else (1.5, 1.0, 0.5, 0.1)
     cases = [(f"Table I Newton beta={b}", arm, planar_target, dict(step=b), TABLE_I[("newton", b)]["time_ms"])
              for b in betas]
+    if not quick:  # a long walk, where the per-sample costs decide (the seed has no figure for it)
+        cases.append(("planar beta=0.01 (fine step)", arm, planar_target, dict(step=0.01), None))
     panda = robots.load("panda", kind="pose")
     q = torch.tensor(PANDA_Q, dtype=torch.float64)
     cases.append(("Table II Panda pose beta=0.5 (ours URDF)", panda, panda(q), dict(step=0.5, periodic=True),

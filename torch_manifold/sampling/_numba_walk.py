@@ -93,6 +93,7 @@ def lin_sq(e, start, const):
 
 
 _MARGIN = 1e-9  # a stored sample is passed over only when it is provably this much farther than beta
+_EPS4 = 1e-15  # ~4 x float64 epsilon: the rounding of d^2 = |e|^2 + |e'|^2 - 2 e.e' relative to |e|^2 + |e'|^2
 
 
 @leaf(error_model="numpy")
@@ -156,15 +157,14 @@ def closure_row(e, g, p, k, P, skip, embT, sq, all_periodic, lin_start, const, b
             dot = 0.0
             for i in range(e.shape[0]):
                 dot += e[i] * embT[g, i, col]
-            if all_periodic:
-                near, d2 = dot > 0.5 * (const - beta * beta), const - 2.0 * dot
-            else:
-                d2 = (e_sq + sq[g, 0, col]) - 2.0 * dot
-                near = d2 < beta * beta
+            scale = const if all_periodic else e_sq + sq[g, 0, col]  # |e|^2 + |e'|^2
+            d2 = scale - 2.0 * dot
+            near = dot > 0.5 * (const - beta * beta) if all_periodic else d2 < beta * beta
             if near:
                 pair[p2], hit = True, True
                 break
-            reach = math.sqrt(d2) - beta - _MARGIN if d2 > 0.0 else 0.0  # NaN: not a sample, reach 0
+            # the path length within which nothing is near, less the rounding of d (NaN: not a sample, 0)
+            reach = math.sqrt(d2) - beta - (_MARGIN + _EPS4 * scale / beta) if d2 > 0.0 else 0.0
             j = _first_reaching(path, g, p2, P, j + 1, hi, path[g, col] + reach) if reach > 0.0 else j + 1
     return hit
 
