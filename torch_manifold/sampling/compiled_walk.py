@@ -1,6 +1,7 @@
 """The compiled twin of the tracer's steps: many steps of every walker in one machine-code call (numba, the
 ``[fast]`` extra). One plain step (:func:`torch_manifold.sampling.tracer.step`) is dozens of array calls around a
-few microseconds of arithmetic per walker: on the Panda's pose manifold about 0.5 ms a step, against 26 us here.
+few microseconds of arithmetic per walker: on the Panda's pose manifold about 0.5 ms a step, against about 8 us here
+(both walkers).
 
 It serves when the run's kernel evaluates the task with the compiled array kernel (``Kernel.compiled``: the
 position, orientation and pose kinds of a URDF chain and the planar arm, on float64 numpy arrays); otherwise every
