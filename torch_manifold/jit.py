@@ -1,8 +1,10 @@
-"""Whether the compiled twins (numba, the ``[fast]`` extra) may run, and their lazy import.
+"""Whether the compiled twins (numba, the ``[fast]`` extra) may run, their lazy import, and :func:`leaf`, the
+decorator of their helpers that allocate nothing.
 
 Every compiled loop of the library lives in a private ``_numba_*`` module beside its plain numpy twin and is
 imported on first use (the import compiles it, or loads the machine code cached by an earlier process). Set
-``TORCH_MANIFOLD_NUMBA=0`` to keep numba out of a process: the numpy twins then serve every call.
+``TORCH_MANIFOLD_NUMBA=0`` to keep numba out of a process: the numpy twins then serve every call. This module
+imports numba only inside :func:`leaf`, which only the ``_numba_*`` modules call.
 """
 from __future__ import annotations
 
