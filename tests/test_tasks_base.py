@@ -187,3 +187,25 @@ def test_check_target_remembers_a_tensor_and_sees_in_place_changes():
     assert arm.check_target(fresh).dtype == torch.float64
     arm.float()  # a move forgets: the same tensor now gives a float32 result
     assert arm.check_target(fresh).dtype == torch.float32
+
+
+def test_values_derived_from_the_limits_follow_every_change_of_them():
+    """``TaskMap.derived`` (the seed box, the joint space) is served from its cache only while the limit buffers
+    are the same: changed in place, replaced, or moved by ``.to()``, the value is built again from them."""
+    from torch_manifold import robots
+    from torch_manifold.space import resolve_space
+
+    panda = robots.load("panda")
+    lower, upper = panda.seed_bounds()
+    assert panda.seed_bounds()[0] is lower  # unchanged buffers: the cached value
+    panda.lower[0] = -1.0  # in place
+    assert float(panda.seed_bounds()[0][0]) == -1.0
+    panda.upper = panda.upper.clone()  # replaced
+    panda.upper[1] = 0.5
+    assert float(panda.seed_bounds()[1][1]) == 0.5
+    q = torch.full((1, 7), 3.5, dtype=torch.float64)
+    assert float(resolve_space(panda).wrap(q)[0, 0]) == 3.5
+    panda.periodic[0] = True  # in place: joint 0 now wraps
+    assert float(resolve_space(panda).wrap(q)[0, 0]) == pytest.approx(3.5 - 2 * math.pi)
+    panda.to(torch.float32)
+    assert panda.seed_bounds()[0].dtype == torch.float32 and panda.dtype == torch.float32

@@ -156,11 +156,16 @@ class TaskMap(nn.Module):
 
     @property
     def dtype(self) -> torch.dtype:
-        return self.lower.dtype
+        return self._buffer("lower").dtype
 
     @property
     def device(self) -> torch.device:
-        return self.lower.device
+        return self._buffer("lower").device
+
+    def _buffer(self, name: str) -> Tensor:
+        """Limit buffer ``name`` (``lower``, ``upper``, ``periodic``) read from the module's buffers: the attribute
+        (nn.Module's ``__getattr__`` fallback) costs ~2 us, and the samplers read them many times a call."""
+        return self._buffers[name]  # type: ignore[return-value]  # registered in __init__, never None
 
     # ------------------------------------------------------------------ subclass hooks
     def _value(self, q: Tensor) -> Tensor:  # (B, n) -> (B, value_dim)
@@ -202,7 +207,9 @@ class TaskMap(nn.Module):
         (keyed by ``key``) and rebuilds them when ``lower``, ``upper`` or ``periodic`` are modified in place,
         replaced, or moved by ``.to()``.
         """
-        stamp = tuple((b.data_ptr(), b._version, b.dtype, b.device) for b in (self.lower, self.upper, self.periodic))
+        lo, hi, per = self._buffers["lower"], self._buffers["upper"], self._buffers["periodic"]  # see _buffer
+        stamp = (lo.data_ptr(), lo._version, lo.dtype, lo.device, hi.data_ptr(), hi._version, hi.dtype, hi.device,
+                 per.data_ptr(), per._version, per.dtype, per.device)
         hit = self._derived.get(key)
         if hit is not None and hit[0] == stamp:
             return hit[1]
@@ -240,7 +247,7 @@ class TaskMap(nn.Module):
         return dtype
 
     def _batch(self, q: Tensor) -> tuple[Tensor, bool]:
-        lower = self.lower  # one module attribute lookup: this runs on every validated call
+        lower = self._buffer("lower")  # this runs on every validated call
         dtype = lower.dtype
         if dtype in _HALF_DTYPES:
             self._check_usable_dtype()  # raises
