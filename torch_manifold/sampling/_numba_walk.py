@@ -245,6 +245,7 @@ def walk_rows(task, q_pred, q, v, v_prev, active, closed, at_limit, met, embT, s
     W, n = q.shape
     m = task[5].shape[0]
     sc = scratch(n, m, task[0][0].shape[0])
+    # the walkers' arc lengths, from the bank itself: plain steps may have stored samples since the last call
     path, last = np.empty((embT.shape[0], embT.shape[2])), np.empty((embT.shape[0], P), dtype=np.int64)
     path_lengths(embT, k0 + 1, P, path, last)
     bank = (embT, sq, all_periodic, per_idx, lin_idx, const, P, skip, beta, path, last)
