@@ -97,3 +97,35 @@ def test_leaves_are_built_without_reference_counting_where_numba_offers_it(repor
 
 def test_numbas_allocation_counts_balance_over_repeated_runs(report):
     assert report["after"] == report["before"]
+
+
+_WITHOUT_OPTION = textwrap.dedent("""
+    import json, torch
+    from numba.core.options import DefaultOptions
+    del DefaultOptions._nrt  # a numba without the option: leaves are plain njit functions
+    import torch_manifold as tm
+    from torch_manifold.jit import LEAVES
+
+    arm = tm.PlanarArm((0.3, 0.25, 0.2))
+    s = tm.random_ik_samples(arm, torch.tensor([0.3, 0.4], dtype=torch.float64), 20, seed=1)  # the solver's leaves
+    flags = {d.targetoptions.get("_nrt", True) for d in LEAVES if d.nopython_signatures}
+    print(json.dumps({"q": s.q.tolist(), "flags": sorted(flags)}))
+""")
+
+
+def test_without_numbas_option_the_leaves_count_references_and_give_the_same_samples(tmp_path):
+    """The fallback for a numba without ``_nrt`` (numba is required as ``>= 0.59``, unbounded): the same leaves built
+    as plain njit functions solve to the same configurations."""
+    import torch
+
+    import torch_manifold as tm
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", _WITHOUT_OPTION], capture_output=True, text=True, env=env,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["flags"] == [True]  # compiled, with reference counting
+    arm = tm.PlanarArm((0.3, 0.25, 0.2))
+    here = tm.random_ik_samples(arm, torch.tensor([0.3, 0.4], dtype=torch.float64), 20, seed=1)
+    assert torch.equal(torch.tensor(got["q"], dtype=torch.float64), here.q)
