@@ -10,7 +10,8 @@ import torch_manifold as tm
 from torch_manifold import ChainTask, robots
 from torch_manifold.arrays import NumpyOps, kernel_for
 from torch_manifold.jit import numba_available
-from torch_manifold.solvers import DampedStep, FinishedInGroups, least_squares, solve
+from torch_manifold.solvers import DampedStep, FinishedInGroups, LimitAware, least_squares, solve
+from torch_manifold.solvers.compiled_solve import compiled_solve
 from torch_manifold.space import resolve_space
 
 pytestmark = pytest.mark.skipif(not numba_available(), reason="numba not installed or switched off")
@@ -69,6 +70,24 @@ def test_a_solve_equals_the_plain_loop(monkeypatch, rule, step, space):
         fast, slow = _both(monkeypatch, kernel, q, t, 1e-9, 15, step, rule, wrap=wrap)
         assert fast.iterations >= 2
         _same(fast, slow)
+
+
+@pytest.mark.parametrize("rule", ["freeze", "halving", "crossing"])
+def test_a_limit_aware_solve_equals_the_plain_loop(monkeypatch, rule):
+    """LimitAware's held columns inside the machine code: the plain loop on LimitAware rows, iterate by iterate."""
+    kernel = kernel_for(PANDA)
+    sp = resolve_space(PANDA, respect_limits=True).for_arrays(NumpyOps)
+    q, target = _rows(PANDA, B=32, seed=3, spread=3.0)
+    q = np.clip(q, sp.lower, sp.upper)
+    _, J = LimitAware(kernel, sp).linearize(q, target)
+    assert (np.abs(J).sum(1) == 0).any()  # some joints start held at a limit
+    for t in (target, target[:1]):
+        fast, slow = _both(monkeypatch, LimitAware(kernel, sp), q, t, 1e-9, 25, DampedStep(max_step=0.5), rule,
+                           wrap=sp.constrain)
+        _same(fast, slow)
+        assert ((fast.q >= sp.lower) & (fast.q <= sp.upper)).all()
+    assert compiled_solve(LimitAware(kernel, sp), q, target, 1e-9, 5, DampedStep(), "freeze", sp.wrap, (32, 32),
+                          None) is None  # held columns without the clip: the plain loop's business
 
 
 def test_a_given_start_group_stops_and_an_unfinished_budget(monkeypatch):

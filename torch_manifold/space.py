@@ -96,6 +96,38 @@ class JointSpace:
         wrapped = self.xp.remainder(q + math.pi, _TWO_PI) - math.pi
         return wrapped if self.mask is None else self.xp.where(self.mask, wrapped, q)
 
+    def wrap_outside(self, q: Tensor) -> Tensor:
+        """Torch ``q: (..., n)`` with the periodic entries outside ``[-pi, pi)`` wrapped into it; every other entry
+        keeps its bits (:meth:`wrap` rounds in-range angles by an ulp, and a half-precision ``q`` by far more).
+        Differentiable (the wrap shifts by a constant); half precision is wrapped in float32."""
+        if self.none:
+            return q
+        stray = (q < -math.pi) | (q >= math.pi)
+        if self.mask is not None:
+            stray = stray & self.mask
+        if not bool(stray.any()):
+            return q
+        x = q.float() if q.dtype in (torch.float16, torch.bfloat16) else q
+        wrapped = (torch.remainder(x + math.pi, _TWO_PI) - math.pi).to(q.dtype)
+        wrapped = torch.where(wrapped >= math.pi, torch.nextafter(wrapped, torch.zeros_like(wrapped)), wrapped)
+        return torch.where(stray, wrapped, q)
+
+    def round_to(self, q: Tensor, dtype: torch.dtype) -> Tensor:
+        """Torch ``q: (..., n)`` (inside the space: wrapped and within the enforced limits) rounded to the floating
+        ``dtype``, still inside when read back in ``q``'s dtype: an entry that rounded past an enforced limit or onto
+        ``+pi`` on a periodic joint moves one step of ``dtype`` back in."""
+        out = q.to(dtype)
+        if out.dtype == q.dtype:
+            return out
+        back = out.to(q.dtype)
+        inward = torch.zeros_like(out)
+        if self.limited is not None:
+            inward = torch.where(back < self.lower, math.inf, torch.where(back > self.upper, -math.inf, inward))
+        if not self.none:
+            over = back >= math.pi if self.mask is None else self.mask & (back >= math.pi)
+            inward = torch.where(over, -math.inf, inward)
+        return torch.where(inward != 0, torch.nextafter(out, inward), out)
+
     def sqdist(self, a: Tensor, b: Tensor) -> Tensor:
         """Squared periodic distance with broadcasting over leading dims."""
         d = self.wrap(a - b)

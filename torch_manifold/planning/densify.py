@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from ..arrays import NumpyOps, kernel_for
-from ..solvers import DampedStep, solve
+from ..solvers import DampedStep, LimitAware, solve
 from ..solvers import rows as row_kernel
 from ..space import JointSpace
 
@@ -28,30 +28,6 @@ Tensor = torch.Tensor
 TargetAt = Callable[[Tensor], Tensor]
 
 _NEWTON = DampedStep(damping=0.0)
-
-
-class LimitAware:
-    """``linearize`` of a task (or :class:`~torch_manifold.arrays.Kernel`) with the Jacobian columns of joints held at
-    an enforced limit removed.
-
-    A joint counts as held when it sits on its limit and the full minimum-norm step would push it further
-    out; the solver then corrects with the other joints instead of stepping into the clip again (projected
-    Gauss-Newton would otherwise crawl along the bound). ``space`` must be in the arrays ``task`` takes
-    (:meth:`JointSpace.for_arrays`).
-    """
-
-    def __init__(self, task, space: JointSpace) -> None:
-        self.task, self.space = task, space
-
-    def linearize(self, q: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
-        r, J = self.task.linearize(q, target)
-        sp = self.space
-        at_lo, at_hi = q <= sp.lower, q >= sp.upper
-        if not bool((at_lo | at_hi).any()):
-            return r, J
-        dq = _NEWTON(J, r)
-        held = (at_lo & (dq < 0)) | (at_hi & (dq > 0))
-        return r, sp.xp.where(held[:, None, :], 0.0, J)
 
 
 def project_rows(task, q: Tensor, target: Tensor, tol: float, space: JointSpace, max_iter: int = 25

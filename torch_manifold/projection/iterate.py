@@ -17,6 +17,7 @@ import torch
 
 from ..errors import ManifoldError
 from ..field import Field, FieldQuery, check_device, field_batch, query_finite, select_query, working_dtype
+from ..space import JointSpace, resolve_space
 from ..tasks.base import TaskMap
 from ..validation import check_positive
 from .compat import renamed_argument, renamed_attribute
@@ -36,12 +37,13 @@ class ProjectionResult:
     """Output of :func:`project` (the batch dimension is dropped for a single ``(n,)`` query).
 
     Attributes:
-        q: ``(B, n)`` projected configurations (refined ones when ``refine=True``).
+        q: ``(B, n)`` projected configurations (refined ones when ``refine=True``; with a task, wrapped to
+            ``[-pi, pi)`` on its periodic joints).
         distance: ``(B,)`` field distance at the field-projected point (before refinement).
         accepted_steps: ``(B,)`` long, field steps accepted per row.
         converged: ``(B,)`` bool, the stated criterion at ``q``: with a task, ``residual_norm <= task_tol``
-            (``<= refine_tol`` with refinement); without one, ``field_converged``; and free where a collision
-            test was given.
+            (``<= refine_tol`` with refinement) at a row inside the task's enforced joint limits; without one,
+            ``field_converged``; and free where a collision test was given.
         residual_norm: ``(B,)`` task residual norm at ``q`` when a task was given, else ``None``.
         field_converged: ``(B,)`` bool, the field's own criterion at the field-projected point: distance
             ``<= tol`` (mean-shift: or step length ``<= tol``), not beyond the field's reach, not flat.
@@ -158,18 +160,35 @@ def _check_arguments(max_steps: int, refine: bool, task: TaskMap | None, target:
     return max_steps
 
 
+@dataclass
+class _TaskOutcome:
+    """The returned rows judged on the task: ``q (B, n)`` (wrapped on periodic joints), ``residual_norm (B,)``,
+    ``met (B,)`` (the residual criterion) and ``inside (B,)`` (within the enforced limits; ``None`` where the task's
+    space enforces none)."""
+
+    q: Tensor
+    residual_norm: Tensor
+    met: Tensor
+    inside: Tensor | None
+
+
 def _task_outcome(task: TaskMap, target: Tensor, q: Tensor, refine: bool, task_tol: float, refine_tol: float,
-                  refine_iterations: int) -> tuple[Tensor, Tensor, Tensor]:
-    """``(q, residual_norm, met)`` at the returned rows: refined, or the field's answer checked against the task."""
+                  refine_iterations: int, space: JointSpace) -> _TaskOutcome:
+    """The returned rows: refined inside ``space``, or the field's answer wrapped and checked against the task."""
     if refine:
-        ref = refine_to_task(task, target, q, tol=refine_tol, max_iterations=refine_iterations)
-        return ref.q, ref.residual_norm, ref.converged
-    with torch.no_grad():
-        if q.shape[0] == 0:
-            rn = torch.zeros(0, dtype=task.dtype, device=q.device)
-        else:
-            rn = task.residual(q.detach(), target).norm(dim=-1)
-    return q, rn, rn <= task_tol
+        ref = refine_to_task(task, target, q, tol=refine_tol, max_iterations=refine_iterations,
+                             respect_limits=space.enforces_limits, periodic=space.periodic)
+        x, rn, met = ref.q, ref.residual_norm, ref.residual_norm <= refine_tol
+    else:
+        x = space.wrap_outside(q)
+        with torch.no_grad():
+            if x.shape[0] == 0:
+                rn = torch.zeros(0, dtype=task.dtype, device=x.device)
+            else:
+                rn = task.residual(x.detach(), target).norm(dim=-1)
+        met = rn <= task_tol
+    inside = space.inside(x.detach()) if space.enforces_limits else None
+    return _TaskOutcome(x, rn, met, inside)
 
 
 def project(
@@ -189,6 +208,8 @@ def project(
     *,
     steps: int | None = None,
     max_step: float | None = None,
+    respect_limits: bool | None = None,
+    periodic: Tensor | bool | None = None,
 ) -> ProjectionResult:
     """Project ``q: (B, n)`` (or ``(n,)``) onto the manifold encoded by ``field``.
 
@@ -215,6 +236,10 @@ def project(
         task_tol: residual norm at which an unrefined row counts as converged when a task is given.
         collision: optional test ``q: (B, n) -> (B,)`` bool (``True`` = free, e.g. ``CollisionModel.is_free``)
             applied at the returned rows; rows that are not free are not converged (status ``"in_collision"``).
+        respect_limits, periodic: the task's configuration space (:func:`torch_manifold.space.resolve_space`;
+            default the task's own). With a task every returned row is wrapped to ``[-pi, pi)`` on its periodic
+            joints; refinement keeps every iterate inside the enforced limits, and an unrefined row outside
+            them is not converged (status ``"out_of_limits"``).
 
     Raises:
         ManifoldError: ``q`` of the wrong dimension, device or with NaN, unknown ``method``, ``refine``
@@ -239,11 +264,13 @@ def project(
     cap = getattr(field, "max_distance", None)
     verdict = field_outcome(run.res.distance, run.res.gradient, run.measure, tol,
                             None if cap is None else float(cap), run.stalled)
-    qp, residual_norm, met = run.q, None, verdict.field_converged
+    qp, residual_norm, met, inside = run.q, None, verdict.field_converged, None
     if task is not None and target is not None:
-        qp, residual_norm, met = _task_outcome(task, target, qp, refine, task_tol, refine_tol, refine_iterations)
+        space = resolve_space(task, periodic, respect_limits)
+        outcome = _task_outcome(task, target, qp, refine, task_tol, refine_tol, refine_iterations, space)
+        qp, residual_norm, met, inside = outcome.q, outcome.residual_norm, outcome.met, outcome.inside
     free = check_free(collision, qp)
-    converged, verdict = final_status(met, free, verdict)
+    converged, verdict = final_status(met, free, verdict, inside)
     out = ProjectionResult(qp, run.res.distance.to(qb.dtype), run.accepted, converged, residual_norm,
                            verdict.field_converged, free, verdict)
     return _single(out) if single else out

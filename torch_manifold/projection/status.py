@@ -3,9 +3,12 @@
 Every projected row gets exactly one status (a code into :data:`STATUSES`), the first that applies in this
 order:
 
-* ``"converged"``: the stated criterion holds (with a task: the task residual meets its tolerance; without
-  one: the field's own criterion) and the row is free (when a collision test was given);
+* ``"converged"``: the stated criterion holds (with a task: the task residual meets its tolerance at a row inside
+  the task's enforced joint limits; without one: the field's own criterion) and the row is free (when a
+  collision test was given);
 * ``"in_collision"``: the criterion holds but the collision test says the row is not free;
+* ``"out_of_limits"``: the task residual meets its tolerance at a row outside the task's enforced joint limits
+  (only an unrefined row can be: refinement keeps every iterate inside them), so it is no solution;
 * ``"field_only"``: the field's criterion holds, but the task residual (or the refinement) did not meet
   its tolerance: a point the field believes is on the manifold and the task says is not;
 * ``"far"``: the field cannot locate the manifold from the row: its distance is at the field's cap
@@ -29,8 +32,8 @@ from ..errors import ManifoldError, ManifoldTypeError
 
 Tensor = torch.Tensor
 
-STATUSES = ("converged", "field_only", "far", "flat", "stalled", "max_steps", "in_collision")
-CONVERGED, FIELD_ONLY, FAR, FLAT, STALLED, MAX_STEPS, IN_COLLISION = range(len(STATUSES))
+STATUSES = ("converged", "field_only", "far", "flat", "stalled", "max_steps", "in_collision", "out_of_limits")
+CONVERGED, FIELD_ONLY, FAR, FLAT, STALLED, MAX_STEPS, IN_COLLISION, OUT_OF_LIMITS = range(len(STATUSES))
 
 #: a collision test: ``q: (B, n) -> (B,)`` bool, ``True`` where the configuration is free.
 CollisionTest = Callable[[Tensor], Tensor]
@@ -55,8 +58,9 @@ class RowVerdict:
     """The masks behind the statuses of final rows (each ``(B,)`` bool), turned into codes on first use.
 
     ``field_converged``, ``near`` (not beyond the field's reach), ``on`` (distance ``<= tol``), ``moving`` (a
-    non-zero gradient) and ``stalled`` come from :func:`field_outcome`; ``met`` (the stated criterion) and
-    ``free`` (the collision test, ``None`` without one) from :func:`final_status`. ``index`` selects one row
+    non-zero gradient) and ``stalled`` come from :func:`field_outcome`; ``met`` (the stated criterion), ``free``
+    (the collision test) and ``inside`` (within the enforced joint limits; each ``None`` without one) from
+    :func:`final_status`. ``index`` selects one row
     (a single query). The codes cost a few tensor ops, so they are built only when asked for.
     """
 
@@ -68,24 +72,29 @@ class RowVerdict:
     met: Tensor | None = None
     free: Tensor | None = None
     index: int | None = None
+    inside: Tensor | None = None
     _codes: Tensor | None = field(default=None, repr=False)
 
     def codes(self) -> Tensor:
         """``(B,)`` long codes into :data:`STATUSES` (0-d for a selected row)."""
         if self._codes is None:
             met = self.field_converged if self.met is None else self.met
-            converged = met if self.free is None else met & self.free
+            valid = met if self.inside is None else met & self.inside
+            converged = valid if self.free is None else valid & self.free
             code = torch.full(self.near.shape, MAX_STEPS, dtype=torch.long, device=self.near.device)
             code.masked_fill_(self.stalled, STALLED).masked_fill_(~(self.moving | self.on), FLAT)
             code.masked_fill_(~self.near, FAR).masked_fill_(self.field_converged, FIELD_ONLY)
+            if self.inside is not None:
+                code.masked_fill_(met & ~self.inside, OUT_OF_LIMITS)
             if self.free is not None:
-                code.masked_fill_(met, IN_COLLISION)
+                code.masked_fill_(valid, IN_COLLISION)
             self._codes = code.masked_fill_(converged, CONVERGED)
         return self._codes if self.index is None else self._codes[self.index]
 
     def row(self, i: int) -> RowVerdict:
         """The verdict of row ``i`` alone (shares the lazily built codes' inputs)."""
-        return RowVerdict(self.field_converged, self.near, self.on, self.moving, self.stalled, self.met, self.free, i)
+        return RowVerdict(self.field_converged, self.near, self.on, self.moving, self.stalled, self.met, self.free, i,
+                          self.inside)
 
 
 def field_outcome(
@@ -106,13 +115,16 @@ def field_outcome(
     return RowVerdict(converged, near, on, moving, stalled)
 
 
-def final_status(met: Tensor, free: Tensor | None, verdict: RowVerdict) -> tuple[Tensor, RowVerdict]:
-    """``(converged (B,) bool, verdict)``: the criterion ``met`` and the free mask joined to the field's verdict.
+def final_status(met: Tensor, free: Tensor | None, verdict: RowVerdict, inside: Tensor | None = None
+                 ) -> tuple[Tensor, RowVerdict]:
+    """``(converged (B,) bool, verdict)``: the criterion ``met``, the free mask and the within-limits mask
+    ``inside`` joined to the field's verdict (``converged = met & inside & free``, each where given).
 
     ``met`` is the stated criterion (the task's, or ``verdict.field_converged`` without a task).
     """
-    verdict.met, verdict.free = met, free
-    return (met if free is None else met & free), verdict
+    verdict.met, verdict.free, verdict.inside = met, free, inside
+    valid = met if inside is None else met & inside
+    return (valid if free is None else valid & free), verdict
 
 
 def check_free(collision: CollisionTest | None, q: Tensor) -> Tensor | None:

@@ -3,7 +3,9 @@ traversal's compiled walk (imported only when numba is installed).
 
 :func:`solve_rows` is the masked :func:`~torch_manifold.solvers.solve` loop without a look-ahead written out per
 row: the damped step (clipped, scaled by the gain), the joint wrap and clip, the task's end-link error
-(:func:`~torch_manifold.tasks._fused_numba.error_row`) and the ``"freeze"``, ``"halving"`` or ``"crossing"`` rule.
+(:func:`~torch_manifold.tasks._fused_numba.error_row`), with ``hold`` the Jacobian columns of joints held at an
+enforced limit zeroed after every evaluation (:class:`~torch_manifold.solvers.LimitAware`'s rule, :func:`hold_row`),
+and the ``"freeze"``, ``"halving"`` or ``"crossing"`` rule.
 Rows advance in lock step, so the iteration count and the stopping test (every row, or ``need`` finished rows in
 every group of ``group`` consecutive rows) are those of the plain loop.
 """
@@ -20,6 +22,7 @@ from ._numba_linalg import damped_row
 
 _TWO_PI = 2.0 * math.pi
 FREEZE, HALVING, CROSSING = 0, 1, 2
+NEWTON_FLOOR = 1e-12  # the undamped Newton step's constant damping (solvers.rows.NEWTON_FLOOR)
 
 
 @leaf(error_model="numpy")
@@ -66,6 +69,24 @@ def project(x, mode, mask, clip, lower, upper):
 
 
 @leaf(error_model="numpy")
+def hold_row(x, r, J, lower, upper, A, y, piv, dq):
+    """``J (m, n)`` of row ``x (n,)`` in place with the columns of joints held at a limit zeroed: a joint on its
+    ``lower`` / ``upper`` bound whose undamped Newton step ``dq`` (scratch ``(n,)``) points further out."""
+    n = x.shape[0]
+    at = False
+    for j in range(n):
+        if x[j] <= lower[j] or x[j] >= upper[j]:
+            at = True
+    if not at:
+        return
+    damped_row(J, r, NEWTON_FLOOR, A, y, piv, dq)
+    for j in range(n):
+        if (x[j] <= lower[j] and dq[j] < 0.0) or (x[j] >= upper[j] and dq[j] > 0.0):
+            for i in range(J.shape[0]):
+                J[i, j] = 0.0
+
+
+@leaf(error_model="numpy")
 def step_row(J, r, damping, floor, max_step, gain, A, y, piv, out):
     """``out <- gain * clip(-J^T (J J^T + lam I)^{-1} r)``, ``lam = damping |r|^2 + floor``, clipped to norm
     ``max_step`` when it is positive (``DampedStep``)."""
@@ -92,10 +113,10 @@ def _enough(finished, group, need):
 
 
 @njit(cache=True, error_model="numpy")
-def start_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_star, rows, tol):
+def start_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_star, rows, tol, hold, lower, upper):
     """The solve loop's starting state: ``q`` (a copy of ``q0 (B, n)``), ``r, J`` (``r0, J0`` when
-    ``evaluated``, else the task's rows), ``rn``, ``finished`` (``rn <= tol``), ``rn0``, whether one target row
-    serves all, and the scratch of :func:`evaluate`."""
+    ``evaluated``, else the task's rows, held columns zeroed with ``hold``), ``rn``, ``finished`` (``rn <= tol``),
+    ``rn0``, whether one target row serves all, and the scratch of :func:`evaluate`."""
     B, n = q0.shape
     m = rows.shape[0]
     single = max(readers.shape[0], p_star.shape[0]) == 1
@@ -103,6 +124,7 @@ def start_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_s
     work = workspace(n, chain[0].shape[0])
     m_full = (3 if position else 0) + (3 if orientation else 0)
     full_r, full_J = np.empty(m_full), np.empty((m_full, n))
+    A, y, piv, dq = np.empty((m, m)), np.empty(m), np.empty(m, dtype=np.int64), np.empty(n)
     for b in range(B):
         if evaluated:
             copy_into(r[b], r0[b])
@@ -110,6 +132,8 @@ def start_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_s
         else:
             evaluate(q, b, chain, position, orientation, readers, p_star, 0 if single else b, rows, work, full_r,
                      full_J, r[b], J[b])
+            if hold:
+                hold_row(q[b], r[b], J[b], lower, upper, A, y, piv, dq)
     rn, finished = np.empty(B), np.zeros(B, dtype=np.bool_)
     for b in range(B):
         rn[b] = math.sqrt(sumsq(r[b]))
@@ -119,24 +143,24 @@ def start_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_s
 
 @njit(cache=True, error_model="numpy")
 def solve_rows(q0, r0, J0, evaluated, chain, position, orientation, readers, p_star, rows, tol, max_iter,
-               damping, floor, max_step, gain, rule, wrap_mode, mask, clip, lower, upper, group, need):
-    """Solve every row of ``q0 (B, n)`` (``r0, J0`` at it when ``evaluated``); returns
-    ``q, r, J, rn, finished, iterations, rn0``."""
+               damping, floor, max_step, gain, rule, wrap_mode, mask, clip, lower, upper, group, need, hold):
+    """Solve every row of ``q0 (B, n)`` (``r0, J0`` at it when ``evaluated``; ``hold``: LimitAware's rule on the
+    ``lower`` / ``upper`` limits); returns ``q, r, J, rn, finished, iterations, rn0``."""
     B, n = q0.shape
     m = rows.shape[0]
     q, r, J, rn, finished, rn0, single, work, full_r, full_J = start_rows(
-        q0, r0, J0, evaluated, chain, position, orientation, readers, p_star, rows, tol)
+        q0, r0, J0, evaluated, chain, position, orientation, readers, p_star, rows, tol, hold, lower, upper)
     # trials are rows of a (B, n) array, so every evaluation has the same argument types (one compiled variant)
     sc = (np.ones(B), np.empty((B, n)), np.empty((m, m)), np.empty(m), np.empty(m, dtype=np.int64), np.empty(n),
           np.empty((B, n)), np.empty(m), np.empty((m, n)), np.empty(n), work, full_r, full_J)
     task = (chain, position, orientation, readers, p_star, rows, single)
     it = iterate_rows(q, r, J, rn, finished, task, (tol, max_iter, damping, floor, max_step, gain, rule),
-                      (wrap_mode, mask, clip, lower, upper), group, need, sc)
+                      (wrap_mode, mask, clip, lower, upper), group, need, sc, hold)
     return q, r, J, rn, finished, it, rn0
 
 
 @leaf(error_model="numpy")
-def iterate_rows(q, r, J, rn, finished, task, solver, space, group, need, sc):
+def iterate_rows(q, r, J, rn, finished, task, solver, space, group, need, sc, hold):
     """The iterations of :func:`solve_rows` on the scratch it allocated; returns how many ran."""
     chain, position, orientation, readers, p_star, rows, single = task
     tol, max_iter, damping, floor, max_step, gain, rule = solver
@@ -162,6 +186,8 @@ def iterate_rows(q, r, J, rn, finished, task, solver, space, group, need, sc):
             project(q_try[b], wrap_mode, mask, clip, lower, upper)
             evaluate(q_try, b, chain, position, orientation, readers, p_star, 0 if single else b, rows, work, full_r,
                      full_J, r_try, J_try)
+            if hold:
+                hold_row(q_try[b], r_try, J_try, lower, upper, A, y, piv, d_try)
             rn_try = math.sqrt(sumsq(r_try))
             take, stop = True, rn_try <= tol
             if rule == HALVING:

@@ -2,7 +2,9 @@
 machine-code call (numba, the ``[fast]`` extra), where the plain loop makes ~20 array calls per iteration.
 
 It serves a :class:`~torch_manifold.arrays.Kernel` whose ``compiled`` member describes the task (the position,
-orientation and pose kinds of a URDF chain, a ``PlanarArm``) on float64 numpy rows, without a look-ahead, when
+orientation and pose kinds of a URDF chain, a ``PlanarArm``), or a :class:`~torch_manifold.solvers.LimitAware` of
+one with its space's ``constrain`` as the projection (the held columns zeroed in the machine code), on float64
+numpy rows, without a look-ahead, when
 the iterate projection is none, a ``JointSpace``'s ``wrap`` or ``constrain`` and the early stop is none or
 :class:`~torch_manifold.solvers.least_squares.FinishedInGroups`; everything else runs the plain loop, its reference
 twin (tests hold the two equal to round-off). ``TORCH_MANIFOLD_NUMBA=0`` keeps it off.
@@ -16,6 +18,7 @@ import numpy as np
 from ..arrays import Kernel
 from ..jit import lazy_loop, numba_available
 from ..space import JointSpace
+from .limits import LimitAware
 
 _loop = lazy_loop("torch_manifold.solvers._numba_solve", "solve_rows")
 _RULES = {"freeze": 0, "halving": 1, "crossing": 2}
@@ -45,12 +48,18 @@ def compiled_solve(task: Any, q: Any, target: Any, tol: float, max_iter: int, st
     residual_norm, converged, finished, iterations, start_residual_norm``; arguments as there, ``groups``: ``(size,
     need)`` of the early stop, None for an ``enough`` test the loop cannot read) or None when the compiled loop
     cannot serve this call (module docstring)."""
+    hold = isinstance(task, LimitAware)
+    if hold:
+        if getattr(wrap, "__self__", None) is not task.space or getattr(wrap, "__func__", None) is not \
+                JointSpace.constrain:
+            return None
+        task = task.task
     if not isinstance(task, Kernel) or task.compiled is None or groups is None or rule not in _RULES \
             or not isinstance(q, np.ndarray) or q.dtype != np.float64 or q.ndim != 2 or q.shape[0] == 0 \
             or not numba_available():
         return None
     proj = projection(wrap, q.shape[1])
-    if proj is None:
+    if proj is None or (hold and not proj[2]):
         return None
     args = task.compiled(target)
     if args is None:
@@ -60,6 +69,7 @@ def compiled_solve(task: Any, q: Any, target: Any, tol: float, max_iter: int, st
     q, r, J, rn, finished, it, rn0 = _loop()(
         np.ascontiguousarray(q), r0, J0, start is not None, args.chain, args.position, args.orientation,
         args.readers, args.p_star, args.rows, float(tol), int(max_iter), float(step.damping),
-        float(step.damping_floor), max_step, float(step.gain), _RULES[rule], *proj, int(groups[0]), int(groups[1]))
+        float(step.damping_floor), max_step, float(step.gain), _RULES[rule], *proj, int(groups[0]), int(groups[1]),
+        hold)
     finite = np.isfinite(rn)
     return q, r, J, rn, (rn <= tol) & finite, finished & finite, int(it), rn0

@@ -3,7 +3,7 @@
 The planners project a few configurations at a time (the tracking of a family, one waypoint per target; short
 densification rounds) with the minimum-norm Newton step ``dq = -J^T (J J^T + 1e-12 I)^{-1} r``, joints held at
 an enforced limit kept out of the step. The batched loop (:func:`~torch_manifold.solvers.solve`, rule
-``"freeze"``, on :class:`~torch_manifold.planning.densify.LimitAware` rows) is its reference twin: under the
+``"freeze"``, on :class:`~torch_manifold.solvers.LimitAware` rows) is its reference twin: under the
 freeze rule every row iterates on its own, so the same arithmetic can run row after row on ``(m, n)`` matrices,
 without the batched loop's masks and selections, which cost several times the few microseconds of a 7-joint
 Jacobian and a 6 x 6 solve. The tests hold the two equal to round-off.
