@@ -49,6 +49,18 @@ def check_options(**values: float) -> dict[str, float]:
     return {name: check_positive(v, name) for name, v in values.items()}
 
 
+def check_count(value: Any, name: str, minimum: int = 0) -> int:
+    """``value`` as an int ``>= minimum`` (a bool, a float with a fraction or a smaller value is refused, named)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value) or int(value) < minimum:
+        raise ManifoldError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def check_move_limit(value: float | None, name: str) -> float:
+    """``value`` as a positive finite float, ``None`` as ``inf`` (any move allowed)."""
+    return math.inf if value is None else check_positive(value, name)
+
+
 @dataclass
 class Endpoint:
     """A configuration brought onto its manifold: ``q (n,)``, ``residual_norm``, ``moved`` (rad), ``ok``."""
@@ -76,6 +88,17 @@ def endpoint_problem(name: str, end: Endpoint, tol: float) -> str | None:
         return None
     return (f"{name} could not be brought onto the manifold: Newton projection stopped at residual "
             f"{end.residual_norm:.3g} (tol {tol:g}); is the target reachable from there?")
+
+
+def moved_problem(name: str, end: Endpoint, limit: float, knob: str) -> str | None:
+    """The failure sentence for an endpoint the projection moved farther than ``limit`` rad (``None`` if it did not):
+    the configuration given is not on the manifold, and a plan to or from the projected one would not start or end
+    where it was asked to."""
+    if end.moved <= limit:
+        return None
+    return (f"{name} is off the manifold: bringing it onto f(q) = target moved it {end.moved:.3g} rad, more than "
+            f"{knob}={limit:g}; pass a configuration on the manifold, or a larger {knob} (None: any move) to "
+            "plan from the projected one")
 
 
 def collision_problem(names: list[str], q: Tensor, clearance: Clearance) -> str | None:

@@ -18,10 +18,14 @@ class ManifoldPlan:
     """A joint-space path and what the planner checked about it.
 
     Attributes:
-        path: ``(T, n)`` waypoints from the start (row 0) to the end. On success consecutive waypoints are at
-            most the planner's ``max_gap`` apart (joint-space norm, periodic joints wrapped) and the straight
-            segments between them were checked for collision. On failure it is the last attempt (possibly
-            ``(0, n)``): never execute a path whose ``success`` is False.
+        path: ``(T, n)`` waypoints from the start (row 0) to the end, continuous: row 0 has its periodic
+            (continuous) joints wrapped to ``[-pi, pi)`` and every later row is the one before plus the step
+            the short way round, so a periodic joint is unwrapped along the path (it may leave ``[-pi, pi)``
+            and never jumps by ``2 pi``): what a controller tracks. :attr:`wrapped_path` is the same
+            configurations with the periodic joints wrapped in every row. On success consecutive waypoints are
+            at most the planner's ``max_gap`` apart and the straight segments between them were checked for
+            collision. On failure it is the last attempt (possibly ``(0, n)``): never execute a path whose
+            ``success`` is False.
         success: every check passed (on the manifold where constrained, free, inside the enforced limits).
         reason: ``""`` on success, else one sentence saying what failed.
         max_residual: largest task residual norm over the constrained waypoints (``nan`` without a task).
@@ -37,6 +41,7 @@ class ManifoldPlan:
             the midpoint target (``nan`` when not measured).
         planner: which planner made it.
         info: planner-specific details (components, route, iterations, retries, ...).
+        periodic: ``(n,)`` bool, the joints the planner treated as periodic (``None``: none).
     """
 
     path: Tensor
@@ -51,13 +56,23 @@ class ManifoldPlan:
     max_between_residual: float = math.nan
     planner: str = ""
     info: dict[str, Any] = field(default_factory=dict)
+    periodic: Tensor | None = None
 
     def __len__(self) -> int:
         return int(self.path.shape[0])
 
     @property
+    def wrapped_path(self) -> Tensor:
+        """``(T, n)``: :attr:`path` with the periodic joints wrapped to ``[-pi, pi)`` in every row (the same
+        configurations, each as the library's other results write it; consecutive rows may differ by ``2 pi``)."""
+        if self.periodic is None or not bool(self.periodic.any()):
+            return self.path
+        wrapped = torch.remainder(self.path + math.pi, 2 * math.pi) - math.pi
+        return torch.where(self.periodic.to(self.path.device), wrapped, self.path)
+
+    @property
     def length(self) -> float:
-        """Joint-space length of the path (sum of the Euclidean steps; periodic joints as stored)."""
+        """Joint-space length of the path (sum of the Euclidean steps of the continuous :attr:`path`)."""
         if self.path.shape[0] < 2:
             return 0.0
         return float(torch.linalg.vector_norm(torch.diff(self.path, dim=0), dim=-1).sum())
@@ -88,9 +103,25 @@ class StageClock:
         return {**self._times, "total": time.perf_counter() - self._start}
 
 
+def unwrap_path(path: Tensor, periodic: Tensor | None) -> Tensor:
+    """``path: (T, n)`` made continuous: row 0 wrapped to ``[-pi, pi)`` on the ``periodic (n,)`` joints, every later
+    row the one before plus the wrapped step (the short way round), so those joints never jump by ``2 pi``.
+
+    Each row moves by a whole number of turns (``path[t] + 2 pi k``), not by a running sum of steps, so the
+    configurations are the given ones to the rounding of one addition."""
+    if periodic is None or path.shape[0] == 0 or not bool(periodic.any()):
+        return path
+    per = periodic.to(path.device)
+    turn = 2 * math.pi
+    raw = torch.cat((path[:1], torch.diff(path, dim=0)))  # row 0 against 0, then the steps
+    short = torch.remainder(raw + math.pi, turn) - math.pi
+    turns = torch.cumsum(torch.round((raw - short) / turn), 0)
+    return torch.where(per, path - turn * turns, path)
+
+
 def failed_plan(planner: str, reason: str, clock: StageClock, n: int, like: Tensor, path: Tensor | None = None,
                 **extra: Any) -> ManifoldPlan:
-    """A :class:`ManifoldPlan` with ``success=False``, ``reason`` and the attempt ``path`` (default ``(0, n)``)."""
-    empty = like.new_zeros(0, n)
-    return ManifoldPlan(path=empty if path is None else path, success=False, reason=reason,
-                        timings=clock.timings, planner=planner, **extra)
+    """A :class:`ManifoldPlan` with ``success=False``, ``reason`` and the attempt ``path`` (default ``(0, n)``; made
+    continuous on the joints of a ``periodic=`` mask among ``extra``, :func:`unwrap_path`)."""
+    path = like.new_zeros(0, n) if path is None else unwrap_path(path, extra.get("periodic"))
+    return ManifoldPlan(path=path, success=False, reason=reason, timings=clock.timings, planner=planner, **extra)

@@ -1,7 +1,8 @@
 """``plan_self_motion``: move inside one solution manifold, the task value held all the way.
 
 1. *onto*: start and goal are brought onto ``f(q) = p*`` by minimum-norm Newton (a configuration already
-   within ``tol`` is used as it is) and checked free;
+   within ``tol`` is used as it is; one the projection moves farther than ``max_endpoint_move`` is not on the
+   manifold: a failure saying so) and checked free;
 2. *trace*: the manifold is traced from the start (:func:`~torch_manifold.sample_manifold`, one walk
    start, collision-aware: every sample marked free or not);
 3. *graph*: free samples linked along the traversal (1-D: consecutive samples in path order, and the
@@ -15,7 +16,9 @@
    roadmap), up to ``max_repairs`` times.
 
 Failures say why: an endpoint in collision or off the manifold, the goal on another component than the
-start, or no free route (the blocked stretches of the traced manifold are named).
+start, or no free route (the blocked stretches of the traced manifold are named). The path is continuous
+(:func:`.plan.unwrap_path`: periodic joints unwrapped along it, every step the short way round) and
+``plan.wrapped_path`` is its rows wrapped to ``[-pi, pi)``.
 """
 from __future__ import annotations
 
@@ -30,16 +33,19 @@ from .collision import Clearance
 from .common import (
     PathCheck,
     check_configuration,
+    check_count,
+    check_move_limit,
     check_options,
     check_path,
     check_task,
     collision_problem,
     endpoint_problem,
+    moved_problem,
     onto_manifold,
 )
 from .densify import Densified, densify_path
 from .graph import Graph, path_edges, radius_edges
-from .plan import ManifoldPlan, StageClock, failed_plan
+from .plan import ManifoldPlan, StageClock, failed_plan, unwrap_path
 
 Tensor = torch.Tensor
 
@@ -51,7 +57,8 @@ def plan_self_motion(task, target: Tensor, q_start: Tensor, q_goal: Tensor, coll
                      check_resolution: float | None = None, between_tol: float | None = 1e-4,
                      link: float | None = None, periodic: Tensor | bool | None = None,
                      respect_limits: bool | None = None, max_repairs: int = 20, max_steps: int = 1000,
-                     max_samples: int = 20000, seed: int | None = 0) -> ManifoldPlan:
+                     max_samples: int = 20000, max_endpoint_move: float | None = 0.1,
+                     seed: int | None = 0) -> ManifoldPlan:
     """A path from ``q_start`` to ``q_goal`` on which ``f(q) = target`` holds at every waypoint (module docstring).
 
     Args:
@@ -70,10 +77,15 @@ def plan_self_motion(task, target: Tensor, q_start: Tensor, q_goal: Tensor, coll
         periodic, respect_limits: the joint space, as in :func:`~torch_manifold.sample_manifold`.
         max_repairs: routes tried after edges fail densification or the collision check.
         max_steps, max_samples: tracing budgets (1-D steps per direction, k-D samples).
+        max_endpoint_move: the most (rad, joint-space norm, periodic joints wrapped) start or goal may move when
+            they are brought onto the manifold; one that must move farther is not on the manifold and the plan
+            fails saying so (``None``: any move is accepted; ``info["start_moved"]``, ``info["goal_moved"]``).
         seed: random seed of the tracer's initial search (only used if the start cannot seed it).
 
     Returns:
-        :class:`ManifoldPlan` (``success=False`` with ``reason`` when no route exists or the checks fail).
+        :class:`ManifoldPlan` (``success=False`` with ``reason`` when no route exists or the checks fail). Its
+        ``path`` is continuous (periodic joints unwrapped along it from a wrapped start, every step the short way
+        round); ``plan.wrapped_path`` holds the same configurations wrapped to ``[-pi, pi)``.
 
     Raises:
         ManifoldError: bad task, target, configurations (shape, NaN, outside the limits) or options.
@@ -92,28 +104,33 @@ def plan_self_motion(task, target: Tensor, q_start: Tensor, q_goal: Tensor, coll
         resolution = opts["max_gap"] / 5 if check_resolution is None else check_options(
             check_resolution=check_resolution)["check_resolution"]
         link = 1.5 * opts["step"] if link is None else check_options(link=link)["link"]
+        max_repairs = check_count(max_repairs, "max_repairs")
+        max_steps = check_count(max_steps, "max_steps", 1)
+        max_samples = check_count(max_samples, "max_samples", 1)
+        max_move = check_move_limit(max_endpoint_move, "max_endpoint_move")
     with clock("onto"):
         ends = [onto_manifold(task, tgt, q, opts["tol"], space) for q in (start, goal)]
     info: dict[str, Any] = {"start_moved": ends[0].moved, "goal_moved": ends[1].moved}
+    per = space.periodic
     for name, end in zip(("q_start", "q_goal"), ends):
-        why = endpoint_problem(name, end, opts["tol"])
+        why = endpoint_problem(name, end, opts["tol"]) or moved_problem(name, end, max_move, "max_endpoint_move")
         if why:
-            return failed_plan(PLANNER, why, clock, task.n, start, info=info)
+            return failed_plan(PLANNER, why, clock, task.n, start, info=info, periodic=per)
     start, goal = ends[0].q, ends[1].q
     why = collision_problem(["q_start", "q_goal"], torch.stack((start, goal)), clearance)
     if why:
-        return failed_plan(PLANNER, why, clock, task.n, start, info=info)
+        return failed_plan(PLANNER, why, clock, task.n, start, info=info, periodic=per)
     with clock("trace"):
         samples = sample_manifold(task, tgt[0], step=opts["step"], tol=opts["tol"], q0=start[None], n_walk_starts=1,
                                   max_components=1, periodic=periodic, respect_limits=respect_limits,
                                   max_steps=max_steps, max_samples=max_samples, on_budget="ignore", seed=seed,
-                                  collision=clearance.fn, collision_margin=clearance.margin)
+                                  collision=clearance.checked_fn, collision_margin=clearance.margin)
     info.update(samples=len(samples), closed=bool(samples.settings["closed"][0]) if samples.settings.get("closed")
                 is not None else False, blocked=samples.settings.get("blocked", []))
     with clock("graph"):
         graph, why = _sample_graph(samples, start, goal, space, link)
     if why:
-        return failed_plan(PLANNER, why, clock, task.n, start, info=info)
+        return failed_plan(PLANNER, why, clock, task.n, start, info=info, periodic=per)
     plan = _route_densify_check(task, tgt, graph, samples, start, goal, space, clearance, opts, resolution,
                                 between_tol, max_repairs, clock, info)
     plan.timings = clock.timings
@@ -168,7 +185,7 @@ def _route_densify_check(task, tgt: Tensor, graph: Graph, samples, start: Tensor
             route = graph.shortest_route(0, 1)
         if route is None:
             return failed_plan(PLANNER, _no_route_reason(samples, graph, repair), clock, task.n, start,
-                               path=attempt, info={**info, "repairs": repair})
+                               path=attempt, info={**info, "repairs": repair}, periodic=space.periodic)
         coarse = nodes[route]
         with clock("densify"):
             s = torch.arange(len(route), dtype=coarse.dtype, device=coarse.device)
@@ -185,9 +202,9 @@ def _route_densify_check(task, tgt: Tensor, graph: Graph, samples, start: Tensor
             for k in bad:
                 graph.remove_edge(route[k], route[k + 1])
             continue
-        return _success(dense, chk, tgt, opts, info, repair, route, clock)
-    return failed_plan(PLANNER, f"no route passed the dense checks after {max_repairs} repairs", clock, task.n, start,
-                       path=attempt, info=info)
+        return _success(dense, chk, tgt, opts, info, repair, route, clock, space.periodic)
+    return failed_plan(PLANNER, f"no route passed the dense checks after {max_repairs} repairs (max_repairs)", clock,
+                       task.n, start, path=attempt, info={**info, "repairs": max_repairs}, periodic=space.periodic)
 
 
 def _bad_coarse_segments(dense: Densified, chk: PathCheck) -> list[int]:
@@ -200,15 +217,16 @@ def _bad_coarse_segments(dense: Densified, chk: PathCheck) -> list[int]:
 
 
 def _success(dense: Densified, chk: PathCheck, tgt: Tensor, opts: dict, info: dict, repairs: int,
-             route: list[int], clock: StageClock) -> ManifoldPlan:
+             route: list[int], clock: StageClock, periodic: Tensor) -> ManifoldPlan:
     max_res = float(dense.residual_norm.max())
     T = dense.q.shape[0]
     ok = max_res <= opts["tol"] and dense.max_gap <= opts["max_gap"] + 1e-12
     reason = "" if ok else (f"a waypoint's residual {max_res:.3g} exceeds tol {opts['tol']:g} or a gap "
                             f"{dense.max_gap:.3g} exceeds max_gap")
-    return ManifoldPlan(path=dense.q, success=ok, reason=reason, max_residual=max_res,
+    return ManifoldPlan(path=unwrap_path(dense.q, periodic), success=ok, reason=reason, max_residual=max_res,
                         min_clearance=chk.min_clearance, timings=clock.timings,
                         targets=tgt.expand(T, -1).clone(),
                         constrained=torch.ones(T, dtype=torch.bool, device=dense.q.device),
                         max_gap=dense.max_gap, max_between_residual=dense.max_between_residual, planner=PLANNER,
-                        info={**info, "repairs": repairs, "route_nodes": len(route), "rounds": dense.rounds})
+                        info={**info, "repairs": repairs, "route_nodes": len(route), "rounds": dense.rounds},
+                        periodic=periodic)

@@ -40,15 +40,18 @@ from ..space import JointSpace, resolve_space
 from .collision import Clearance
 from .common import (
     check_configuration,
+    check_count,
+    check_move_limit,
     check_options,
     check_path,
     check_task,
     collision_problem,
     endpoint_problem,
+    moved_problem,
     onto_manifold,
 )
 from .densify import densify_path, project_rows, track_rows
-from .plan import ManifoldPlan, StageClock, failed_plan
+from .plan import ManifoldPlan, StageClock, failed_plan, unwrap_path
 from .targets import align_family, family_interpolator
 
 Tensor = torch.Tensor
@@ -63,7 +66,7 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
                    on_unreachable: str = "raise", check_resolution: float | None = None,
                    periodic: Tensor | bool | None = None, respect_limits: bool | None = None,
                    max_jump: float = 1.0, max_steps: int = 30, max_repairs: int = 10,
-                   seed: int | None = 0) -> ManifoldPlan:
+                   max_endpoint_move: float | None = 0.1, seed: int | None = 0) -> ManifoldPlan:
     """A path from ``q_start`` through the manifolds of ``targets`` in order (module docstring).
 
     Args:
@@ -87,8 +90,16 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
             would switch branches of the manifolds rather than follow them).
         max_steps: tracing steps per direction of every layer's manifold (the layers cover about
             ``max_steps * step`` of self-motion either way of the tracked configuration).
-        max_repairs: DP routes tried after a transition fails.
+        max_repairs: DP routes tried after a transition fails (each failed transition is forbidden; they are
+            listed in ``info["forbidden"]`` as ``(t, i, j)``: sample ``i`` of layer ``t - 1`` to sample ``j`` of
+            layer ``t``, layer 0 the start and layer ``t`` the kept target ``t``).
+        max_endpoint_move: the most (rad) the start may move when it is brought onto the first target's manifold;
+            farther is a failure saying so (``None``: any move, ``info["start_moved"]``).
         seed: random seed of the sampler's guesses.
+
+    Returns:
+        :class:`ManifoldPlan`; its ``path`` is continuous (periodic joints unwrapped along it from a wrapped start,
+        every step the short way round), ``plan.wrapped_path`` the same rows wrapped to ``[-pi, pi)``.
     """
     clock = StageClock()
     with clock("check"):
@@ -96,9 +107,11 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
         opts = check_options(step=step, max_gap=max_gap, tol=tol, max_jump=max_jump)
         if on_unreachable not in ON_UNREACHABLE:
             raise ManifoldError(f"on_unreachable must be one of {ON_UNREACHABLE}, got {on_unreachable!r}")
-        if int(smooth_iterations) < 0 or int(max_steps) < 1:
-            raise ManifoldError(f"smooth_iterations must be >= 0 and max_steps >= 1, got {smooth_iterations!r} and "
-                                f"{max_steps!r}")
+        smooth_iterations = check_count(smooth_iterations, "smooth_iterations")
+        max_steps = check_count(max_steps, "max_steps", 1)
+        max_components = check_count(max_components, "max_components", 1)
+        max_repairs = check_count(max_repairs, "max_repairs")
+        max_move = check_move_limit(max_endpoint_move, "max_endpoint_move")
         space = resolve_space(task, periodic, respect_limits)
         fam = task.check_target(targets)
         if fam.shape[0] < 2:
@@ -111,9 +124,11 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
     with clock("onto"):
         end = onto_manifold(task, fam[:1], start, opts["tol"], space)
     info: dict[str, Any] = {"start_moved": end.moved}
-    why = endpoint_problem("q_start", end, opts["tol"]) or collision_problem(["q_start"], end.q[None], clearance)
+    per = space.periodic
+    why = (endpoint_problem("q_start", end, opts["tol"]) or moved_problem("q_start", end, max_move, "max_endpoint_move")
+           or collision_problem(["q_start"], end.q[None], clearance))
     if why:
-        return failed_plan(PLANNER, why, clock, task.n, start, info=info)
+        return failed_plan(PLANNER, why, clock, task.n, start, info=info, periodic=per)
     start = end.q
     with clock("track"):
         seeds = track_family(task, fam, start, opts["tol"], space)
@@ -126,16 +141,17 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
         dense, chk, bad = _densify_and_check(task, target_at, seeds, space, clearance, opts, between_tol,
                                              resolution, clock)
         if not bad:
-            return _success(dense, chk, target_at, opts, {**info, "route": "tracked", "skipped_targets": []}, clock)
+            return _success(dense, chk, target_at, opts, {**info, "route": "tracked", "skipped_targets": []}, clock,
+                            per)
     with clock("sample"):
         samples, kept, why = _sample_family(task, fam, seeds, opts, clearance, max_components, on_unreachable,
                                             periodic, respect_limits, seed, max_steps)
     if why:
-        return failed_plan(PLANNER, why, clock, task.n, start, info=info)
+        return failed_plan(PLANNER, why, clock, task.n, start, info=info, periodic=per)
     info.update(samples=len(samples), skipped_targets=[t for t in range(fam.shape[0]) if t not in kept])
-    layers, why = _layers(samples, kept, start)
+    layers, why = _layers(samples, kept, start, max_components, max_steps)
     if why:
-        return failed_plan(PLANNER, why, clock, task.n, start, info=info)
+        return failed_plan(PLANNER, why, clock, task.n, start, info=info, periodic=per)
     family = align_family(task, fam[kept])
     target_at = family_interpolator(task, family)
     return _plan_layers(task, family, target_at, layers, space, clearance, opts, between_tol, resolution,
@@ -164,7 +180,7 @@ def _sample_family(task, fam: Tensor, seeds: Tensor, opts: dict, clearance: Clea
             samples = sample_manifold(task, fam, step=opts["step"], tol=opts["tol"], q0=_own_seeds(seeds, fam),
                                       max_components=int(max_components), periodic=periodic,
                                       respect_limits=respect_limits, on_budget="ignore", on_unreachable="skip",
-                                      seed=seed, collision=clearance.fn, collision_margin=clearance.margin,
+                                      seed=seed, collision=clearance.checked_fn, collision_margin=clearance.margin,
                                       max_steps=int(max_steps))
     except UnreachableTargetError as err:  # no target at all was reached
         if on_unreachable == "fail":
@@ -183,16 +199,21 @@ def _sample_family(task, fam: Tensor, seeds: Tensor, opts: dict, clearance: Clea
     return samples, kept, None
 
 
-def _layers(samples, kept: list[int], start: Tensor) -> tuple[list[Tensor], str | None]:
-    """``[start (1, n), free samples of target kept[1] (N_1, n), ...]`` or why a layer is empty."""
+def _layers(samples, kept: list[int], start: Tensor, max_components: int, max_steps: int
+            ) -> tuple[list[Tensor], str | None]:
+    """``[start (1, n), free samples of target kept[1] (N_1, n), ...]`` or why a layer is empty (naming the knobs
+    that sample more of the target's manifold)."""
     free = samples.free if samples.free is not None else torch.ones(len(samples), dtype=torch.bool)
     layers = [start[None]]
     for t in kept[1:]:
         mine = samples.task_index == t
         q = samples.q[mine & free]
         if q.shape[0] == 0:
-            return layers, (f"no free configuration reaches target {t}: all {int(mine.sum())} samples of its manifold "
-                            "are in collision")
+            comps = int(samples.component[mine].unique().numel())
+            return layers, (f"no free configuration reaches target {t}: all {int(mine.sum())} samples of the "
+                            f"{comps} component(s) of its manifold sampled are in collision; other components may be "
+                            f"free: raise max_components (now {max_components}), or max_steps (now {max_steps}) "
+                            "to trace farther along the sampled one")
         layers.append(q)
     return layers, None
 
@@ -358,7 +379,8 @@ def _plan_layers(task, family: Tensor, target_at, layers: list[Tensor], space: J
     forbidden: set[tuple[int, int, int]] = set()
     attempt = None
     dead = -1
-    for repair in range(max_repairs + 1):
+    repair = 0
+    for repair in range(max_repairs + 1):  # noqa: B007  (the count is reported)
         with clock("layers"):
             route, dead = shortest_through_layers(layers, space, forbidden, max_jump)
         if route is None:
@@ -366,21 +388,26 @@ def _plan_layers(task, family: Tensor, target_at, layers: list[Tensor], space: J
         raw = torch.stack([layers[t][i] for t, i in enumerate(route)])
         with clock("refine"):
             smooth, its = smooth_on_manifolds(task, raw, family, space, clearance, opts["tol"], iterations)
-        for coarse, refined in ((smooth, True), (raw, False)):  # the smoothed path, else the layer samples
+        moved = not torch.equal(smooth, raw)
+        for coarse, refined in ((smooth, moved), (raw, False)):  # the smoothed path, else the layer samples
             dense, chk, bad = _densify_and_check(task, target_at, coarse, space, clearance, opts, between_tol,
                                                  resolution, clock)
             attempt = dense.q
             if not bad:
                 return _success(dense, chk, target_at, opts, {**info, "route": "layers", "repairs": repair,
-                                                               "smooth_iterations": its, "smoothed": refined}, clock)
-            if its == 0 or not set(bad) - set(dense.bad_segments):
+                                                               "forbidden": sorted(forbidden),
+                                                               "smooth_iterations": its, "smoothed": refined}, clock,
+                                space.periodic)
+            if not moved or not set(bad) - set(dense.bad_segments):
                 break  # nothing smoothed, or only densification failed: the layer samples fail alike
         forbidden |= {(k + 1, route[k], route[k + 1]) for k in bad}
-    where = f"no allowed route reaches layer {dead} of {len(layers)}" if dead >= 0 else "the routes tried all failed"
+    where = (f"no allowed route reaches layer {dead} of {len(layers)}" if dead >= 0 else
+             f"the {repair + 1} routes tried all failed (max_repairs={max_repairs})")
     reason = (f"no route through the layers passed the checks: {where} (free samples of consecutive layers farther "
               f"than max_jump={max_jump:g} rad apart, or {len(forbidden)} layer transitions failed densification or "
-              "the collision check)")
-    return failed_plan(PLANNER, reason, clock, task.n, layers[0][0], path=attempt, info=info)
+              "the collision check; a larger max_jump, max_components or max_repairs gives the layers more routes)")
+    return failed_plan(PLANNER, reason, clock, task.n, layers[0][0], path=attempt,
+                       info={**info, "repairs": repair, "forbidden": sorted(forbidden)}, periodic=space.periodic)
 
 
 def _densify_and_check(task, target_at, coarse: Tensor, space: JointSpace, clearance: Clearance, opts: dict,
@@ -397,13 +424,13 @@ def _densify_and_check(task, target_at, coarse: Tensor, space: JointSpace, clear
     return dense, chk, bad
 
 
-def _success(dense, chk, target_at, opts: dict, info: dict, clock: StageClock) -> ManifoldPlan:
+def _success(dense, chk, target_at, opts: dict, info: dict, clock: StageClock, periodic: Tensor) -> ManifoldPlan:
     max_res = float(dense.residual_norm.max())
     ok = max_res <= opts["tol"] and dense.max_gap <= opts["max_gap"] + 1e-12
     reason = "" if ok else f"a waypoint's residual {max_res:.3g} exceeds tol {opts['tol']:g}"
     T = dense.q.shape[0]
-    return ManifoldPlan(path=dense.q, success=ok, reason=reason, max_residual=max_res,
+    return ManifoldPlan(path=unwrap_path(dense.q, periodic), success=ok, reason=reason, max_residual=max_res,
                         min_clearance=chk.min_clearance, timings=clock.timings, targets=target_at(dense.s),
                         constrained=torch.ones(T, dtype=torch.bool, device=dense.q.device), max_gap=dense.max_gap,
                         max_between_residual=dense.max_between_residual, planner=PLANNER,
-                        info={**info, "s": dense.s, "rounds": dense.rounds})
+                        info={**info, "s": dense.s, "rounds": dense.rounds}, periodic=periodic)

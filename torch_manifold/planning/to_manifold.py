@@ -31,12 +31,12 @@ from typing import Any
 import torch
 
 from ..errors import ManifoldError, ManifoldTypeError
-from ..field import check_field, field_dtype, field_samples, query_finite
+from ..field import check_device, check_field, field_dtype, field_samples, query_finite
 from ..space import JointSpace, resolve_space
 from ..validation import as_batch
 from .collision import Clearance, segment_points
-from .common import check_options, check_path, collision_problem
-from .plan import ManifoldPlan, StageClock, failed_plan
+from .common import check_count, check_options, check_path, collision_problem
+from .plan import ManifoldPlan, StageClock, failed_plan, unwrap_path
 
 Tensor = torch.Tensor
 
@@ -155,32 +155,32 @@ def plan_to_manifold(field, q_start: Tensor, collision: Any = None, task=None, t
             raise ManifoldError(f"task has n={task.n} joints but the field is defined on dimension {n}")
         opts = check_options(max_gap=max_gap, tol=tol, field_tol=field_tol, manifold_weight=manifold_weight,
                              safety=safety)
-        if int(horizon) < 1 or int(n_candidates) < 1 or int(iterations) < 0:
-            raise ManifoldError(f"horizon and n_candidates must be >= 1 and iterations >= 0, got {horizon}, "
-                                f"{n_candidates}, {iterations}")
+        horizon, n_candidates = check_count(horizon, "horizon", 1), check_count(n_candidates, "n_candidates", 1)
+        iterations, escalations = check_count(iterations, "iterations"), check_count(escalations, "escalations")
         dtype = field_dtype(field)
         space = resolve_space(task, periodic, respect_limits) if task is not None else JointSpace(
             torch.zeros(n, dtype=torch.bool))
         start = _check_start(q_start, n, dtype, space)
+        goals = None if goals is None else _check_goals(goals, n, start)
         tgt = task.check_target(target) if task is not None else None
         clearance = Clearance(collision, collision_margin)
         resolution = opts["max_gap"] / 5 if check_resolution is None else check_options(
             check_resolution=check_resolution)["check_resolution"]
     why = collision_problem(["q_start"], start[None], clearance)
     if why:
-        return failed_plan(PLANNER, why, clock, n, start)
+        return failed_plan(PLANNER, why, clock, n, start, periodic=space.periodic)
     with clock("goals"):
-        aims, why = _goals(field, start, goals, task, tgt, clearance, space, int(n_candidates), seed,
+        aims, why = _goals(field, start, goals, task, tgt, clearance, space, n_candidates, seed,
                            clearance.margin + opts["safety"])
     if why:
-        return failed_plan(PLANNER, why, clock, n, start)
+        return failed_plan(PLANNER, why, clock, n, start, periodic=space.periodic)
     traj = _straight_lines(start, aims, int(horizon), space)
     cost = ReachCost(field, start, clearance, space, opts["manifold_weight"], float(smoothness_weight),
                      float(collision_weight), opts["safety"], temperature)
     escalation = 0
-    for escalation in range(int(escalations) + 1):  # noqa: B007  (on failure: collision weight x10, warm start)
+    for escalation in range(escalations + 1):  # noqa: B007  (on failure: collision weight x10, warm start)
         with clock("optimise"):
-            traj = _run_method(method, cost, traj, field, start, aims, int(horizon), int(iterations), mppi_options)
+            traj = _run_method(method, cost, traj, field, start, aims, horizon, iterations, mppi_options)
             with torch.no_grad():
                 order = torch.argsort(cost(traj)).tolist()
         plan = _finish(traj, order, start, task, tgt, field, clearance, space, opts, resolution, clock)
@@ -215,6 +215,22 @@ def _check_start(q: Any, n: int, dtype: torch.dtype, space: JointSpace) -> Tenso
     return q
 
 
+def _check_goals(goals: Any, n: int, start: Tensor) -> Tensor:
+    """``goals`` as finite ``(K, n)`` rows in the start's dtype and device (one ``(n,)`` goal as ``K = 1``)."""
+    if not isinstance(goals, torch.Tensor):
+        raise ManifoldTypeError(f"goals must be a torch.Tensor of shape (K, {n}), got {type(goals).__name__}")
+    if goals.dim() == 1:
+        goals = goals[None]
+    if goals.dim() != 2 or goals.shape[1] != n or goals.shape[0] == 0:
+        raise ManifoldError(f"goals must be configurations of shape (K, {n}) with K >= 1, got {tuple(goals.shape)}")
+    if not goals.is_floating_point() or not bool(torch.isfinite(goals).all()):
+        bad = int((~torch.isfinite(goals.double())).any(-1).sum()) if goals.is_floating_point() else goals.shape[0]
+        raise ManifoldError(f"goals must be finite floating-point configurations: {bad} of {goals.shape[0]} rows "
+                            f"are not (dtype {goals.dtype})")
+    check_device(goals, start.device, "goals", "q_start")
+    return goals.detach().to(start.dtype)
+
+
 def _goals(field, start: Tensor, goals: Tensor | None, task, tgt: Tensor | None, clearance: Clearance,
            space: JointSpace, k: int, seed: int | None, roomy: float) -> tuple[Tensor, str | None]:
     """``k`` free goal configurations near ``start`` (step 1) or why there are none; goals with clearance above
@@ -222,7 +238,7 @@ def _goals(field, start: Tensor, goals: Tensor | None, task, tgt: Tensor | None,
     from ..projection import farthest_point_indices
 
     if goals is not None:
-        cand, dist = _usable(goals.detach().to(start.dtype).reshape(-1, start.shape[0]), clearance, space)
+        cand, dist = _usable(goals, clearance, space)
         if cand.shape[0] == 0:
             return start[None], "none of the given goals is free and inside the joint limits"
     else:
@@ -364,9 +380,11 @@ def _finish(traj: Tensor, order: list[int], start: Tensor, task, tgt: Tensor | N
         constrained = torch.zeros(T, dtype=torch.bool, device=path.device)
         constrained[-1] = True
         gaps = torch.linalg.vector_norm(space.wrap(torch.diff(path, dim=0)), dim=-1)
-        return ManifoldPlan(path=path, success=True, max_residual=res, min_clearance=chk.min_clearance,
+        return ManifoldPlan(path=unwrap_path(path, space.periodic), success=True, max_residual=res,
+                            min_clearance=chk.min_clearance,
                             targets=None if tgt is None else tgt.expand(T, -1).clone(), constrained=constrained,
                             max_gap=float(gaps.max()) if gaps.numel() else 0.0, planner=PLANNER,
-                            info={"candidate": b, "rejected": reasons})
+                            info={"candidate": b, "rejected": reasons}, periodic=space.periodic)
     reason = "no optimised candidate passed the checks: " + "; ".join(dict.fromkeys(reasons))
-    return failed_plan(PLANNER, reason, clock, start.shape[0], start, path=path, info={"rejected": reasons})
+    return failed_plan(PLANNER, reason, clock, start.shape[0], start, path=path, info={"rejected": reasons},
+                       periodic=space.periodic)
