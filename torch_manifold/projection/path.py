@@ -8,6 +8,7 @@ import torch
 
 from ..errors import ManifoldError
 from ..field import Field, FieldQuery, check_device, field_batch, query_finite, select_query, working_dtype
+from ..space import resolve_space
 from ..tasks.base import TaskMap
 from ..validation import check_positive
 from .compat import renamed_attribute
@@ -26,7 +27,8 @@ class ManifoldPath:
         lengths: ``(B,)`` long, number of waypoints per path (start included): ``accepted_steps + 1``.
         distance: ``(B,)`` field distance at each path's final point.
         converged: ``(B,)`` bool, the stated criterion at the final point: with a task, its residual norm
-            ``<= task_tol``; without one, ``field_converged``.
+            ``<= task_tol`` inside the task's enforced joint limits (else status ``"out_of_limits"``); without one,
+            ``field_converged``.
         residual_norm: ``(B,)`` task residual norm at the final point when a task was given.
         field_converged: ``(B,)`` bool, final field distance ``<= tol`` (and not beyond the field's reach).
         verdict: the masks behind :attr:`status_code` (:class:`~torch_manifold.projection.status.RowVerdict`);
@@ -142,7 +144,9 @@ def path_to_manifold(
     path also ends when that length falls below ``min_step``.
 
     Returns a :class:`ManifoldPath`; its ``points`` are waypoints in joint space, suitable as a
-    joint-space trajectory whose consecutive waypoints are at most ``step_size`` apart. float16/bfloat16
+    joint-space trajectory whose consecutive waypoints are at most ``step_size`` apart (continuous: a periodic
+    joint is not wrapped along the path, so a path that crosses ``+-pi`` leaves ``[-pi, pi)`` the short way
+    round; with a task, an end point outside its enforced joint limits is not converged). float16/bfloat16
     ``q0`` are walked in float32 and returned in their dtype; an empty batch gives empty paths.
     """
     step_size, tol = check_positive(step_size, "step_size"), check_positive(tol, "tol")
@@ -183,14 +187,16 @@ def _finish(field: Field, pts: Tensor, lengths: Tensor, w: _Walk, tol: float, ta
     d = res.distance
     cap = getattr(field, "max_distance", None)
     verdict = field_outcome(d, res.gradient, d, tol, None if cap is None else float(cap), w.stalled)
-    met, residual_norm = verdict.field_converged, None
+    met, residual_norm, inside = verdict.field_converged, None, None
     if task is not None and target is not None:
         if end.shape[0] == 0:
             residual_norm = torch.zeros(0, dtype=task.dtype, device=end.device)
         else:
             residual_norm = task.residual(end, target).norm(dim=-1)
         met = residual_norm <= task_tol
-    converged, verdict = final_status(met, None, verdict)
+        space = resolve_space(task)
+        inside = space.inside(end) if space.enforces_limits else None
+    converged, verdict = final_status(met, None, verdict, inside)
     return ManifoldPath(pts, lengths, d.to(end.dtype), converged, residual_norm, verdict.field_converged, verdict)
 
 

@@ -65,7 +65,7 @@ def solve_ik(task, target: Tensor, q0: Tensor, tol: float = 1e-6, max_iter: int 
     t = task.check_target(target, q.shape[0])
     res = solve(task, q, t, tol, int(max_iter), DampedStep(damping=float(damping), max_step=float(max_step)),
                 "freeze", wrap=space.constrain)
-    out = IKResult(res.q, res.residual_norm, res.converged, res.iterations)
+    out = IKResult(res.q, res.residual_norm, res.converged & space.inside(res.q), res.iterations)
     if single:
         return IKResult(out.q[0], out.residual_norm[0], out.converged[0], out.iterations)
     return out
