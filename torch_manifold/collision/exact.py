@@ -120,7 +120,10 @@ class MeshGeometry:
                  held_joints: dict[str, float], package_dirs: PackageDirs = None, urdf_dir: Path | None = None,
                  convex: bool = True) -> None:
         pin = _pinocchio()
-        self._pin = pin
+        import coal
+
+        self._pin, self._coal = pin, coal
+        self._request = coal.DistanceRequest()  # coal's default guess for every query (see _distance)
         self.convex = bool(convex)
         text = _absolute_meshes(urdf_text, urdf_dir, package_dirs)
         try:
@@ -214,16 +217,15 @@ class MeshGeometry:
         self._obstacle_object: dict[int, int] = {}
         base = self._base_placement()
         for i, ob in enumerate(obstacles):
-            if ob.kind not in ("sphere", "box", "capsule"):
+            if not isinstance(ob, (Sphere, Box, Capsule)):  # a PointCloud (its kind is "sphere" too) has none here
                 continue
             shape, T = _coal_shape(ob)
             self._obstacle_object[i] = len(gm.geometryObjects)
             gm.addGeometryObject(pin.GeometryObject(f"obstacle_{i}", 0, pin.SE3(base @ T), shape))
         self.obstacles = list(obstacles)
         self.geometry_model = gm
-        self._pairs: dict[tuple[int, int], int] = {}
         self._geometry_data = pin.GeometryData(gm)
-        self._stale = False
+        self._shapes = [obj.geometry for obj in gm.geometryObjects]
         return self
 
     def _base_placement(self) -> np.ndarray:
@@ -264,15 +266,6 @@ class MeshGeometry:
         return out
 
     # ------------------------------------------------------------------ distances
-    def _pair_index(self, a: int, b: int) -> int:
-        """Index of the collision pair of geometry objects ``a, b`` (registered on first use)."""
-        key = (min(a, b), max(a, b))
-        if key not in self._pairs:
-            self.geometry_model.addCollisionPair(self._pin.CollisionPair(*key))
-            self._pairs[key] = len(self._pairs)
-            self._stale = True  # the geometry data is sized by the pairs: rebuilt before the next placement
-        return self._pairs[key]
-
     def _objects(self, name: str | int) -> list[int]:
         """Geometry objects of a link name, or of a world obstacle index."""
         if isinstance(name, str):
@@ -284,24 +277,23 @@ class MeshGeometry:
             raise CollisionError(f"obstacle {name!r} has no exact geometry ({kind}; obstacles: {self.obstacles})")
         return [self._obstacle_object[name]]
 
-    def _element_pairs(self, pairs: Sequence[tuple[str | int, str | int]]) -> list[list[int]]:
-        """For each pair of links / obstacles, the collision pair indices of their elements."""
-        out = []
-        for a, b in pairs:
-            out.append([self._pair_index(i, j) for i in self._objects(a) for j in self._objects(b)])
-        return out
+    def _element_pairs(self, pairs: Sequence[tuple[str | int, str | int]]) -> list[list[tuple[int, int]]]:
+        """For each pair of links / obstacles, the pairs of their geometry objects."""
+        return [[(i, j) for i in self._objects(a) for j in self._objects(b)] for a, b in pairs]
 
     def _placed(self, q_pin: np.ndarray) -> None:
         pin = self._pin
-        if self._stale:
-            self._geometry_data = pin.GeometryData(self.geometry_model)
-            self._stale = False
         pin.forwardKinematics(self.model, self.data, q_pin)
         pin.updateGeometryPlacements(self.model, self.data, self.geometry_model, self._geometry_data)
 
-    def _distance(self, element_pairs: list[int]) -> float:
-        compute, gm, gd = self._pin.computeDistance, self.geometry_model, self._geometry_data
-        return min(float(compute(gm, gd, k).min_distance) for k in element_pairs)
+    def _distance(self, element_pairs: list[tuple[int, int]]) -> float:
+        """Smallest signed distance over pairs of placed geometry objects: one ``coal.distance`` each, from coal's
+        default guess (pinocchio's ``computeDistance`` starts from the previous query's cached guess, which on
+        nearly touching hulls returned -3.8 mm where the hulls are 0.1 mm apart)."""
+        shapes, placed, request = self._shapes, self._geometry_data.oMg, self._request
+        distance, result = self._coal.distance, self._coal.DistanceResult
+        return min(float(distance(shapes[i], placed[i], shapes[j], placed[j], request, result()))
+                   for i, j in element_pairs)
 
     def distances(self, q: torch.Tensor | np.ndarray, pairs: Sequence[tuple[str | int, str | int]]) -> np.ndarray:
         """``(B, P)`` float64 signed distances (m) of ``pairs`` at ``q: (B, n)``: a pair names two links, or a link

@@ -29,7 +29,8 @@ def check_collision(collision: Any, q: Tensor, margin: float = 0.0) -> tuple[Ten
     """``free (B,)`` bool and, when the checker reports distances, ``clearance (B,)`` of ``q: (B, n)``.
 
     ``collision`` is a :class:`~torch_manifold.collision.CollisionModel` (signed distance, ``is_free``) or any
-    callable ``q -> (B,)`` returning bools (free) or signed distances in metres (free when ``> margin``).
+    callable ``q -> (B,)`` returning bools (free) or signed distances in metres (free when ``> margin``; a
+    checker with ``decide_free(q, distances, margin)``, as a ``CollisionModel`` with its narrow phase, decides).
     """
     if not callable(collision):
         raise ManifoldTypeError(f"collision must be a CollisionModel or a callable q -> (B,), "
@@ -41,7 +42,8 @@ def check_collision(collision: Any, q: Tensor, margin: float = 0.0) -> tuple[Ten
                                 f"{type(out).__name__} {tuple(getattr(out, 'shape', ()))}")
     if out.dtype == torch.bool:
         return out, None
-    return out > margin, out
+    decide = getattr(collision, "decide_free", None)  # a CollisionModel's narrow phase decides its overshoot band
+    return (out > margin if decide is None else decide(q, out, margin)), out
 
 
 def label_paths(keys: np.ndarray, free: np.ndarray, closed: np.ndarray
