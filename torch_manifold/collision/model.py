@@ -42,6 +42,7 @@ from ._kernels import closest_world, self_min, self_pair, self_rows, world_pair,
 from .compiled_clearance import smooth_clearance
 from .errors import CollisionError
 from .motion import lever_arms, variable_rates
+from .narrow import NarrowPhase
 from .robot import RobotSpheres, build_robot_spheres, checkable_pairs
 from .shapes import Obstacle, check_obstacles, pack_obstacles, positive
 from .srdf import disabled_pairs
@@ -105,11 +106,15 @@ class CollisionModel(nn.Module):
         package_dirs: where ``package://`` meshes live (``{"pkg": path}`` or a list of folders).
         smooth: default temperature (m) of the smooth min, ``None`` for the hard min.
         chunk: configurations per chunk of the batch (bounds memory).
+        narrow_phase: decide the configurations the spheres call colliding within their overshoot band by exact
+            distances (:mod:`.narrow`; coal through pinocchio): ``None`` (default) where pinocchio and coal are
+            installed, ``True`` always (raises without them), ``False`` the spheres alone.
 
     Attributes: ``chain`` (a private copy of the compiled chain), ``link_names``, ``skipped_links``,
     ``overshoot`` (per link), ``max_overshoot`` (the bound met), ``self_pairs`` (link-name pairs checked),
-    ``excluded_pairs`` (``{pair: reason}``), ``held_joints``, ``obstacles``, buffers ``radii (S,)``,
-    ``sphere_link (S,)``.
+    ``excluded_pairs`` (``{pair: reason}``), ``held_joints``, ``obstacles``, ``narrow_phase`` (the
+    :class:`~torch_manifold.collision.narrow.NarrowPhase` of the hard decision, ``None`` for the spheres alone;
+    :attr:`hard_test` says which), buffers ``radii (S,)``, ``sphere_link (S,)``.
     """
 
     radii: Tensor
@@ -132,7 +137,7 @@ class CollisionModel(nn.Module):
                  allowed_collisions: Sequence[tuple[str, str]] = (), max_overshoot: float = 0.03,
                  joint_values: Mapping[str, float] | None = None, links: Sequence[str] | None = None,
                  package_dirs: PackageDirs = None, smooth: float | None = None, chunk: int = 1024,
-                 max_spheres: int = 64) -> None:
+                 max_spheres: int = 64, narrow_phase: bool | None = None) -> None:
         super().__init__()
         from ..kinematics.urdf_source import read_urdf_text
 
@@ -171,6 +176,7 @@ class CollisionModel(nn.Module):
         self._register_spheres(geo, pairs)
         self.obstacles: list[Obstacle] = []
         self.set_obstacles(obstacles)
+        self.narrow_phase: NarrowPhase | None = NarrowPhase.configured(narrow_phase)
 
     def _apply(self, fn, *args, **kwargs):
         out = super()._apply(fn, *args, **kwargs)
@@ -468,8 +474,26 @@ class CollisionModel(nn.Module):
 
     @torch.no_grad()
     def is_free(self, q: Tensor, margin: float = 0.0) -> Tensor:
-        """``(B,)`` bool: clearance ``> margin`` (hard min; conservative, see the module docstring)."""
-        return self.forward(q, smooth=None) > float(margin)
+        """``(B,)`` bool (``()`` for a single ``(n,)``): free at ``margin``, by :meth:`decide_free` of the hard min
+        (conservative: the spheres' answer, with the narrow phase deciding their overshoot band)."""
+        q, single = as_batch(q, self.n)
+        free = self.decide_free(q, self.forward(q, smooth=None), margin)
+        return free[0] if single else free
+
+    @torch.no_grad()
+    def decide_free(self, q: Tensor, clearance: Tensor, margin: float = 0.0) -> Tensor:
+        """``(B,)`` bool: ``q: (B, n)`` free at ``margin`` given its hard-min clearance ``(B,)`` (``forward(q)``):
+        ``clearance > margin``, and where that is False within the spheres' overshoot band, the exact distances of
+        the :attr:`narrow_phase` (:mod:`.narrow`) decide."""
+        margin = float(margin)
+        if self.narrow_phase is None or q.shape[0] == 0:
+            return clearance > margin
+        return self.narrow_phase.decide(self, q, clearance, margin)
+
+    @property
+    def hard_test(self) -> str:
+        """Which test :meth:`is_free` makes: ``"spheres"`` or ``"spheres + exact narrow phase"``."""
+        return "spheres" if self.narrow_phase is None else "spheres + exact narrow phase"
 
     def free_fn(self, margin: float = 0.0) -> Callable[[Tensor], Tensor]:
         """A plain callable ``q (B, n) -> (B,) bool`` (:meth:`is_free` at ``margin``) for samplers and planners."""
