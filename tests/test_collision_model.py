@@ -210,7 +210,7 @@ def test_smooth_min_is_a_lower_bound(model):
 def test_batching_dtype_and_world_replacement(model):
     q = _configs(9, seed=5)
     m = CollisionModel.from_task(robots.load("panda"), obstacles=_world(), chunk=4)
-    full = CollisionModel.from_task(robots.load("panda"), obstacles=_world())
+    full = CollisionModel.from_task(robots.load("panda"), obstacles=_world(), narrow_phase=False)  # spheres alone
     assert torch.allclose(m(q), full(q), atol=1e-12)
     single = full(q[0])
     assert single.shape == () and torch.allclose(single, full(q[:1])[0])
