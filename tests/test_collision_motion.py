@@ -33,7 +33,8 @@ UPPER = torch.tensor([2.9, 1.76, 2.9, -0.07, 2.9, 3.75, 2.9], dtype=torch.float6
 @pytest.fixture(scope="module")
 def model():
     return CollisionModel.from_task(PANDA, obstacles=[Sphere([0.45, 0.1, 0.5], 0.1),
-                                                      Box([0.3, -0.35, 0.35], [0.05, 0.1, 0.05])])
+                                                      Box([0.3, -0.35, 0.35], [0.05, 0.1, 0.05])],
+                                    narrow_phase=False)  # the spheres' decision, as the plain checkers below make
 
 
 @pytest.fixture(scope="module")
