@@ -11,10 +11,12 @@ import pytest
 import torch
 
 import torch_manifold as tm
+import torch_manifold.planning.task_path as tp
 from torch_manifold import PlanarArm, sample_manifold
 from torch_manifold.collision.errors import CollisionError
 from torch_manifold.errors import ManifoldError, ManifoldTypeError
 from torch_manifold.planning import plan_self_motion, plan_task_path, plan_to_manifold
+from torch_manifold.space import resolve_space
 
 ARM = PlanarArm((0.3, 0.25, 0.2))
 TARGET = torch.tensor([0.3, 0.4], dtype=torch.float64)
@@ -82,6 +84,16 @@ def test_goals_of_the_wrong_shape_or_not_finite_are_refused_by_name(field, loop)
     assert one.success and one.info["candidates"] == 1
 
 
+def test_given_goals_that_are_all_in_collision_are_a_failure_saying_so(field, loop):
+    goals = loop[:4]
+    near_goals = lambda q: wrap(q[:, None] - goals[None]).norm(dim=-1).min(-1).values - 0.05  # noqa: E731
+    assert float(near_goals(START[None])[0]) > 0
+    plan = plan_to_manifold(field, START, collision=near_goals, task=ARM, target=TARGET, goals=goals)
+    assert not plan.success and plan.reason == "none of the given goals is free and inside the joint limits"
+    ok = plan_to_manifold(field, START, task=ARM, target=TARGET, goals=goals)  # only the checker differs
+    assert ok.success
+
+
 @pytest.mark.parametrize("option, value", [("escalations", -1), ("iterations", -1), ("n_candidates", 1.5),
                                            ("horizon", True)])
 def test_counts_are_checked_before_any_work(field, option, value):
@@ -110,6 +122,14 @@ def test_a_goal_off_the_manifold_fails_naming_the_knob_unless_it_is_allowed(loop
     assert allowed.info["start_moved"] == 0.0
     near = plan_self_motion(ARM, TARGET, loop[10], loop[40] + 0.01)  # a small correction stays a success
     assert near.success and 0 < near.info["goal_moved"] <= 0.1
+
+
+def test_an_unreachable_target_and_an_endpoint_in_collision_are_failures_naming_the_endpoint(loop):
+    out = plan_self_motion(ARM, OUT_OF_REACH, loop[10], loop[40])  # only the target differs from a success
+    assert not out.success and out.reason.startswith("q_start could not be brought onto the manifold")
+    assert float(ARM.residual(loop[10:11], OUT_OF_REACH).norm()) > 0.2
+    hit = plan_self_motion(ARM, TARGET, loop[10], loop[40], collision=ball(loop[10], 0.05))
+    assert not hit.success and hit.reason.startswith("q_start is in collision (signed distance -0.05")
 
 
 def test_samples_blocked_stretches_and_closure_are_the_samplers(loop):
@@ -173,9 +193,6 @@ def family_start():
 def first_layer_route(family_start):
     """The layer route the planner takes when the tracking is blocked (by a ball on its chord 2-3) and nothing
     else is in the way: its layer samples, seen through the public dynamic programme the planner calls."""
-    import torch_manifold.planning.task_path as tp
-    from torch_manifold.space import resolve_space
-
     seeds = tp.track_family(ARM, FAMILY, family_start, 1e-6, resolve_space(ARM))
     mid = wrap(seeds[2] + 0.5 * wrap(seeds[3] - seeds[2]))
     block_tracking = ball(mid, 0.2 * float(wrap(seeds[3] - seeds[2]).norm()))
@@ -210,6 +227,10 @@ def test_a_failed_layer_transition_is_forbidden_and_reported_not_its_neighbours(
     assert (2, route[1], route[2]) in plan.info["forbidden"]  # layer 1's sample to layer 2's: the one that failed
     assert all(t == 2 for t, _, _ in plan.info["forbidden"])  # no transition into layer 1 or 3 was blamed
     assert len(plan.info["forbidden"]) == plan.info["repairs"]
+    seeds = tp.track_family(ARM, FAMILY, family_start, 1e-6, resolve_space(ARM))
+    layers = sample_manifold(ARM, FAMILY, step=0.1, q0=seeds[:, None], max_components=1, on_budget="ignore",
+                             on_unreachable="skip", seed=0, collision=both, max_steps=30)  # what the planner samples
+    assert plan.info["samples"] == len(layers)
     assert float(both(dense(plan.path)).min()) > 0
     assert float(ARM.residual(plan.path, plan.targets).norm(dim=-1).max()) <= 1e-6
 
@@ -248,7 +269,11 @@ def test_an_empty_layer_names_max_components_and_more_components_find_free_sampl
     one = plan_task_path(ARM2, fam, start, collision=free_elsewhere)
     assert not one.success and "are in collision" in one.reason and "max_components (now 1)" in one.reason
     two = plan_task_path(ARM2, fam, start, collision=free_elsewhere, max_components=2)  # only the knob differs
-    assert "are in collision" not in two.reason  # the other loop has free samples in the layer
+    assert "are in collision" not in two.reason  # the other loop has free samples in the layer ...
+    assert "no allowed route reaches layer 1" in two.reason and "max_jump=1" in two.reason  # ... too far to jump to
+    far = lambda q: wrap(q - start).norm(dim=-1)  # noqa: E731
+    other = loops.q[loops.component == 1]
+    assert float(far(other).min()) > 1.0  # the other loop is more than max_jump away from the start
 
 
 def test_a_task_path_start_off_the_manifold_fails_naming_the_knob(family_start):
@@ -258,6 +283,12 @@ def test_a_task_path_start_off_the_manifold_fails_naming_the_knob(family_start):
     assert "max_endpoint_move" in plan.reason
     allowed = plan_task_path(ARM, FAMILY, off, max_endpoint_move=None)
     assert allowed.success and allowed.info["start_moved"] == pytest.approx(float(wrap(allowed.path[0] - off).norm()))
+
+
+def test_a_task_path_whose_first_target_is_out_of_reach_fails_naming_the_start(family_start):
+    fam = torch.stack([OUT_OF_REACH, FAMILY[0]])
+    plan = plan_task_path(ARM, fam, family_start)
+    assert not plan.success and plan.reason.startswith("q_start could not be brought onto the manifold")
 
 
 @pytest.mark.parametrize("option, value", [("max_repairs", -1), ("max_components", 0), ("smooth_iterations", 0.5)])

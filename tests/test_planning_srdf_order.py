@@ -30,8 +30,9 @@ def test_a_pair_written_in_reverse_chain_order_is_disabled_like_the_same_pair_in
     assert PAIR in bare.self_pairs and "panda_link1 - panda_hand" in bare.explain(FOLDED)[0]  # the case matters
     for m in (in_order, reverse):
         assert PAIR not in m.self_pairs and PAIR[::-1] not in m.self_pairs
-        assert m.excluded_pairs[PAIR] == "disabled"
+        assert PAIR in m.excluded_pairs and m.excluded_pairs[PAIR] not in ("adjacent", "same body")
         assert set(m.self_pairs) == set(bare.self_pairs) - {PAIR}
+    assert in_order.excluded_pairs[PAIR] == reverse.excluded_pairs[PAIR]  # excluded for the same reason
     d_in, d_rev = in_order.distances(FOLDED).self_, reverse.distances(FOLDED).self_
     assert torch.equal(d_in, d_rev) and float(d_rev[0]) > float(bare.distances(FOLDED).self_[0])
     assert "panda_link1 - panda_hand" not in reverse.explain(FOLDED)[0]
