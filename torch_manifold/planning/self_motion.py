@@ -85,7 +85,11 @@ def plan_self_motion(task, target: Tensor, q_start: Tensor, q_goal: Tensor, coll
     Returns:
         :class:`ManifoldPlan` (``success=False`` with ``reason`` when no route exists or the checks fail). Its
         ``path`` is continuous (periodic joints unwrapped along it from a wrapped start, every step the short way
-        round); ``plan.wrapped_path`` holds the same configurations wrapped to ``[-pi, pi)``.
+        round); ``plan.wrapped_path`` holds the same configurations wrapped to ``[-pi, pi)``. ``info``:
+        ``start_moved``, ``goal_moved`` (rad the projection moved them), ``samples`` (traced), ``closed`` (the trace
+        closed a loop), ``blocked`` (the sampler's blocked stretches), ``repairs`` (route edges removed and routes
+        tried again), ``route_nodes`` (start, samples and goal of the final coarse route), ``rounds`` (densification
+        rounds).
 
     Raises:
         ManifoldError: bad task, target, configurations (shape, NaN, outside the limits) or options.

@@ -99,7 +99,12 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
 
     Returns:
         :class:`ManifoldPlan`; its ``path`` is continuous (periodic joints unwrapped along it from a wrapped start,
-        every step the short way round), ``plan.wrapped_path`` the same rows wrapped to ``[-pi, pi)``.
+        every step the short way round), ``plan.wrapped_path`` the same rows wrapped to ``[-pi, pi)``. ``info``:
+        ``start_moved`` (rad), ``route`` (``"tracked"``: the plain tracking was the plan; ``"layers"``: the layer
+        programme), ``skipped_targets``, ``samples`` (layer samples drawn), ``repairs`` and ``forbidden`` (see
+        ``max_repairs``), ``smooth_iterations`` (refinement iterations run), ``smoothed`` (the plan is the refined
+        path, which moved the layer samples; False: the layer samples themselves), ``s`` (``(T,)`` every waypoint's
+        path parameter), ``rounds`` (densification rounds).
     """
     clock = StageClock()
     with clock("check"):

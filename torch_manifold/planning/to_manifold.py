@@ -143,6 +143,15 @@ def plan_to_manifold(field, q_start: Tensor, collision: Any = None, task=None, t
             passed.
         seed: random seed of the goal search from the field (a field without usable samples).
         mppi_options: keywords of :func:`~torch_manifold.integrations.mppi.make_mppi` (``method="mppi"``).
+
+    Returns:
+        :class:`ManifoldPlan`, its ``path`` continuous (periodic joints unwrapped along it; ``plan.wrapped_path``
+        wrapped). ``info``: ``method``, ``candidates`` (trajectories optimised), ``escalations`` (resumptions run),
+        ``candidate`` (the index of the one returned), ``rejected`` (why each candidate tried before it, or every
+        candidate of the last round on failure, was refused).
+
+    Raises:
+        ManifoldError: bad field, task, start, goals (shape, non-finite) or options (counts below their minimum).
     """
     clock = StageClock()
     with clock("check"):
@@ -356,7 +365,8 @@ def _finish(traj: Tensor, order: list[int], start: Tensor, task, tgt: Tensor | N
                 path[-1] = space.constrain(ref.q)
                 res = float(torch.linalg.vector_norm(task.linearize(path[-1:], tgt)[0], dim=-1)[0])
                 if res > opts["tol"]:
-                    reasons.append(f"the last waypoint did not reach the manifold (residual {res:.2g})")
+                    reasons.append(f"the last waypoint did not reach the manifold (residual {res:.2g} > tol "
+                                   f"{opts['tol']:g})")
                     continue
             else:
                 from ..projection import project
@@ -385,6 +395,8 @@ def _finish(traj: Tensor, order: list[int], start: Tensor, task, tgt: Tensor | N
                             targets=None if tgt is None else tgt.expand(T, -1).clone(), constrained=constrained,
                             max_gap=float(gaps.max()) if gaps.numel() else 0.0, planner=PLANNER,
                             info={"candidate": b, "rejected": reasons}, periodic=space.periodic)
-    reason = "no optimised candidate passed the checks: " + "; ".join(dict.fromkeys(reasons))
+    reason = ("no optimised candidate passed the checks: " + "; ".join(dict.fromkeys(reasons)) +
+              " (more escalations, iterations, n_candidates or a longer horizon give the optimisation more room; a "
+              "last waypoint off the manifold may also mean the target is out of reach)")
     return failed_plan(PLANNER, reason, clock, start.shape[0], start, path=path, info={"rejected": reasons},
                        periodic=space.periodic)
