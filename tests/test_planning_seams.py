@@ -14,7 +14,7 @@ import torch
 
 import torch_manifold as tm
 from torch_manifold import PlanarArm, sample_manifold
-from torch_manifold.planning import plan_self_motion, plan_task_path
+from torch_manifold.planning import plan_self_motion, plan_task_path, plan_to_manifold
 from torch_manifold.planning.densify import densify_path
 from torch_manifold.space import resolve_space
 
@@ -93,6 +93,18 @@ def test_a_task_path_across_the_seam_is_continuous(behind):
     assert _continuous(plan, 0.05)
     assert float(ARM.residual(plan.wrapped_path, plan.targets).norm(dim=-1).max()) <= 1e-6
     assert crossings(plan.wrapped_path).numel() > 0  # the case matters: the wrapped rows do cross the seam
+
+
+def test_a_path_to_the_manifold_across_the_seam_is_continuous(behind):
+    q, k = behind
+    field = tm.ManifoldGP.fit(sample_manifold(ARM, BEHIND, step=0.1, seed=0))
+    start = wrap(q[k] + torch.tensor([0.0, 0.3, -0.3], dtype=torch.float64))  # off the manifold, on the seam
+    plan = plan_to_manifold(field, start, task=ARM, target=BEHIND)
+    assert plan.success, plan.reason
+    assert _continuous(plan, 0.05) and torch.equal(plan.path[0], start)
+    assert crossings(plan.wrapped_path).numel() > 0  # the case matters: it crosses the seam on the way
+    assert float(ARM.residual(plan.path[-1:], BEHIND).norm()) <= 1e-6
+    assert float(ARM.residual(plan.wrapped_path[-1:], BEHIND).norm()) <= 1e-6
 
 
 @pytest.fixture(scope="module")
