@@ -35,6 +35,16 @@ def _usable(L: Tensor, info: Tensor) -> bool:
     return int(info) == 0 and float(L.diagonal().min()) ** 2 > MIN_PIVOT_SQ
 
 
+def jitter_warning(name: str, jitter: float, stacklevel: int) -> None:
+    """The warning of a factorisation that needed ``jitter`` on the diagonal of ``name``."""
+    warnings.warn(
+        f"{name} is not numerically positive definite (duplicate or very close samples with small noise); "
+        f"added jitter {jitter:g} to its diagonal",
+        RuntimeWarning,
+        stacklevel=stacklevel,
+    )
+
+
 def cholesky_with_jitter(K: Tensor, name: str = "K") -> tuple[Tensor, float]:
     """Lower Cholesky factor of ``K: (N, N)`` and the extra diagonal jitter that was needed (0 if none).
 
@@ -48,12 +58,7 @@ def cholesky_with_jitter(K: Tensor, name: str = "K") -> tuple[Tensor, float]:
     for jitter in JITTER_LADDER:
         L, info = torch.linalg.cholesky_ex(K + jitter * torch.eye(K.shape[0], dtype=K.dtype, device=K.device))
         if _usable(L, info):
-            warnings.warn(
-                f"{name} is not numerically positive definite (duplicate or very close samples with small noise); "
-                f"added jitter {jitter:g} to its diagonal",
-                RuntimeWarning,
-                stacklevel=3,
-            )
+            jitter_warning(name, jitter, stacklevel=4)
             return L, jitter
     raise RuntimeError(f"Cholesky of {name} failed even with jitter {JITTER_LADDER[-1]:g}; increase the noise")
 

@@ -4,7 +4,9 @@
   ``settings["step"]`` feeds the length-scale rule, its ``settings["periodic"]`` the default kernel);
 * :func:`choose_hyper_parameters` - length-scale and two-scale ratio (the rule of :mod:`.hyper`);
 * :func:`fit_arrays` - exact (dense Cholesky), sparse (truncated-kernel PCG) or wrap mode (periodic images),
-  each with the two-scale second fit when asked, as a :class:`FitResult`.
+  each with the two-scale second fit when asked, as a :class:`FitResult`;
+* :func:`fit_compiled` - the exact fit of a small sample set in machine code (:mod:`.compiled_field`), features
+  and length-scale rule included: the twin of the torch exact fit.
 
 Everything here runs in float64 on detached inputs: a fit never keeps an autograd graph.
 """
@@ -16,6 +18,7 @@ import torch
 
 from ..errors import ManifoldError, ManifoldTypeError
 from ..validation import check_finite, check_positive
+from . import compiled_field
 from .dense import fit_dense, fit_dense_images
 from .hyper import (
     LENGTHSCALE_PER_STEP,
@@ -50,7 +53,8 @@ class FitResult(NamedTuple):
     """What a fit produces: ``X (M, D)`` centred features (``M > N`` in wrap mode: the images follow the
     samples), ``center (D,)``, ``alpha (M,)`` per row, ``L (N, N)`` Cholesky factor (``(0, 0)`` when not
     kept), ``jitter``, ``alpha2 (M,)`` of the two-scale second field (``(0,)`` without), ``source (M,)``
-    sample of each row (``(0,)`` outside wrap mode), the ``method`` used and an ``info`` dict."""
+    sample of each row (``(0,)`` outside wrap mode), the ``method`` used, an ``info`` dict and ``x_sq (M,)``, the
+    rows' ``|x|^2`` where the fit computed them (``None``: the model does)."""
 
     X: Tensor
     center: Tensor
@@ -61,6 +65,7 @@ class FitResult(NamedTuple):
     source: Tensor
     method: str
     info: dict[str, Any]
+    x_sq: Tensor | None = None
 
 
 def _settings_mask(settings: dict, n: int) -> Tensor | None:
@@ -198,3 +203,21 @@ def fit_arrays(
     if method == "exact":
         return fit_exact(Xc, center, l, l2, noise, keep_factor)
     return fit_sparse_arrays(Xc, center, l, l2, noise, **solver_options)
+
+
+def fit_compiled(
+    kernel: SEKernel, data: FitInput, lengthscale: float | None, scale_ratio: float | None, two_scale: bool,
+    noise: float, keep_factor: bool,
+) -> tuple[float, float, FitResult]:
+    """``(l, l_2 / l, the exact fit)`` of CPU float64 samples through the compiled kernels (the caller checked
+    :func:`~torch_manifold.gp.compiled_field.fits`): features, the length-scale rule (the median spacing where
+    neither ``lengthscale`` nor a step is given), one or two dense fits."""
+    X, center, x_sq = compiled_field.fit_features(kernel, data.q)
+    step = data.step
+    if step is None and lengthscale is None:
+        step = compiled_field.spacing(X)
+    l, ratio = choose_hyper_parameters(kernel, X, step, lengthscale, scale_ratio, two_scale)
+    alpha, L, jitter = compiled_field.fit_exact(X, l, noise)
+    alpha2 = compiled_field.fit_exact(X, l * ratio, noise)[0] if two_scale else _no_rows(X)
+    L = L if keep_factor else _no_factor(X)
+    return l, ratio, FitResult(X, center, alpha, L, jitter, alpha2, _no_rows(X, torch.long), "exact", {}, x_sq)

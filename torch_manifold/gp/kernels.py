@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -47,6 +48,13 @@ def squared_distance(a: Tensor, b: Tensor, a_sq: Tensor | None = None, b_sq: Ten
     return d2.clamp_min_(0.0)
 
 
+def small_tensor(value: Any, dtype: Any, device: torch.device | None = None) -> Tensor:
+    """A tensor of a Python scalar or list, built through numpy (``dtype`` a numpy dtype): about a fifth of
+    ``torch.tensor``'s cost, which is most of a small model's construction."""
+    t = torch.from_numpy(np.array(value, dtype=dtype))
+    return t if device is None or device.type == "cpu" else t.to(device)
+
+
 class SEKernel(nn.Module):
     """Squared-exponential kernel ``k = exp(-r^2 / (2 l^2))`` with optional chordal periodic joints.
 
@@ -66,6 +74,9 @@ class SEKernel(nn.Module):
     _free_index: Tensor
     _periodic_index: Tensor
     _joint_order: Tensor
+    _wrap: bool
+    _free_idx: list[int]
+    _per_idx: list[int]
 
     def __init__(
         self, n: int, lengthscale: float = 1.0, periodic: bool | Tensor | None = None, mode: str = "chordal"
@@ -75,36 +86,37 @@ class SEKernel(nn.Module):
         if n < 1:
             raise ManifoldError(f"configuration dimension n must be >= 1, got {n}")
         l = check_positive(lengthscale, "lengthscale")
-        if periodic is None or periodic is False:
-            mask = torch.zeros(n, dtype=torch.bool)
-        elif periodic is True:
-            mask = torch.ones(n, dtype=torch.bool)
+        if periodic is None or periodic is False or periodic is True:
+            mask = small_tensor([bool(periodic)] * n, np.bool_)
         else:
             mask = torch.as_tensor(periodic, dtype=torch.bool).reshape(-1)
             if mask.numel() != n:
                 raise ManifoldError(f"periodic mask must have {n} entries, got {mask.numel()}")
         if mode not in ("chordal", "wrap"):
             raise ManifoldError(f"periodic mode must be 'chordal' or 'wrap', got {mode!r}")
-        self.register_buffer("lengthscale", torch.tensor(l, dtype=torch.float64))
-        self.register_buffer("periodic", mask)
-        self.register_buffer("wrap", torch.tensor(mode == "wrap"))
+        buffers = self._buffers  # direct writes: nn.Module's register_buffer checks cost ~5 us each on a fit
+        buffers["lengthscale"] = small_tensor(l, np.float64)
+        buffers["periodic"] = mask
+        buffers["wrap"] = small_tensor(mode == "wrap", np.bool_)
         self._update_index()
 
     def _update_index(self) -> None:
-        mask = self.periodic.cpu()
-        self._wrap = bool(self.wrap) and bool(mask.any())
-        if self._wrap:  # wrapped angles are the features: no cos/sin columns
-            self._free_idx, self._per_idx = list(range(mask.numel())), []
+        flags = self.periodic.tolist()
+        wrap = bool(self.wrap) and any(flags)
+        if wrap:  # wrapped angles are the features: no cos/sin columns
+            free, per = list(range(len(flags))), []
         else:
-            self._free_idx = torch.nonzero(~mask).reshape(-1).tolist()
-            self._per_idx = torch.nonzero(mask).reshape(-1).tolist()
+            free, per = [j for j, p in enumerate(flags) if not p], [j for j, p in enumerate(flags) if p]
+        self.__dict__.update(_wrap=wrap, _free_idx=free, _per_idx=per)  # plain attributes, past nn.Module's __setattr__
+        order = free + per
+        inverse = [0] * len(order)
+        for position, joint in enumerate(order):
+            inverse[joint] = position
         dev = self.periodic.device
         # feature columns [free, cos(periodic), sin(periodic)] back to joint order (non-persistent: follows .to())
-        order = torch.tensor(self._free_idx + self._per_idx, dtype=torch.long)
-        for name, index in (("_free_index", torch.tensor(self._free_idx, dtype=torch.long)),
-                            ("_periodic_index", torch.tensor(self._per_idx, dtype=torch.long)),
-                            ("_joint_order", torch.argsort(order))):
-            self.register_buffer(name, index.to(dev), persistent=False)
+        for name, index in (("_free_index", free), ("_periodic_index", per), ("_joint_order", inverse)):
+            self._buffers[name] = small_tensor(index, np.int64, dev)
+            self._non_persistent_buffers_set.add(name)
 
     def _load_from_state_dict(self, state_dict: dict, prefix: str, *args: Any, **kwargs: Any) -> None:  # torch hook
         key = prefix + "periodic"

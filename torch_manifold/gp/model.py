@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -25,11 +26,12 @@ from ..errors import ManifoldError, NotFittedError
 from ..field import FieldQuery
 from ..validation import as_batch, check_positive
 from . import diagnostics
+from .compiled_field import check_backend, fits, query_rows, serves
 from .distance import Inversion, invert
 from .evaluation import PhiAndGradient, SampleConstants, phi_and_grad, phi_and_grad_single, transforms_active
-from .fitting import FitResult, choose_hyper_parameters, fit_arrays, read_samples
+from .fitting import FitResult, choose_hyper_parameters, fit_arrays, fit_compiled, read_samples
 from .hyper import DEFAULT_NOISE
-from .kernels import SEKernel
+from .kernels import SEKernel, small_tensor
 from .plan import LOCAL_QUERY_MIN_SAMPLES, QueryPlan, build_plan, compute_dtype
 
 __all__ = ["ManifoldGP", "FieldQuery", "LOCAL_QUERY_MIN_SAMPLES", "MAX_DISTANCE_IN_LENGTHSCALES"]
@@ -60,6 +62,8 @@ class ManifoldGP(nn.Module):
         chunk_elements: most kernel entries held at once by a query (memory budget).
         scale_ratio: ``l_2 / l > 1`` of a two-scale model (``None``: single-scale).
         periodic_mode: ``"chordal"`` or ``"wrap"`` (see :meth:`fit`).
+        backend: ``"auto"`` (the compiled small-batch path of :mod:`.compiled_field` where it serves a call, the
+            torch path elsewhere) or ``"torch"`` (always the torch path, the reference).
     """
 
     kernel: SEKernel
@@ -78,20 +82,22 @@ class ManifoldGP(nn.Module):
     def __init__(
         self, n: int, lengthscale: float = 1.0, noise: float = DEFAULT_NOISE, periodic: bool | Tensor | None = None,
         max_distance: float | None = None, chunk_elements: int = 1 << 17, scale_ratio: float | None = None,
-        periodic_mode: str = "chordal",
+        periodic_mode: str = "chordal", backend: str = "auto",
     ) -> None:
         super().__init__()
-        self.kernel = SEKernel(n, lengthscale, periodic, periodic_mode)
-        D, f64 = self.kernel.feature_dim, torch.float64
+        kernel = SEKernel(n, lengthscale, periodic, periodic_mode)
+        self._modules["kernel"] = kernel
+        # plain attributes and buffers written directly: nn.Module's __setattr__ and register_buffer cost ~4 us a
+        # call, which was most of a small model's fit
+        self.__dict__.update(_backend=check_backend(backend), _cache={}, _chunk_elements=int(chunk_elements),
+                             _local_queries=True, method="unfitted", fit_info={})
+        D, buffers = kernel.feature_dim, self._buffers
         for name, shape in (("X", (0, D)), ("center", (D,)), ("x_sq", (0,)), ("alpha", (0,)), ("L", (0, 0)),
                             ("alpha2", (0,)), ("noise", ()), ("jitter", ()), ("max_distance", ()), ("scale_ratio", ())):
-            self.register_buffer(name, torch.zeros(shape, dtype=f64))
-        self.register_buffer("source", torch.zeros(0, dtype=torch.long))
-        self._cache: dict[tuple, QueryPlan] = {}
-        self._chunk_elements = int(chunk_elements)
-        self._local_queries = True
-        self.method = "unfitted"
-        self.fit_info: dict[str, Any] = {}
+            buffers[name] = torch.from_numpy(np.zeros(shape))
+        buffers["source"] = torch.from_numpy(np.zeros(0, dtype=np.int64))
+        self._cache: dict[tuple, QueryPlan]
+        self.fit_info: dict[str, Any]
         self._set_hyper_parameters(lengthscale, noise, max_distance, scale_ratio)
 
     def _set_hyper_parameters(
@@ -115,7 +121,8 @@ class ManifoldGP(nn.Module):
         cls, samples_or_q: Any, lengthscale: float | None = None, noise: float | None = None,
         periodic: bool | Tensor | None = None, method: str = "exact", max_distance: float | None = None,
         chunk_elements: int = 1 << 17, distance: str = "paper", scale_ratio: float | None = None,
-        keep_factor: bool = True, periodic_mode: str = "chordal", only_free: bool = True, **solver_options: Any,
+        keep_factor: bool = True, periodic_mode: str = "chordal", only_free: bool = True, backend: str = "auto",
+        **solver_options: Any,
     ) -> ManifoldGP:
         """Fit the GP to samples on the manifold (inputs are detached: the fit keeps no autograd graph).
 
@@ -144,6 +151,8 @@ class ManifoldGP(nn.Module):
                 ``False`` the factor is dropped (``N^2`` memory and state-dict size saved) and ``variance`` is local.
             only_free: samples traced with a collision checker (``sample_manifold(..., collision=...)``) are
                 fitted on their free samples only, so the field encodes the free manifold; ``False`` fits all.
+            backend: ``"auto"``: the exact fit of at most ``COMPILED_MAX_SAMPLES`` samples (Euclidean or chordal
+                kernel) and small float64 queries run compiled (:mod:`.compiled_field`); ``"torch"``: the torch path.
             solver_options: passed to the sparse solver (``cutoff``, ``tol``, ``max_iter``, ``leaf_size``, ``overlap``).
 
         Returns:
@@ -155,36 +164,41 @@ class ManifoldGP(nn.Module):
         two = distance == "two_scale"
         s2 = DEFAULT_NOISE if noise is None else check_positive(noise, "noise")
         periodic = data.periodic if periodic is None else periodic
-        gp = cls(data.q.shape[1], 1.0, s2, periodic, max_distance, chunk_elements, None, periodic_mode)
+        gp = cls(data.q.shape[1], 1.0, s2, periodic, max_distance, chunk_elements, None, periodic_mode, backend)
         if data.q.device != gp.X.device:
             gp = gp.to(data.q.device)
-        features = gp.kernel.features(data.q)
-        l, ratio = choose_hyper_parameters(gp.kernel, features, data.step, lengthscale, scale_ratio, two)
+        if not solver_options and data.q.is_cpu and fits(gp.kernel, data.q.shape[0], method, backend):
+            l, ratio, result = fit_compiled(gp.kernel, data, lengthscale, scale_ratio, two, s2, keep_factor)
+        else:
+            features = gp.kernel.features(data.q)
+            l, ratio = choose_hyper_parameters(gp.kernel, features, data.step, lengthscale, scale_ratio, two)
+            l2 = l * ratio if two else None
+            result = fit_arrays(gp.kernel, features, l, l2, s2, method, keep_factor, **solver_options)
         gp._set_hyper_parameters(l, s2, max_distance, ratio if two else None)
-        l2 = l * ratio if two else None
-        gp._store(fit_arrays(gp.kernel, features, l, l2, s2, method, keep_factor, **solver_options))
+        gp._store(result)
         return gp
 
     def _store(self, fit: FitResult) -> None:
         """Take the buffers of a :class:`~torch_manifold.gp.fitting.FitResult`."""
-        self.X = fit.X.contiguous()
-        self.center = fit.center
-        self.x_sq = (fit.X * fit.X).sum(-1)
-        self.alpha = fit.alpha
-        self.L = fit.L
-        self.alpha2 = fit.alpha2
-        self.source = fit.source
-        self.jitter = torch.tensor(float(fit.jitter), dtype=self.X.dtype, device=self.X.device)
-        self.method = fit.method
-        self.fit_info = fit.info
+        buffers = self._buffers  # direct writes (nn.Module's __setattr__ costs ~4 us a buffer)
+        buffers["X"] = fit.X.contiguous()
+        buffers["center"] = fit.center
+        buffers["x_sq"] = (fit.X * fit.X).sum(-1) if fit.x_sq is None else fit.x_sq
+        buffers["alpha"] = fit.alpha
+        buffers["L"] = fit.L
+        buffers["alpha2"] = fit.alpha2
+        buffers["source"] = fit.source
+        buffers["jitter"] = small_tensor(float(fit.jitter), np.float64, fit.X.device)
+        self.__dict__.update(method=fit.method, fit_info=fit.info)
         self._cache.clear()
 
     def get_extra_state(self) -> dict:
-        return {"method": self.method, "chunk_elements": self.chunk_elements}
+        return {"method": self.method, "chunk_elements": self.chunk_elements, "backend": self._backend}
 
     def set_extra_state(self, state: dict) -> None:
         self.method = state.get("method", "exact")
         self.chunk_elements = int(state.get("chunk_elements", self.chunk_elements))
+        self.backend = state.get("backend", "auto")
 
     def _load_from_state_dict(self, state_dict: dict, prefix: str, *args: Any, **kwargs: Any) -> None:
         # the sample buffers have data-dependent sizes: resize them before torch copies into them
@@ -265,6 +279,15 @@ class ManifoldGP(nn.Module):
         self._cache.clear()
 
     @property
+    def backend(self) -> str:
+        """``"auto"`` (compiled small-batch queries where they serve) or ``"torch"`` (the reference path only)."""
+        return self._backend
+
+    @backend.setter
+    def backend(self, value: str) -> None:
+        self._backend = check_backend(value)
+
+    @property
     def local_queries(self) -> bool:
         """Batched queries visit only samples near each query group (for ``N >= LOCAL_QUERY_MIN_SAMPLES``)."""
         return self._local_queries
@@ -292,6 +315,22 @@ class ManifoldGP(nn.Module):
             self._cache.clear()
         self._cache[key] = plan
         return plan
+
+    def _compiled(self, q: Tensor) -> FieldQuery | None:
+        """The compiled small-batch answer to ``q`` where that path serves it (:mod:`.compiled_field`), else None."""
+        if self._backend != "auto" or type(q) is not torch.Tensor:
+            return None
+        if not q.is_floating_point() and not q.is_complex():  # integer q in the model's dtype, as the torch path
+            q = q.to(self.X.dtype)
+        if not serves(q):
+            return None
+        cf = self._plan(torch.float64, q.device).compiled
+        if cf is None:
+            return None
+        if q.shape[-1] != self.kernel.n:
+            raise ManifoldError(f"q must have {self.kernel.n} columns (configuration dimension), got shape "
+                                f"{tuple(q.shape)}")
+        return query_rows(cf, q)
 
     def _prepare(self, q: Tensor) -> tuple[Tensor, bool, torch.dtype]:
         """Validate ``q``; return it as ``(B, n)`` in its computation dtype, whether it was one ``(n,)``
@@ -335,6 +374,9 @@ class ManifoldGP(nn.Module):
     # ------------------------------------------------------------------ public queries
     def forward(self, q: Tensor) -> Tensor:
         """GP mean ``phi(q)``: ``(B, n) -> (B,)`` (``(n,) -> ()``)."""
+        fast = self._compiled(q)
+        if fast is not None:
+            return fast.phi
         q, single, dtype = self._prepare(q)
         plan = self._plan(q.dtype, q.device)
         phi, _ = self._phi_grad(plan.kernel, q, self._features(q, plan), plan.c, need_grad=False)
@@ -342,6 +384,9 @@ class ManifoldGP(nn.Module):
 
     def gradient(self, q: Tensor) -> Tensor:
         """Analytic ``grad phi(q)``: ``(B, n) -> (B, n)``."""
+        fast = self._compiled(q)
+        if fast is not None:
+            return fast.gradient
         q, single, dtype = self._prepare(q)
         plan = self._plan(q.dtype, q.device)
         grad = self._phi_grad(plan.kernel, q, self._features(q, plan), plan.c, need_grad=True)[1]
@@ -350,6 +395,9 @@ class ManifoldGP(nn.Module):
 
     def distance(self, q: Tensor) -> Tensor:
         """Distance ``d(q)`` (see :mod:`.distance`), capped at ``max_distance``: ``(B,)``."""
+        fast = self._compiled(q)
+        if fast is not None:
+            return fast.distance
         q, single, dtype = self._prepare(q)
         return self._out(self._answer(q, need_grad=False)[2].distance, single, dtype)
 
@@ -359,6 +407,9 @@ class ManifoldGP(nn.Module):
 
     def query(self, q: Tensor) -> FieldQuery:
         """``FieldQuery(phi, distance, gradient, distance_gradient)`` in one pass over the samples."""
+        fast = self._compiled(q)
+        if fast is not None:
+            return fast
         if isinstance(q, torch.Tensor) and q.dtype in (torch.float64, torch.float32) \
                 and not (q.requires_grad and torch.is_grad_enabled()) and not transforms_active():
             if q.dim() == 1:

@@ -2,7 +2,8 @@
 
 A :class:`QueryPlan` bundles the sample constants of the field (and of the two-scale second field) cast to
 the computation dtype, the centre of the features, the inversion rule with its guards and the feature clamp.
-The model caches one plan per ``(dtype, device)`` and rebuilds it when its buffers change.
+The model caches one plan per ``(dtype, device)`` and rebuilds it when its buffers change. A float64 CPU plan
+of a small model also carries the arrays of the compiled small-batch path (:mod:`.compiled_field`).
 """
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import torch
 
+from .compiled_field import CompiledField, compiled_field
 from .distance import DistanceRule
 from .evaluation import SampleConstants, make_constants
 from .kernels import SEKernel
@@ -28,7 +30,7 @@ _LOW_PRECISION = (torch.float16, torch.bfloat16)
 class QueryPlan(NamedTuple):
     """Sample constants of the field (``c``) and of the two-scale second field (``c2``), ``center (D,)``, the
     inversion ``rule``, the feature clamp ``[neg_bound, bound]`` (0-d) and the ``kernel``, all in one
-    computation dtype/device."""
+    computation dtype/device; ``compiled``: the same constants for the compiled kernels, or ``None``."""
 
     c: SampleConstants
     c2: SampleConstants | None
@@ -37,6 +39,7 @@ class QueryPlan(NamedTuple):
     bound: Tensor
     neg_bound: Tensor
     kernel: SEKernel
+    compiled: CompiledField | None = None
 
 
 def compute_dtype(dtype: torch.dtype) -> torch.dtype:
@@ -76,4 +79,5 @@ def build_plan(gp: ManifoldGP, dtype: torch.dtype, device: torch.device) -> Quer
     if gp.two_scale:
         c2 = _sample_constants(gp, gp.alpha2, gp.lengthscale * float(gp.scale_ratio), dtype)
     bound = torch.tensor(feature_bound(gp), dtype=dtype, device=device)
-    return QueryPlan(c, c2, gp.center.to(dtype), distance_rule(gp, dtype, device), bound, -bound, gp.kernel)
+    plan = QueryPlan(c, c2, gp.center.to(dtype), distance_rule(gp, dtype, device), bound, -bound, gp.kernel)
+    return plan._replace(compiled=compiled_field(plan))

@@ -1,0 +1,157 @@
+"""The compiled small-batch path of the GP (:mod:`torch_manifold.gp.compiled_field`) against the torch path.
+
+The torch path (``backend="torch"``) is the reference. Queries are compared on one fitted model with its backend
+switched, so the two answer from the same ``alpha``: ``phi`` and both gradients to 1e-12, the distance to 1e-12
+where it is inside its live band. Fits are compared against the torch fit of the same samples: features, centre,
+length-scale (incl. the median-spacing rule), the factor and ``alpha`` to round-off times the conditioning, and the
+fields they give to 1e-12. Kernels: Euclidean, chordal periodic (all joints and a mix), wrap mode (torch fit,
+compiled queries); single- and two-scale distance; a ``state_dict`` round trip.
+"""
+import math
+import warnings
+
+import pytest
+import torch
+from _gp_data import F64, helix_samples, seam_samples
+
+from torch_manifold import ManifoldGP
+from torch_manifold.errors import ManifoldError
+from torch_manifold.gp import compiled_field
+from torch_manifold.jit import numba_available
+
+pytestmark = pytest.mark.skipif(not numba_available(), reason="numba not installed or switched off")
+
+CASES = {
+    "euclidean": dict(periodic=False),
+    "chordal": dict(periodic=True),
+    "mixed": dict(periodic=torch.tensor([True, False, True])),
+    "wrap": dict(periodic=True, periodic_mode="wrap"),
+}
+
+
+def _samples(case: str) -> torch.Tensor:
+    if case == "euclidean":
+        return helix_samples(35)
+    X = helix_samples(35)
+    X[:, 0] = torch.remainder(4 * X[:, 0] + math.pi, 2 * math.pi) - math.pi  # crosses the seam of joint 0
+    return X
+
+
+def _queries(X: torch.Tensor, count: int, seed: int, radius: float = 0.15) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    rows = X[torch.randint(0, X.shape[0], (count,), generator=g)]
+    return rows + radius * torch.randn(rows.shape, generator=g, dtype=F64)
+
+
+def _torch_answer(gp: ManifoldGP, q: torch.Tensor):
+    gp.backend = "torch"
+    try:
+        return gp.query(q)
+    finally:
+        gp.backend = "auto"
+
+
+def _assert_same(a, b, gp, tol=1e-12):
+    phi, d, g, dg = a
+    phi_r, d_r, g_r, dg_r = b
+    torch.testing.assert_close(phi, phi_r, rtol=0, atol=tol)
+    torch.testing.assert_close(g, g_r, rtol=0, atol=tol)
+    live = (d_r > 0.05) & (d_r < float(gp.max_distance) * 0.99)  # where dd/dphi is moderate
+    assert bool(live.any())
+    torch.testing.assert_close(d[live], d_r[live], rtol=0, atol=tol)
+    torch.testing.assert_close(dg[live], dg_r[live], rtol=tol, atol=tol)
+    assert torch.equal(d >= float(gp.max_distance), d_r >= float(gp.max_distance))
+
+
+@pytest.mark.parametrize("distance", ["paper", "two_scale"])
+@pytest.mark.parametrize("case", list(CASES))
+def test_compiled_queries_equal_the_torch_path(case, distance):
+    X = _samples(case)
+    gp = ManifoldGP.fit(X, distance=distance, lengthscale=0.3, **CASES[case])
+    assert gp._plan(F64, X.device).compiled is not None
+    q = _queries(X, 40, seed=1)
+    q[:3] += 5.0  # far rows: the capped distance and its zero gradient
+    _assert_same(gp.query(q), _torch_answer(gp, q), gp)
+    for row in (0, 7):  # one (n,) configuration: 0-d and (n,) answers
+        one, ref = gp.query(q[row]), _torch_answer(gp, q[row])
+        assert one.phi.shape == () and one.gradient.shape == (3,)
+        for a, b in zip(one, ref):
+            torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(gp(q), gp.query(q).phi, rtol=0, atol=0)
+    torch.testing.assert_close(gp.distance(q), gp.query(q).distance, rtol=0, atol=0)
+    torch.testing.assert_close(gp.gradient(q), gp.query(q).gradient, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("distance", ["paper", "two_scale"])
+@pytest.mark.parametrize("case", ["euclidean", "chordal", "mixed"])
+def test_compiled_fit_equals_the_torch_fit(case, distance):
+    X = _samples(case)
+    fast = ManifoldGP.fit(X, distance=distance, **CASES[case])  # no step: the median-spacing rule
+    ref = ManifoldGP.fit(X, distance=distance, backend="torch", **CASES[case])
+    assert fast.lengthscale == pytest.approx(ref.lengthscale, rel=1e-14)
+    for name in ("X", "center", "x_sq"):
+        torch.testing.assert_close(getattr(fast, name), getattr(ref, name), rtol=0, atol=1e-14)
+    torch.testing.assert_close(fast.L, ref.L, rtol=0, atol=1e-12)
+    scale = float(ref.alpha.abs().max())
+    torch.testing.assert_close(fast.alpha, ref.alpha, rtol=0, atol=1e-10 * scale)
+    torch.testing.assert_close(fast.alpha2, ref.alpha2, rtol=0, atol=1e-10 * max(1.0, scale))
+    q = _queries(X, 30, seed=2)
+    ref.backend = "torch"
+    _assert_same(fast.query(q), ref.query(q), ref, tol=1e-10)
+
+
+def test_jitter_ladder_and_its_warning_as_the_torch_fit():
+    X = torch.cat((helix_samples(20), helix_samples(20)))  # every sample twice
+    with pytest.warns(RuntimeWarning, match="added jitter") as fast_warnings:
+        fast = ManifoldGP.fit(X, lengthscale=0.3, noise=1e-14)
+    with pytest.warns(RuntimeWarning, match="added jitter") as ref_warnings:
+        ref = ManifoldGP.fit(X, lengthscale=0.3, noise=1e-14, backend="torch")
+    assert float(fast.jitter) == float(ref.jitter) > 0
+    assert str(fast_warnings[0].message) == str(ref_warnings[0].message)
+    q = _queries(X, 10, seed=3)
+    torch.testing.assert_close(fast.query(q).phi, ref.query(q).phi, rtol=0, atol=1e-8)
+
+
+def test_state_dict_round_trip_keeps_backend_and_answers():
+    X = seam_samples()
+    gp = ManifoldGP.fit(X, periodic=True, distance="two_scale")
+    gp.backend = "torch"
+    back = ManifoldGP.from_state_dict(gp.state_dict())
+    assert back.backend == "torch"
+    back.backend = "auto"
+    q = _queries(X, 20, seed=4)
+    _assert_same(back.query(q), gp.query(q), gp)
+
+
+def test_calls_the_compiled_path_does_not_serve_take_the_torch_path(monkeypatch):
+    X = helix_samples(35)
+    gp = ManifoldGP.fit(X, lengthscale=0.3)
+    calls = []
+    real = compiled_field.query_rows
+    monkeypatch.setattr("torch_manifold.gp.model.query_rows", lambda *a: calls.append(1) or real(*a))
+    gp.query(X[:4])
+    assert calls == [1]
+    gp.query(X[:4].float())  # float32: torch
+    gp.query(X.repeat(2, 1)[:compiled_field.COMPILED_MAX_BATCH + 1])  # a large batch: torch
+    gp.query(X[:4].clone().requires_grad_())  # autograd: torch
+    torch.func.vmap(gp.distance)(X[:4])  # torch.func: torch
+    gp.backend = "torch"
+    gp.query(X[:4])
+    assert calls == [1]
+    big = ManifoldGP.fit(torch.randn(compiled_field.COMPILED_MAX_SAMPLES + 1, 3, dtype=F64), lengthscale=0.5)
+    assert big._plan(F64, X.device).compiled is None
+
+
+def test_bad_queries_are_refused_by_name():
+    gp = ManifoldGP.fit(helix_samples(35), lengthscale=0.3)
+    q = helix_samples(35)[:3].clone()
+    q[1, 2] = float("nan")
+    with pytest.raises(ManifoldError, match="NaN or inf"):
+        gp.query(q)
+    with pytest.raises(ManifoldError, match="3 columns"):
+        gp.query(torch.zeros(2, 4, dtype=F64))
+    with pytest.raises(ManifoldError, match="backend"):
+        gp.backend = "numba"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert gp.query(torch.zeros(0, 3, dtype=F64)).phi.shape == (0,)

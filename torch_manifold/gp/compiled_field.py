@@ -1,0 +1,161 @@
+"""The GP's small-batch path: fit and queries through the compiled kernels of :mod:`torch_manifold.compiled`.
+
+For the sizes a single manifold has (up to :data:`COMPILED_MAX_SAMPLES` samples) and the batches a controller asks
+(up to :data:`COMPILED_MAX_BATCH` rows), a torch query costs its ~20 tensor operations' dispatch (5-10 us each on
+tiny tensors), not its arithmetic; the compiled kernels do the same sums in one call. :func:`compiled_field` turns a
+float64 CPU :class:`~torch_manifold.gp.plan.QueryPlan` into the arrays the kernels read, :func:`query_rows` answers
+a plain float64 batch with them, :func:`fit_features` and :func:`fit_exact` are the exact fit's twins.
+
+``backend="auto"`` (the model's default) takes this path where it serves the call: numba installed and on, a CPU
+float64 model of at most :data:`COMPILED_MAX_SAMPLES` rows, a CPU float64 ``q`` without autograd history, outside
+``torch.func`` transforms and forward-mode AD, of at most :data:`COMPILED_MAX_BATCH` rows; the exact fit with the
+Euclidean or chordal kernel. ``backend="torch"`` always takes the torch path, the reference: the two agree to
+round-off (``tests/test_gp_compiled.py``).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+import torch.autograd.forward_ad as forward_ad
+
+from ..arrays import plain_float64
+from ..errors import ManifoldError
+from ..field import FieldQuery
+from ..jit import lazy_loop, numba_available
+from .dense import JITTER_LADDER, MIN_PIVOT_SQ, jitter_warning
+from .kernels import SEKernel
+
+Tensor = torch.Tensor
+
+#: most samples (rows of ``X``, images included) the compiled kernels serve; larger models use torch's BLAS.
+COMPILED_MAX_SAMPLES = 512
+#: most query rows the compiled query serves (a batch of many rows is cheap per row on torch's matmuls).
+COMPILED_MAX_BATCH = 64
+BACKENDS = ("auto", "torch")
+
+_field_rows = lazy_loop("torch_manifold.compiled.gp_query", "field_rows")
+_features_rows = lazy_loop("torch_manifold.compiled.gp_fit", "features_rows")
+_median_spacing = lazy_loop("torch_manifold.compiled.gp_fit", "median_spacing")
+_fit_dense = lazy_loop("torch_manifold.compiled.gp_fit", "fit_dense")
+_LADDER = np.asarray(JITTER_LADDER, dtype=np.float64)
+
+
+def check_backend(backend: str) -> str:
+    """``backend`` if it is one of :data:`BACKENDS`, else :class:`ManifoldError`."""
+    if backend not in BACKENDS:
+        raise ManifoldError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    return backend
+
+
+class CompiledField(NamedTuple):
+    """The arrays :func:`~torch_manifold.compiled.gp_query.field_rows` reads (float64, C-contiguous): ``kind (n,)``
+    per joint (0 Euclidean, 1 chordal, 2 wrapped), ``center (D,)``, the feature clamp ``bound``, per field
+    ``Xs (N, D) = X / l^2``, ``bias (N,) = -|x|^2 / (2 l^2)``, ``alpha (N,)``, ``il2 = 1 / l^2`` (the second field's
+    ``Xs2, bias2, alpha2`` have 0 rows single-scale), ``arg_min`` and the inversion's ``rule (7,)``."""
+
+    kind: np.ndarray
+    center: np.ndarray
+    bound: float
+    Xs: np.ndarray
+    bias: np.ndarray
+    alpha: np.ndarray
+    il2: float
+    Xs2: np.ndarray
+    bias2: np.ndarray
+    alpha2: np.ndarray
+    il2_2: float
+    arg_min: float
+    rule: np.ndarray
+
+
+def joint_kinds(kernel: SEKernel) -> np.ndarray:
+    """``(n,)`` int64 per joint: 0 Euclidean, 1 chordal periodic, 2 wrapped periodic (wrap mode)."""
+    periodic = kernel.periodic.cpu().numpy().astype(np.int64)
+    return periodic * 2 if kernel.wraps else periodic
+
+
+def compiled_field(plan: object) -> CompiledField | None:
+    """The compiled twin's arrays of a float64 CPU :class:`~torch_manifold.gp.plan.QueryPlan` (``None`` where the
+    plan is not one, or has more than :data:`COMPILED_MAX_SAMPLES` rows, or numba is off)."""
+    c, c2 = plan.c, plan.c2  # type: ignore[attr-defined]
+    if c.X.dtype != torch.float64 or not c.X.is_cpu or c.X.shape[0] > COMPILED_MAX_SAMPLES or not numba_available():
+        return None
+    none = np.zeros((0, c.X.shape[1]))
+    rule = plan.rule  # type: ignore[attr-defined]
+    two = rule.floor2 is not None
+    values = [rule.cap, rule.scale, 0.5 * rule.floor, rule.floor2 if two else 0.0, 2.0 * rule.scale, -rule.scale,
+              -2.0 * rule.scale]
+    return CompiledField(
+        joint_kinds(plan.kernel), plan.center.numpy().copy(), float(plan.bound),  # type: ignore[attr-defined]
+        c.Xs.numpy().copy(), c.bias.numpy().copy(), c.alpha.numpy().copy(), float(c.il2),
+        none if c2 is None else c2.Xs.numpy().copy(), none[:, 0] if c2 is None else c2.bias.numpy().copy(),
+        none[:, 0] if c2 is None else c2.alpha.numpy().copy(), 0.0 if c2 is None else float(c2.il2),
+        float(c.arg_min), np.asarray(values, dtype=np.float64))
+
+
+def serves(q: object) -> bool:
+    """Whether the compiled query may answer ``q`` (a plain CPU float64 tensor of at most
+    :data:`COMPILED_MAX_BATCH` rows, outside forward-mode AD): the model checks its own side."""
+    return (type(q) is torch.Tensor and q.dtype is torch.float64 and q.dim() <= 2
+            and (q.dim() == 1 or q.shape[0] <= COMPILED_MAX_BATCH) and plain_float64(q)
+            and forward_ad._current_level < 0)
+
+
+def query_rows(cf: CompiledField, q: Tensor) -> FieldQuery:
+    """``FieldQuery`` of ``q: (B, n)`` or ``(n,)`` (a plain CPU float64 tensor of ``n`` columns) from the compiled
+    kernel: fresh tensors, the batch dimension dropped for ``(n,)``; :class:`ManifoldError` for NaN or inf."""
+    x = q.numpy()
+    single = x.ndim == 1
+    rows = x.reshape(1, -1) if single else x
+    B, n = rows.shape
+    D = cf.center.shape[0]
+    out = np.empty(B * (2 + 2 * n))
+    phi, distance = out[:B], out[B:2 * B]
+    grad, dgrad = out[2 * B:2 * B + B * n].reshape(B, n), out[2 * B + B * n:].reshape(B, n)
+    if not _field_rows()(np.ascontiguousarray(rows), cf.kind, cf.center, cf.bound, cf.Xs, cf.bias, cf.alpha, cf.il2,
+                         cf.Xs2, cf.bias2, cf.alpha2, cf.il2_2, cf.arg_min, cf.rule, np.empty(2 * D + n + 2),
+                         phi, distance, grad, dgrad):
+        raise ManifoldError("q contains NaN or inf")
+    if single:
+        return FieldQuery(torch.from_numpy(phi.reshape(())), torch.from_numpy(distance.reshape(())),
+                          torch.from_numpy(grad[0]), torch.from_numpy(dgrad[0]))
+    return FieldQuery(torch.from_numpy(phi), torch.from_numpy(distance), torch.from_numpy(grad),
+                      torch.from_numpy(dgrad))
+
+
+def fits(kernel: SEKernel, count: int, method: str, backend: str) -> bool:
+    """Whether the exact fit of ``count`` samples runs compiled: ``backend="auto"``, the exact method, the
+    Euclidean or chordal kernel, at most :data:`COMPILED_MAX_SAMPLES` samples, numba on."""
+    return (backend == "auto" and method in ("exact", "auto") and not kernel.wraps
+            and 0 < count <= COMPILED_MAX_SAMPLES and numba_available())
+
+
+def fit_features(kernel: SEKernel, q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Centred features ``X (N, D)``, their mean ``center (D,)`` and ``|x|^2 (N,)`` of CPU float64 samples
+    ``q (N, n)`` (the compiled twin of ``kernel.features(q) - mean``)."""
+    N = q.shape[0]
+    X, center, x_sq = np.empty((N, kernel.feature_dim)), np.empty(kernel.feature_dim), np.empty(N)
+    _features_rows()(np.ascontiguousarray(q.numpy()), joint_kinds(kernel), X, center, x_sq)
+    return torch.from_numpy(X), torch.from_numpy(center), torch.from_numpy(x_sq)
+
+
+def spacing(X: Tensor) -> float:
+    """The median nearest-neighbour spacing of ``X (N, D)`` (N at most :data:`COMPILED_MAX_SAMPLES`, so every row
+    is a query: :func:`~torch_manifold.gp.hyper.median_spacing`'s twin)."""
+    return float(_median_spacing()(X.numpy(), np.empty(X.shape[0])))
+
+
+def fit_exact(X: Tensor, lengthscale: float, noise: float) -> tuple[Tensor, Tensor, float]:
+    """The compiled twin of :func:`~torch_manifold.gp.dense.fit_dense`: ``alpha (N,)``, lower factor ``L (N, N)``
+    and the jitter used (with :func:`~torch_manifold.gp.dense.cholesky_with_jitter`'s warning and error)."""
+    N = X.shape[0]
+    L, alpha = np.empty((N, N)), np.empty(N)
+    used = _fit_dense()(X.numpy(), float(lengthscale), float(noise), _LADDER, MIN_PIVOT_SQ, L, alpha)
+    if used >= len(JITTER_LADDER):
+        raise RuntimeError(f"Cholesky of K failed even with jitter {JITTER_LADDER[-1]:g}; increase the noise")
+    jitter = 0.0 if used < 0 else JITTER_LADDER[used]
+    if used >= 0:
+        jitter_warning("K", jitter, stacklevel=4)
+    return torch.from_numpy(alpha), torch.from_numpy(L), jitter
