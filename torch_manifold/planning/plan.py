@@ -31,7 +31,10 @@ class ManifoldPlan:
         max_residual: largest task residual norm over the constrained waypoints (``nan`` without a task).
         min_clearance: smallest signed distance (m) over the waypoints and the sampled segment points (``inf``
             without a collision checker, ``nan`` when the checker only answers free / not free); segments a
-            ``CollisionModel``'s motion bound certifies free are not sampled.
+            ``CollisionModel``'s motion bound certifies free are not sampled. It is the checker's own distance:
+            for a ``CollisionModel`` the sphere clearance, which its narrow phase (``decide_free``) may overrule
+            within the spheres' overshoot band, so a successful plan's ``min_clearance`` can lie a few
+            millimetres below the margin where the exact geometry is free.
         timings: seconds per stage (``"total"`` included).
         targets: ``(T, value_dim)`` the task value each waypoint holds (rows of unconstrained waypoints repeat
             the goal target; see ``constrained``), ``None`` without a task.
