@@ -15,7 +15,7 @@ Layers, from bottom to top:
 * planning (:mod:`torch_manifold.planning`): self-motion, task-path and reach-the-manifold planners around
   obstacles.
 """
-from . import collision, integrations, kinematics, planning, robots
+from . import collision, integrations, kinematics, planning, redundancy, robots
 from .collision import CollisionModel
 from .costs import ManifoldDistanceCost, TrajectoryCost, manifold_distance, smoothness_cost
 from .field import Field, FieldQuery
@@ -38,7 +38,7 @@ __all__ = [
     "sample_manifold", "random_ik_samples", "solve_ik", "ManifoldSamples", "coverage_volume",
     "ManifoldGP", "Field", "FieldQuery",
     "project", "ManifoldProjection", "path_to_manifold", "ManifoldPath", "manifold_solutions", "ManifoldSolutions",
-    "collision", "CollisionModel", "planning",
+    "collision", "CollisionModel", "planning", "redundancy",
     "ManifoldDistanceCost", "TrajectoryCost", "manifold_distance", "smoothness_cost", "integrations",
     "__version__",
 ]
