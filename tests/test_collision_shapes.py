@@ -28,7 +28,7 @@ def _rotation(seed: int) -> torch.Tensor:
     (lambda: Capsule([0, 0, 0], [0, 0, float("inf")], 0.1), "NaN or inf"),
     (lambda: Capsule([0, 0, 0], [0, 0, 1], float("nan")), "radius"),
     (lambda: PointCloud(torch.zeros(5, 2), 0.01), r"\(N, 3\)"),
-    (lambda: PointCloud(torch.zeros(0, 3), 0.01), r"\(N, 3\)"),
+    (lambda: PointCloud(torch.zeros(0, 4), 0.01), r"\(N, 3\)"),  # an empty (0, 3) cloud is no obstacle
     (lambda: PointCloud(torch.zeros(4, 3), -1), "radius"),
     (lambda: check_obstacles([Sphere([0, 0, 0], 0.1), "box"]), r"obstacles\[1\]"),
 ])

@@ -11,7 +11,8 @@ joint frame that carries spheres for every sphere centre (component-major ``(3, 
 hard min a pass over every (sphere, object) and self pair without autograd, in place; when a gradient
 is wanted, the closest pair of each configuration is evaluated again with autograd (its gradient is
 the hard min's gradient). ``smooth=t`` evaluates every pair with autograd and returns ``-t logsumexp(-d / t)``,
-never above the hard min. Torch throughout: autograd, CUDA and ``.to(dtype)`` work; no host sync except
+never above the hard min. Torch throughout: autograd, CUDA and ``.to(dtype)`` work (float16 and bfloat16 are
+refused with a ``CollisionError``, as half-precision tasks are); no host sync except
 the input check. The one exception is a contained fast path: a plain CPU float64 chunk of at most
 :data:`NUMPY_MAX_ROWS` rows (no gradient wanted; hard or smooth min) runs the same formulas on numpy arrays
 (:mod:`._kernels_numpy`), where a clearance query of a few dozen rows costs about half as much; with numba
@@ -44,11 +45,16 @@ from .errors import CollisionError
 from .motion import lever_arms, variable_rates
 from .narrow import NarrowPhase
 from .robot import RobotSpheres, build_robot_spheres, checkable_pairs
-from .shapes import Obstacle, check_obstacles, pack_obstacles, positive
+from .shapes import Obstacle, check_obstacles, finite, pack_obstacles, positive
 from .srdf import disabled_pairs
 from .urdf_geometry import PackageDirs
 
 Tensor = torch.Tensor
+
+CHUNK_ELEMENTS = 1 << 22
+"""Most (configuration, pair) distances one chunk evaluates (world elements x spheres + self pairs, per row): the
+configurations of a chunk are ``min(chunk, CHUNK_ELEMENTS // pairs)`` (at least one), so a large point cloud
+bounds a query's memory by this, not by the batch (about 32 MB a float64 buffer)."""
 
 NUMPY_MAX_ROWS = 512
 """Largest chunk of plain CPU float64 rows whose hard min runs on arrays (:mod:`._kernels_numpy`); above it
@@ -74,6 +80,15 @@ class CollisionDistances:
     def total(self) -> Tensor:
         """``min(world, self_)`` ``(B,)``."""
         return torch.minimum(self.world, self.self_)
+
+
+def refuse_half(dtype: torch.dtype, what: str) -> torch.dtype:
+    """``dtype``, or :class:`CollisionError` for float16 / bfloat16 (millimetre radii and clearances round off there,
+    and the kernels would mix dtypes): as half-precision tasks are refused (:mod:`torch_manifold.tasks.base`)."""
+    if dtype in (torch.float16, torch.bfloat16):
+        raise CollisionError(f"a CollisionModel in {dtype} is refused (half-precision clearances are not accurate "
+                             f"answers): build or move {what} in float32 or float64 (.float() or .double())")
+    return dtype
 
 
 def _softmin(d: Tensor, temperature: float, dim: int = 0) -> Tensor:
@@ -105,7 +120,8 @@ class CollisionModel(nn.Module):
         links: only these links (default: all with geometry below the base).
         package_dirs: where ``package://`` meshes live (``{"pkg": path}`` or a list of folders).
         smooth: default temperature (m) of the smooth min, ``None`` for the hard min.
-        chunk: configurations per chunk of the batch (bounds memory).
+        chunk: configurations per chunk of the batch (bounds memory; fewer where the pairs of one configuration
+            are many, see :data:`CHUNK_ELEMENTS`).
         narrow_phase: decide the configurations the spheres call colliding within their overshoot band by exact
             distances (:mod:`.narrow`; coal through pinocchio): ``None`` (default) where pinocchio and coal are
             installed, ``True`` always (raises without them), ``False`` the spheres alone.
@@ -143,6 +159,7 @@ class CollisionModel(nn.Module):
 
         if not hasattr(chain, "joint_frames"):
             raise CollisionError(f"chain must be a CompiledChain, got {type(chain).__name__}")
+        refuse_half(chain.dtype, "the chain")
         tol = positive(max_overshoot, "max_overshoot")
         self.chunk = int(positive(chunk, "chunk"))
         self.smooth = None if smooth is None else positive(smooth, "smooth")
@@ -282,7 +299,14 @@ class CollisionModel(nn.Module):
 
     @property
     def dtype(self) -> torch.dtype:
-        return self.radii.dtype
+        """The model's dtype; refuses a model moved to half precision (millimetre radii and clearances round off
+        there, and the kernels mix dtypes): use ``.float()`` or ``.double()``."""
+        return refuse_half(self.radii.dtype, "the model")
+
+    def _rows_per_chunk(self) -> int:
+        """Configurations per chunk: :attr:`chunk`, fewer where one configuration has many pairs (CHUNK_ELEMENTS)."""
+        pairs = int(self._ob_owner.shape[0]) * self.num_spheres + int(self._self_i.shape[0])
+        return max(1, min(self.chunk, CHUNK_ELEMENTS // max(1, pairs)))
 
     # ------------------------------------------------------------------ hot path
     def _tensors(self) -> dict[str, Tensor]:
@@ -400,7 +424,8 @@ class CollisionModel(nn.Module):
             empty = q.new_zeros(0)
             idx = torch.zeros(0, dtype=torch.long, device=q.device)
             return ((empty, empty, idx, idx) if detail else (empty, empty)), single
-        outs = [self._chunk(q[i:i + self.chunk], smooth, detail) for i in range(0, q.shape[0], self.chunk)]
+        rows = self._rows_per_chunk()
+        outs = [self._chunk(q[i:i + rows], smooth, detail) for i in range(0, q.shape[0], rows)]
         return tuple(torch.cat(parts) if len(outs) > 1 else parts[0] for parts in zip(*outs)), single
 
     # ------------------------------------------------------------------ public API
@@ -485,7 +510,7 @@ class CollisionModel(nn.Module):
         """``(B,)`` bool: ``q: (B, n)`` free at ``margin`` given its hard-min clearance ``(B,)`` (``forward(q)``):
         ``clearance > margin``, and where that is False within the spheres' overshoot band, the exact distances of
         the :attr:`narrow_phase` (:mod:`.narrow`) decide."""
-        margin = float(margin)
+        margin = finite(margin, "margin")
         if self.narrow_phase is None or q.shape[0] == 0:
             return clearance > margin
         return self.narrow_phase.decide(self, q, clearance, margin)
@@ -497,6 +522,7 @@ class CollisionModel(nn.Module):
 
     def free_fn(self, margin: float = 0.0) -> Callable[[Tensor], Tensor]:
         """A plain callable ``q (B, n) -> (B,) bool`` (:meth:`is_free` at ``margin``) for samplers and planners."""
+        margin = finite(margin, "margin")
         return lambda q: self.is_free(q, margin)
 
     def explain(self, q: Tensor) -> list[str]:

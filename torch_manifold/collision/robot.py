@@ -3,7 +3,8 @@
 Links: every link of the URDF subtree below the chain's ``base_link`` that has collision geometry: the
 chain's own links, the gripper beyond ``end_link`` (hand, fingers, TCP) and anything mounted on a chain
 link (or only the names in ``links=``). Joints of that subtree that are not joints of the chain are
-**held** at ``joint_values[name]``; without an entry a joint that mimics another follows it
+**held** at ``joint_values[name]`` (a finite value inside the joint's URDF limits, else ``CollisionError``);
+without an entry a joint that mimics another follows it
 (``multiplier * value + offset``) and any other joint sits at 0 clipped into its limits (so the Panda's
 fingers are closed, at their lower limit 0). A link without collision geometry is skipped and named in
 ``skipped`` (logged at debug level).
@@ -19,10 +20,12 @@ one rigid body), when their rigid bodies are joined by one chain joint (adjacent
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -75,6 +78,24 @@ def _motion(joint, value: float) -> np.ndarray:
     return T @ M
 
 
+def _given_value(name: str, joint: Any, value: object) -> float:
+    """``joint_values[name]`` as a float after checking it is a finite number inside the joint's URDF limits
+    (a continuous joint has none), else :class:`CollisionError` naming the joint and its limits."""
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise CollisionError(f"joint_values[{name!r}] must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise CollisionError(f"joint_values[{name!r}] must be finite, got {value!r}")
+    lim = getattr(joint, "limit", None)
+    lo, hi = getattr(lim, "lower", None), getattr(lim, "upper", None)
+    if joint.type != "continuous" and lo is not None and hi is not None and float(lo) < float(hi) \
+            and not float(lo) <= v <= float(hi):
+        raise CollisionError(f"joint_values[{name!r}] = {v} is outside the joint's limits "
+                             f"[{float(lo)}, {float(hi)}] ({joint.type} joint in the URDF)")
+    return v
+
+
 def _held_values(joints: Mapping[str, object], chain_joints: set[str], given: Mapping[str, float]) -> dict[str, float]:
     """Values of the moving joints outside the chain (see the module docstring)."""
     for name in given:
@@ -89,7 +110,7 @@ def _held_values(joints: Mapping[str, object], chain_joints: set[str], given: Ma
             return out[name]
         j = joints[name]
         if name in given:
-            v = float(given[name])
+            v = _given_value(name, j, given[name])
         elif j.mimic is not None and j.mimic.joint in joints and depth < len(joints):  # type: ignore[attr-defined]
             m = j.mimic  # type: ignore[attr-defined]
             mult = float(m.multiplier if m.multiplier is not None else 1.0)

@@ -21,6 +21,7 @@ when negative).
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -33,13 +34,17 @@ Tensor = torch.Tensor
 KINDS = ("sphere", "box", "capsule")
 
 
-def as_points(value: Any, name: str, shape: tuple[int | None, ...]) -> Tensor:
-    """``value`` as a finite float64 CPU tensor of ``shape`` (``None``: any size >= 1), else :class:`CollisionError`."""
+def as_points(value: Any, name: str, shape: tuple[int | None, ...], empty: bool = False) -> Tensor:
+    """``value`` as a finite float64 CPU tensor of ``shape`` (``None``: any size >= 1, or >= 0 with ``empty``, which
+    also reads a flat empty ``value`` such as ``[]`` as no rows), else :class:`CollisionError`."""
     try:
         t = torch.as_tensor(value, dtype=torch.float64).detach().cpu().clone()
     except (TypeError, ValueError, RuntimeError) as err:
         raise CollisionError(f"{name} must be numeric with shape {_shape_str(shape)}, got {value!r} ({err})") from None
-    ok = t.dim() == len(shape) and all(s is None and d >= 1 or d == s for d, s in zip(t.shape, shape))
+    if empty and t.dim() == 1 and t.numel() == 0:  # [] : no rows
+        t = t.reshape([0 if s is None else s for s in shape])
+    least = 0 if empty else 1
+    ok = t.dim() == len(shape) and all(s is None and d >= least or d == s for d, s in zip(t.shape, shape))
     if not ok:
         raise CollisionError(f"{name} must have shape {_shape_str(shape)}, got {tuple(t.shape)}")
     if not bool(torch.isfinite(t).all()):
@@ -49,6 +54,18 @@ def as_points(value: Any, name: str, shape: tuple[int | None, ...]) -> Tensor:
 
 def _shape_str(shape: tuple[int | None, ...]) -> str:
     return "(" + ", ".join("N" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+
+
+def finite(value: Any, name: str) -> float:
+    """``float(value)`` after checking it is a finite real number (a margin in metres, any sign), else
+    :class:`CollisionError` (a NaN margin would otherwise call every configuration in collision)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise CollisionError(f"{name} must be a finite number (metres), got {value!r}") from None
+    if not math.isfinite(v):
+        raise CollisionError(f"{name} must be a finite number (metres), got {value!r}")
+    return v
 
 
 def positive(value: Any, name: str) -> float:
@@ -171,22 +188,28 @@ class Capsule(Obstacle):
 
 
 class PointCloud(Obstacle):
-    """Points ``(N, 3)`` each inflated to a ball of ``radius > 0`` (a sensor cloud with a safety radius)."""
+    """Points ``(N, 3)`` each inflated to a ball of ``radius > 0`` (a sensor cloud with a safety radius).
+
+    ``N = 0`` is a cloud that saw nothing: no obstacle (its :meth:`sdf` is ``+inf`` everywhere)."""
 
     kind = "sphere"
 
     def __init__(self, points: Any, radius: float) -> None:
-        self.points = as_points(points, "PointCloud points", (None, 3))
+        self.points = as_points(points, "PointCloud points", (None, 3), empty=True)
         self.radius = positive(radius, "PointCloud radius")
 
     def sdf(self, x: Tensor) -> Tensor:
         x = torch.as_tensor(x, dtype=torch.float64)
+        if len(self.points) == 0:
+            return torch.full(x.shape[:-1], math.inf, dtype=torch.float64)
         r = torch.full((len(self.points),), self.radius, dtype=torch.float64)
         return sphere_sdf(x, self.points, r).amin(-1)
 
     def to_trimesh(self) -> Any:
         import trimesh
 
+        if len(self.points) == 0:
+            return trimesh.Trimesh()
         ball = trimesh.creation.icosphere(subdivisions=1, radius=self.radius)
         parts = []
         for p in self.points.numpy():
