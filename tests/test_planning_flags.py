@@ -143,6 +143,17 @@ def test_samples_blocked_stretches_and_closure_are_the_samplers(loop):
     assert clear.info["blocked"] == []
 
 
+def test_closed_says_whether_the_trace_closed_its_loop(loop):
+    lower = torch.tensor([-math.pi, 0.0, -math.pi], dtype=torch.float64)
+    elbow_up = PlanarArm((0.3, 0.25, 0.2), lower=lower, upper=torch.full((3,), math.pi, dtype=torch.float64))
+    a, b = [int(i) for i in (loop[:, 1] > 0.3).nonzero().reshape(-1)[[0, 3]]]
+    looped = plan_self_motion(elbow_up, TARGET, loop[a], loop[b])
+    cut = plan_self_motion(elbow_up, TARGET, loop[a], loop[b], respect_limits=True)  # only the limits differ
+    assert looped.success and cut.success
+    assert looped.info["closed"] is True and cut.info["closed"] is False
+    assert float(cut.wrapped_path[:, 1].min()) >= 0.0  # the arc it traced stops at the elbow's limit
+
+
 def test_route_nodes_and_rounds_count_the_coarse_route_and_its_densification(loop):
     coarse = plan_self_motion(ARM, TARGET, loop[10], loop[20], max_gap=10.0, between_tol=None)
     assert coarse.info["rounds"] == 1 and len(coarse) == coarse.info["route_nodes"]  # nothing inserted
