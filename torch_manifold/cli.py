@@ -8,6 +8,11 @@
 ``torch-manifold bench [--quick] [--no-progress]``
     Run the benchmark suite of a source checkout (``benchmarks/``), printing its tables.
 
+``torch-manifold acm URDF --end LINK [--base LINK] [--out FILE.srdf] [--samples N] [--always SHARE] [--never]
+[--seed N] [--package-dir DIR ...] [--no-cache]``
+    Compute the automatic allowed-collision matrix of a chain (:mod:`torch_manifold.collision.acm`), print its
+    report and write it as an SRDF (``--out``; MoveIt and ``srdf=`` read it).
+
 A user error (a bad argument, an ``--out`` that is a file or cannot be written, no benchmarks folder,
 a missing optional dependency) prints one line, ``torch-manifold: error: ...``, on stderr and exits
 with status 2; an unexpected error inside the library keeps its traceback.
@@ -21,13 +26,14 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, NoReturn, TypeVar
 
-from .errors import ManifoldError
+from .errors import ManifoldError, ManifoldWarning
 
 PROG = "torch-manifold"
 #: exit status of a user error (argparse's own status for a bad command line)
@@ -353,9 +359,37 @@ def run_bench(quick: bool = False, progress: bool = True, roots: Sequence[Path |
     return _run_scripts(bench, quick, progress)
 
 
+# ------------------------------------------------------------------------------------------- acm
+def run_acm(urdf: str, end: str, base: str | None = None, out: str | Path | None = None, samples: int = 1000,
+            always: float = 0.95, never: bool = False, seed: int = 0, package_dirs: Sequence[str] = (),
+            cache: bool = True) -> str:
+    """The automatic allowed-collision matrix of chain ``base -> end`` of ``urdf``: its report, and the SRDF
+    written to ``out`` when given. Raises :class:`CommandError` for a bad URDF, chain or setting."""
+    from .collision import CollisionModel
+    from .collision.acm import AcmSettings
+
+    try:
+        settings = AcmSettings(samples=samples, always=always, never=never, seed=seed, cache=cache)
+        with warnings.catch_warnings():  # the model's own warnings concern is_free, not the matrix (its notes)
+            warnings.simplefilter("ignore", ManifoldWarning)
+            model = CollisionModel.from_urdf(urdf, end_link=end, base_link=base, srdf="acm", acm=settings,
+                                             package_dirs=list(package_dirs) or None, narrow_phase=False)
+    except (ManifoldError, FileNotFoundError) as err:
+        raise CommandError(str(err)) from None
+    assert model.acm is not None  # srdf="acm" on a model with self pairs
+    report = model.acm.report()
+    if out is not None:
+        path = Path(out)
+        if path.is_dir() or not path.parent.is_dir():
+            raise CommandError(f"--out {str(path)!r} must be a file in an existing folder")
+        model.acm.save(path)
+        report += f"\nwritten to {path}"
+    return report
+
+
 # ------------------------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
-    """The command line: ``demo`` and ``bench`` sub-commands; errors are one line (see :class:`_Parser`)."""
+    """The command line: ``demo``, ``bench`` and ``acm`` sub-commands; errors are one line (see :class:`_Parser`)."""
     parser = _Parser(
         prog=PROG,
         description="Solution manifolds of redundant robots: a Panda demo with figures, and the benchmark suite.",
@@ -369,6 +403,17 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="run the benchmark suite of a source checkout")
     bench.add_argument("--quick", action="store_true", help="a few seconds per benchmark")
     bench.add_argument("--no-progress", action="store_true", help="no progress bar")
+    acm = sub.add_parser("acm", help="automatic allowed-collision matrix of a chain, written as an SRDF")
+    acm.add_argument("urdf", help="the URDF file")
+    acm.add_argument("--end", required=True, help="the chain's end link")
+    acm.add_argument("--base", default=None, help="the chain's base link (default: the URDF's root)")
+    acm.add_argument("--out", default=None, help="SRDF file to write (default: only print the report)")
+    acm.add_argument("--samples", type=int, default=1000, help="random configurations (default: %(default)s)")
+    acm.add_argument("--always", type=float, default=0.95, help="share that makes a pair Always (default: %(default)s)")
+    acm.add_argument("--never", action="store_true", help="also disable pairs never in collision (unsafe)")
+    acm.add_argument("--seed", type=int, default=0, help="seed of the random configurations")
+    acm.add_argument("--package-dir", action="append", default=[], help="folder holding package:// packages")
+    acm.add_argument("--no-cache", action="store_true", help="compute again, and do not store it")
     return parser
 
 
@@ -383,6 +428,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "demo":
             run_demo(args.out, quick=args.quick, progress=not args.no_progress, seed=args.seed)
+            return 0
+        if args.command == "acm":
+            print(run_acm(args.urdf, args.end, args.base, args.out, args.samples, args.always, args.never, args.seed,
+                          args.package_dir, not args.no_cache))
             return 0
         return run_bench(quick=args.quick, progress=not args.no_progress)
     except CommandError as exc:
