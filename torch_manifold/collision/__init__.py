@@ -6,7 +6,16 @@
   :meth:`CollisionModel.from_urdf`;
 * how the robot becomes spheres: :mod:`.robot` (links, held joints, self-collision pairs),
   :mod:`.spheres` (conservative covers and their overshoot bound), :mod:`.urdf_geometry` (collision
-  elements and mesh paths), :mod:`.srdf` (``<disable_collisions>``).
+  elements and mesh paths);
+* which self pairs are never checked (the model's ``srdf=``): ``"auto"`` (default) takes the SRDF the URDF's
+  package ships, found by :func:`find_srdf` (beside the URDF, ``srdf/`` or ``config/`` beside its folder, any
+  name; ``model.srdf_choice`` says which and why), and where there is none the automatic allowed-collision
+  matrix of :mod:`.acm` (:class:`AllowedCollisionMatrix`: adjacent links, pairs in collision in the default
+  state and on nearly all random configurations by exact geometry, cached on disk per robot, ``report()``,
+  ``to_srdf()``; ``model.acm``); an SRDF path or text uses that file (:mod:`.srdf`); ``"acm"`` the matrix
+  regardless; ``None`` checks every pair but adjacent links. ``torch-manifold acm URDF --end LINK --out x.srdf``
+  writes the matrix for MoveIt. :mod:`.health` warns when every configuration collides or a cover exceeds its
+  overshoot bound.
 
 Example::
 
@@ -19,12 +28,13 @@ Example::
     d = model(q)            # (B,) metres, differentiable
     ok = model.is_free(q)   # (B,) bool, conservative
 """
+from .acm import AcmSettings, AllowedCollisionMatrix
 from .errors import CollisionError
 from .model import CollisionDistances, CollisionModel
 from .robot import RobotSpheres
 from .shapes import Box, Capsule, Obstacle, PointCloud, Sphere, box_sdf, capsule_sdf, sphere_sdf
 from .spheres import SphereFit
-from .srdf import disabled_pairs
+from .srdf import SrdfChoice, disabled_pairs, find_srdf, write_srdf
 
 __all__ = [
     "CollisionModel",
@@ -41,4 +51,9 @@ __all__ = [
     "capsule_sdf",
     "sphere_sdf",
     "disabled_pairs",
+    "find_srdf",
+    "write_srdf",
+    "SrdfChoice",
+    "AcmSettings",
+    "AllowedCollisionMatrix",
 ]
