@@ -100,6 +100,24 @@ def _coal_shape(obstacle: Obstacle) -> tuple[Any, np.ndarray]:
     raise CollisionError(f"no exact geometry for a {type(obstacle).__name__} (spheres, boxes and capsules have one)")
 
 
+def _hull(mesh: Any) -> Any:
+    """coal ``Convex`` hull of a coal triangle mesh's vertices, by qhull (``Qt``).
+
+    Not the mesh's own ``buildConvexRepresentation``: on PR2's ``base_L.stl`` that hull's support search stops at a
+    local maximum, so coal put it 0.457 m from the elbow where its vertices are 0.255 m away (a too-large
+    distance: unsafe). qhull's hull carries the neighbours the search climbs."""
+    import coal
+
+    points = coal.StdVec_Vec3s()
+    for v in np.asarray(mesh.vertices(), dtype=np.float64):
+        points.append(v)
+    try:
+        return coal.Convex.convexHull(points, False, "Qt")
+    except Exception as err:  # qhull refuses flat or degenerate point sets
+        raise CollisionError(f"cannot build the convex hull of a collision mesh ({mesh.num_vertices} vertices): "
+                             f"{err}") from None
+
+
 def _frame_with_z(z: np.ndarray) -> np.ndarray:
     """A rotation ``(3, 3)`` whose third column is the unit vector ``z``."""
     helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -200,9 +218,8 @@ class MeshGeometry:
             if link not in wanted:
                 continue
             obj = self._pin.GeometryObject(obj)
-            if self.convex and hasattr(obj.geometry, "buildConvexRepresentation"):
-                obj.geometry.buildConvexRepresentation(False)
-                obj.geometry = obj.geometry.convex
+            if self.convex and hasattr(obj.geometry, "vertices"):  # a triangle mesh (BVH): its hull
+                obj.geometry = _hull(obj.geometry)
             self.elements.setdefault(link, []).append(len(objects))
             objects.append(obj)
         return objects

@@ -1,0 +1,282 @@
+"""Exact mesh geometry (collision/exact.py) and the narrow phase (collision/narrow.py) on third-party robots.
+
+References, independent of the code under test (no coal, no pinocchio):
+
+* poses: the model's own kinematics (``CollisionModel.link_poses``, torch) against pinocchio's in MeshGeometry;
+* geometry: the model's own collision elements (trimesh-loaded, scaled hull vertices of ``model.geometry.shapes``;
+  box corners; cylinders as inscribed and circumscribed 32-gon prisms) posed by ``link_poses``;
+* distances: a linear program (scipy) for the max-norm distance ``d_inf`` between two such polytopes, with
+  ``d_inf <= d <= sqrt(3) d_inf`` (``d_inf = 0``: they intersect), and trimesh's closest points of one hull's
+  vertices on the other for an upper bound;
+* the narrow phase: a configuration it calls free must not be in collision by that reference on any pair the
+  model checks (inner polytopes, which the true shapes contain: intersecting, or ``sqrt(3) d_inf <= margin``).
+"""
+import copy
+import math
+import sys
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+from _third_party import robot
+
+from torch_manifold.collision import Box, Capsule, CollisionError, CollisionModel, PointCloud, Sphere
+from torch_manifold.collision.exact import MeshGeometry, exact_available
+from torch_manifold.collision.narrow import NarrowPhase
+from torch_manifold.sampling.free_arcs import check_collision
+
+scipy_optimize = pytest.importorskip("scipy.optimize")
+SIDES = 32  # cylinders as prisms with this many sides
+
+
+def _model(name: str, **kwargs) -> CollisionModel:
+    r = robot(name)
+    kwargs.setdefault("srdf", r.srdf_path)
+    return CollisionModel.from_urdf(r.urdf_path, r.end, r.base, **kwargs)
+
+
+@pytest.fixture(scope="module")
+def talos():
+    return _model("talos")
+
+
+@pytest.fixture(scope="module")
+def pr2():
+    world = [Sphere([0.6, -0.3, 0.9], 0.08), Box([0.55, -0.45, 0.6], [0.08, 0.05, 0.1])]
+    return _model("pr2", obstacles=world, joint_values={"l_shoulder_pan_joint": 0.5, "head_pan_joint": 0.7})
+
+
+def _configs(model: CollisionModel, B: int, seed: int) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    lo, hi = model.chain.lower, model.chain.upper
+    return lo + (hi - lo) * torch.rand(B, model.n, generator=g, dtype=torch.float64)
+
+
+# ---------------------------------------------------------------------------------------------- the reference
+def _prism(radius: float, length: float) -> np.ndarray:
+    a = 2 * np.pi * np.arange(SIDES) / SIDES
+    ring = np.stack((radius * np.cos(a), radius * np.sin(a)), 1)
+    return np.concatenate([np.c_[ring, np.full(SIDES, z)] for z in (-length / 2, length / 2)])
+
+
+def _corners(half: np.ndarray) -> np.ndarray:
+    return np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * half
+
+
+def _polytopes(shape) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices ``(inner, outer)`` in the shape frame: polytopes inside and around the element."""
+    if shape.kind == "mesh":
+        return shape.vertices, shape.vertices
+    if shape.kind == "box":
+        return _corners(shape.half), _corners(shape.half)
+    if shape.kind == "cylinder":
+        return _prism(shape.radius, shape.length), _prism(shape.radius / math.cos(math.pi / SIDES), shape.length)
+    raise AssertionError(f"no reference polytope for a {shape.kind}")
+
+
+def _ball(center: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    ico = trimesh.creation.icosphere(subdivisions=2)
+    inner = np.asarray(ico.vertices) * radius
+    face = np.abs(np.einsum("ij,ij->i", ico.face_normals, ico.triangles_center)).min()
+    return inner + center, inner / face + center
+
+
+def d_inf(A: np.ndarray, B: np.ndarray) -> float:
+    """Max-norm distance between conv(A) and conv(B): min t over convex weights with |A^T l - B^T m| <= t."""
+    na, nb = len(A), len(B)
+    c = np.zeros(na + nb + 1)
+    c[-1] = 1.0
+    diff = np.c_[A.T, -B.T, np.zeros(3)]
+    ub = np.r_[np.c_[diff[:, :-1], -np.ones(3)], np.c_[-diff[:, :-1], -np.ones(3)]]
+    eq = np.zeros((2, na + nb + 1))
+    eq[0, :na], eq[1, na:na + nb] = 1.0, 1.0
+    res = scipy_optimize.linprog(c, A_ub=ub, b_ub=np.zeros(6), A_eq=eq, b_eq=[1, 1], bounds=(0, None),
+                                 method="highs")
+    assert res.status == 0
+    return float(res.fun)
+
+
+class Reference:
+    """A model's elements as polytopes posed by its own kinematics; obstacles (Sphere, Box) as polytopes too."""
+
+    def __init__(self, model: CollisionModel) -> None:
+        self.model = model
+        self.elements = {link: [(s.origin, *_polytopes(s)) for s in shapes]
+                         for link, shapes in model.geometry.shapes.items()}
+        self.world = []
+        for ob in model.obstacles:
+            if isinstance(ob, Sphere):
+                self.world.append(_ball(ob.center.numpy(), ob.radius))
+            else:
+                assert isinstance(ob, Box)
+                corners = _corners(ob.half_extents.numpy()) @ ob.rotation.numpy().T + ob.center.numpy()
+                self.world.append((corners, corners))
+
+    def posed(self, q: torch.Tensor) -> list[dict[str, list[tuple[np.ndarray, np.ndarray]]]]:
+        """Per configuration of ``q: (B, n)``, per link, its elements' ``(inner, outer)`` world vertices."""
+        out = []
+        for T in self.model.link_poses(q).numpy():
+            row = {}
+            for k, link in enumerate(self.model.link_names):
+                placed = []
+                for origin, inner, outer in self.elements[link]:
+                    M = T[k] @ origin
+                    placed.append((inner @ M[:3, :3].T + M[:3, 3], outer @ M[:3, :3].T + M[:3, 3]))
+                row[link] = placed
+            out.append(row)
+        return out
+
+    def pair_status(self, A: list, B: list, margin: float) -> tuple[bool, bool]:
+        """``(colliding, free)`` of two lists of ``(inner, outer)`` polytopes at ``margin``, each proven (both
+        False when the bounds cannot tell)."""
+        colliding, free = False, True
+        for ia, oa in A:
+            for ib, ob in B:
+                ca, cb = oa.mean(0), ob.mean(0)
+                reach = np.linalg.norm(oa - ca, axis=1).max() + np.linalg.norm(ob - cb, axis=1).max()
+                gap = np.linalg.norm(ca - cb) - reach
+                if gap > margin:
+                    continue  # bounding balls of the outer polytopes are apart
+                if d_inf(oa, ob) <= margin:
+                    free = False
+                    colliding = colliding or math.sqrt(3) * d_inf(ia, ib) <= margin
+        return colliding, free
+
+    def status(self, q: torch.Tensor, margin: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(colliding, free)`` ``(B,)`` bool over the model's self pairs and world pairs (proven each)."""
+        rows = self.posed(q)
+        colliding, free = np.zeros(len(rows), bool), np.ones(len(rows), bool)
+        for b, row in enumerate(rows):
+            pairs = [(row[a], row[c]) for a, c in self.model.self_pairs]
+            pairs += [(row[link], [w]) for link in self.model.link_names for w in self.world]
+            for A, B in pairs:
+                c, f = self.pair_status(A, B, margin)
+                colliding[b] |= c
+                free[b] &= f
+        return colliding, free
+
+
+# ---------------------------------------------------------------------------------------------- MeshGeometry
+def test_link_poses_follow_the_model_with_continuous_prismatic_and_held_joints(pr2, talos):
+    # PR2: two continuous joints in the chain (pinocchio's (cos, sin)), the prismatic torso, held left arm and head
+    for model in (pr2, talos):
+        g = MeshGeometry.from_model(model)
+        assert g.link_names == model.link_names
+        q = _configs(model, 6, seed=1)
+        q[:, model.chain.periodic] += 2.5  # continuous joints well past pi
+        assert np.abs(g.link_poses(q) - model.link_poses(q).numpy()).max() < 1e-12
+
+
+def _upper(A: np.ndarray, B: np.ndarray) -> float:
+    """An upper bound of the distance of conv(A) and conv(B): closest points of each one's vertices on the other."""
+    ha, hb = trimesh.convex.convex_hull(A), trimesh.convex.convex_hull(B)
+    return float(min(trimesh.proximity.closest_point(hb, A)[1].min(), trimesh.proximity.closest_point(ha, B)[1].min()))
+
+
+def test_self_and_world_distances_are_bounded_by_the_reference(pr2):
+    # every near mesh pair of a few configurations: d_inf <= d <= min(sqrt(3) d_inf, closest vertex bound)
+    g = MeshGeometry.from_model(pr2).set_obstacles(pr2.obstacles)
+    ref = Reference(pr2)
+    q = _configs(pr2, 4, seed=2)
+    meshes = [(a, b) for a, b in pr2.self_pairs
+              if all(s.kind == "mesh" for link in (a, b) for s in pr2.geometry.shapes[link])
+              and len(pr2.geometry.shapes[a]) == len(pr2.geometry.shapes[b]) == 1]
+    D = g.self_distances(q, meshes)
+    assert D.shape == (4, len(meshes)) and D.dtype == np.float64
+    rows, checked = ref.posed(q), 0
+    for b, p in zip(*np.nonzero(D < 0.15)):
+        (_, A), = rows[b][meshes[p][0]]
+        (_, B), = rows[b][meshes[p][1]]
+        lo = d_inf(A, B)
+        hi = math.sqrt(3) * lo if lo == 0 else min(math.sqrt(3) * lo, _upper(A, B))
+        assert lo - 1e-7 <= max(D[b, p], 0.0) <= hi + 1e-7, (meshes[p], D[b, p], lo, hi)
+        checked += 1
+    assert checked >= 20
+    W = g.world_distances(q, [("r_forearm_link", 0), ("r_forearm_link", 1)])
+    for b in range(4):
+        (_, A), = rows[b]["r_forearm_link"]
+        for o in range(2):
+            lo = d_inf(A, ref.world[o][0])  # inner ball / box corners: inside the obstacle
+            lo_out = d_inf(A, ref.world[o][1])  # outer ball / box corners: around it
+            assert lo_out - 1e-7 <= max(W[b, o], 0.0) <= math.sqrt(3) * lo + 1e-7, (b, o, W[b, o], lo_out, lo)
+
+
+def test_capsules_are_swept_balls_along_their_segment(pr2):
+    a, b = np.array([0.5, -0.5, 0.7]), np.array([0.7, -0.2, 1.0])
+    along = [Sphere(a + t * (b - a), 0.03) for t in np.linspace(0, 1, 201)]
+    g = MeshGeometry.from_model(pr2).set_obstacles([Capsule(a, b, 0.03), *along])
+    q = _configs(pr2, 3, seed=8)
+    links = ["r_forearm_link", "r_upper_arm_link", "r_gripper_palm_link"]
+    W = g.world_distances(q, [(link, o) for link in links for o in range(202)]).reshape(3, 3, 202)
+    step = np.linalg.norm(b - a) / 200
+    balls = W[..., 1:].min(-1)
+    assert (W[..., 0] <= balls + 1e-7).all() and (balls <= W[..., 0] + step / 2 + 1e-7).all()
+
+
+def test_bad_pairs_and_missing_pinocchio_are_refused(pr2, monkeypatch):
+    g = MeshGeometry.from_model(pr2)
+    with pytest.raises(CollisionError, match="not one of the links"):
+        g.self_distances(_configs(pr2, 1, 0), [("r_forearm_link", "no_such_link")])
+    with pytest.raises(CollisionError, match="shape"):
+        g.self_distances(torch.zeros(2, pr2.n + 1), pr2.self_pairs[:1])
+    with pytest.raises(CollisionError, match="NaN"):
+        g.self_distances(torch.full((1, pr2.n), float("nan")), pr2.self_pairs[:1])
+    g.set_obstacles([PointCloud([[0.5, 0.0, 0.5]], 0.02)])
+    with pytest.raises(CollisionError, match="PointCloud"):
+        g.world_distances(_configs(pr2, 1, 0), [("r_forearm_link", 0)])
+    monkeypatch.setitem(sys.modules, "pinocchio", None)  # import pinocchio raises ImportError
+    assert not exact_available()
+    with pytest.raises(CollisionError, match="pip install pin"):
+        MeshGeometry.from_model(pr2)
+    with pytest.raises(CollisionError, match="narrow_phase=True"):
+        NarrowPhase.configured(True)
+    assert NarrowPhase.configured(None) is None
+
+
+# ---------------------------------------------------------------------------------------------- the narrow phase
+@pytest.mark.parametrize("margin", [0.0, 0.01])
+def test_narrow_phase_never_frees_what_the_reference_calls_colliding(pr2, margin):
+    q = _configs(pr2, 32, seed=4)
+    spheres = (pr2(q) > margin).numpy()
+    free = pr2.is_free(q, margin).numpy()
+    colliding, exact_free = Reference(pr2).status(q, margin)
+    assert not (free & colliding).any()  # never unsafe
+    assert not (spheres & ~free).any()  # the spheres' free rows stay free
+    assert (free & ~spheres).sum() >= (3 if margin == 0 else 1)  # and rows in the band are freed
+    assert (exact_free & ~free).sum() <= 0.05 * exact_free.sum() + 1
+
+
+def test_talos_arm_is_free_where_its_meshes_are(talos):
+    # the spheres put arm_left_3_link / arm_left_5_link in contact wherever the arm folds: nothing is free
+    q = _configs(talos, 16, seed=5)
+    spheres = talos(q) > 0
+    free = talos.is_free(q)
+    colliding, exact_free = Reference(talos).status(q, 0.0)
+    assert int(spheres.sum()) <= 1 and free.float().mean() > 0.7
+    assert not (free.numpy() & colliding).any() and (exact_free & ~free.numpy()).sum() <= 1
+    ok, dist = check_collision(talos, q)  # what collision-aware sampling and the planners ask
+    assert torch.equal(ok, free) and torch.equal(dist, talos(q))
+    single = talos.is_free(q[int(free.nonzero()[0, 0])])
+    assert single.shape == () and bool(single)
+
+
+def test_point_clouds_stay_on_the_spheres_and_the_option_turns_it_off(pr2):
+    q = _configs(pr2, 24, seed=6)
+    spheres = _model("pr2", obstacles=pr2.obstacles, narrow_phase=False,
+                     joint_values={"l_shoulder_pan_joint": 0.5, "head_pan_joint": 0.7})
+    assert spheres.hard_test == "spheres" and pr2.hard_test == "spheres + exact narrow phase"
+    assert torch.equal(spheres.is_free(q), spheres(q) > 0)
+    with pytest.raises(CollisionError, match="narrow_phase must be"):
+        NarrowPhase.configured("yes")
+    near = pr2.link_poses(q).numpy()[:, pr2.link_names.index("r_forearm_link"), :3, 3]
+    cloud = copy.deepcopy(pr2).set_obstacles([PointCloud(near, 0.01)])  # a point in every forearm
+    assert not cloud.is_free(q).any()  # a cloud's pairs are not decided exactly: no row is freed past it
+
+
+def test_copies_and_float32_models_decide_the_same_way(pr2):
+    q = _configs(pr2, 24, seed=7)
+    free = pr2.is_free(q)
+    assert torch.equal(copy.deepcopy(pr2).is_free(q), free)
+    free32 = copy.deepcopy(pr2).to(torch.float32).is_free(q.float())
+    assert free32.dtype == torch.bool and (free32 != free).sum() <= 1  # float32 rounds a few 1e-7 m
