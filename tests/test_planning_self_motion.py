@@ -146,7 +146,7 @@ def test_the_elbow_swings_round_a_real_obstacle_checked_by_drake(panda, panda_ta
     s = sample_manifold(panda, panda_target, step=0.1, seed=0, collision=model)
     arc = s.q[s.free_component == 1]
     plan = plan_self_motion(panda, panda_target, arc[0], arc[-1], collision=model)
-    assert plan.success and plan.min_clearance > 0
+    assert plan.success and bool(model.is_free(plan.path).all())  # the narrow phase may free sphere contacts
     import sys
     from pathlib import Path
 

@@ -66,9 +66,9 @@ def test_every_waypoint_holds_its_value_of_the_task_path(start):
 
 def test_the_redundancy_is_chosen_around_an_obstacle_and_limits_hold(start, obstacle_model):
     plan = plan_task_path(PANDA, LINE, start, collision=obstacle_model)
-    assert plan.success and plan.min_clearance > 0
+    assert plan.success and bool(obstacle_model.is_free(plan.path).all())  # spheres + narrow phase
     fine = dense(plan.path)
-    assert float(obstacle_model(fine).min()) > 0  # 2x finer than the planner's own segment check
+    assert bool(obstacle_model.is_free(fine).all())  # 2x finer than the planner's own segment check
     assert bool(((fine >= PANDA.lower) & (fine <= PANDA.upper)).all())
     assert float(PANDA.residual(plan.path, plan.targets).norm(dim=-1).max()) <= 1e-6
 
