@@ -24,6 +24,7 @@ about 65 us by autograd).
 from __future__ import annotations
 
 import copy
+import logging
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -40,16 +41,19 @@ from ..kinematics.numpy_chain import CheckedNumpyChain
 from ..validation import as_batch
 from . import _kernels_numpy
 from ._kernels import closest_world, self_min, self_pair, self_rows, world_pair, world_rows
+from .acm import AcmSettings, AllowedCollisionMatrix, automatic_matrix
 from .compiled_clearance import smooth_clearance
 from .errors import CollisionError
+from .health import check_model
 from .motion import lever_arms, variable_rates
 from .narrow import NarrowPhase
 from .robot import RobotSpheres, build_robot_spheres, checkable_pairs
 from .shapes import Obstacle, check_obstacles, finite, pack_obstacles, positive
-from .srdf import disabled_pairs
+from .srdf import SrdfChoice, disabled_pairs, find_srdf
 from .urdf_geometry import PackageDirs
 
 Tensor = torch.Tensor
+logger = logging.getLogger(__name__)
 
 CHUNK_ELEMENTS = 1 << 22
 """Most (configuration, pair) distances one chunk evaluates (world elements x spheres + self pairs, per row): the
@@ -96,12 +100,21 @@ def _softmin(d: Tensor, temperature: float, dim: int = 0) -> Tensor:
     return -temperature * torch.logsumexp(-d / temperature, dim=dim)
 
 
-def _sibling_srdf(urdf: Path) -> Path | None:
-    """``<stem>.srdf`` beside the URDF, or in ``../srdf/`` (ROS layout), if either exists."""
-    for path in (urdf.with_suffix(".srdf"), urdf.parent.parent / "srdf" / f"{urdf.stem}.srdf"):
-        if path.is_file():
-            return path
-    return None
+def _srdf_source(srdf: Any, urdf: Path | None, links: Sequence[str]) -> tuple[Any, SrdfChoice | None]:
+    """``(the SRDF to read or None, the discovery's choice or None)`` for the model's ``srdf=`` argument;
+    ``urdf``: the URDF file (None for XML text, where there is nothing to look beside)."""
+    if isinstance(srdf, str) and srdf in ("auto", "acm"):
+        if srdf == "acm" or urdf is None:
+            return None, None
+        choice = find_srdf(urdf, links)
+        logger.info("collision model of %s: %s", urdf.name, choice.reason)
+        return choice.path, choice
+    return srdf, None
+
+
+def _wants_matrix(srdf: Any, used: Any) -> bool:
+    """Whether ``srdf=`` asks for the automatic allowed-collision matrix: ``"acm"``, or ``"auto"`` with no SRDF."""
+    return isinstance(srdf, str) and (srdf == "acm" or (srdf == "auto" and used is None))
 
 
 class CollisionModel(nn.Module):
@@ -111,9 +124,16 @@ class CollisionModel(nn.Module):
         obstacles: a list of :class:`Sphere`, :class:`Box`, :class:`Capsule`, :class:`PointCloud`
             (replace later with :meth:`set_obstacles`).
         self_collision: check link pairs (default True; see :mod:`.robot` for the excluded pairs).
-        srdf: SRDF path or XML text whose ``<disable_collisions>`` pairs are not checked; ``"auto"``
-            (default) uses ``<stem>.srdf`` next to a URDF file ``<stem>.urdf`` or in ``../srdf/`` (the ROS
-            package layout) when there is one (the shipped Panda has ``robots/panda.srdf``), ``None`` none.
+        srdf: where the self pairs that are never checked come from:
+            ``"auto"`` (default): the SRDF the URDF file's package ships (:func:`~.srdf.find_srdf`: beside the
+            URDF, in ``srdf/`` or ``config/`` beside its folder, whatever its name; the shipped Panda has
+            ``robots/panda.srdf``), else (none found, or the URDF given as text) the automatic allowed-collision
+            matrix (:mod:`.acm`: adjacent links, pairs in collision in the default state and on nearly all
+            random configurations by exact geometry; computed once per robot and cached on disk);
+            an SRDF path or XML text: its ``<disable_collisions>`` pairs (either order);
+            ``"acm"``: the automatic matrix even where an SRDF exists;
+            ``None``: nothing disabled, every pair but adjacent links is checked.
+        acm: :class:`~.acm.AcmSettings` of the automatic matrix (samples, thresholds, ``never``, cache).
         allowed_collisions: more ``(link_a, link_b)`` pairs never checked.
         max_overshoot: how far (m) the spheres may reach past the true geometry (default 0.03).
         joint_values: values of joints outside the chain (the fingers), see :mod:`.robot`.
@@ -128,7 +148,10 @@ class CollisionModel(nn.Module):
 
     Attributes: ``chain`` (a private copy of the compiled chain), ``link_names``, ``skipped_links``,
     ``overshoot`` (per link), ``max_overshoot`` (the bound met), ``self_pairs`` (link-name pairs checked),
-    ``excluded_pairs`` (``{pair: reason}``), ``held_joints``, ``obstacles``, ``narrow_phase`` (the
+    ``excluded_pairs`` (``{pair: reason}``; ``"acm Always"`` etc. for the automatic matrix's), ``srdf`` (the
+    SRDF read, None for none), ``srdf_choice`` (:class:`~.srdf.SrdfChoice` of ``"auto"``: which file and why,
+    also logged), ``acm`` (the :class:`~.acm.AllowedCollisionMatrix` used, None for none; ``acm.report()``),
+    ``held_joints``, ``obstacles``, ``narrow_phase`` (the
     :class:`~torch_manifold.collision.narrow.NarrowPhase` of the hard decision, ``None`` for the spheres alone;
     :attr:`hard_test` says which), buffers ``radii (S,)``, ``sphere_link (S,)``.
     """
@@ -153,7 +176,7 @@ class CollisionModel(nn.Module):
                  allowed_collisions: Sequence[tuple[str, str]] = (), max_overshoot: float = 0.03,
                  joint_values: Mapping[str, float] | None = None, links: Sequence[str] | None = None,
                  package_dirs: PackageDirs = None, smooth: float | None = None, chunk: int = 1024,
-                 max_spheres: int = 64, narrow_phase: bool | None = None) -> None:
+                 max_spheres: int = 64, narrow_phase: bool | None = None, acm: AcmSettings | None = None) -> None:
         super().__init__()
         from ..kinematics.urdf_source import read_urdf_text
 
@@ -177,23 +200,24 @@ class CollisionModel(nn.Module):
         self.max_overshoot = max(self.overshoot.values())
         self.held_joints = dict(geo.held)
         self.notes = list(geo.notes)
-        if isinstance(srdf, str) and srdf == "auto":
-            srdf = _sibling_srdf(Path(urdf)) if urdf_dir is not None else None
-        self.srdf = srdf
-        disabled = list(disabled_pairs(srdf)) if srdf is not None else []
+        self.srdf, self.srdf_choice = _srdf_source(srdf, None if urdf_dir is None else Path(urdf), self.link_names)
+        disabled: list[tuple[str, ...]] = []
+        if self.srdf is not None:
+            disabled += [(a, b) for a, b, _ in disabled_pairs(self.srdf)]
         for pair in allowed_collisions:
             if len(pair) != 2 or any(name not in self.link_names for name in pair):
                 raise CollisionError(
                     f"allowed_collisions pair {pair!r} must name two of the model's links {self.link_names}")
-            disabled.append((pair[0], pair[1], "allowed"))
-        pairs, self.excluded_pairs = checkable_pairs(geo, [(a, b) for a, b, _ in disabled])
-        if not self_collision:
-            pairs = []
-        self.self_pairs = [(self.link_names[i], self.link_names[j]) for i, j in pairs]
-        self._register_spheres(geo, pairs)
+            disabled.append((pair[0], pair[1]))
+        self._set_self_pairs(geo, disabled if self_collision else None)
+        self.acm: AllowedCollisionMatrix | None = None
+        if self.self_pairs and _wants_matrix(srdf, self.srdf):
+            self.acm = automatic_matrix(self, acm)
+            self._set_self_pairs(geo, disabled + [(a, b, f"acm {why}") for a, b, why in self.acm.disabled()])
         self.obstacles: list[Obstacle] = []
         self.set_obstacles(obstacles)
         self.narrow_phase: NarrowPhase | None = NarrowPhase.configured(narrow_phase)
+        check_model(self, tol, max_spheres)  # warns: covers past their bound, every configuration in collision
 
     def _apply(self, fn, *args, **kwargs):
         out = super()._apply(fn, *args, **kwargs)
@@ -228,6 +252,14 @@ class CollisionModel(nn.Module):
         if text is not path_or_string:
             chain.urdf_path = Path(path_or_string)
         return cls(chain, path_or_string, obstacles=obstacles, **kwargs)
+
+    def _set_self_pairs(self, geo: RobotSpheres, disabled: list[tuple[str, ...]] | None) -> None:
+        """Check every pair :func:`checkable_pairs` allows but ``disabled`` (``None``: no self-collision at all)
+        and register the spheres for them."""
+        pairs, self.excluded_pairs = checkable_pairs(geo, disabled or [])
+        pairs = pairs if disabled is not None else []
+        self.self_pairs = [(self.link_names[i], self.link_names[j]) for i, j in pairs]
+        self._register_spheres(geo, pairs)
 
     def _register_spheres(self, geo: RobotSpheres, pairs: list[tuple[int, int]]) -> None:
         dtype, device = self.chain.dtype, self.chain.lower.device

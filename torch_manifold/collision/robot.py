@@ -261,17 +261,18 @@ def build_robot_spheres(text: str, urdf_dir: Path | None, chain, max_overshoot: 
 
 
 def checkable_pairs(spheres: RobotSpheres,
-                    disabled: Iterable[tuple[str, str]] = ()) -> tuple[list[tuple[int, int]], dict]:
+                    disabled: Iterable[tuple[str, ...]] = ()) -> tuple[list[tuple[int, int]], dict]:
     """Link index pairs ``(i, j), i < j`` to check for self-collision and why the others are not.
 
-    Returns the pairs and ``{(name_i, name_j): reason}`` for the excluded ones (``"same body"``,
-    ``"adjacent"``, ``"disabled"``). Names in ``disabled`` that the model does not carry are ignored.
+    ``disabled``: ``(a, b)`` pairs in either order (reason ``"disabled"``) or ``(a, b, reason)``. Returns the
+    pairs and ``{(name_i, name_j): reason}`` for the excluded ones (``"same body"``, ``"adjacent"``, the
+    disabled pairs' reason). Names in ``disabled`` that the model does not carry are ignored.
     """
     index = {n: i for i, n in enumerate(spheres.link_names)}
-    off = set()
-    for a, b in disabled:
+    off: dict[frozenset, str] = {}
+    for a, b, *reason in disabled:
         if a in index and b in index:
-            off.add(frozenset((index[a], index[b])))
+            off.setdefault(frozenset((index[a], index[b])), reason[0] if reason else "disabled")
     pairs, why = [], {}
     A = spheres.anchors
     for i in range(len(A)):
@@ -282,7 +283,7 @@ def checkable_pairs(spheres: RobotSpheres,
             elif abs(int(A[i]) - int(A[j])) == 1:
                 why[key] = "adjacent"
             elif frozenset((i, j)) in off:
-                why[key] = "disabled"
+                why[key] = off[frozenset((i, j))]
             else:
                 pairs.append((i, j))
     return pairs, why
