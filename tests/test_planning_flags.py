@@ -101,6 +101,18 @@ def test_counts_are_checked_before_any_work(field, option, value):
         plan_to_manifold(field, START, **{option: value})
 
 
+@pytest.mark.parametrize("option, value, match", [
+    ("smoothness_weight", math.nan, "smoothness_weight must be a finite number >= 0"),
+    ("collision_weight", -1.0, "collision_weight must be a finite number >= 0"),
+    ("temperature", -0.01, "temperature must be a finite positive number"),
+    ("mppi_options", {"nope": 1}, r"mppi_options has unknown keywords \['nope'\]"),
+])
+def test_cost_options_are_checked_before_any_work(field, option, value, match):
+    method = "mppi" if option == "mppi_options" else "gauss_newton"
+    with pytest.raises(ManifoldError, match=match):
+        plan_to_manifold(field, START, method=method, **{option: value})
+
+
 def test_a_nan_from_the_checker_is_refused_not_taken_for_a_collision(field, loop):
     nan_far = lambda q: torch.where(q[:, 0] > 1.5, math.nan, 1.0).to(q.dtype)  # noqa: E731
     with pytest.raises(CollisionError, match="NaN signed distances"):
@@ -175,6 +187,27 @@ def test_repairs_are_counted_and_running_out_of_them_names_the_knob(loop):
     assert ok.success and ok.info["repairs"] == 1 and float(thin(dense(ok.path)).min()) > 0
     out = plan_self_motion(ARM, TARGET, loop[10], loop[40], collision=thin, max_repairs=0)
     assert not out.success and "max_repairs" in out.reason and out.info["repairs"] == 0
+
+
+def test_a_trace_cut_by_its_budget_names_max_steps_not_another_component(loop):
+    short = plan_self_motion(ARM, TARGET, loop[10], loop[40], max_steps=1)  # only max_steps differs from a success
+    assert not short.success and "stopped at its budget (max_steps=1" in short.reason
+    assert not short.reason.endswith(": start and goal lie on different components")  # not claimed as certain
+    assert plan_self_motion(ARM, TARGET, loop[10], loop[40]).success
+
+
+def test_edges_that_cannot_be_densified_are_named_as_such_not_as_blocked(loop):
+    strict = plan_self_motion(ARM, TARGET, loop[10], loop[40], between_tol=1e-14)  # no checker: nothing is blocked
+    assert not strict.success and strict.reason.startswith("no route could be densified")
+    assert "between_tol=1e-14" in strict.reason and "blocked" not in strict.reason
+
+
+@pytest.mark.parametrize("option, value", [("between_tol", 0.0), ("between_tol", math.nan)])
+def test_between_tol_is_checked(loop, family_start, option, value):
+    with pytest.raises(ManifoldError, match="between_tol must be a finite positive number"):
+        plan_self_motion(ARM, TARGET, loop[10], loop[40], **{option: value})
+    with pytest.raises(ManifoldError, match="between_tol must be a finite positive number"):
+        plan_task_path(ARM, FAMILY, family_start, **{option: value})
 
 
 @pytest.mark.parametrize("option, value", [("max_repairs", -1), ("max_steps", 0), ("max_samples", 2.5)])

@@ -49,6 +49,16 @@ def check_options(**values: float) -> dict[str, float]:
     return {name: check_positive(v, name) for name, v in values.items()}
 
 
+def check_weights(**values: Any) -> dict[str, float]:
+    """Each keyword as a finite float ``>= 0`` (a cost weight: zero switches its term off), named in the error."""
+    out = {}
+    for name, v in values.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise ManifoldError(f"{name} must be a finite number >= 0, got {v!r}")
+        out[name] = float(v)
+    return out
+
+
 def check_count(value: Any, name: str, minimum: int = 0) -> int:
     """``value`` as an int ``>= minimum`` (a bool, a float with a fraction or a smaller value is refused, named)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value) or int(value) < minimum:

@@ -112,6 +112,8 @@ def plan_self_motion(task, target: Tensor, q_start: Tensor, q_goal: Tensor, coll
         max_steps = check_count(max_steps, "max_steps", 1)
         max_samples = check_count(max_samples, "max_samples", 1)
         max_move = check_move_limit(max_endpoint_move, "max_endpoint_move")
+        if between_tol is not None:
+            between_tol = check_options(between_tol=between_tol)["between_tol"]
     with clock("onto"):
         ends = [onto_manifold(task, tgt, q, opts["tol"], space) for q in (start, goal)]
     info: dict[str, Any] = {"start_moved": ends[0].moved, "goal_moved": ends[1].moved}
@@ -163,18 +165,32 @@ def _sample_graph(samples, start: Tensor, goal: Tensor, space, link: float) -> t
         graph.add_edges(torch.tensor([0]), torch.tensor([1]), torch.tensor([d_direct]))
     nearest = float(space.sqdist(goal[None], q).min().sqrt()) if q.shape[0] else float("inf")
     if nearest > link and d_direct > link:
-        return graph, (f"q_goal is not on the component of the manifold traced from q_start (nearest of "
-                       f"{q.shape[0]} traced samples is {nearest:.3g} rad away, link {link:.3g} rad): start and goal "
-                       "lie on different components")
+        where = (f"q_goal is not on the part of the manifold traced from q_start (nearest of {q.shape[0]} traced "
+                 f"samples is {nearest:.3g} rad away, link {link:.3g} rad)")
+        budget = samples.settings.get("budget_hit")
+        if budget is not None and bool(budget.any()):
+            return graph, (f"{where}: the trace stopped at its budget (max_steps={samples.settings['max_steps']}, "
+                           f"max_samples={samples.settings['max_samples']} for k-D manifolds); raise it, or start and "
+                           "goal lie on different components")
+        return graph, f"{where}: start and goal lie on different components"
     return graph, None
 
 
-def _no_route_reason(samples, graph: Graph, repairs: int) -> str:
+def _no_route_reason(samples, unsmooth: int, colliding: int, between_tol: float | None) -> str:
+    """Why no route is left: the blocked stretches of the trace, and the route edges removed because they could not
+    be densified (``unsmooth``) or failed the collision check (``colliding``), with the knobs that would help."""
     blocked = samples.settings.get("blocked", [])
+    if not blocked and not colliding and unsmooth:
+        return (f"no route could be densified: {unsmooth} route edges failed (a chord point's Newton projection did "
+                f"not converge or jumped, or between_tol={between_tol} was not met within the rounds); a smaller "
+                "step gives shorter edges, a larger between_tol (or None) a looser midpoint test")
     stretches = ", ".join(f"samples {a}-{b - 1}" for _, _, a, b in blocked[:4]) or "none recorded"
-    failed = f"; {repairs} route edges failed the dense check" if repairs else ""
+    failed = [f"{k} route edges {what}" for k, what in ((colliding, "failed the dense collision check"),
+                                                        (unsmooth, "could not be densified")) if k]
+    edges = f"; {' and '.join(failed)}" if failed else ""
     return (f"start and goal are on the same component but no free route joins them: the free arcs around them "
-            f"are separated by blocked stretches ({stretches}){failed}")
+            f"are separated by blocked stretches ({stretches}){edges}; a smaller collision_margin or step may open "
+            "a passage")
 
 
 def _route_densify_check(task, tgt: Tensor, graph: Graph, samples, start: Tensor, goal: Tensor, space,
@@ -184,12 +200,13 @@ def _route_densify_check(task, tgt: Tensor, graph: Graph, samples, start: Tensor
     nodes = torch.cat((start[None], goal[None], samples.q))
     target_at = lambda s: tgt  # noqa: E731  (one task value held all along)
     attempt: Tensor | None = None
+    unsmooth = colliding = 0
     for repair in range(max_repairs + 1):
         with clock("route"):
             route = graph.shortest_route(0, 1)
         if route is None:
-            return failed_plan(PLANNER, _no_route_reason(samples, graph, repair), clock, task.n, start,
-                               path=attempt, info={**info, "repairs": repair}, periodic=space.periodic)
+            return failed_plan(PLANNER, _no_route_reason(samples, unsmooth, colliding, between_tol), clock, task.n,
+                               start, path=attempt, info={**info, "repairs": repair}, periodic=space.periodic)
         coarse = nodes[route]
         with clock("densify"):
             s = torch.arange(len(route), dtype=coarse.dtype, device=coarse.device)
@@ -197,6 +214,7 @@ def _route_densify_check(task, tgt: Tensor, graph: Graph, samples, start: Tensor
         if dense.bad_segments:
             for k in dense.bad_segments:
                 graph.remove_edge(route[k], route[k + 1])
+            unsmooth += len(dense.bad_segments)
             continue
         with clock("validate"):
             chk = check_path(dense.q, clearance, space, resolution)
@@ -205,6 +223,7 @@ def _route_densify_check(task, tgt: Tensor, graph: Graph, samples, start: Tensor
         if bad:
             for k in bad:
                 graph.remove_edge(route[k], route[k + 1])
+            colliding += len(bad)
             continue
         return _success(dense, chk, tgt, opts, info, repair, route, clock, space.periodic)
     return failed_plan(PLANNER, f"no route passed the dense checks after {max_repairs} repairs (max_repairs)", clock,

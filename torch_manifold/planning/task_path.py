@@ -117,6 +117,8 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
         max_components = check_count(max_components, "max_components", 1)
         max_repairs = check_count(max_repairs, "max_repairs")
         max_move = check_move_limit(max_endpoint_move, "max_endpoint_move")
+        if between_tol is not None:
+            between_tol = check_options(between_tol=between_tol)["between_tol"]
         space = resolve_space(task, periodic, respect_limits)
         fam = task.check_target(targets)
         if fam.shape[0] < 2:

@@ -35,7 +35,7 @@ from ..field import check_device, check_field, field_dtype, field_samples, query
 from ..space import JointSpace, resolve_space
 from ..validation import as_batch
 from .collision import Clearance, segment_points
-from .common import check_count, check_options, check_path, collision_problem
+from .common import check_count, check_options, check_path, check_weights, collision_problem
 from .plan import ManifoldPlan, StageClock, failed_plan, unwrap_path
 
 Tensor = torch.Tensor
@@ -165,6 +165,11 @@ def plan_to_manifold(field, q_start: Tensor, collision: Any = None, task=None, t
         opts = check_options(max_gap=max_gap, tol=tol, field_tol=field_tol, manifold_weight=manifold_weight,
                              safety=safety)
         horizon, n_candidates = check_count(horizon, "horizon", 1), check_count(n_candidates, "n_candidates", 1)
+        weights = check_weights(smoothness_weight=smoothness_weight, collision_weight=collision_weight)
+        if temperature is not None:
+            temperature = check_options(temperature=temperature)["temperature"]
+        if method == "mppi":
+            _check_mppi_options(mppi_options)
         iterations, escalations = check_count(iterations, "iterations"), check_count(escalations, "escalations")
         dtype = field_dtype(field)
         space = resolve_space(task, periodic, respect_limits) if task is not None else JointSpace(
@@ -184,8 +189,8 @@ def plan_to_manifold(field, q_start: Tensor, collision: Any = None, task=None, t
     if why:
         return failed_plan(PLANNER, why, clock, n, start, periodic=space.periodic)
     traj = _straight_lines(start, aims, int(horizon), space)
-    cost = ReachCost(field, start, clearance, space, opts["manifold_weight"], float(smoothness_weight),
-                     float(collision_weight), opts["safety"], temperature)
+    cost = ReachCost(field, start, clearance, space, opts["manifold_weight"], weights["smoothness_weight"],
+                     weights["collision_weight"], opts["safety"], temperature)
     escalation = 0
     for escalation in range(escalations + 1):  # noqa: B007  (on failure: collision weight x10, warm start)
         with clock("optimise"):
@@ -222,6 +227,23 @@ def _check_start(q: Any, n: int, dtype: torch.dtype, space: JointSpace) -> Tenso
     if not bool(space.inside(q[None]).all()):
         raise ManifoldError("q_start is outside the joint limits")
     return q
+
+
+def _check_mppi_options(options: Any) -> None:
+    """``mppi_options`` as ``None`` or a dict of keywords :func:`~torch_manifold.integrations.mppi.make_mppi` takes
+    (its field, cost, dtype and device are the planner's own)."""
+    if options is None:
+        return
+    if not isinstance(options, dict):
+        raise ManifoldTypeError(f"mppi_options must be a dict of make_mppi keywords, got {type(options).__name__}")
+    import inspect
+
+    from ..integrations.mppi import make_mppi
+
+    allowed = [k for k in inspect.signature(make_mppi).parameters if k not in ("field", "cost", "dtype", "device")]
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise ManifoldError(f"mppi_options has unknown keywords {unknown}; make_mppi takes {allowed}")
 
 
 def _check_goals(goals: Any, n: int, start: Tensor) -> Tensor:
