@@ -120,6 +120,9 @@ def test_refinement_from_outside_the_limits_and_unwrapped(case):
     ref = refine_to_task(case.task, case.target, q0)
     assert case.ref.inside(ref.q).all() and case.ref.wrapped(ref.q).all()
     assert case.on_target(ref.q[ref.converged]).all() and int(ref.converged.sum()) >= 32
+    on_but_out = case.samples.q[~case.ref.inside(case.samples.q)]  # solutions already, but outside the limits
+    moved = refine_to_task(case.task, case.target, on_but_out)
+    assert case.ref.inside(moved.q).all() and case.on_target(moved.q[moved.converged]).all()
     free = refine_to_task(case.task, case.target, q0, respect_limits=False, periodic=False)  # the caller's choice
     assert not case.ref.inside(free.q).all()
 
@@ -147,8 +150,13 @@ def test_unrefined_projection_calls_rows_outside_the_limits_out_of_limits(case):
     assert torch.equal(sol.converged, on & ~out)
     status = np.array(sol.status)
     assert set(status[(on & out).numpy()]) == {"out_of_limits"} and bool((on & out).any())
-    path = path_to_manifold(case.gp, q[outside][:8], task=case.task, target=case.target)
-    assert not path.converged.any()
+    turned = tm.project(case.gp, q + 2 * math.pi * case.ref.continuous, max_steps=1, task=case.task,
+                        target=case.target, task_tol=0.05)  # whole turns away on the continuous joints
+    assert case.ref.wrapped(turned.q).all() and torch.equal(turned.converged, sol.converged)
+    path = path_to_manifold(case.gp, q[outside][:8], task=case.task, target=case.target, task_tol=0.05)
+    met = path.residual_norm <= 0.05
+    assert torch.equal(path.converged, met & case.ref.inside(path.end)) and bool((met & ~path.converged).any())
+    assert set(np.array(path.status)[(met & ~path.converged).numpy()]) == {"out_of_limits"}
 
 
 def test_every_ik_entry_point_answers_inside_and_wrapped(case):
