@@ -317,13 +317,16 @@ def cache_dir() -> Path:
 
 def cache_key(model, settings: AcmSettings, method: str) -> str:
     """SHA-256 over what decides the matrix: the URDF text, the chain and its limits, the held joints, the links,
-    their mesh files, the pairs examined, the settings and the method (module docstring)."""
+    their mesh files, the pairs examined, the settings, the method and the code that decides (this module and
+    :mod:`.exact`)."""
     from ..kinematics.urdf_source import read_urdf_text
 
     meshes = sorted({(str(s.path), s.path.stat().st_size if s.path.is_file() else -1)
                      for shapes in model.geometry.shapes.values() for s in shapes if s.path is not None})
+    code = "".join(Path(__file__).with_name(f).read_text() for f in ("acm.py", "exact.py"))
     parts = {
         "version": _VERSION, "method": method, "settings": settings.decisive(),
+        "code": hashlib.sha256(code.encode()).hexdigest(),  # the decisions change with the exact geometry's code
         "urdf": hashlib.sha256(read_urdf_text(model.urdf_source).encode()).hexdigest(),
         "chain": [model.chain.base_link, model.chain.end_link, list(model.chain.joint_names)],
         "limits": [[round(float(v), 12) for v in t.tolist()] for t in (model.chain.lower, model.chain.upper)],
