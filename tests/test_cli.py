@@ -1,6 +1,7 @@
 """The torch-manifold command: demo output, bench discovery, and user errors as one line on stderr."""
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tempfile
@@ -49,7 +50,34 @@ def test_quick_demo_writes_the_figures_and_projects_onto_the_manifold(tmp_path, 
     assert summary["refined_residual_max"] < 1e-8
     # one field step from uniform random configurations already lands near the manifold
     assert summary["one_step_residual_median"] < 0.2
-    assert set(summary["stage_s"]) == {"robot", "sampling", "GP fit", "projection", "figures"}
+    assert set(summary["stage_s"]) == {"compiled loops", "robot", "sampling", "GP fit", "projection", "figures"}
+    # the compile (or cache load) is its own line, never part of the sampling time
+    assert "compiled loops, first use (cached after)" in out
+    assert summary["compile_s"] <= summary["stage_s"]["compiled loops"] + 1e-9
+    assert summary["sampling_s"] < 1.0
+
+
+def test_warmup_command_reports_each_part(capsys, monkeypatch):
+    from torch_manifold import warmup
+
+    ran = []
+    monkeypatch.setattr(warmup, "_WORK", {name: (lambda name=name: ran.append(name)) for name in warmup.PARTS})
+    monkeypatch.setattr(warmup, "numba_available", lambda: True)
+    assert cli.main(["warmup"]) == 0
+    out = capsys.readouterr().out
+    assert ran == list(warmup.PARTS)
+    assert all(name in out for name in warmup.PARTS) and "total" in out and "numba cache" in out
+
+
+def test_warm_up_compiles_the_gp_loops_and_refuses_unknown_parts():
+    from torch_manifold.errors import ManifoldError
+    from torch_manifold.jit import numba_available
+    from torch_manifold.warmup import warm_up
+
+    seconds = warm_up(("gp field",))
+    assert list(seconds) == (["gp field"] if numba_available() else [])
+    with pytest.raises(ManifoldError, match="unknown warm-up parts"):
+        warm_up(("gp", ))
 
 
 def test_demo_onto_an_existing_file_is_one_line_and_leaves_the_file_alone(tmp_path, capsys, no_compute):
@@ -207,3 +235,36 @@ def test_bench_runs_each_script_when_there_is_no_runner(tmp_path, capsys, monkey
 def test_python_dash_m_prints_help():
     ok = subprocess.run([sys.executable, "-m", "torch_manifold", "--help"], capture_output=True, text=True)
     assert ok.returncode == 0 and "demo" in ok.stdout and "bench" in ok.stdout
+
+
+_READ_ONLY = """
+import sys, os
+from pathlib import Path
+import torch_manifold.jit as jit
+blocked = [Path(jit.__file__).resolve().parent, jit._user_cache()]
+blocked += [] if sys.argv[1] == "tmp" else [Path(os.environ["TMPDIR"])]
+jit._writable = lambda folder: not any(folder == b or b in folder.parents for b in blocked)
+import torch
+from torch_manifold import ManifoldGP
+X = torch.stack((torch.linspace(0, 1, 12, dtype=torch.float64),) * 3, -1)
+gp = ManifoldGP.fit(X, lengthscale=0.2)
+print(jit.cache_location(), jit.numba_available(), os.environ.get("NUMBA_CACHE_DIR"), float(gp.query(X[0]).phi) > 0.9)
+"""
+
+
+@pytest.mark.parametrize("writable", ["tmp", "nothing"])
+def test_an_install_without_a_writable_package_directory_still_works(tmp_path, writable):
+    """numba's cache moves to the temporary directory (or numba is switched off) with a one-line note."""
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "TORCH_MANIFOLD_NUMBA")}
+    env["TMPDIR"] = str(tmp_path)
+    proc = subprocess.run([sys.executable, "-c", _READ_ONLY, writable], capture_output=True, text=True, env=env,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    location, available, cache_dir, fitted = proc.stdout.split()
+    notes = [line for line in proc.stderr.splitlines() if line.startswith("torch-manifold: note:")]
+    assert len(notes) == 1 and fitted == "True", proc.stderr
+    if writable == "tmp":
+        assert location == cache_dir and Path(cache_dir).parent == tmp_path and available == "True"
+        assert "not writable" in notes[0] and cache_dir in notes[0]
+    else:
+        assert location == "off" and available == "False" and "compiled loops are off" in notes[0]

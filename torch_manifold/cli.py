@@ -8,6 +8,10 @@
 ``torch-manifold bench [--quick] [--no-progress]``
     Run the benchmark suite of a source checkout (``benchmarks/``), printing its tables.
 
+``torch-manifold warmup``
+    Compile every compiled loop once (or load it from numba's cache) and print the seconds each part took
+    (:mod:`torch_manifold.warmup`); ``scripts/install.sh`` runs it, so no user call pays for the compile.
+
 ``torch-manifold acm URDF --end LINK [--base LINK] [--out FILE.srdf] [--samples N] [--always SHARE] [--never]
 [--seed N] [--package-dir DIR ...] [--no-cache]``
     Compute the automatic allowed-collision matrix of a chain (:mod:`torch_manifold.collision.acm`), print its
@@ -34,6 +38,7 @@ from pathlib import Path
 from typing import Any, Callable, NoReturn, TypeVar
 
 from .errors import ManifoldError, ManifoldWarning
+from .warmup import DEMO_WARMUP, warm_up, warmup_report
 
 PROG = "torch-manifold"
 #: exit status of a user error (argparse's own status for a bad command line)
@@ -225,6 +230,7 @@ def _print_summary(summary: dict, out: Path) -> None:
     rows = [
         ("robot / task", "Panda, pose (6-D), 1 redundant DoF"),
         ("target", f"xyz {DEMO_POSITION}, gripper down"),
+        ("compiled loops, first use (cached after)", f"{summary['compile_s']:.2f} s"),
         ("samples (Newton, beta 0.5)", str(summary["samples"])),
         ("sampling time", f"{summary['sampling_s'] * 1e3:.1f} ms"),
         ("GP fit time", f"{summary['gp_fit_s'] * 1e3:.2f} ms (l = {summary['lengthscale']:.3f})"),
@@ -262,12 +268,15 @@ def run_demo(out: str | Path = "torch_manifold_demo", quick: bool = False, progr
     from .gp import ManifoldGP
     from .sampling import sample_manifold
 
-    stages = _Stages(["robot", "sampling", "GP fit", "projection", "figures"], enabled=progress)
+    stages = _Stages(["compiled loops", "robot", "sampling", "GP fit", "projection", "figures"], enabled=progress)
     gen = torch.Generator().manual_seed(seed)
     try:
+        with stages.stage("compiled loops"):  # compiled (or loaded from the cache) here, never inside a timed call
+            compile_s = sum(warm_up(DEMO_WARMUP).values())
         with stages.stage("robot"):
             task = robots.load("panda", kind="pose")
             target = torch.tensor(DEMO_POSITION + DEMO_QUATERNION, dtype=torch.float64)
+            task.numpy_kernel()  # the array kernels' one-time check against the torch chain: set-up, not sampling
         with stages.stage("sampling"):
             samples, t_sample = _timed(sample_manifold, task, target, method="newton", step=0.5, seed=seed,
                                        respect_limits=True, max_components=4)
@@ -279,7 +288,7 @@ def run_demo(out: str | Path = "torch_manifold_demo", quick: bool = False, progr
             files = _figures(folder, task, target, samples, gp, proj.paths.as_list(), 22 if quick else 34, gen)
     finally:
         stages.close()
-    summary = _summary(samples, gp, t_sample, t_fit, proj)
+    summary = dict(_summary(samples, gp, t_sample, t_fit, proj), compile_s=compile_s)
     summary["files"] = {k: str(v) for k, v in files.items()}
     summary["stage_s"] = dict(stages.times)
     _print_summary(summary, folder)
@@ -400,6 +409,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--quick", action="store_true", help="smaller grids and batches")
     demo.add_argument("--seed", type=int, default=0, help="seed of the sampler and the random configurations")
     demo.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sub.add_parser("warmup", help="compile the compiled loops once (numba's cache), so no later call pays for it")
     bench = sub.add_parser("bench", help="run the benchmark suite of a source checkout")
     bench.add_argument("--quick", action="store_true", help="a few seconds per benchmark")
     bench.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -428,6 +438,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "demo":
             run_demo(args.out, quick=args.quick, progress=not args.no_progress, seed=args.seed)
+            return 0
+        if args.command == "warmup":
+            print(warmup_report(warm_up()))
             return 0
         if args.command == "acm":
             print(run_acm(args.urdf, args.end, args.base, args.out, args.samples, args.always, args.never, args.seed,
