@@ -187,6 +187,7 @@ def test_repairs_are_counted_and_running_out_of_them_names_the_knob(loop):
     assert ok.success and ok.info["repairs"] == 1 and float(thin(dense(ok.path)).min()) > 0
     out = plan_self_motion(ARM, TARGET, loop[10], loop[40], collision=thin, max_repairs=0)
     assert not out.success and "max_repairs" in out.reason and out.info["repairs"] == 0
+    assert "1 route edges failed the dense collision check" in out.reason
 
 
 def test_a_trace_cut_by_its_budget_names_max_steps_not_another_component(loop):
@@ -197,9 +198,11 @@ def test_a_trace_cut_by_its_budget_names_max_steps_not_another_component(loop):
 
 
 def test_edges_that_cannot_be_densified_are_named_as_such_not_as_blocked(loop):
-    strict = plan_self_motion(ARM, TARGET, loop[10], loop[40], between_tol=1e-14)  # no checker: nothing is blocked
+    strict = plan_self_motion(ARM, TARGET, loop[10], loop[11], between_tol=1e-14)  # no checker: nothing is blocked
     assert not strict.success and strict.reason.startswith("no route could be densified")
     assert "between_tol=1e-14" in strict.reason and "blocked" not in strict.reason
+    once = plan_self_motion(ARM, TARGET, loop[10], loop[11], between_tol=1e-14, max_repairs=0)
+    assert not once.success and "max_repairs" in once.reason and "could not be densified" in once.reason
 
 
 @pytest.mark.parametrize("option, value", [("between_tol", 0.0), ("between_tol", math.nan)])

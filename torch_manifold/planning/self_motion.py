@@ -176,21 +176,29 @@ def _sample_graph(samples, start: Tensor, goal: Tensor, space, link: float) -> t
     return graph, None
 
 
+def _edge_failures(unsmooth: int, colliding: int, between_tol: float | None) -> str:
+    """What the removed route edges failed: densification (``unsmooth``, with its knobs) and the collision check."""
+    parts = []
+    if unsmooth:
+        parts.append(f"{unsmooth} route edges could not be densified (a chord point's Newton projection did not "
+                     f"converge or jumped, or between_tol={between_tol} was not met within the rounds: a smaller step "
+                     "gives shorter edges, a larger between_tol or None a looser midpoint test)")
+    if colliding:
+        parts.append(f"{colliding} route edges failed the dense collision check")
+    return " and ".join(parts)
+
+
 def _no_route_reason(samples, unsmooth: int, colliding: int, between_tol: float | None) -> str:
     """Why no route is left: the blocked stretches of the trace, and the route edges removed because they could not
     be densified (``unsmooth``) or failed the collision check (``colliding``), with the knobs that would help."""
     blocked = samples.settings.get("blocked", [])
+    edges = _edge_failures(unsmooth, colliding, between_tol)
     if not blocked and not colliding and unsmooth:
-        return (f"no route could be densified: {unsmooth} route edges failed (a chord point's Newton projection did "
-                f"not converge or jumped, or between_tol={between_tol} was not met within the rounds); a smaller "
-                "step gives shorter edges, a larger between_tol (or None) a looser midpoint test")
+        return f"no route could be densified: {edges}"
     stretches = ", ".join(f"samples {a}-{b - 1}" for _, _, a, b in blocked[:4]) or "none recorded"
-    failed = [f"{k} route edges {what}" for k, what in ((colliding, "failed the dense collision check"),
-                                                        (unsmooth, "could not be densified")) if k]
-    edges = f"; {' and '.join(failed)}" if failed else ""
     return (f"start and goal are on the same component but no free route joins them: the free arcs around them "
-            f"are separated by blocked stretches ({stretches}){edges}; a smaller collision_margin or step may open "
-            "a passage")
+            f"are separated by blocked stretches ({stretches}){'; ' + edges if edges else ''}; a smaller "
+            "collision_margin or step may open a passage")
 
 
 def _route_densify_check(task, tgt: Tensor, graph: Graph, samples, start: Tensor, goal: Tensor, space,
@@ -226,8 +234,10 @@ def _route_densify_check(task, tgt: Tensor, graph: Graph, samples, start: Tensor
             colliding += len(bad)
             continue
         return _success(dense, chk, tgt, opts, info, repair, route, clock, space.periodic)
-    return failed_plan(PLANNER, f"no route passed the dense checks after {max_repairs} repairs (max_repairs)", clock,
-                       task.n, start, path=attempt, info={**info, "repairs": max_repairs}, periodic=space.periodic)
+    reason = (f"no route passed the dense checks after {max_repairs} repairs (max_repairs): "
+              f"{_edge_failures(unsmooth, colliding, between_tol)}")
+    return failed_plan(PLANNER, reason, clock, task.n, start, path=attempt, info={**info, "repairs": max_repairs},
+                       periodic=space.periodic)
 
 
 def _bad_coarse_segments(dense: Densified, chk: PathCheck) -> list[int]:
