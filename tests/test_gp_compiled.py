@@ -155,3 +155,30 @@ def test_bad_queries_are_refused_by_name():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert gp.query(torch.zeros(0, 3, dtype=F64)).phi.shape == (0,)
+
+
+@pytest.mark.parametrize("max_steps", [1, 4])
+@pytest.mark.parametrize("method", ["mean_shift", "field", "gauss_newton"])
+@pytest.mark.parametrize("case", ["euclidean", "chordal", "two_scale"])
+def test_compiled_projection_iteration_equals_the_torch_loop(case, method, max_steps):
+    from torch_manifold.projection import project
+    from torch_manifold.projection.status import RowVerdict
+
+    X = _samples("euclidean" if case == "euclidean" else "chordal")
+    kw = dict(periodic=case != "euclidean", distance="two_scale" if case == "two_scale" else "paper")
+    gp = ManifoldGP.fit(X, lengthscale=0.3, **kw)
+    q = _queries(X, 24, seed=5, radius=0.3)
+    q[:2] += 6.0  # beyond the field's reach
+    q[2] = X[4]  # on the manifold: done before the first step
+    for cap in (None, 0.05):
+        run = gp.iterate_projection(q, method, max_steps, 1e-6, cap)
+        gp.backend = "torch"
+        assert gp.iterate_projection(q, method, max_steps, 1e-6, cap) is None
+        ref = project(gp, q, max_steps=max_steps, method=method, max_step_length=cap)
+        gp.backend = "auto"
+        torch.testing.assert_close(run.q, ref.q, rtol=0, atol=1e-12)
+        torch.testing.assert_close(run.query.distance, ref.distance, rtol=1e-12, atol=1e-12)
+        assert torch.equal(run.accepted, ref.accepted_steps) and bool((run.accepted > 0).any())
+        assert torch.equal(run.field_converged, ref.field_converged)
+        verdict = RowVerdict(run.field_converged, run.near, run.on, run.moving, run.stalled)
+        assert torch.equal(verdict.codes(), ref.status_code)

@@ -16,7 +16,9 @@ Optional members a field may have (read with ``getattr``, never required): ``len
 ``l``, used by the mean-shift step), ``max_distance`` (the cap of ``distance``: a row at the cap is beyond
 the field's reach), ``dtype`` and ``device`` (else read from an ``nn.Module``'s buffers), ``samples``
 (configurations ``(N, n)`` known to lie on the manifold, e.g. those it was fitted on: read by
-:func:`field_samples`).
+:func:`field_samples`), ``iterate_projection(q, method, max_steps, tol, max_step_length)`` (the safeguarded
+iteration of :func:`torch_manifold.projection.project` run by the field itself, a compiled twin of that loop: a
+:class:`FieldIteration`, or ``None`` where it does not serve the call).
 
 Input rules shared by every layer above (:func:`field_batch`): integer and bool ``q`` are converted to the
 field's dtype (:func:`field_dtype`); a ``q`` on another device than the field is refused with both devices
@@ -48,6 +50,23 @@ class FieldQuery(NamedTuple):
     distance: Tensor
     gradient: Tensor
     distance_gradient: Tensor
+
+
+class FieldIteration(NamedTuple):
+    """A field's own run of the projection iteration (its optional ``iterate_projection`` member): ``q (B, n)`` the
+    rows reached, ``query`` the field there, ``measure (B,)`` (distance, or mean-shift step length), ``accepted (B,)``
+    long steps taken, and ``(B,)`` bool masks: ``stalled`` (a step without progress stopped the row) and the verdict
+    of :func:`torch_manifold.projection.status.field_outcome` (``near``, ``on``, ``moving``, ``field_converged``)."""
+
+    q: Tensor
+    query: FieldQuery
+    measure: Tensor
+    accepted: Tensor
+    stalled: Tensor
+    near: Tensor
+    on: Tensor
+    moving: Tensor
+    field_converged: Tensor
 
 
 @runtime_checkable

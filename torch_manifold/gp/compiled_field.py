@@ -22,7 +22,7 @@ import torch.autograd.forward_ad as forward_ad
 
 from ..arrays import plain_float64
 from ..errors import ManifoldError
-from ..field import FieldQuery
+from ..field import FieldIteration, FieldQuery
 from ..jit import lazy_loop, numba_available
 from .dense import JITTER_LADDER, MIN_PIVOT_SQ, jitter_warning
 from .kernels import SEKernel
@@ -36,6 +36,11 @@ COMPILED_MAX_BATCH = 64
 BACKENDS = ("auto", "torch")
 
 _field_rows = lazy_loop("torch_manifold.compiled.gp_query", "field_rows")
+_project_rows = lazy_loop("torch_manifold.compiled.gp_project", "project_rows")
+#: the steps of :mod:`torch_manifold.projection.step` by their codes in :mod:`torch_manifold.compiled.gp_project`
+STEP_CODES = {"mean_shift": 0, "field": 1, "gauss_newton": 2}
+#: :data:`torch_manifold.projection.iterate.PHI_ROUND_OFF` (mean-shift's progress test), in float64 eps
+PHI_ROUND_OFF = 256.0
 _features_rows = lazy_loop("torch_manifold.compiled.gp_fit", "features_rows")
 _median_spacing = lazy_loop("torch_manifold.compiled.gp_fit", "median_spacing")
 _fit_dense = lazy_loop("torch_manifold.compiled.gp_fit", "fit_dense")
@@ -159,3 +164,28 @@ def fit_exact(X: Tensor, lengthscale: float, noise: float) -> tuple[Tensor, Tens
     if used >= 0:
         jitter_warning("K", jitter, stacklevel=4)
     return torch.from_numpy(alpha), torch.from_numpy(L), jitter
+
+
+def iterate_projection(cf: CompiledField, q: Tensor, method: str, max_steps: int, tol: float,
+                       max_step_length: float | None, lengthscale: float) -> FieldIteration:
+    """The projection iteration of ``q: (B, n)`` (a plain CPU float64 batch of ``n`` columns) on the compiled field,
+    as a :class:`~torch_manifold.field.FieldIteration` of fresh tensors; :class:`ManifoldError` for NaN or inf."""
+    x = np.ascontiguousarray(q.numpy())
+    B, n = x.shape
+    D = cf.center.shape[0]
+    out_q, grad, dgrad = np.empty((B, n)), np.empty((B, n)), np.empty((B, n))
+    phi, distance, measure = np.empty(B), np.empty(B), np.empty(B)
+    accepted, flags = np.empty(B, dtype=np.int64), np.empty((B, 5), dtype=np.bool_)
+    eps = float(np.finfo(np.float64).eps)
+    ok = _project_rows()(x, cf.kind, cf.center, cf.bound, cf.Xs, cf.bias, cf.alpha, cf.il2, cf.Xs2, cf.bias2,
+                         cf.alpha2, cf.il2_2, cf.arg_min, cf.rule, STEP_CODES[method], float(lengthscale),
+                         int(max_steps), float(tol), -1.0 if max_step_length is None else float(max_step_length),
+                         PHI_ROUND_OFF * eps, cf.rule[0] * (1.0 - 8.0 * eps), np.empty(2 * D + 5 * n + 2),
+                         out_q, phi, distance, grad, dgrad, measure, accepted, flags)
+    if not ok:
+        raise ManifoldError("q contains NaN or inf")
+    masks = torch.from_numpy(flags.T.copy())
+    query = FieldQuery(torch.from_numpy(phi), torch.from_numpy(distance), torch.from_numpy(grad),
+                       torch.from_numpy(dgrad))
+    return FieldIteration(torch.from_numpy(out_q), query, torch.from_numpy(measure), torch.from_numpy(accepted),
+                          *masks.unbind(0))

@@ -23,10 +23,10 @@ import torch
 from torch import nn
 
 from ..errors import ManifoldError, NotFittedError
-from ..field import FieldQuery
+from ..field import FieldIteration, FieldQuery
 from ..validation import as_batch, check_positive
 from . import diagnostics
-from .compiled_field import check_backend, fits, query_rows, serves
+from .compiled_field import STEP_CODES, check_backend, fits, iterate_projection, query_rows, serves
 from .distance import Inversion, invert
 from .evaluation import PhiAndGradient, SampleConstants, phi_and_grad, phi_and_grad_single, transforms_active
 from .fitting import FitResult, choose_hyper_parameters, fit_arrays, fit_compiled, read_samples
@@ -440,6 +440,18 @@ class ManifoldGP(nn.Module):
             phi2, ge2 = phi_and_grad_single(e, plan.c2)
             inv, grad2 = invert(plan.rule, phi, phi2), kernel.pullback(q, ge2)
         return FieldQuery(phi, inv.distance, grad, inv.gradient(grad, grad2))
+
+    def iterate_projection(self, q: Tensor, method: str, max_steps: int, tol: float,
+                           max_step_length: float | None) -> FieldIteration | None:
+        """The safeguarded iteration of :func:`~torch_manifold.projection.project` on this field in one compiled
+        call (the optional field member of :mod:`torch_manifold.field`), for validated ``q: (B, n)`` in the working
+        dtype; ``None`` where the compiled path does not serve ``q`` (the caller's torch loop is the reference)."""
+        if self._backend != "auto" or method not in STEP_CODES or not serves(q) or q.dim() != 2:
+            return None
+        cf = self._plan(torch.float64, q.device).compiled
+        if cf is None:
+            return None
+        return iterate_projection(cf, q, method, max_steps, tol, max_step_length, self.lengthscale)
 
     def far(self, q: Tensor) -> Tensor:
         """Bool mask ``(B,)``: the distance is at the cap ``max_distance`` (the field does not locate the
