@@ -14,7 +14,7 @@ import torch_manifold as tm
 import torch_manifold.planning.task_path as tp
 from torch_manifold import PlanarArm, sample_manifold
 from torch_manifold.collision.errors import CollisionError
-from torch_manifold.errors import ManifoldError, ManifoldTypeError
+from torch_manifold.errors import ManifoldError, ManifoldTypeError, ManifoldWarning
 from torch_manifold.planning import plan_self_motion, plan_task_path, plan_to_manifold
 from torch_manifold.space import resolve_space
 
@@ -336,6 +336,17 @@ def test_a_task_path_whose_first_target_is_out_of_reach_fails_naming_the_start(f
     fam = torch.stack([OUT_OF_REACH, FAMILY[0]])
     plan = plan_task_path(ARM, fam, family_start)
     assert not plan.success and plan.reason.startswith("q_start could not be brought onto the manifold")
+
+
+def test_skip_leaves_out_inner_targets_only(family_start):
+    inner = torch.stack([FAMILY[0], OUT_OF_REACH, FAMILY[1]])
+    with pytest.warns(ManifoldWarning, match=r"unreachable targets \[1\]"):
+        skipped = plan_task_path(ARM, inner, family_start, on_unreachable="skip")
+    assert skipped.success and skipped.info["skipped_targets"] == [1]
+    assert float(ARM.residual(skipped.path[-1:], FAMILY[1]).norm()) <= 1e-6  # it ends on the family's last target
+    last = torch.stack([FAMILY[0], FAMILY[1], OUT_OF_REACH])  # only which target is out of reach differs
+    ended = plan_task_path(ARM, last, family_start, on_unreachable="skip")
+    assert not ended.success and "targets [2]" in ended.reason and "not the family's ends [2]" in ended.reason
 
 
 @pytest.mark.parametrize("option, value", [("max_repairs", -1), ("max_components", 0), ("smooth_iterations", 0.5)])

@@ -83,7 +83,8 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
         smooth_iterations: iterations of the refinement (step 4); 0 keeps the layer samples.
         on_unreachable: a target no guess reached: ``"raise"`` (default, :class:`UnreachableTargetError`),
             ``"fail"`` (a plan with ``success=False`` naming it) or ``"skip"`` (warned; left out, the path holds
-            the interpolation of its neighbours instead; ``info["skipped_targets"]``).
+            the interpolation of its neighbours instead; ``info["skipped_targets"]``; an unreachable first or last
+            target is a failure, the path would not start or end where the family does).
         check_resolution: spacing of the collision checks inside segments (default ``max_gap / 5``).
         periodic, respect_limits: the joint space, as in :func:`~torch_manifold.sample_manifold`.
         max_jump: longest joint-space step (rad) allowed between the samples of consecutive layers (longer ones
@@ -197,8 +198,12 @@ def _sample_family(task, fam: Tensor, seeds: Tensor, opts: dict, clearance: Clea
     if bad and on_unreachable == "raise":
         raise UnreachableTargetError(f"targets {bad} of the family look unreachable (no guess converged to "
                                      f"tol {opts['tol']:g}); pass on_unreachable='fail' or 'skip' to plan anyway")
-    if bad and (on_unreachable == "fail" or 0 in bad):
-        return None, [], f"targets {bad} of the family are unreachable (no guess converged to tol {opts['tol']:g})"
+    ends = {0, fam.shape[0] - 1} & set(bad)
+    if bad and (on_unreachable == "fail" or ends):
+        why = f"targets {bad} of the family are unreachable (no guess converged to tol {opts['tol']:g})"
+        if on_unreachable == "skip":  # the path would start or end elsewhere than the family does
+            why += f"; on_unreachable='skip' leaves out inner targets only, not the family's ends {sorted(ends)}"
+        return None, [], why
     if bad:
         warnings.warn(f"plan_task_path: unreachable targets {bad} left out of the path", ManifoldWarning,
                       stacklevel=3)
