@@ -4,9 +4,12 @@
 * :func:`plan_task_path`: follow a task-space path given as a family of targets, choosing the redundancy;
 * :func:`plan_to_manifold`: reach a manifold from an arbitrary start (trajectory optimisation on a field);
 
-each returns a :class:`ManifoldPlan`. A collision checker is a callable ``q (B, n) -> (B,)`` (signed
-distance in metres, e.g. a :class:`~torch_manifold.collision.CollisionModel`, or bools), see
-:mod:`.collision`.
+each returns a :class:`ManifoldPlan`, whose ``path`` is continuous (periodic joints unwrapped along it, every step
+the short way round, from a wrapped start) and whose ``wrapped_path`` is the same rows wrapped to ``[-pi, pi)``. A
+start or goal the planner must move onto the manifold by more than ``max_endpoint_move`` is a failure saying so; a
+failure's ``reason`` names the option that would help where one would. A collision checker is a callable
+``q (B, n) -> (B,)`` (signed distance in metres, e.g. a :class:`~torch_manifold.collision.CollisionModel`, or
+bools), see :mod:`.collision`.
 """
 from .collision import Clearance, check_segments
 from .plan import ManifoldPlan
