@@ -1,8 +1,8 @@
 """Projected gradient ascent on the manifold: the criterion's tangent gradient, a step, the shared solver back.
 
 One iteration, for every row still moving: the step ``q + L u / |u|`` along the tangent gradient ``u``
-(:func:`~.tangent.tangent_gradient`), back onto ``f(q) = p*`` by :func:`~torch_manifold.projection.refine_to_task`
-(the library's solver, inside the joint space: wrapped, clipped into the enforced limits), and kept only when it
+(:func:`~.tangent.tangent_gradient`), back onto ``f(q) = p*`` by the library's solver (:mod:`.retract`: inside the
+joint space, wrapped and clipped into the enforced limits; a step that meets a limit lands on it), and kept only when it
 is on the manifold, free (with a collision test) and better. A kept step sets the next length ``L`` from the
 secant of the slopes at the step's two ends (where the slope along the step vanishes: a Newton step, at most twice
 the last; behind the row when the slope changed sign); a refused one shortens ``L`` to the secant's peak (at most
@@ -17,10 +17,10 @@ from typing import Callable
 
 import torch
 
-from ..projection import refine_to_task
 from ..space import JointSpace
 from ..tasks.base import TaskMap
 from .criterion import value_and_gradient
+from .retract import retract
 from .tangent import tangent_gradient
 
 Tensor = torch.Tensor
@@ -130,8 +130,8 @@ def _iterate(task: TaskMap, tgt: Tensor, criterion, st: _Rows, rows: Tensor, spa
     q0, u0, L, c0 = st.q[rows], st.u[rows], st.length[rows], st.value[rows]
     s0 = torch.linalg.vector_norm(u0, dim=-1)
     direction = u0 / s0[:, None]
-    ref = refine_to_task(task, tgt[rows], q0 + L[:, None] * direction, tol=settings.tol,
-                         max_iterations=settings.solver_iterations, periodic=periodic, respect_limits=respect_limits)
+    ref = retract(task, tgt[rows], q0, direction, L, space, settings.tol, settings.solver_iterations, periodic,
+                  respect_limits)
     ok = ref.converged
     if free is not None and bool(ok.any()):
         ok = ok & free(ref.q)

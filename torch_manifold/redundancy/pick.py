@@ -13,13 +13,15 @@ Tensor = torch.Tensor
 def best_per_group(group: Tensor, value: Tensor, ok: Tensor, groups: int) -> Tensor:
     """``(groups,)`` the row of each group with the best ``value`` among its ``ok`` rows (else its best row;
     ``-1`` for a group without rows). ``group, value, ok: (K,)``."""
+    if value.shape[0] == 0:
+        return torch.full((groups,), -1, dtype=torch.long, device=value.device)
     order = torch.argsort(-value, stable=True)  # best value first, then: ok rows before the others
     order = order[torch.argsort((~ok[order]).to(torch.int8), stable=True)]
     rank = torch.empty_like(order)
     rank[order] = torch.arange(order.shape[0], device=order.device)
     first = torch.full((groups,), order.shape[0], dtype=torch.long, device=value.device)
     first = first.scatter_reduce(0, group, rank, reduce="amin")
-    return torch.where(first < order.shape[0], order[first.clamp(max=max(order.shape[0] - 1, 0))], -1)
+    return torch.where(first < order.shape[0], order[first.clamp(max=order.shape[0] - 1)], -1)
 
 
 def _final_checks(task, targets: Tensor, owner: Tensor, q: Tensor, success_tol: float, free, space: JointSpace):
