@@ -94,6 +94,25 @@ def test_given_goals_that_are_all_in_collision_are_a_failure_saying_so(field, lo
     assert ok.success
 
 
+class _NoSamples:
+    """The field's queries without its ``samples``: the planner must draw its goals from the field."""
+
+    def __init__(self, gp):
+        self.gp, self.n, self.lengthscale, self.max_distance = gp, gp.n, gp.lengthscale, float(gp.max_distance)
+
+    def query(self, q):
+        return self.gp.query(q)
+
+
+def test_no_free_drawn_goal_is_a_failure_naming_n_candidates_and_goals(field):
+    bare = _NoSamples(field)
+    only_near_start = lambda q: 0.05 - (q - START).norm(dim=-1)  # noqa: E731  (everything else is in collision)
+    plan = plan_to_manifold(bare, START, collision=only_near_start, task=ARM, target=TARGET)
+    assert not plan.success and plan.reason.startswith("no free goal configuration on the manifold was found")
+    assert "n_candidates" in plan.reason and "goals=" in plan.reason
+    assert plan_to_manifold(bare, START, task=ARM, target=TARGET).success  # only the checker differs
+
+
 @pytest.mark.parametrize("option, value", [("escalations", -1), ("iterations", -1), ("n_candidates", 1.5),
                                            ("horizon", True)])
 def test_counts_are_checked_before_any_work(field, option, value):

@@ -330,7 +330,9 @@ def _drawn_goals(field, start: Tensor, task, tgt: Tensor | None, clearance: Clea
                                  generator=gen, dtype=start.dtype, device=start.device,
                                  collision=clearance.free if clearance.active else None)
     except RuntimeError as err:
-        return start[None], f"no free goal configuration on the manifold was found ({err})"
+        return start[None], (f"no free goal configuration on the manifold was found ({err}); the planner draws "
+                             f"max(4 n_candidates, 16) = {max(4 * k, 16)} starts: raise n_candidates, or pass goals= "
+                             "(free configurations on the manifold)")
     return sol.q, None
 
 
