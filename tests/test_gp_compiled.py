@@ -128,7 +128,7 @@ def test_calls_the_compiled_path_does_not_serve_take_the_torch_path(monkeypatch)
     gp = ManifoldGP.fit(X, lengthscale=0.3)
     calls = []
     real = compiled_field.query_rows
-    monkeypatch.setattr("torch_manifold.gp.model.query_rows", lambda *a: calls.append(1) or real(*a))
+    monkeypatch.setattr(compiled_field, "query_rows", lambda *a: calls.append(1) or real(*a))
     gp.query(X[:4])
     assert calls == [1]
     gp.query(X[:4].float())  # float32: torch

@@ -14,7 +14,7 @@ round-off (``tests/test_gp_compiled.py``).
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -189,3 +189,20 @@ def iterate_projection(cf: CompiledField, q: Tensor, method: str, max_steps: int
                        torch.from_numpy(dgrad))
     return FieldIteration(torch.from_numpy(out_q), query, torch.from_numpy(measure), torch.from_numpy(accepted),
                           *masks.unbind(0))
+
+
+def compiled_answer(gp: Any, q: Any) -> FieldQuery | None:
+    """The compiled answer of a model ``gp`` (``backend="auto"``) to ``q`` where this path serves it, else None:
+    integer ``q`` in the model's dtype (as the torch path), then :func:`serves`, a compiled plan and ``n`` columns."""
+    if type(q) is not torch.Tensor:
+        return None
+    if not q.is_floating_point() and not q.is_complex():
+        q = q.to(gp.X.dtype)
+    if not serves(q):
+        return None
+    cf = gp._plan(torch.float64, q.device).compiled
+    if cf is None:
+        return None
+    if q.shape[-1] != gp.n:
+        raise ManifoldError(f"q must have {gp.n} columns (configuration dimension), got shape {tuple(q.shape)}")
+    return query_rows(cf, q)

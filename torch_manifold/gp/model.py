@@ -15,7 +15,6 @@ float32 queries carry an absolute gradient error ``~ eps_32 |x| / l^2``; use flo
 """
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -26,13 +25,14 @@ from ..errors import ManifoldError, NotFittedError
 from ..field import FieldIteration, FieldQuery
 from ..validation import as_batch, check_positive
 from . import diagnostics
-from .compiled_field import STEP_CODES, check_backend, fits, iterate_projection, query_rows, serves
-from .distance import Inversion, invert
-from .evaluation import PhiAndGradient, SampleConstants, phi_and_grad, phi_and_grad_single, transforms_active
+from .compiled_field import STEP_CODES, check_backend, compiled_answer, fits, iterate_projection, serves
+from .evaluation import transforms_active
 from .fitting import FitResult, choose_hyper_parameters, fit_arrays, fit_compiled, read_samples
 from .hyper import DEFAULT_NOISE
 from .kernels import SEKernel, small_tensor
 from .plan import LOCAL_QUERY_MIN_SAMPLES, QueryPlan, build_plan, compute_dtype
+from .state import StateDictMixin
+from .torch_query import centred_features, field_answer, phi_and_gradient, single_query
 
 __all__ = ["ManifoldGP", "FieldQuery", "LOCAL_QUERY_MIN_SAMPLES", "MAX_DISTANCE_IN_LENGTHSCALES"]
 
@@ -41,10 +41,8 @@ Tensor = torch.Tensor
 #: default cap of the distance, in length-scales (its phi floor, exp(-32), is representable in float32).
 MAX_DISTANCE_IN_LENGTHSCALES = 8.0
 
-_BUFFERS = ("X", "center", "x_sq", "alpha", "L", "alpha2", "source")
 
-
-class ManifoldGP(nn.Module):
+class ManifoldGP(StateDictMixin, nn.Module):
     """GP implicit surface with value, gradient, distance and variance queries.
 
     Build with :meth:`fit`. Buffers (all follow ``.to()`` and ``state_dict``): ``X (N, D)`` centred
@@ -192,42 +190,6 @@ class ManifoldGP(nn.Module):
         self.__dict__.update(method=fit.method, fit_info=fit.info)
         self._cache.clear()
 
-    def get_extra_state(self) -> dict:
-        return {"method": self.method, "chunk_elements": self.chunk_elements, "backend": self._backend}
-
-    def set_extra_state(self, state: dict) -> None:
-        self.method = state.get("method", "exact")
-        self.chunk_elements = int(state.get("chunk_elements", self.chunk_elements))
-        self.backend = state.get("backend", "auto")
-
-    def _load_from_state_dict(self, state_dict: dict, prefix: str, *args: Any, **kwargs: Any) -> None:
-        # the sample buffers have data-dependent sizes: resize them before torch copies into them
-        for name in _BUFFERS:
-            key = prefix + name
-            if key in state_dict and state_dict[key].shape != getattr(self, name).shape:
-                setattr(self, name, torch.empty_like(state_dict[key], dtype=getattr(self, name).dtype))
-        self._cache.clear()
-        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
-
-    @classmethod
-    def from_state_dict(cls, state_dict: dict) -> ManifoldGP:
-        """Rebuild a fitted module from ``gp.state_dict()`` (no samples needed)."""
-        ratio = float(state_dict.get("scale_ratio", 0.0))
-        gp = cls(
-            int(state_dict["kernel.periodic"].numel()),
-            float(state_dict["kernel.lengthscale"]),
-            float(state_dict["noise"]),
-            state_dict["kernel.periodic"],
-            scale_ratio=ratio if ratio > 0 else None,
-            periodic_mode="wrap" if bool(state_dict.get("kernel.wrap", False)) else "chordal",
-        )
-        gp.load_state_dict(state_dict)
-        return gp
-
-    def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> ManifoldGP:
-        self._cache = {}
-        return super()._apply(fn, *args, **kwargs)
-
     # ------------------------------------------------------------------ properties
     @property
     def n(self) -> int:
@@ -318,19 +280,7 @@ class ManifoldGP(nn.Module):
 
     def _compiled(self, q: Tensor) -> FieldQuery | None:
         """The compiled small-batch answer to ``q`` where that path serves it (:mod:`.compiled_field`), else None."""
-        if self._backend != "auto" or type(q) is not torch.Tensor:
-            return None
-        if not q.is_floating_point() and not q.is_complex():  # integer q in the model's dtype, as the torch path
-            q = q.to(self.X.dtype)
-        if not serves(q):
-            return None
-        cf = self._plan(torch.float64, q.device).compiled
-        if cf is None:
-            return None
-        if q.shape[-1] != self.kernel.n:
-            raise ManifoldError(f"q must have {self.kernel.n} columns (configuration dimension), got shape "
-                                f"{tuple(q.shape)}")
-        return query_rows(cf, q)
+        return compiled_answer(self, q) if self._backend == "auto" else None
 
     def _prepare(self, q: Tensor) -> tuple[Tensor, bool, torch.dtype]:
         """Validate ``q``; return it as ``(B, n)`` in its computation dtype, whether it was one ``(n,)``
@@ -340,31 +290,6 @@ class ManifoldGP(nn.Module):
             q = q.to(self.X.dtype)
         out_dtype = q.dtype
         return q.to(compute_dtype(out_dtype)), single, out_dtype
-
-    def _features(self, q: Tensor, plan: QueryPlan) -> Tensor:
-        """Centred, clamped kernel features of ``q: (..., n)``: ``(..., D)``."""
-        return torch.clamp(plan.kernel.features(q) - plan.center, plan.neg_bound, plan.bound)
-
-    @staticmethod
-    def _phi_grad(
-        kernel: SEKernel, q: Tensor, e: Tensor, c: SampleConstants, need_grad: bool
-    ) -> tuple[Tensor, Tensor | None]:
-        """``phi (B,)`` and ``grad_q phi (B, n)`` of one field at centred features ``e``; autograd-aware."""
-        if torch.is_grad_enabled() and e.requires_grad:  # torch.func.grad/jacrev too
-            phi, ge = PhiAndGradient.apply(e, c)
-        else:
-            phi, ge = phi_and_grad(e, c, need_grad)
-        return phi, (None if ge is None else kernel.pullback(q, ge))
-
-    def _answer(self, q: Tensor, need_grad: bool) -> tuple[Tensor, Tensor | None, Inversion, Tensor | None]:
-        """``phi, grad phi, the inversion, grad phi_2`` for validated ``q: (B, n)`` in its computation dtype."""
-        plan = self._plan(q.dtype, q.device)
-        e = self._features(q, plan)
-        phi, grad = self._phi_grad(plan.kernel, q, e, plan.c, need_grad)
-        if plan.c2 is None:
-            return phi, grad, invert(plan.rule, phi), None
-        phi2, grad2 = self._phi_grad(plan.kernel, q, e, plan.c2, need_grad)
-        return phi, grad, invert(plan.rule, phi, phi2), grad2
 
     @staticmethod
     def _out(x: Tensor, single: bool, dtype: torch.dtype) -> Tensor:
@@ -379,7 +304,7 @@ class ManifoldGP(nn.Module):
             return fast.phi
         q, single, dtype = self._prepare(q)
         plan = self._plan(q.dtype, q.device)
-        phi, _ = self._phi_grad(plan.kernel, q, self._features(q, plan), plan.c, need_grad=False)
+        phi, _ = phi_and_gradient(plan.kernel, q, centred_features(q, plan), plan.c, need_grad=False)
         return self._out(phi, single, dtype)
 
     def gradient(self, q: Tensor) -> Tensor:
@@ -389,7 +314,7 @@ class ManifoldGP(nn.Module):
             return fast.gradient
         q, single, dtype = self._prepare(q)
         plan = self._plan(q.dtype, q.device)
-        grad = self._phi_grad(plan.kernel, q, self._features(q, plan), plan.c, need_grad=True)[1]
+        grad = phi_and_gradient(plan.kernel, q, centred_features(q, plan), plan.c, need_grad=True)[1]
         assert grad is not None
         return self._out(grad, single, dtype)
 
@@ -399,7 +324,7 @@ class ManifoldGP(nn.Module):
         if fast is not None:
             return fast.distance
         q, single, dtype = self._prepare(q)
-        return self._out(self._answer(q, need_grad=False)[2].distance, single, dtype)
+        return self._out(field_answer(self._plan(q.dtype, q.device), q, need_grad=False)[2].distance, single, dtype)
 
     def distance_gradient(self, q: Tensor) -> Tensor:
         """``grad d(q)`` (``-l^2 grad phi / (phi d)`` single-scale; 0 on the manifold and at the cap): ``(B, n)``."""
@@ -413,33 +338,14 @@ class ManifoldGP(nn.Module):
         if isinstance(q, torch.Tensor) and q.dtype in (torch.float64, torch.float32) \
                 and not (q.requires_grad and torch.is_grad_enabled()) and not transforms_active():
             if q.dim() == 1:
-                return self._query_single(q)
+                return single_query(self._plan(q.dtype, q.device), q)
             if q.dim() == 2 and q.shape[0] == 1:  # a batch of one (what field_batch hands over): the same path
-                return FieldQuery(*(x.unsqueeze(0) for x in self._query_single(q[0])))
+                return FieldQuery(*(x.unsqueeze(0) for x in single_query(self._plan(q.dtype, q.device), q[0])))
         q, single, dtype = self._prepare(q)
-        phi, grad, inv, grad2 = self._answer(q, need_grad=True)
+        phi, grad, inv, grad2 = field_answer(self._plan(q.dtype, q.device), q, need_grad=True)
         assert grad is not None
         dg = inv.gradient(grad, grad2)
         return FieldQuery(*(self._out(x, single, dtype) for x in (phi, inv.distance, grad, dg)))
-
-    def _query_single(self, q: Tensor) -> FieldQuery:
-        """Latency path for one ``(n,)`` float32/float64 query without autograd: the same features, sums and
-        :func:`~torch_manifold.gp.distance.invert` as the batched path, with matrix-vector kernels."""
-        plan = self._plan(q.dtype, q.device)  # fitted and device checks first
-        kernel = plan.kernel
-        if q.shape[0] != kernel.n:
-            raise ManifoldError(f"q must have {kernel.n} columns (configuration dimension), got shape {tuple(q.shape)}")
-        if not math.isfinite(float(q.sum())) and not bool(torch.isfinite(q).all()):  # a sum can overflow
-            raise ManifoldError("q contains NaN or inf")
-        e = torch.clamp(kernel.features(q) - plan.center, plan.neg_bound, plan.bound)
-        phi, ge = phi_and_grad_single(e, plan.c)
-        grad = kernel.pullback(q, ge)
-        if plan.c2 is None:
-            inv, grad2 = invert(plan.rule, phi), None
-        else:
-            phi2, ge2 = phi_and_grad_single(e, plan.c2)
-            inv, grad2 = invert(plan.rule, phi, phi2), kernel.pullback(q, ge2)
-        return FieldQuery(phi, inv.distance, grad, inv.gradient(grad, grad2))
 
     def iterate_projection(self, q: Tensor, method: str, max_steps: int, tol: float,
                            max_step_length: float | None) -> FieldIteration | None:
@@ -457,7 +363,7 @@ class ManifoldGP(nn.Module):
         """Bool mask ``(B,)``: the distance is at the cap ``max_distance`` (the field does not locate the
         manifold from there; the distance gradient is zero)."""
         q, single, _ = self._prepare(q)
-        d = self._answer(q, need_grad=False)[2].distance
+        d = field_answer(self._plan(q.dtype, q.device), q, need_grad=False)[2].distance
         return self._out(d >= float(self.max_distance), single, torch.bool)
 
     def contains(self, q: Tensor, threshold: float = 0.995) -> Tensor:
