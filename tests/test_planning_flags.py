@@ -311,6 +311,14 @@ def test_running_out_of_repairs_names_the_knobs(family_start, first_layer_route)
     assert plan.info["forbidden"] == [(2, route[1], route[2])]
 
 
+def test_the_tracked_route_reports_no_repairs_and_no_sampling(family_start, first_layer_route):
+    tracked = plan_task_path(ARM, FAMILY, family_start)  # nothing in the way: the plain tracking is the plan
+    assert tracked.success and tracked.info["route"] == "tracked"
+    assert tracked.info["repairs"] == 0 and tracked.info["forbidden"] == [] and "samples" not in tracked.info
+    layered = first_layer_route[1]  # the same family with the tracking blocked
+    assert layered.info["route"] == "layers" and layered.info["samples"] > 0
+
+
 def test_smoothing_flags_say_whether_the_smoothing_ran_and_moved(first_layer_route, family_start):
     block_tracking = first_layer_route[0]
     raw = first_layer_route[1]

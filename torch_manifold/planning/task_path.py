@@ -102,10 +102,10 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
         :class:`ManifoldPlan`; its ``path`` is continuous (periodic joints unwrapped along it from a wrapped start,
         every step the short way round), ``plan.wrapped_path`` the same rows wrapped to ``[-pi, pi)``. ``info``:
         ``start_moved`` (rad), ``route`` (``"tracked"``: the plain tracking was the plan; ``"layers"``: the layer
-        programme), ``skipped_targets``, ``samples`` (layer samples drawn), ``repairs`` and ``forbidden`` (see
-        ``max_repairs``), ``smooth_iterations`` (refinement iterations run), ``smoothed`` (the plan is the refined
-        path, which moved the layer samples; False: the layer samples themselves), ``s`` (``(T,)`` every waypoint's
-        path parameter), ``rounds`` (densification rounds).
+        programme), ``skipped_targets``, ``samples`` (layer samples drawn, absent on the tracked route), ``repairs``
+        and ``forbidden`` (see ``max_repairs``), ``smooth_iterations`` (refinement iterations run), ``smoothed`` (the
+        plan is the refined path, which moved the layer samples; False: the layer samples themselves), ``s``
+        (``(T,)`` every waypoint's path parameter), ``rounds`` (densification rounds).
     """
     clock = StageClock()
     with clock("check"):
@@ -149,8 +149,8 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
         dense, chk, bad = _densify_and_check(task, target_at, seeds, space, clearance, opts, between_tol,
                                              resolution, clock)
         if not bad:
-            return _success(dense, chk, target_at, opts, {**info, "route": "tracked", "skipped_targets": []}, clock,
-                            per)
+            return _success(dense, chk, target_at, opts, {**info, "route": "tracked", "skipped_targets": [],
+                                                           "repairs": 0, "forbidden": []}, clock, per)
     with clock("sample"):
         samples, kept, why = _sample_family(task, fam, seeds, opts, clearance, max_components, on_unreachable,
                                             periodic, respect_limits, seed, max_steps)
