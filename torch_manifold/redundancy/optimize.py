@@ -29,6 +29,10 @@ from .pick import result_fields
 
 Tensor = torch.Tensor
 
+RETRIES, RETRY_FACTOR = 1, 4
+"""When no initial guess reaches the target (a joint-limited arm's random guesses often miss a pose), the trace is
+tried once more with four times the guesses before the target is called unreachable."""
+
 
 def optimize_on_manifold(task: TaskMap, target: Tensor, criterion: Callable[[Tensor], Tensor], *,
                          samples: ManifoldSamples | None = None, collision: Any = None, step: float = 0.2,
@@ -57,7 +61,8 @@ def optimize_on_manifold(task: TaskMap, target: Tensor, criterion: Callable[[Ten
         radius: a sample is a local maximum when no sample within ``radius * step`` is better.
         tol: residual norm the ascent's solver reaches; ``success_tol`` the residual a success needs.
         max_iterations, step_tol, value_tol: the ascent's budget (:class:`~.ascent.AscentSettings`).
-        sample_options: more keywords for :func:`~torch_manifold.sample_manifold` (e.g. ``n_guesses``).
+        sample_options: more keywords for :func:`~torch_manifold.sample_manifold` (e.g. ``n_guesses``, default 16;
+            a single target no guess reached is tried once more with four times as many, see ``RETRIES``).
 
     Returns:
         :class:`~torch_manifold.redundancy.ManifoldOptimum`.
@@ -106,12 +111,17 @@ def _samples(task, targets: Tensor, samples, collision, margin: float, options: 
             (samples.task_index == t).any())]
     if T > 1:
         options.setdefault("on_unreachable", "skip")
-    try:
-        traced = sample_manifold(task, targets if T > 1 else targets[0], collision=collision,
-                                 collision_margin=margin, **options)
-    except UnreachableTargetError as err:
-        return None, {t: str(err) for t in range(T)}
-    return traced, list(traced.settings.get("unreachable", []))
+    guesses = int(options.pop("n_guesses", 16))
+    for attempt in range(RETRIES + 1):  # a target no guess reached gets RETRY_FACTOR times the guesses again
+        try:
+            traced = sample_manifold(task, targets if T > 1 else targets[0], collision=collision,
+                                     collision_margin=margin, n_guesses=guesses * RETRY_FACTOR ** attempt, **options)
+        except UnreachableTargetError as err:
+            if attempt == RETRIES:
+                return None, {t: str(err) for t in range(T)}
+            continue
+        return traced, list(traced.settings.get("unreachable", []))
+    raise AssertionError("unreachable")  # pragma: no cover
 
 
 def _checked_samples(task, targets: Tensor, samples) -> ManifoldSamples:
