@@ -33,6 +33,7 @@ from benchmarks import (
     bench_peers,
     bench_planning,
     bench_projection,
+    bench_redundancy,
     bench_sampling,
     bench_speed,
 )
@@ -190,6 +191,11 @@ _HEADLINES = (
     ("planning", "## Planning against Drake",
      "Randomised Panda problems with obstacles placed to block the direct route; every path validated by "
      "code independent of the planners (Drake signed distance, dense residual checks between waypoints)."),
+    ("redundancy", "## Redundancy resolution over the whole manifold",
+     "The best configuration by a criterion on random gripper-down Panda poses (a quarter with an obstacle): ours "
+     "(trace every component, refine the local maxima) against a dense refined trace, random restarts of our solver "
+     "at our time and ten times it, and Drake's InverseKinematics with the criterion as a cost; Table III's line in "
+     "one call."),
 )
 _HEADLINE_NAMES = {name for name, _, _ in _HEADLINES}
 
@@ -203,6 +209,7 @@ SCRIPTS = {
     "speed": (bench_speed, lambda rows: bench_speed.tables(rows)),
     "collision": (bench_collision, lambda rows: bench_collision.tables(rows)),
     "planning": (bench_planning, lambda rows: bench_planning.table(rows)),
+    "redundancy": (bench_redundancy, lambda rows: bench_redundancy.table(rows)),
 }
 
 
@@ -280,6 +287,7 @@ def build(quick: bool = False, only: tuple[str, ...] | None = None, log=print) -
         "speed": "Sampling speed: fast and general paths, the seed, random IK on the same kernels, k-D runs",
         "collision": "Collision model: conservativeness and distance error against Drake, throughput",
         "planning": "Planning: ours against Drake on randomised Panda problems",
+        "redundancy": "Redundancy resolution: ours against the truth, random restarts and Drake IK with a cost",
     }
     for name in results:
         if name in _HEADLINE_NAMES:  # shown in full above
