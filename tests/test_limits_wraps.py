@@ -172,3 +172,28 @@ def test_every_ik_entry_point_answers_inside_and_wrapped(case):
     sols = manifold_solutions(case.gp, 8, task=case.task, target=case.target,
                               generator=torch.Generator().manual_seed(2))
     assert case.ref.inside(sols.q).all() and case.ref.wrapped(sols.q).all() and case.on_target(sols.q).all()
+
+
+def test_statuses_order_limits_before_collision_and_the_wrap_keeps_in_range_bits():
+    """A row on the manifold outside the limits is out_of_limits whether or not it is free (it is no solution, so
+    in_collision does not apply); wrap_outside moves only the stray angles and leaves in-range ones bit for bit."""
+    from torch_manifold.projection.status import field_outcome, final_status, status_names
+    from torch_manifold.space import JointSpace
+
+    B = 4
+    verdict = field_outcome(torch.zeros(B), torch.ones(B, 2), torch.zeros(B), 1e-6, None, torch.zeros(B, dtype=bool))
+    met = torch.tensor([True, True, True, False])
+    inside = torch.tensor([True, False, False, True])
+    free = torch.tensor([False, True, False, True])
+    converged, verdict = final_status(met, free, verdict, inside)
+    assert converged.tolist() == [False, False, False, False]
+    assert status_names(verdict.codes()) == ["in_collision", "out_of_limits", "out_of_limits", "field_only"]
+    space = JointSpace(torch.tensor([True, False, True]))
+    for dtype in (torch.float64, torch.float32, torch.float16):
+        q = torch.tensor([[1.0, 7.0, -3.0], [3.5, -9.0, math.pi], [-4.0, 0.0, -2.0]], dtype=torch.float64).to(dtype)
+        out = space.wrap_outside(q)
+        stray = torch.tensor([[False, False, False], [True, False, True], [True, False, False]])
+        assert torch.equal(out[~stray], q[~stray])
+        assert bool(((out[:, [0, 2]] >= -math.pi) & (out[:, [0, 2]] < math.pi)).all())
+        ref = torch.remainder(q.double() + math.pi, 2 * math.pi) - math.pi  # the wrapped angle, to the dtype's eps
+        assert torch.allclose(out[stray].double(), ref[stray], atol=4 * torch.finfo(dtype).eps * 4)
