@@ -43,7 +43,7 @@ def talos():
 
 @pytest.fixture(scope="module")
 def pr2():
-    world = [Sphere([0.6, -0.3, 0.9], 0.08), Box([0.55, -0.45, 0.6], [0.08, 0.05, 0.1])]
+    world = [Sphere([0.3, -0.5, 0.8], 0.08), Box([0.1, -0.6, 0.5], [0.08, 0.05, 0.1])]  # beside the right arm
     return _model("pr2", obstacles=world, joint_values={"l_shoulder_pan_joint": 0.5, "head_pan_joint": 0.7})
 
 
@@ -193,13 +193,17 @@ def test_self_and_world_distances_are_bounded_by_the_reference(pr2):
         assert lo - 1e-7 <= max(D[b, p], 0.0) <= hi + 1e-7, (meshes[p], D[b, p], lo, hi)
         checked += 1
     assert checked >= 20
-    W = g.world_distances(q, [("r_forearm_link", 0), ("r_forearm_link", 1)])
-    for b in range(4):
-        (_, A), = rows[b]["r_forearm_link"]
-        for o in range(2):
-            lo = d_inf(A, ref.world[o][0])  # inner ball / box corners: inside the obstacle
-            lo_out = d_inf(A, ref.world[o][1])  # outer ball / box corners: around it
-            assert lo_out - 1e-7 <= max(W[b, o], 0.0) <= math.sqrt(3) * lo + 1e-7, (b, o, W[b, o], lo_out, lo)
+    single = [link for link in pr2.link_names
+              if [s.kind for s in pr2.geometry.shapes[link]] == ["mesh"]]
+    W = g.world_distances(q, [(link, o) for link in single for o in range(2)]).reshape(4, len(single), 2)
+    checked = 0
+    for b, k, o in zip(*np.nonzero(W < 0.25)):
+        (_, A), = rows[b][single[k]]
+        inner, outer = ref.world[o]  # ball inside / around the sphere obstacle; the box's corners
+        lo, hi = d_inf(A, outer), min(math.sqrt(3) * d_inf(A, inner), _upper(A, inner))
+        assert lo - 1e-7 <= max(W[b, k, o], 0.0) <= hi + 1e-7, (single[k], o, W[b, k, o], lo, hi)
+        checked += 1
+    assert checked >= 6
 
 
 def test_capsules_are_swept_balls_along_their_segment(pr2):
