@@ -1,11 +1,11 @@
 """Redundancy resolution on the Panda: ours (the whole manifold) against the truth and against the peers.
 
 Problems (seeded): random reachable flange poses with the gripper within 30 degrees of pointing down (the pose of a
-random self-collision-free configuration); a quarter of them get a sphere obstacle (radius 0.08-0.12 m) 2-8 cm off
-an elbow or forearm link of that configuration (in a random direction), so part of the manifold is blocked. Every
-method keeps the same collision model (self-collision and the obstacle; ``is_free``, the spheres with the exact
-narrow phase) and the joint limits. Criteria: manipulability, inverse condition, joint-limit margin, clearance,
-posture distance (to the Panda's ready posture).
+random self-collision-free configuration); a quarter of them get a sphere obstacle (radius 0.08-0.12 m) whose
+surface is 10-16 cm from an elbow or forearm link origin of that configuration (in a random direction), so part of
+the manifold is blocked. Every method keeps the same collision model (self-collision and the obstacle; ``is_free``,
+the spheres with the exact narrow phase) and the joint limits. Criteria: manipulability, inverse condition, joint-
+limit margin, clearance, posture distance (to the Panda's ready posture).
 
 Methods, per (target, criterion):
 
@@ -103,7 +103,7 @@ class Bench:
         radius = float(rng.uniform(0.08, 0.12))
         away = torch.as_tensor(rng.normal(size=3))
         centre = poses[self.model.link_names.index(link), :3, 3] + away / away.norm() * (
-            radius + float(rng.uniform(0.02, 0.08)))
+            radius + float(rng.uniform(0.10, 0.16)))
         flange = self.task.end_pose(q)[:3, 3]
         if float((centre - flange).norm()) < radius + 0.1:  # keep the gripper's own pose reachable
             return []

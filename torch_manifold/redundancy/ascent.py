@@ -40,6 +40,8 @@ class AscentSettings:
         step_tol: a row stops when its step length falls below this (rad).
         value_tol: ... or when the gain its next step promises (half the slope times the length, the secant model
             of the criterion along the step) is below this, relative to the value.
+        boundary_tol: the same for a row whose trials leave the free space (a collision-bound optimum, approached
+            by halving): it stops once the most a shorter step could gain is below this, relative to the value.
         max_iterations: iterations at most.
         tol: residual norm the solver reaches on every accepted row.
         solver_iterations: iteration cap of each solver call.
@@ -49,6 +51,7 @@ class AscentSettings:
     max_step: float = 0.25
     step_tol: float = 1e-7
     value_tol: float = 1e-9
+    boundary_tol: float = 1e-6
     max_iterations: int = 60
     tol: float = 1e-10
     solver_iterations: int = 30
@@ -143,7 +146,8 @@ def _iterate(task: TaskMap, tgt: Tensor, criterion, st: _Rows, rows: Tensor, spa
     kept = torch.where(beyond * s1.abs() * 0.5 <= settings.value_tol * value.abs().clamp_min(1e-12), 0.0, beyond)
     shorter = torch.where(ok & torch.isfinite(peak), torch.minimum(peak.clamp_min(0.05 * L),
                                                                    torch.where(kink, 0.95, 0.5) * L), 0.5 * L)
-    shorter = torch.where(shorter * s0 * 0.5 <= settings.value_tol * c0.abs().clamp_min(1e-12), 0.0, shorter)
+    tol = torch.where(ok, settings.value_tol, settings.boundary_tol) * c0.abs().clamp_min(1e-12)
+    shorter = torch.where(shorter * s0 * torch.where(ok, 0.5, 1.0) <= tol, 0.0, shorter)
     st.length[rows] = torch.where(take, kept.clamp(max=settings.max_step), shorter)
     idx = rows[take]
     st.q[idx], st.value[idx], st.u[idx], st.flat[idx] = ref.q[take], value[take], u[take], flat[take]

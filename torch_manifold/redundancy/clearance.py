@@ -14,6 +14,10 @@ Tensor = torch.Tensor
 class Clearance(Criterion):
     """The signed clearance ``collision(q) (B,)`` in metres (negative: penetration): ``(B, n) -> (B,)``.
 
+    For a :class:`~torch_manifold.collision.CollisionModel` this is the sphere model's distance, which is what is
+    differentiable; its ``is_free`` (what the optimiser keeps) lets the exact narrow phase decide the spheres' overshoot
+    band, so a configuration it calls free may show a clearance slightly below zero here.
+
     Args:
         collision: a :class:`~torch_manifold.collision.CollisionModel` (or any module / callable
             ``q (B, n) -> (B,)`` signed distance).
