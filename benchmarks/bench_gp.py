@@ -14,6 +14,11 @@ Tables (each with the paper's figure or an in-run baseline beside ours):
    float32 queries, paper and two-scale distance; baseline ``naive``: the paper's equations written
    directly (``cdist``, broadcast gradient, single-scale distance), same data, same run.
 3. ``latency``: one ``(n,)`` query, ms, beside the paper's 0.04 ms projection step.
+3b. ``small_batch``: the paper's single-manifold rows (the planar arm's 35 Newton samples at beta = 0.5, the Panda
+   pose manifold's 29 at beta = 0.5, periodic): the whole ``ManifoldGP.fit``, one ``gp.query`` of a ``(1, n)`` batch
+   and one ``project(gp, q[None], max_steps=1)``, on the compiled small-batch path (``backend="auto"``) against the
+   torch path (``backend="torch"``) in the same run: A and B alternate, each the minimum over repeats of a loop's
+   mean (this host is shared); ``target_ms`` is issue 28's goal.
 4. ``accuracy``: distance RMSE by true-distance band for the 3-link planar arm (links 0.3, 0.25, 0.2),
    target ``(0.1, -0.4)`` (hyper-parameter rules were tuned on another target, ``(0.35, 0.25)``), GP on the
    Newton samples at beta = 0.5 with the default rules; ground truth = distance to 2 x 20000 points of the
@@ -239,6 +244,53 @@ def latency_rows(quick: bool) -> list[dict]:
     return rows
 
 
+#: issue 28's goals for the small-batch rows (ms): fit, one query at B = 1, one projection at B = 1.
+SMALL_BATCH_TARGET_MS = {"fit": 0.10, "query B=1": 0.02, "project B=1": 0.03}
+
+
+def _min_pair_seconds(fast, reference, iters: int, repeats: int) -> tuple[float, float]:
+    """Minimum over ``repeats`` of each callable's mean over ``iters`` calls, the two alternating."""
+    fast(), reference()
+    best = [math.inf, math.inf]
+    for _ in range(repeats):
+        for k, fn in enumerate((fast, reference)):
+            t0 = time.perf_counter()
+            for _ in range(iters):
+                fn()
+            best[k] = min(best[k], (time.perf_counter() - t0) / iters)
+    return best[0], best[1]
+
+
+def _panda_samples():
+    from torch_manifold import robots
+    from torch_manifold.sampling import sample_manifold
+
+    panda = robots.load("panda", kind="pose")
+    target = torch.tensor([0.5, 0.0, 0.4, 0.0, 1.0, 0.0, 0.0], dtype=F64)  # gripper down
+    return sample_manifold(panda, target, step=0.5, periodic=True, seed=0)
+
+
+def small_batch_rows(quick: bool) -> list[dict]:
+    from torch_manifold.projection import project
+
+    rows = []
+    iters, repeats = (50, 3) if quick else (400, 15)
+    for case, samples in (("planar3 Newton beta=0.5", planar_samples()), ("panda pose beta=0.5", _panda_samples())):
+        fast, ref = ManifoldGP.fit(samples), ManifoldGP.fit(samples, backend="torch")
+        q = (samples.q[3] + 0.05).unsqueeze(0)
+        ops = {
+            "fit": (lambda: ManifoldGP.fit(samples), lambda: ManifoldGP.fit(samples, backend="torch")),
+            "query B=1": (lambda: fast.query(q), lambda: ref.query(q)),
+            "project B=1": (lambda: project(fast, q, max_steps=1), lambda: project(ref, q, max_steps=1)),
+        }
+        for op, (a, b) in ops.items():
+            t_fast, t_ref = _min_pair_seconds(a, b, iters, repeats)
+            rows.append(dict(case=case, N=fast.num_samples, op=op, compiled_ms=t_fast * 1e3, torch_ms=t_ref * 1e3,
+                             speedup=t_ref / t_fast, target_ms=SMALL_BATCH_TARGET_MS[op],
+                             paper_ms=TABLE_II["panda"]["gp_ms"] if op == "fit" else IN_TEXT["projection_ms"]))
+    return rows
+
+
 def accuracy_rows(quick: bool) -> list[dict]:
     dense = planar_dense_manifold(EVAL_TARGET, 2000 if quick else 20000)
     samples = planar_samples(EVAL_TARGET)
@@ -266,6 +318,7 @@ SECTIONS = {
     "construction": construction_rows,
     "throughput": throughput_rows,
     "latency": latency_rows,
+    "small_batch": small_batch_rows,
     "accuracy": accuracy_rows,
 }
 

@@ -20,7 +20,7 @@ def _bench():
 def test_bench_gp_quick_rows():
     bench, rows = _bench()
     tables = {r["table"] for r in rows}
-    assert tables == {"construction", "throughput", "latency", "accuracy"}
+    assert tables == {"construction", "throughput", "latency", "small_batch", "accuracy"}
     for r in rows:
         for key, value in r.items():
             if isinstance(value, float) and key != "paper_s":
@@ -37,4 +37,8 @@ def test_bench_gp_quick_rows():
         assert two["rmse d<0.5"] < 0.75 * paper["rmse d<0.5"]  # the curvature correction pays off
     # the Euclidean rows measure the paper's kernel (the planar samples wrap, so that is asked for explicitly)
     assert accuracy[("euclidean", "two_scale")]["lengthscale"] == 0.4
-    assert bench.table(rows).count("###") == 4
+    small = [r for r in rows if r["table"] == "small_batch"]
+    assert {(r["case"].split()[0], r["op"]) for r in small} == {
+        (case, op) for case in ("planar3", "panda") for op in ("fit", "query B=1", "project B=1")}
+    assert {r["N"] for r in small} == {35, 31}  # the paper's planar case and the Panda pose case
+    assert bench.table(rows).count("###") == 5

@@ -77,8 +77,12 @@ class CompiledField(NamedTuple):
 
 def joint_kinds(kernel: SEKernel) -> np.ndarray:
     """``(n,)`` int64 per joint: 0 Euclidean, 1 chordal periodic, 2 wrapped periodic (wrap mode)."""
-    periodic = kernel.periodic.cpu().numpy().astype(np.int64)
-    return periodic * 2 if kernel.wraps else periodic
+    kinds = np.zeros(kernel.n, dtype=np.int64)
+    if kernel.wraps:
+        kinds[kernel.periodic.cpu().numpy()] = 2
+    else:
+        kinds[kernel._per_idx] = 1  # the kernel's own list of chordal joints (same package)
+    return kinds
 
 
 def compiled_field(plan: object) -> CompiledField | None:

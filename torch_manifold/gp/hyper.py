@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import torch
 
+from ..errors import ManifoldError
+from ..validation import check_positive
 from .kernels import squared_distance
 
 Tensor = torch.Tensor
@@ -67,3 +69,16 @@ def default_lengthscale(points: Tensor, step: float | None = None, per_step: flo
     if not (h > 0.0) or h != h or h == float("inf"):
         return 1.0
     return per_step * h
+
+
+def checked_hyper_parameters(lengthscale: float, noise: float, max_distance: float | None, scale_ratio: float | None,
+                             cap_in_lengthscales: float) -> tuple[float, float, float, float]:
+    """Validated ``(l, sigma^2, cap, l_2 / l)``: the cap defaults to ``cap_in_lengthscales * l``, the ratio to 0
+    (single-scale); a given ratio must exceed 1."""
+    l = check_positive(lengthscale, "lengthscale")
+    noise = check_positive(noise, "noise")
+    cap = cap_in_lengthscales * l if max_distance is None else check_positive(max_distance, "max_distance")
+    ratio = 0.0 if scale_ratio is None else check_positive(scale_ratio, "scale_ratio")
+    if scale_ratio is not None and ratio <= 1.0:
+        raise ManifoldError(f"scale_ratio must be > 1 (second length-scale larger), got {scale_ratio!r}")
+    return l, noise, cap, ratio

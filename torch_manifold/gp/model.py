@@ -28,7 +28,7 @@ from . import diagnostics
 from .compiled_field import STEP_CODES, check_backend, compiled_answer, fits, iterate_projection, serves
 from .evaluation import transforms_active
 from .fitting import FitResult, choose_hyper_parameters, fit_arrays, fit_compiled, read_samples
-from .hyper import DEFAULT_NOISE
+from .hyper import DEFAULT_NOISE, checked_hyper_parameters
 from .kernels import SEKernel, small_tensor
 from .plan import LOCAL_QUERY_MIN_SAMPLES, QueryPlan, build_plan, compute_dtype
 from .state import StateDictMixin
@@ -91,25 +91,25 @@ class ManifoldGP(StateDictMixin, nn.Module):
                              _local_queries=True, method="unfitted", fit_info={})
         D, buffers = kernel.feature_dim, self._buffers
         for name, shape in (("X", (0, D)), ("center", (D,)), ("x_sq", (0,)), ("alpha", (0,)), ("L", (0, 0)),
-                            ("alpha2", (0,)), ("noise", ()), ("jitter", ()), ("max_distance", ()), ("scale_ratio", ())):
+                            ("alpha2", (0,))):
             buffers[name] = torch.from_numpy(np.zeros(shape))
         buffers["source"] = torch.from_numpy(np.zeros(0, dtype=np.int64))
+        _, noise, cap, ratio = checked_hyper_parameters(lengthscale, noise, max_distance, scale_ratio,
+                                                        MAX_DISTANCE_IN_LENGTHSCALES)
+        for name, value in (("noise", noise), ("jitter", 0.0), ("max_distance", cap), ("scale_ratio", ratio)):
+            buffers[name] = small_tensor(value, np.float64)
         self._cache: dict[tuple, QueryPlan]
         self.fit_info: dict[str, Any]
-        self._set_hyper_parameters(lengthscale, noise, max_distance, scale_ratio)
 
     def _set_hyper_parameters(
         self, lengthscale: float, noise: float, max_distance: float | None, scale_ratio: float | None
     ) -> None:
         """Validate and store ``l``, ``sigma^2``, the cap (default ``8 l``) and ``l_2 / l`` (0: single-scale)."""
-        l = check_positive(lengthscale, "lengthscale")
-        noise = check_positive(noise, "noise")
-        cap = MAX_DISTANCE_IN_LENGTHSCALES * l if max_distance is None else check_positive(max_distance, "max_distance")
-        ratio = 0.0 if scale_ratio is None else check_positive(scale_ratio, "scale_ratio")
-        if scale_ratio is not None and ratio <= 1.0:
-            raise ManifoldError(f"scale_ratio must be > 1 (second length-scale larger), got {scale_ratio!r}")
-        for buffer, value in ((self.kernel.lengthscale, l), (self.noise, noise), (self.max_distance, cap),
-                              (self.scale_ratio, ratio)):
+        values = checked_hyper_parameters(lengthscale, noise, max_distance, scale_ratio, MAX_DISTANCE_IN_LENGTHSCALES)
+        buffers: dict[str, Any] = self._buffers  # direct reads: nn.Module's __getattr__ costs ~1 us a buffer
+        kernel: Any = self._modules["kernel"]
+        targets = (kernel._buffers["lengthscale"], buffers["noise"], buffers["max_distance"], buffers["scale_ratio"])
+        for buffer, value in zip(targets, values):
             buffer.fill_(value)
         self._cache.clear()
 
