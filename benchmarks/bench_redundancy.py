@@ -218,8 +218,10 @@ def _summary(criterion: str, method: str, results: list[dict], refs: list[float]
             "ms median": statistics.median(times) if times else float("nan"), "ms p90": q90(times)}
 
 
-def _criterion_rows(bench, problems, dense, name, peers: int, drake_seeds, drake_targets: int,
-                    scenes, rng) -> list[dict]:
+def _criterion_rows(bench, problems, dense, name, peers: int, drake_targets: dict[int, int], scenes,
+                    rng) -> list[dict]:
+    """The rows of one criterion: ours and the truth on every problem, restarts on the first ``peers``, Drake with
+    ``K`` seeds on the first ``drake_targets[K]``."""
     ours_r, truth_r, refs = [], [], []
     for prob, d in zip(problems, dense):
         bench.model.set_obstacles(prob["obstacles"])
@@ -235,12 +237,12 @@ def _criterion_rows(bench, problems, dense, name, peers: int, drake_seeds, drake
             bench.model.set_obstacles(prob["obstacles"])
             peer.append(restarts(bench, prob["target"], bench.criterion(name), factor * mine["seconds"], rng))
         rows.append(_summary(name, f"restarts, x{factor} our time", peer, refs[:peers]))
-    for k in drake_seeds:
+    for k, count in drake_targets.items():
         peer = []
-        for i, prob in enumerate(problems[:drake_targets]):
+        for i, prob in enumerate(problems[:count]):
             bench.model.set_obstacles(prob["obstacles"])
             peer.append(drake(bench, scenes[i], prob["target"], bench.criterion(name), k, rng))
-        rows.append(_summary(name, f"drake IK + cost, K = {k}", peer, refs[:drake_targets]))
+        rows.append(_summary(name, f"drake IK + cost, K = {k}", peer, refs[:count]))
     return rows
 
 
@@ -284,8 +286,8 @@ def run(quick: bool = False, targets: int | None = None, seed: int = 0) -> list[
     rng = np.random.default_rng(seed)
     bench = Bench()
     count = targets or (2 if quick else 200)
-    peers, drake_targets = (1, 1) if quick else (min(count, 40), min(count, 8))
-    drake_seeds = (1,) if quick else (1, 10, 100)
+    peers = 1 if quick else min(count, 20)
+    drake_targets = {1: 1} if quick else {1: min(count, 8), 10: min(count, 8), 100: min(count, 3)}
     problems = bench.problems(count, rng)
     dense = []
     for prob in problems:
@@ -294,12 +296,12 @@ def run(quick: bool = False, targets: int | None = None, seed: int = 0) -> list[
     from benchmarks.planning_peer import build_planning_scene
 
     scenes = []
-    for prob in problems[:drake_targets]:
+    for prob in problems[:max(drake_targets.values())]:
         bench.model.set_obstacles(prob["obstacles"])
         scenes.append(build_planning_scene(bench.model))
     rows = [_trace_alone(bench, problems)]
     for name in (CRITERIA[:1] if quick else CRITERIA):
-        rows += _criterion_rows(bench, problems, dense, name, peers, drake_seeds, drake_targets, scenes, rng)
+        rows += _criterion_rows(bench, problems, dense, name, peers, drake_targets, scenes, rng)
     rows.append(table_iii_line(bench, 1 if quick else 5))
     return rows
 
