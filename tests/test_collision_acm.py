@@ -21,7 +21,7 @@ from _third_party import robot
 
 from torch_manifold.collision import CollisionModel, disabled_pairs
 from torch_manifold.collision import exact as exact_module
-from torch_manifold.collision.acm import CACHE_ENV, AcmSettings, cache_dir, random_states
+from torch_manifold.collision.acm import CACHE_ENV, AcmSettings, cache_dir, default_state, random_states
 from torch_manifold.collision.srdf import find_srdf, name_closeness, pair_key
 from torch_manifold.errors import ManifoldWarning
 
@@ -203,6 +203,13 @@ def test_matrix_against_the_shipped_srdf_and_the_reference(name):
     q = random_states(model, 60, seed=11)  # fresh samples
     share = (ref.distances(q, found) <= 0).mean(0)
     assert (share >= 0.5).all(), dict(zip(found, share))  # no pair disabled that is free on most of them
+    if name == "pr2":  # the same decision as the reference's on every pair and the matrix's own samples, unpruned
+        examined = sorted(set(found) | {pair_key(a, b) for a, b in model.self_pairs})
+        hit = ref.distances(torch.cat([default_state(model), random_states(model, FEW.samples, FEW.seed)]),
+                            examined) <= 0
+        rate = hit[1:].mean(0)
+        expect = {p for p, h0, r in zip(examined, hit[0], rate) if r >= FEW.always or (h0 and r >= FEW.default_share)}
+        assert set(found) == expect, (set(found) ^ expect, acm.report())
 
 
 @pytest.mark.parametrize("name", ["baxter", "talos", "ur5"])
@@ -253,6 +260,9 @@ TOY = """<robot name="toy">
   <link name="post"><collision><origin xyz="0.45 0 0.3"/>
     <geometry><box size="0.1 0.1 0.2"/></geometry></collision></link>
   <joint name="fix" type="fixed"><parent link="base"/><child link="post"/></joint>
+  <link name="wall"><collision><origin xyz="-0.25 0 0.32"/>
+    <geometry><box size="0.5 0.9 0.04"/></geometry></collision></link>
+  <joint name="fix2" type="fixed"><parent link="base"/><child link="wall"/></joint>
   <link name="l1"><collision><origin xyz="0 0 0.05"/>
     <geometry><cylinder radius="0.04" length="0.1"/></geometry></collision></link>
   <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.1"/>
@@ -265,7 +275,8 @@ TOY = """<robot name="toy">
     <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
 </robot>"""
 """base and l2 overlap by construction (Always); l3 hits the post near q = 0 only (in collision in the default
-state, free on most samples: kept); l2 never meets the post."""
+state, free on most samples: kept); l3 sweeps through the wall on about half the samples (kept); l2 never meets the
+post."""
 
 
 def _toy(tmp_path: Path, **kwargs) -> CollisionModel:
@@ -281,6 +292,7 @@ def test_toy_matrix_reasons_default_guard_and_never(tmp_path):
     assert ("l3", "post") not in acm.reasons and any("l3 - post" in n for n in acm.notes)
     assert ("l3", "post") in {pair_key(a, b) for a, b in model.self_pairs}
     assert model.excluded_pairs[("base", "l2")] == "acm Always" and "Always   base - l2" in acm.report()
+    assert ("l3", "wall") in {pair_key(a, b) for a, b in model.self_pairs}  # in collision on about half the samples
     loose = _toy(tmp_path, acm=AcmSettings(samples=200, default_share=0.0)).acm
     assert loose.reasons[pair_key("l3", "post")] == "Default"  # MoveIt's rule
     never = _toy(tmp_path, acm=AcmSettings(samples=200, never=True)).acm
@@ -308,7 +320,7 @@ def test_warnings_name_the_pairs_and_the_knobs(tmp_path):
         warnings.simplefilter("error", ManifoldWarning)
         _toy(tmp_path)  # the matrix frees it: no warning
     with pytest.warns(ManifoldWarning, match=r"max_overshoot=0.01 m on 1 link\(s\): l1 0.017 m.*max_spheres="):
-        _toy(tmp_path, max_overshoot=0.01, max_spheres=2)  # the cylinder l1 needs more than two spheres
+        _toy(tmp_path, max_overshoot=0.01, max_spheres=2, links=["l1"])  # the cylinder needs more than two spheres
 
 
 def test_cli_writes_the_matrix_as_an_srdf_and_refuses_in_one_line(tmp_path, capsys):
