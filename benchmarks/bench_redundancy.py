@@ -23,11 +23,12 @@ Methods, per (target, criterion):
   with ``refine_to_task`` (Drake holds the pose to 1e-6 per component, slack a criterion can exploit by 1e-4).
 
 Reported per criterion and method: the share of targets within 1e-3 (relative to the reference's magnitude) of the
-reference, the gap's median / 90th percentile / largest, the share of exact (residual <= 1e-6), in-limit, free
-answers, and the median and 90th-percentile time per target. Then Table III's line (30 targets) optimised in one
-call, against tracing the same family alone.
+reference, over the targets where some method found a valid answer (the others are blocked or unreachable for all),
+the gap's median / 90th percentile / largest, the share of exact (residual <= 1e-6), in-limit, free answers, and the
+median and 90th-percentile time per target. Then Table III's line (30 targets) optimised in one call, against
+tracing the same family alone.
 
-Usage: ``python benchmarks/bench_redundancy.py [--quick] [--targets N]``
+Usage: ``python benchmarks/bench_redundancy.py [--quick] [--targets N] [--peers N] [--drake N]``
 """
 from __future__ import annotations
 
@@ -199,18 +200,21 @@ def _dense(bench: Bench, target, step: float):
 
 
 def _gap(reference: float, value: float) -> float:
+    """``(reference - value) / |reference|``; NaN where the reference has no answer (the target is blocked for
+    every method), ``inf`` where only ``value`` has none."""
     if reference == -math.inf:
-        return 0.0 if value == -math.inf else -math.inf
+        return math.nan
     if value == -math.inf:
         return math.inf
     return (reference - value) / max(abs(reference), 1e-9)
 
 
 def _summary(criterion: str, method: str, results: list[dict], refs: list[float]) -> dict:
-    gaps = sorted(_gap(ref, r["value"]) for r, ref in zip(results, refs))
+    gaps = sorted(g for g in (_gap(ref, r["value"]) for r, ref in zip(results, refs)) if not math.isnan(g))
     times = sorted(r["seconds"] * 1e3 for r in results if "seconds" in r)
     q90 = lambda xs: xs[min(len(xs) - 1, int(math.ceil(0.9 * len(xs))) - 1)] if xs else float("nan")  # noqa: E731
     return {"table": "redundancy", "criterion": criterion, "method": method, "targets": len(results),
+            "answerable": len(gaps),
             "at optimum": sum(g <= AT_OPTIMUM for g in gaps) / max(1, len(gaps)),
             "gap median": statistics.median(gaps) if gaps else float("nan"), "gap p90": q90(gaps),
             "gap max": gaps[-1] if gaps else float("nan"),
@@ -231,13 +235,15 @@ def _criterion_rows(bench, problems, dense, name, peers: int, drake_targets: dic
         refs.append(max(truth_r[-1]["value"], ours_r[-1]["value"]))
     rows = [_summary(name, "ours", ours_r, refs), _summary(name, "truth (dense trace, refined)", truth_r, refs),
             _summary(name, f"ours on the first {peers}", ours_r[:peers], refs[:peers])]
-    for factor in (1, 10):
+    for factor in (1, 10) if peers else ():
         peer = []
         for prob, mine in zip(problems[:peers], ours_r[:peers]):
             bench.model.set_obstacles(prob["obstacles"])
             peer.append(restarts(bench, prob["target"], bench.criterion(name), factor * mine["seconds"], rng))
         rows.append(_summary(name, f"restarts, x{factor} our time", peer, refs[:peers]))
     for k, count in drake_targets.items():
+        if count == 0:
+            continue
         peer = []
         for i, prob in enumerate(problems[:count]):
             bench.model.set_obstacles(prob["obstacles"])
@@ -281,14 +287,20 @@ def table_iii_line(bench: Bench, repeats: int) -> dict:
             "trace alone ms": base, "ratio": ms / base, "success": int(opt.success.sum()), "targets": 30}
 
 
-def run(quick: bool = False, targets: int | None = None, seed: int = 0) -> list[dict]:
+def run(quick: bool = False, targets: int | None = None, seed: int = 0, peers: int | None = None,
+        drake_targets: int | None = None, log=lambda message: print(message, file=sys.stderr, flush=True)
+        ) -> list[dict]:
+    """The rows: ``targets`` problems (quick 2, full 200); restarts on the first ``peers`` (quick 1, full 20); Drake
+    K = 1 and 10 on the first ``drake_targets`` (quick 1, full 8), K = 100 on at most 3 of them (none in quick)."""
     torch.set_num_threads(1)
     rng = np.random.default_rng(seed)
     bench = Bench()
     count = targets or (2 if quick else 200)
-    peers = 1 if quick else min(count, 20)
-    drake_targets = {1: 1} if quick else {1: min(count, 8), 10: min(count, 8), 100: min(count, 3)}
+    peers = min(count, peers if peers is not None else (1 if quick else 20))
+    d = min(count, drake_targets if drake_targets is not None else (1 if quick else 8))
+    drake_targets = {1: d} if quick else {1: d, 10: d, 100: min(d, 3)}
     problems = bench.problems(count, rng)
+    log(f"[redundancy] {count} problems; dense traces ...")
     dense = []
     for prob in problems:
         bench.model.set_obstacles(prob["obstacles"])
@@ -301,17 +313,19 @@ def run(quick: bool = False, targets: int | None = None, seed: int = 0) -> list[
         scenes.append(build_planning_scene(bench.model))
     rows = [_trace_alone(bench, problems)]
     for name in (CRITERIA[:1] if quick else CRITERIA):
+        log(f"[redundancy] {name} ...")
         rows += _criterion_rows(bench, problems, dense, name, peers, drake_targets, scenes, rng)
     rows.append(table_iii_line(bench, 1 if quick else 5))
     return rows
 
 
 def table(rows: list[dict]) -> str:
-    head = ["criterion", "method", "targets", "at optimum (1e-3)", "gap median", "gap p90", "gap max", "valid",
-            "ms median", "ms p90"]
+    head = ["criterion", "method", "targets (with an answer)", "at optimum (1e-3)", "gap median", "gap p90",
+            "gap max", "valid", "ms median", "ms p90"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in (r for r in rows if r["table"] == "redundancy"):
-        lines.append(f"| {r['criterion']} | {r['method']} | {r['targets']} | {r['at optimum']:.1%} | "
+        lines.append(f"| {r['criterion']} | {r['method']} | {r['targets']} ({r['answerable']}) | "
+                     f"{r['at optimum']:.1%} | "
                      f"{r['gap median']:.2e} | {r['gap p90']:.2e} | {r['gap max']:.2e} | {r['valid']:.0%} | "
                      f"{r['ms median']:.2f} | {r['ms p90']:.2f} |")
     for r in (r for r in rows if r["table"] == "table_iii"):
@@ -326,8 +340,10 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--targets", type=int, default=None)
+    parser.add_argument("--peers", type=int, default=None, help="targets the restarts run on")
+    parser.add_argument("--drake", type=int, default=None, help="targets Drake runs on (K = 100: at most 3)")
     args = parser.parse_args(argv)
-    print(table(run(quick=args.quick, targets=args.targets)))
+    print(table(run(quick=args.quick, targets=args.targets, peers=args.peers, drake_targets=args.drake)))
 
 
 if __name__ == "__main__":
