@@ -1,9 +1,11 @@
 """Collision-aware sampling with plain callables (the CollisionModel tests live in test_collision_*.py)."""
+import math
+
 import pytest
 import torch
 
 from torch_manifold import PlanarArm
-from torch_manifold.errors import ManifoldTypeError
+from torch_manifold.errors import CollisionError, ManifoldTypeError
 from torch_manifold.sampling import sample_manifold
 
 from _sampling_truth import LINKS, wrap
@@ -34,6 +36,12 @@ def test_the_walk_goes_through_collisions_and_splits_the_loop_into_free_arcs():
         assert float(gaps.max()) <= 0.16 or int((gaps > 0.16).sum()) == 1  # the loop's seam joins two ends
     # free_samples() keeps exactly the free ones
     assert len(s.free_samples()) == int(s.free.sum())
+
+
+def test_a_nan_distance_from_the_checker_is_refused_not_counted_as_a_collision():
+    nan_elbow = lambda q: torch.where(q[:, 1] > 1.0, math.nan, 1.0).to(q.dtype)  # noqa: E731
+    with pytest.raises(CollisionError, match=r"NaN signed distances for \d+ of \d+ configurations"):
+        sample_manifold(ARM, TARGET, step=0.1, seed=0, collision=nan_elbow)
 
 
 def test_signed_distances_give_clearance_and_a_margin():

@@ -9,6 +9,8 @@ library's refusals apart from errors raised inside torch:
 * :class:`UnreachableTargetError` - no seed reached a target (the message names the best residual);
 * :class:`NotFittedError` - a model queried before it was fitted (also a ``RuntimeError``);
 * :class:`BudgetExceededError` - a sampling budget ran out with ``on_budget="raise"`` (also a ``RuntimeError``);
+* :class:`CollisionError` - bad collision input or a collision checker's bad answer (re-exported by
+  :mod:`torch_manifold.collision`);
 * :class:`ManifoldWarning` - a run that finished but whose result needs a look (a ``RuntimeWarning``).
 """
 from __future__ import annotations
@@ -34,6 +36,11 @@ class BudgetExceededError(ManifoldError, RuntimeError):
     """A sampling budget ran out and the caller asked for an error (a ``RuntimeError`` too)."""
 
 
+class CollisionError(ManifoldError):
+    """Bad collision input (a shape with a non-positive radius, NaN centres, an unknown link, ...) or a collision
+    checker's unusable answer (a NaN signed distance)."""
+
+
 class ManifoldWarning(RuntimeWarning):
     """A result that finished but deserves a look (degenerate sampling, clipped rows, ...)."""
 
@@ -44,5 +51,6 @@ __all__ = [
     "UnreachableTargetError",
     "NotFittedError",
     "BudgetExceededError",
+    "CollisionError",
     "ManifoldWarning",
 ]

@@ -1,11 +1,10 @@
-"""The collision package's error class (a :class:`~torch_manifold.errors.ManifoldError`, so a ``ValueError``)."""
+"""The collision package's error class (a :class:`~torch_manifold.errors.ManifoldError`, so a ``ValueError``).
+
+It is defined with the library's other errors (:mod:`torch_manifold.errors`), so that the samplers, which know no
+collision model, raise the same class for a checker's bad answer.
+"""
 from __future__ import annotations
 
-from ..errors import ManifoldError
-
-
-class CollisionError(ManifoldError):
-    """Bad collision input: a shape with a non-positive radius, NaN centres, a wrong shape, an unknown link, ..."""
-
+from ..errors import CollisionError
 
 __all__ = ["CollisionError"]

@@ -17,9 +17,8 @@ from typing import Any
 
 import torch
 
-from ..collision.errors import CollisionError
 from ..errors import ManifoldError, ManifoldTypeError
-from ..sampling.free_arcs import check_collision
+from ..sampling.free_arcs import check_collision, refuse_nan_distances
 from ..space import JointSpace
 
 Tensor = torch.Tensor
@@ -48,32 +47,13 @@ class Clearance:
     def active(self) -> bool:
         return self.fn is not None
 
-    @property
-    def checked_fn(self) -> Any:
-        """The checker to hand to the sampler: a ``CollisionModel`` as it is, any other callable wrapped so that a
-        NaN signed distance raises :class:`CollisionError` (:func:`refuse_nan_distances`) instead of counting as
-        in collision; ``None`` without a checker."""
-        fn = self.fn
-        if fn is None or (hasattr(fn, "is_free") and hasattr(fn, "distances")):
-            return fn
-
-        def checked(q: Tensor) -> Any:
-            out = fn(q)
-            if isinstance(out, torch.Tensor) and out.is_floating_point():
-                refuse_nan_distances(out, q)
-            return out
-
-        return checked
-
     def check(self, q: Tensor) -> tuple[Tensor, Tensor | None]:
         """``free (B,)`` bool and ``distance (B,)`` (``None`` for a bool checker) of ``q: (B, n)``, no autograd."""
         if self.fn is None:
             return torch.ones(q.shape[0], dtype=torch.bool, device=q.device), None
         if q.shape[0] == 0:
             return torch.ones(0, dtype=torch.bool, device=q.device), q.new_zeros(0)
-        free, dist = check_collision(self.fn, q, self.margin)
-        if dist is not None:
-            refuse_nan_distances(dist, q)
+        free, dist = check_collision(self.fn, q, self.margin)  # a NaN distance is refused there
         self._has_distance = dist is not None
         return free.to(q.device), None if dist is None else dist.to(device=q.device, dtype=q.dtype)
 
@@ -126,18 +106,6 @@ class Clearance:
             c = self.smooth_distance(x, temperature)
             (grad,) = torch.autograd.grad(c.sum(), x)
         return c.detach(), grad
-
-
-def refuse_nan_distances(dist: Tensor, q: Tensor) -> None:
-    """Raise :class:`CollisionError` when the checker's signed distances ``dist: (B,)`` of ``q: (B, n)`` hold a NaN:
-    ``NaN > margin`` is False, so each such row would silently count as in collision."""
-    nan = torch.isnan(dist)
-    if bool(nan.any()):
-        k = int(nan.nonzero()[0, 0])
-        row = ", ".join(f"{float(v):.4g}" for v in q[k].tolist())
-        raise CollisionError(f"the collision checker returned NaN signed distances for {int(nan.sum())} of "
-                             f"{dist.shape[0]} configurations (first: q = [{row}]); a checker must return a number "
-                             "(or bools) for every configuration")
 
 
 def segment_points(a: Tensor, b: Tensor, pieces: Tensor, space: JointSpace) -> tuple[Tensor, Tensor]:

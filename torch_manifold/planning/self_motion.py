@@ -130,7 +130,7 @@ def plan_self_motion(task, target: Tensor, q_start: Tensor, q_goal: Tensor, coll
         samples = sample_manifold(task, tgt[0], step=opts["step"], tol=opts["tol"], q0=start[None], n_walk_starts=1,
                                   max_components=1, periodic=periodic, respect_limits=respect_limits,
                                   max_steps=max_steps, max_samples=max_samples, on_budget="ignore", seed=seed,
-                                  collision=clearance.checked_fn, collision_margin=clearance.margin)
+                                  collision=clearance.fn, collision_margin=clearance.margin)
     info.update(samples=len(samples), closed=bool(samples.settings["closed"][0]) if samples.settings.get("closed")
                 is not None else False, blocked=samples.settings.get("blocked", []))
     with clock("graph"):

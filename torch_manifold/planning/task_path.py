@@ -188,7 +188,7 @@ def _sample_family(task, fam: Tensor, seeds: Tensor, opts: dict, clearance: Clea
             samples = sample_manifold(task, fam, step=opts["step"], tol=opts["tol"], q0=_own_seeds(seeds, fam),
                                       max_components=int(max_components), periodic=periodic,
                                       respect_limits=respect_limits, on_budget="ignore", on_unreachable="skip",
-                                      seed=seed, collision=clearance.checked_fn, collision_margin=clearance.margin,
+                                      seed=seed, collision=clearance.fn, collision_margin=clearance.margin,
                                       max_steps=int(max_steps))
     except UnreachableTargetError as err:  # no target at all was reached
         if on_unreachable == "fail":

@@ -18,7 +18,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from ..errors import ManifoldTypeError
+from ..errors import CollisionError, ManifoldTypeError
 from ..space import JointSpace
 from .samples import ManifoldSamples
 
@@ -31,6 +31,7 @@ def check_collision(collision: Any, q: Tensor, margin: float = 0.0) -> tuple[Ten
     ``collision`` is a :class:`~torch_manifold.collision.CollisionModel` (signed distance, ``is_free``) or any
     callable ``q -> (B,)`` returning bools (free) or signed distances in metres (free when ``> margin``; a
     checker with ``decide_free(q, distances, margin)``, as a ``CollisionModel`` with its narrow phase, decides).
+    A NaN distance raises :class:`~torch_manifold.errors.CollisionError` (:func:`refuse_nan_distances`).
     """
     if not callable(collision):
         raise ManifoldTypeError(f"collision must be a CollisionModel or a callable q -> (B,), "
@@ -42,8 +43,21 @@ def check_collision(collision: Any, q: Tensor, margin: float = 0.0) -> tuple[Ten
                                 f"{type(out).__name__} {tuple(getattr(out, 'shape', ()))}")
     if out.dtype == torch.bool:
         return out, None
+    refuse_nan_distances(out, q)
     decide = getattr(collision, "decide_free", None)  # a CollisionModel's narrow phase decides its overshoot band
     return (out > margin if decide is None else decide(q, out, margin)), out
+
+
+def refuse_nan_distances(dist: Tensor, q: Tensor) -> None:
+    """Raise :class:`~torch_manifold.errors.CollisionError` when a checker's signed distances ``dist: (B,)`` of
+    ``q: (B, n)`` hold a NaN: ``NaN > margin`` is False, so each such row would silently count as in collision."""
+    nan = torch.isnan(dist)
+    if bool(nan.any()):
+        k = int(nan.nonzero()[0, 0])
+        row = ", ".join(f"{float(v):.4g}" for v in q[k].tolist())
+        raise CollisionError(f"the collision checker returned NaN signed distances for {int(nan.sum())} of "
+                             f"{dist.shape[0]} configurations (first: q = [{row}]); a checker must return a number "
+                             "(or bools) for every configuration")
 
 
 def label_paths(keys: np.ndarray, free: np.ndarray, closed: np.ndarray
