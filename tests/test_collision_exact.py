@@ -27,6 +27,7 @@ from torch_manifold.collision.narrow import NarrowPhase
 from torch_manifold.sampling.free_arcs import check_collision
 
 scipy_optimize = pytest.importorskip("scipy.optimize")
+scipy_spatial = pytest.importorskip("scipy.spatial")
 SIDES = 32  # cylinders as prisms with this many sides
 
 
@@ -273,9 +274,33 @@ def test_point_clouds_stay_on_the_spheres_and_the_option_turns_it_off(pr2):
     assert torch.equal(spheres.is_free(q), spheres(q) > 0)
     with pytest.raises(CollisionError, match="narrow_phase must be"):
         NarrowPhase.configured("yes")
-    near = pr2.link_poses(q).numpy()[:, pr2.link_names.index("r_forearm_link"), :3, 3]
-    cloud = copy.deepcopy(pr2).set_obstacles([PointCloud(near, 0.01)])  # a point in every forearm
-    assert not cloud.is_free(q).any()  # a cloud's pairs are not decided exactly: no row is freed past it
+    q0 = q[spheres.is_free(q)][:1]  # free of itself and of the world
+    point = _point_in_the_band(pr2, q0, "r_forearm_link", radius=0.001)
+    ball = copy.deepcopy(pr2).set_obstacles([Sphere(point, 0.001)])
+    cloud = copy.deepcopy(pr2).set_obstacles([PointCloud(point[None], 0.001)])
+    assert float(ball(q0)) < 0 and float(cloud(q0)) < 0  # the spheres touch it
+    assert bool(ball.is_free(q0)) and not bool(cloud.is_free(q0))  # a ball is decided exactly, a cloud is not
+
+
+def _point_in_the_band(model: CollisionModel, q: torch.Tensor, link: str, radius: float) -> np.ndarray:
+    """A point ``radius`` + 1-4 mm outside the link's hull (on a ray from its centre) that its spheres reach."""
+    (_, V), = Reference(model).posed(q)[0][link]
+    hull = scipy_spatial.ConvexHull(V)
+    centre = V.mean(0)
+    X = model.sphere_centres(q)[0].numpy()
+    own = (model.sphere_link == model.link_names.index(link)).numpy()
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        u = rng.standard_normal(3)
+        u /= np.linalg.norm(u)
+        n, b = hull.equations[:, :3], hull.equations[:, 3]
+        along = n @ u
+        exit_at = np.min(-(n @ centre + b)[along > 0] / along[along > 0])
+        p = centre + (exit_at + radius + 0.004) * u
+        gap = np.max(n @ p + b)  # the distance to the hull is at least the largest facet-plane gap
+        if gap > radius + 1e-3 and (np.linalg.norm(X[own] - p, axis=1) - model.radii[own].numpy()).min() < radius:
+            return p
+    raise AssertionError("no point in the band found")
 
 
 def test_copies_and_float32_models_decide_the_same_way(pr2):
