@@ -1,0 +1,157 @@
+"""CollisionModel on third-party robots (example-robot-data) against the exact geometry: spheres alone and with
+the narrow phase.
+
+Per robot and self-collision source (the SRDF the package ships, and the automatic allowed-collision matrix,
+``srdf="acm"``, as a user without an SRDF gets it), uniformly random configurations inside the joint limits,
+self-collision only (no obstacles). The reference is the exact distance of every pair the model checks
+(``model.self_pairs``, i.e. neither adjacent nor disabled by the SRDF / matrix) between the collision elements
+with meshes as their convex hulls (:class:`~torch_manifold.collision.exact.MeshGeometry`, coal; the shapes the
+spheres cover; held in ``tests/test_collision_exact.py`` against a reference without coal or pinocchio).
+Counted, for the spheres alone (``narrow_phase=False``) and with the narrow phase (the default):
+
+* ``unsafe``: called free where the reference is in collision (must be 0);
+* ``over-conservative``: among the configurations the reference calls free, the share called colliding
+  (the issue's target: at most 5 %);
+* ``free (meshes)``: the share free by the triangle meshes themselves (coal's BVH distance, queried only where the
+  hulls collide: a hull-free configuration is mesh-free), the tighter truth a hull-based check cannot reach.
+
+Times: building the model (sphere fits, SRDF or matrix, its own health check), building the exact geometry,
+and per configuration the sphere clearance, ``is_free`` with the narrow phase, and the full exact reference
+(single process, one torch thread).
+
+Usage: ``python benchmarks/bench_collision_third_party.py [--quick]``
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from torch_manifold.collision import CollisionModel
+from torch_manifold.collision.exact import MeshGeometry
+
+ROBOTS = ("baxter", "tiago", "pr2", "talos", "xarm7", "ur5", "kinova")
+QUICK_ROBOTS = ("xarm7",)
+
+
+def _third_party():
+    """``tests/_third_party.py``'s table of robots (URDF, base, end, shipped SRDF)."""
+    tests = Path(__file__).resolve().parents[1] / "tests"
+    if str(tests) not in sys.path:
+        sys.path.insert(0, str(tests))
+    import _third_party
+
+    return _third_party.ROBOTS
+
+
+def _configs(model: CollisionModel, count: int, seed: int) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    lo, hi = model.chain.lower, model.chain.upper
+    return lo + (hi - lo) * torch.rand(count, model.n, generator=g, dtype=torch.float64)
+
+
+def _timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
+
+
+def _mesh_free(model: CollisionModel, q: torch.Tensor, hull: np.ndarray) -> np.ndarray:
+    """``(B,)`` free by the triangle meshes: hull-free rows are; elsewhere the hull-colliding pairs are asked."""
+    meshes = MeshGeometry.from_model(model, convex=False)
+    free = (hull > 0).all(1)
+    for b in np.flatnonzero(~free):
+        pairs = [model.self_pairs[p] for p in np.flatnonzero(hull[b] <= 0)]
+        free[b] = bool((meshes.self_distances(q[b:b + 1], pairs) > 0).all())
+    return free
+
+
+def _rates(free: np.ndarray, exact_free: np.ndarray) -> dict:
+    return {"free": float(free.mean()), "unsafe": int((free & ~exact_free).sum()),
+            "over_conservative": float((~free & exact_free).sum() / max(int(exact_free.sum()), 1))}
+
+
+def measure(name: str, source: str, count: int, seed: int = 0) -> dict:
+    """One row: robot ``name`` with self-collision ``source`` (``"srdf"``: the shipped one, ``"acm"``)."""
+    r = _third_party()[name]
+    srdf = r.srdf_path if source == "srdf" else "acm"
+    model, build_s = _timed(lambda: CollisionModel.from_urdf(r.urdf_path, r.end, r.base, srdf=srdf))
+    spheres = CollisionModel.from_urdf(r.urdf_path, r.end, r.base, srdf=srdf, narrow_phase=False)
+    geometry, geometry_s = _timed(lambda: MeshGeometry.from_model(model))
+    q = _configs(model, count, seed)
+    model.is_free(q[:2])  # first calls check the chain's array twin (and compile with numba): not timed
+    with torch.no_grad():
+        clearance, sphere_s = _timed(lambda: model(q))
+    model.narrow_phase.stats.update(rows_looked_at=0, rows_exact=0, pairs_exact=0)
+    narrow, narrow_s = _timed(lambda: model.is_free(q).numpy())
+    stats = dict(model.narrow_phase.stats)
+    hull, exact_s = _timed(lambda: geometry.self_distances(q, model.self_pairs))
+    exact_free = (hull > 0).all(1) if model.self_pairs else np.ones(count, bool)
+    mesh_free = _mesh_free(model, q, hull) if model.self_pairs else exact_free
+    alone = spheres.is_free(q).numpy()
+    return {
+        "table": "third_party", "robot": name, "source": source, "configs": count, "links": len(model.link_names),
+        "self_pairs": len(model.self_pairs), "spheres": model.num_spheres, "max_overshoot": model.max_overshoot,
+        "exact_free": float(exact_free.mean()), "mesh_free": float(mesh_free.mean()),
+        **{f"spheres_{k}": v for k, v in _rates(alone, exact_free).items()},
+        **{f"narrow_{k}": v for k, v in _rates(narrow, exact_free).items()},
+        "narrow_over_conservative_meshes": float((~narrow & mesh_free).sum() / max(int(mesh_free.sum()), 1)),
+        "build_s": build_s, "geometry_s": geometry_s, "sphere_ms": sphere_s / count * 1e3,
+        "narrow_ms": narrow_s / count * 1e3, "exact_ms": exact_s / count * 1e3,
+        "rows_exact": stats["rows_exact"] / count, "pairs_exact": stats["pairs_exact"] / max(stats["rows_exact"], 1),
+        "spheres_min_clearance": float(clearance.min()),
+    }
+
+
+def run(quick: bool = False) -> list[dict]:
+    """Rows of the table: every robot of :data:`ROBOTS` (quick: :data:`QUICK_ROBOTS`) with its shipped SRDF and
+    with the automatic matrix, 200 configurations each (quick: 16)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    rows = []
+    try:
+        for name in QUICK_ROBOTS if quick else ROBOTS:
+            sources = (["srdf"] if _third_party()[name].srdf else []) + ["acm"]
+            for source in sources:
+                rows.append(measure(name, source, 16 if quick else 200))
+    finally:
+        torch.set_num_threads(threads)
+    return rows
+
+
+def table(rows: list[dict]) -> str:
+    """The markdown table of :func:`run` rows."""
+    lines = [
+        "| robot | self pairs from | links / checked pairs / spheres | max overshoot (m) | exact free (hulls) |"
+        " free (meshes) | spheres: free / unsafe / over-conservative | + narrow phase: free / unsafe /"
+        " over-conservative (vs meshes) | build model / exact geometry (s) | ms per config: spheres / is_free /"
+        " exact reference | exact rows per config, pairs per row |",
+        "|---|---|---|---:|---:|---:|---|---|---|---|---|",
+    ]
+    for r in rows:
+        source = "shipped SRDF" if r["source"] == "srdf" else "automatic matrix (no SRDF)"
+        lines.append(
+            f"| {r['robot']} | {source} | {r['links']} / {r['self_pairs']} / {r['spheres']} | "
+            f"{r['max_overshoot']:.3f} | {r['exact_free']:.3f} | {r['mesh_free']:.3f} | "
+            f"{r['spheres_free']:.3f} / {r['spheres_unsafe']} / {r['spheres_over_conservative']:.3f} | "
+            f"{r['narrow_free']:.3f} / {r['narrow_unsafe']} / {r['narrow_over_conservative']:.3f} "
+            f"({r['narrow_over_conservative_meshes']:.3f}) | {r['build_s']:.1f} / {r['geometry_s']:.2f} | "
+            f"{r['sphere_ms']:.3f} / {r['narrow_ms']:.2f} / {r['exact_ms']:.2f} | "
+            f"{r['rows_exact']:.2f}, {r['pairs_exact']:.1f} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="one small robot, 16 configurations")
+    args = parser.parse_args(argv)
+    print(f"CollisionModel on third-party robots vs exact hulls, CPU, torch {torch.__version__}")
+    print(table(run(quick=args.quick)))
+
+
+if __name__ == "__main__":
+    main()
