@@ -63,6 +63,8 @@ RAISES = [
     ("sample: q0 with the wrong width", lambda: tm.sample_manifold(ARM, T2, q0=torch.zeros(2, 2)), "q0"),
     ("sample: zigzag gain >= 2", lambda: tm.sample_manifold(ARM, T2, method="zigzag", gamma=2.5), "gamma"),
     ("sample: tol <= 0", lambda: tm.sample_manifold(ARM, T2, tol=-1.0), "tol"),
+    ("refine: tol not a number", lambda: tm.projection.refine_to_task(ARM, T2, torch.zeros(3, dtype=F64), tol="small"),
+     "tol must be a finite positive number, got str"),
     ("sample: max_steps 0", lambda: tm.sample_manifold(ARM, T2, max_steps=0), "max_steps"),
     ("sample: unknown backend", lambda: tm.sample_manifold(ARM, T2, backend="jax"), "backend"),
     ("sample: on_budget typo", lambda: tm.sample_manifold(ARM, T2, on_budget="warning"), "on_budget"),

@@ -1,6 +1,7 @@
 """Argument checks shared by every public entry point.
 
-Each check raises ``ValueError`` (or ``TypeError``) with a message that names the
+Each check raises :class:`~torch_manifold.errors.ManifoldError` (a ``ValueError``) or
+:class:`~torch_manifold.errors.ManifoldTypeError` (also a ``TypeError``) with a message that names the
 argument and the problem, so that bad input never turns into a silent NaN later.
 """
 from __future__ import annotations
@@ -59,7 +60,11 @@ _NUMPY_VIEWABLE = (torch.float64, torch.float32, torch.float16, torch.int64, tor
 
 def check_positive(value: float, name: str) -> float:
     """Return ``float(value)`` after checking that it is a finite number > 0."""
-    v = float(value)
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ManifoldTypeError(f"{name} must be a finite positive number, got {type(value).__name__} "
+                                f"{value!r}") from None
     if not (v > 0.0) or v != v or v == float("inf"):
         raise ManifoldError(f"{name} must be a finite positive number, got {value!r}")
     return v
