@@ -44,7 +44,8 @@ def dense(path, per=10):
 # ## 1. Self-motion: hold the pose, swing the elbow
 #
 # The collision-aware sampler already splits the manifold into free arcs: the obstacle blocks a
-# stretch of it. Start and goal at the two ends of one free arc: the planner traces the manifold from
+# stretch of it. Start and goal half a free arc apart (its rows are in path order, but on a closed loop
+# they may wrap round its first sample, where the first and last row are neighbours): the planner traces the manifold from
 # the start, routes through the free samples and densifies the route by Newton projection, so every
 # waypoint is on the manifold and consecutive ones are at most 0.05 rad apart.
 
@@ -55,7 +56,8 @@ samples = tm.sample_manifold(panda, target, step=0.1, seed=0, collision=model)
 print(f"{len(samples)} samples, free arcs per target {samples.settings['free_components_per_target'].tolist()}, "
       f"blocked stretches {samples.settings['blocked']}")
 arc = samples.q[samples.free_component == 1]
-self_plan = plan_self_motion(panda, target, arc[0], arc[-1], collision=model)
+q_a, q_b = arc[len(arc) // 4], arc[3 * len(arc) // 4]  # half the arc apart, whether or not its rows wrap
+self_plan = plan_self_motion(panda, target, q_a, q_b, collision=model)
 print(self_plan)
 print({k: f"{v * 1e3:.1f} ms" for k, v in self_plan.timings.items()})
 r_self = panda.residual(self_plan.path, target).norm(dim=-1)
@@ -75,7 +77,7 @@ fig
 
 # %%
 other = samples.q[samples.free_component == 0][0]
-blocked = plan_self_motion(panda, target, arc[0], other, collision=model)
+blocked = plan_self_motion(panda, target, q_a, other, collision=model)
 print(blocked.success, "-", blocked.reason)
 
 # %% [markdown]
@@ -174,8 +176,8 @@ except ImportError as err:
 if peer is not None:
     problems = [
         ("self-motion", model, self_plan,
-         lambda: plan_self_motion(panda, target, arc[0], arc[-1], collision=model),
-         lambda sc: peer.drake_self_motion(sc, target.numpy(), arc[0].numpy(), arc[-1].numpy())),
+         lambda: plan_self_motion(panda, target, q_a, q_b, collision=model),
+         lambda sc: peer.drake_self_motion(sc, target.numpy(), q_a.numpy(), q_b.numpy())),
         ("task path", line_model, line_plan, lambda: plan_task_path(panda, line, start, collision=line_model),
          lambda sc: peer.drake_task_path(sc, line.numpy(), start.numpy())),
         ("to manifold", model, reach_plan,
