@@ -43,7 +43,7 @@ def _third_party():
     tests = Path(__file__).resolve().parents[1] / "tests"
     if str(tests) not in sys.path:
         sys.path.insert(0, str(tests))
-    import _third_party
+    import _third_party  # type: ignore[import-not-found]
 
     return _third_party.ROBOTS
 
@@ -63,7 +63,7 @@ def _timed(fn):
 def _mesh_free(model: CollisionModel, q: torch.Tensor, hull: np.ndarray) -> np.ndarray:
     """``(B,)`` free by the triangle meshes: hull-free rows are; elsewhere the hull-colliding pairs are asked."""
     meshes = MeshGeometry.from_model(model, convex=False)
-    free = (hull > 0).all(1)
+    free = np.asarray((hull > 0).all(1))
     for b in np.flatnonzero(~free):
         pairs = [model.self_pairs[p] for p in np.flatnonzero(hull[b] <= 0)]
         free[b] = bool((meshes.self_distances(q[b:b + 1], pairs) > 0).all())

@@ -27,6 +27,7 @@ import torch
 
 from benchmarks import (
     bench_collision,
+    bench_collision_third_party,
     bench_families,
     bench_gp,
     bench_kinematics,
@@ -188,6 +189,10 @@ _HEADLINES = (
     ("collision", "## Collision model against Drake",
      "Sphere cover of the URDF collision geometry against Drake's exact signed distances on random "
      "configurations and obstacles: no configuration the model calls free may be in collision (unsafe = 0)."),
+    ("collision_third_party", "## Collision on third-party robots: spheres and the exact narrow phase",
+     "example-robot-data robots with the SRDF their package ships and with the automatic allowed-collision "
+     "matrix: random configurations free by the model against exact hull distances on every pair it checks "
+     "(unsafe must be 0; over-conservative at most 5 %), spheres alone and with the narrow phase."),
     ("planning", "## Planning against Drake",
      "Randomised Panda problems with obstacles placed to block the direct route; every path validated by "
      "code independent of the planners (Drake signed distance, dense residual checks between waypoints)."),
@@ -208,6 +213,7 @@ SCRIPTS = {
     "peers": (bench_peers, lambda rows: bench_peers.table(rows)),
     "speed": (bench_speed, lambda rows: bench_speed.tables(rows)),
     "collision": (bench_collision, lambda rows: bench_collision.tables(rows)),
+    "collision_third_party": (bench_collision_third_party, lambda rows: bench_collision_third_party.table(rows)),
     "planning": (bench_planning, lambda rows: bench_planning.table(rows)),
     "redundancy": (bench_redundancy, lambda rows: bench_redundancy.table(rows)),
 }
@@ -286,6 +292,7 @@ def build(quick: bool = False, only: tuple[str, ...] | None = None, log=print) -
         "peers": "ODE null-space tracer (no projection) vs our projected traversal",
         "speed": "Sampling speed: fast and general paths, the seed, random IK on the same kernels, k-D runs",
         "collision": "Collision model: conservativeness and distance error against Drake, throughput",
+        "collision_third_party": "Collision on third-party robots: spheres alone and with the narrow phase",
         "planning": "Planning: ours against Drake on randomised Panda problems",
         "redundancy": "Redundancy resolution: ours against the truth, random restarts and Drake IK with a cost",
     }
