@@ -85,7 +85,9 @@ def test_compiled_queries_equal_the_torch_path(case, distance):
 @pytest.mark.parametrize("distance", ["paper", "two_scale"])
 @pytest.mark.parametrize("case", ["euclidean", "chordal", "mixed"])
 def test_compiled_fit_equals_the_torch_fit(case, distance):
-    X = _samples(case)
+    g = torch.Generator().manual_seed(7)
+    X = _samples(case) + 0.03 * torch.rand(35, 3, generator=g, dtype=F64)  # uneven spacings: the median is a choice
+    X = X[:34]  # an even count: the lower middle value, as torch.median
     fast = ManifoldGP.fit(X, distance=distance, **CASES[case])  # no step: the median-spacing rule
     ref = ManifoldGP.fit(X, distance=distance, backend="torch", **CASES[case])
     assert fast.lengthscale == pytest.approx(ref.lengthscale, rel=1e-14)
@@ -157,19 +159,34 @@ def test_bad_queries_are_refused_by_name():
         assert gp.query(torch.zeros(0, 3, dtype=F64)).phi.shape == (0,)
 
 
+def _signed_field() -> tuple[ManifoldGP, torch.Tensor]:
+    """Three samples with weights of both signs (set by hand): a field whose mean-shift steps can lower ``phi``
+    while shortening the next step, which the progress test refuses; and random starts around it."""
+    X = torch.tensor([[0.0, 0.0, 0.0], [0.5, 0.0, 0.1], [1.0, 0.2, 0.0]], dtype=F64)
+    gp = ManifoldGP.fit(X, lengthscale=0.3, periodic=False)
+    with torch.no_grad():
+        gp.alpha.copy_(torch.tensor([1.0, -0.6, 0.5], dtype=F64))
+    g = torch.Generator().manual_seed(6)
+    return gp, torch.rand(48, 3, generator=g, dtype=F64) * 1.6 - 0.3
+
+
 @pytest.mark.parametrize("max_steps", [1, 4])
 @pytest.mark.parametrize("method", ["mean_shift", "field", "gauss_newton"])
-@pytest.mark.parametrize("case", ["euclidean", "chordal", "two_scale"])
+@pytest.mark.parametrize("case", ["euclidean", "chordal", "two_scale", "signed"])
 def test_compiled_projection_iteration_equals_the_torch_loop(case, method, max_steps):
     from torch_manifold.projection import project
     from torch_manifold.projection.status import RowVerdict
 
-    X = _samples("euclidean" if case == "euclidean" else "chordal")
-    kw = dict(periodic=case != "euclidean", distance="two_scale" if case == "two_scale" else "paper")
-    gp = ManifoldGP.fit(X, lengthscale=0.3, **kw)
-    q = _queries(X, 24, seed=5, radius=0.3)
-    q[:2] += 6.0  # beyond the field's reach
-    q[2] = X[4]  # on the manifold: done before the first step
+    if case == "signed":
+        gp, q = _signed_field()
+    else:
+        X = _samples("euclidean" if case == "euclidean" else "chordal")
+        kw = dict(periodic=case != "euclidean", distance="two_scale" if case == "two_scale" else "paper")
+        gp = ManifoldGP.fit(X, lengthscale=0.3, **kw)
+        q = _queries(X, 24, seed=5, radius=0.3)
+        q[:2] += 6.0  # beyond the field's reach: no usable gradient
+        q[2:4] += 1.5  # beyond the cap with a usable gradient: Gauss-Newton falls back to the paper's step
+        q[4] = X[4]  # on the manifold: done before the first step
     for cap in (None, 0.05):
         run = gp.iterate_projection(q, method, max_steps, 1e-6, cap)
         gp.backend = "torch"
