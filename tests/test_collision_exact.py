@@ -21,6 +21,7 @@ import torch
 import trimesh
 from _third_party import robot
 
+import torch_manifold as tm
 from torch_manifold.collision import Box, Capsule, CollisionError, CollisionModel, PointCloud, Sphere
 from torch_manifold.collision.exact import MeshGeometry, exact_available
 from torch_manifold.collision.narrow import NarrowPhase
@@ -264,6 +265,20 @@ def test_talos_arm_is_free_where_its_meshes_are(talos):
     assert torch.equal(ok, free) and torch.equal(dist, talos(q))
     single = talos.is_free(q[int(free.nonzero()[0, 0])])
     assert single.shape == () and bool(single)
+
+
+def test_collision_aware_sampling_finds_free_arcs_on_talos(talos):
+    r = robot("talos")
+    task = tm.ChainTask.from_urdf(str(r.urdf_path), end_link=r.end, base_link=r.base, kind="pose")
+    q = _configs(talos, 8, seed=9)
+    q_star = q[talos.is_free(q)][:1]  # a free configuration: its manifold has free arcs
+    target = task(q_star)[0]
+    spheres = copy.deepcopy(talos)
+    spheres.narrow_phase = None  # the spheres alone: the arm's own links collide on the whole manifold
+    alone = tm.sample_manifold(task, target, step=0.3, seed=0, collision=spheres)
+    s = tm.sample_manifold(task, target, step=0.3, seed=0, collision=talos)
+    assert int(alone.free.sum()) == 0 and int(s.free.sum()) > 0 and int(s.free_component.max()) >= 0
+    assert bool(talos.is_free(s.q[s.free]).all()) and bool(talos.is_free(q_star).all())
 
 
 def test_point_clouds_stay_on_the_spheres_and_the_option_turns_it_off(pr2):
