@@ -15,7 +15,12 @@
   ``to_srdf()``; ``model.acm``); an SRDF path or text uses that file (:mod:`.srdf`); ``"acm"`` the matrix
   regardless; ``None`` checks every pair but adjacent links. ``torch-manifold acm URDF --end LINK --out x.srdf``
   writes the matrix for MoveIt. :mod:`.health` warns when every configuration collides or a cover exceeds its
-  overshoot bound.
+  overshoot bound;
+* the exact geometry: :class:`MeshGeometry` (:mod:`.exact`: coal through pinocchio's URDF geometry, meshes as
+  their hulls; link poses, self and world distances) and the narrow phase (:mod:`.narrow`, :class:`NarrowPhase`):
+  where pinocchio and coal are installed ``is_free`` (and collision-aware sampling and the planners) decide the
+  configurations the spheres call colliding within their overshoot band by exact distances
+  (``CollisionModel(narrow_phase=False)`` keeps the spheres alone; ``model.hard_test`` says which).
 
 Example::
 
@@ -30,7 +35,9 @@ Example::
 """
 from .acm import AcmSettings, AllowedCollisionMatrix
 from .errors import CollisionError
+from .exact import MeshGeometry
 from .model import CollisionDistances, CollisionModel
+from .narrow import NarrowPhase
 from .robot import RobotSpheres
 from .shapes import Box, Capsule, Obstacle, PointCloud, Sphere, box_sdf, capsule_sdf, sphere_sdf
 from .spheres import SphereFit
@@ -56,4 +63,6 @@ __all__ = [
     "SrdfChoice",
     "AcmSettings",
     "AllowedCollisionMatrix",
+    "MeshGeometry",
+    "NarrowPhase",
 ]
