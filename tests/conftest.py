@@ -7,3 +7,11 @@ import torch
 def _seed():
     torch.manual_seed(0)
     yield
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _acm_cache(tmp_path_factory):
+    """Automatic allowed-collision matrices of the session in a temporary folder, not the user's cache."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("TORCH_MANIFOLD_CACHE", str(tmp_path_factory.mktemp("torch_manifold_cache")))
+        yield
