@@ -150,3 +150,29 @@ def test_a_large_point_cloud_query_is_bounded_by_the_chunk_not_the_batch(panda):
     ref = (torch.cdist(centres, pts) - cloud.radius - m.radii[:, None]).amin((1, 2))
     assert torch.allclose(d[::32], ref, atol=1e-9)
     assert torch.equal(m.is_free(q, 0.0), d > 0.0)
+
+
+@pytest.mark.skipif(not os.access("/proc/self/clear_refs", os.W_OK), reason="needs Linux's peak-RSS reset")
+def test_the_autograd_smooth_gradient_holds_one_chunk_graph_at_a_time(panda, monkeypatch):
+    """smooth_distance_and_gradient outside the compiled loop (float32 here) runs one autograd pass per chunk: the
+    same values and gradients as one pass over the whole batch, whose graph holds every chunk's pair distances."""
+    monkeypatch.setattr(model_module, "CHUNK_ELEMENTS", 1 << 18)  # two configurations a chunk at this cloud's size
+    g = torch.Generator().manual_seed(5)
+    pts = torch.rand(6000, 3, generator=g, dtype=torch.float64) * torch.tensor([1.2, 1.2, 0.6]) \
+        + torch.tensor([-0.6, -0.6, 0.9])
+    m = CollisionModel.from_task(panda, obstacles=[PointCloud(pts, 0.01)], self_collision=False,
+                                 narrow_phase=False).float()
+    q = _configs(16, seed=6).float()
+    assert m._rows_per_chunk() <= 2
+    m.smooth_distance_and_gradient(q[:2], 0.01)
+    start = _reset_peak()
+    c, grad = m.smooth_distance_and_gradient(q, 0.01)
+    chunked = _peak_rss_mb() - start
+    x = q.clone().requires_grad_(True)
+    start = _reset_peak()
+    whole = m(x, smooth=0.01)
+    (ref,) = torch.autograd.grad(whole.sum(), x)
+    one_pass = _peak_rss_mb() - start
+    assert torch.allclose(c, whole.detach()) and torch.allclose(grad, ref, atol=1e-5)
+    print(f"peak grew {chunked:.0f} MB chunked, {one_pass:.0f} MB in one pass")
+    assert chunked < 0.35 * one_pass, (chunked, one_pass)

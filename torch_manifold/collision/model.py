@@ -488,10 +488,18 @@ class CollisionModel(nn.Module):
                 and twin.compiled is not None):
             _, _, c_np, grad_np = smooth_clearance(twin.compiled, self._array_buffers(), q.numpy(), t, True)
             return torch.from_numpy(c_np), torch.from_numpy(grad_np)
+        rows = self._rows_per_chunk()  # one autograd pass per chunk: the graph of one chunk is held at a time
+        parts = [self._smooth_value_and_gradient(q[i:i + rows], t) for i in range(0, q.shape[0], rows)]
+        if len(parts) == 1:
+            return parts[0]
+        return torch.cat([c for c, _ in parts]), torch.cat([g for _, g in parts])
+
+    def _smooth_value_and_gradient(self, q: Tensor, t: float) -> tuple[Tensor, Tensor]:
+        """The smooth clearance ``(b,)`` and its gradient ``(b, n)`` of one chunk ``q: (b, n)`` by autograd."""
         x = q.detach().clone().requires_grad_(True)
         with torch.enable_grad():
             c = self(x, smooth=t)
-            (grad,) = torch.autograd.grad(c.sum(), x)
+            (grad,) = torch.autograd.grad(c.sum(), x) if x.shape[0] else (torch.zeros_like(x),)
         return c.detach(), torch.where(torch.isinf(c.detach()).unsqueeze(-1), 0.0, grad)
 
     def distances(self, q: Tensor, smooth: float | None = None) -> CollisionDistances:
