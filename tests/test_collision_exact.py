@@ -25,6 +25,7 @@ import torch_manifold as tm
 from torch_manifold.collision import Box, Capsule, CollisionError, CollisionModel, PointCloud, Sphere
 from torch_manifold.collision.exact import MeshGeometry, exact_available
 from torch_manifold.collision.narrow import NarrowPhase
+from torch_manifold.errors import ManifoldWarning
 from torch_manifold.sampling.free_arcs import check_collision
 
 scipy_optimize = pytest.importorskip("scipy.optimize")
@@ -238,6 +239,15 @@ def test_bad_pairs_and_missing_pinocchio_are_refused(pr2, monkeypatch):
     with pytest.raises(CollisionError, match="narrow_phase=True"):
         NarrowPhase.configured(True)
     assert NarrowPhase.configured(None) is None
+    quiet = copy.deepcopy(pr2)  # a model made where pinocchio imported but its geometry cannot be built now
+    q = _configs(pr2, 16, seed=4)
+    with pytest.warns(ManifoldWarning, match="spheres decide alone"):
+        free = quiet.is_free(q)
+    assert torch.equal(free, quiet(q) > 0) and quiet.hard_test.startswith("spheres (the narrow phase failed")
+    quiet.narrow_phase.required = True
+    quiet.narrow_phase.failed = None
+    with pytest.raises(CollisionError, match="pip install pin"):
+        quiet.is_free(q)
 
 
 # ---------------------------------------------------------------------------------------------- the narrow phase

@@ -26,6 +26,7 @@ is the slow exact test for the rows a conservative test cannot decide, not a bat
 """
 from __future__ import annotations
 
+import importlib.util
 import os
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
@@ -56,11 +57,13 @@ def _pinocchio() -> Any:
 
 
 def exact_available() -> bool:
-    """Whether pinocchio and coal import (the narrow phase's default depends on it)."""
-    try:
-        _pinocchio()
-    except CollisionError:
-        return False
+    """Whether pinocchio and coal are installed, found without importing them (the narrow phase's default)."""
+    for name in ("pinocchio", "coal"):
+        try:
+            if importlib.util.find_spec(name) is None:
+                return False
+        except (ImportError, ValueError):  # a module set to None in sys.modules, or a broken parent package
+            return False
     return True
 
 

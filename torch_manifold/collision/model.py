@@ -557,8 +557,12 @@ class CollisionModel(nn.Module):
 
     @property
     def hard_test(self) -> str:
-        """Which test :meth:`is_free` makes: ``"spheres"`` or ``"spheres + exact narrow phase"``."""
-        return "spheres" if self.narrow_phase is None else "spheres + exact narrow phase"
+        """Which test :meth:`is_free` makes: ``"spheres"`` or ``"spheres + exact narrow phase"`` (``"spheres (the
+        narrow phase failed: ...)"`` where its exact geometry could not be built)."""
+        if self.narrow_phase is None:
+            return "spheres"
+        failed = self.narrow_phase.failed
+        return "spheres + exact narrow phase" if failed is None else f"spheres (the narrow phase failed: {failed})"
 
     def free_fn(self, margin: float = 0.0) -> Callable[[Tensor], Tensor]:
         """A plain callable ``q (B, n) -> (B,) bool`` (:meth:`is_free` at ``margin``) for samplers and planners."""

@@ -17,11 +17,13 @@ in collision. Only the hard decision changes; the clearance values (and their gr
 from __future__ import annotations
 
 import logging
+import warnings
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
+from ..errors import ManifoldWarning
 from .errors import CollisionError
 from .exact import MeshGeometry, exact_available
 from .shapes import PointCloud
@@ -45,11 +47,14 @@ _CLOUD_BLOCK = 1 << 21
 
 class NarrowPhase:
     """The exact test of a :class:`CollisionModel`'s undecided rows (module docstring), its geometry built on first
-    use. ``convex``: meshes as their hulls (the shapes the overshoot bounds refer to). ``stats``: rows looked at,
-    rows and pairs sent to coal, since it was made."""
+    use. ``convex``: meshes as their hulls (the shapes the overshoot bounds refer to). ``required``: a geometry that
+    cannot be built raises; otherwise it warns once and the spheres decide alone (``failed`` says why). ``stats``:
+    rows looked at, rows and pairs sent to coal, since it was made."""
 
-    def __init__(self, convex: bool = True) -> None:
+    def __init__(self, convex: bool = True, required: bool = False) -> None:
         self.convex = bool(convex)
+        self.required = bool(required)
+        self.failed: str | None = None
         self._geometry: MeshGeometry | None = None
         self._sphere_pairs: tuple[Any, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self.stats = {"rows_looked_at": 0, "rows_exact": 0, "pairs_exact": 0}
@@ -65,15 +70,24 @@ class NarrowPhase:
         if setting and not exact_available():
             raise CollisionError("narrow_phase=True needs pinocchio with coal (pip install pin); "
                                  "narrow_phase=False keeps the spheres alone")
-        return cls() if setting else None
+        return cls(required=True) if setting else None
 
     def __deepcopy__(self, memo: dict) -> NarrowPhase:
-        return NarrowPhase(self.convex)  # pinocchio's objects are not copied: the copy builds its own on first use
+        return NarrowPhase(self.convex, self.required)  # pinocchio's objects stay: the copy builds its own
 
     def geometry(self, model: CollisionModel) -> MeshGeometry:
-        """The exact geometry of ``model`` (built once), holding the model's current obstacles."""
+        """The exact geometry of ``model`` (built once), holding the model's current obstacles; raises
+        :class:`CollisionError` when it cannot be built."""
         if self._geometry is None:
-            self._geometry = MeshGeometry.from_model(model, convex=self.convex)
+            try:
+                self._geometry = MeshGeometry.from_model(model, convex=self.convex)
+            except CollisionError as err:
+                if self.required:
+                    raise
+                self.failed = str(err)
+                warnings.warn(f"the exact narrow phase is off for this model, the spheres decide alone: {err} "
+                              "(narrow_phase=False says so without this warning)", ManifoldWarning, stacklevel=3)
+                raise
         g = self._geometry
         if len(g.obstacles) != len(model.obstacles) or any(a is not b for a, b in zip(g.obstacles, model.obstacles)):
             g.set_obstacles(model.obstacles)
@@ -129,6 +143,8 @@ class NarrowPhase:
         """``(B,)`` bool, free at ``margin``: the spheres' answer ``clearance > margin`` (``clearance: (B,)``, the
         model's hard min at ``q: (B, n)``), with the undecided rows decided by exact distances."""
         free = clearance > margin
+        if self.failed is not None:
+            return free
         floor = margin - 2.0 * model.max_overshoot - BAND_SLACK
         rows = torch.nonzero(~free & (clearance > floor)).flatten()
         if rows.numel() == 0:
@@ -138,7 +154,13 @@ class NarrowPhase:
         wanted, open_rows = self._undecided(model, q_rows, margin)
         if not open_rows:
             return free
-        exact = self.geometry(model).pair_distances(q_rows[open_rows], wanted)
+        try:
+            geometry = self.geometry(model)
+        except CollisionError:
+            if self.required:
+                raise
+            return free  # warned once: the spheres' answer
+        exact = geometry.pair_distances(q_rows[open_rows], wanted)
         self.stats["rows_exact"] += len(open_rows)
         self.stats["pairs_exact"] += sum(len(w) for w in wanted)
         ok = torch.tensor([bool((d > margin).all()) for d in exact])
@@ -172,7 +194,8 @@ class NarrowPhase:
         return wanted, open_rows
 
     def __repr__(self) -> str:
-        return f"NarrowPhase(convex={self.convex}, built={self._geometry is not None})"
+        built, failed = self._geometry is not None, self.failed is not None
+        return f"NarrowPhase(convex={self.convex}, built={built}, failed={failed})"
 
 
 def _cloud_sdf(cloud: PointCloud, X: Tensor) -> Tensor:
