@@ -50,8 +50,8 @@ def _self_culprits(model, q: torch.Tensor) -> list[tuple[str, str]]:
 def collision_message(model, samples: int = 32, seed: int = 0) -> str | None:
     """The warning for a model in which every configuration collides (None when one is free)."""
     q = _states(model, samples, seed).to(model.dtype)
-    with torch.no_grad():
-        if bool(model.is_free(q).any()):
+    with torch.no_grad():  # free by the spheres alone is free; the narrow phase only where none is
+        if bool((model(q, smooth=None) > 0).any()) or bool(model.is_free(q).any()):
             return None
         d = model.distances(q)
     head = f"every configuration looked at (the default state and {samples} random ones) is in collision"
