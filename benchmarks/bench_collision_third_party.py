@@ -16,8 +16,8 @@ Counted, for the spheres alone (``narrow_phase=False``) and with the narrow phas
   hulls collide: a hull-free configuration is mesh-free), the tighter truth a hull-based check cannot reach.
 
 Times: building the model (sphere fits, SRDF or matrix, its own health check), building the exact geometry,
-and per configuration the sphere clearance, ``is_free`` with the narrow phase, and the full exact reference
-(single process, one torch thread).
+and per configuration the sphere clearance, ``is_free`` with the narrow phase (least of three runs each), and
+the full exact reference (single process, one torch thread).
 
 Usage: ``python benchmarks/bench_collision_third_party.py [--quick]``
 """
@@ -54,10 +54,14 @@ def _configs(model: CollisionModel, count: int, seed: int) -> torch.Tensor:
     return lo + (hi - lo) * torch.rand(count, model.n, generator=g, dtype=torch.float64)
 
 
-def _timed(fn):
-    t0 = time.perf_counter()
-    out = fn()
-    return out, time.perf_counter() - t0
+def _timed(fn, repeats: int = 1):
+    """``fn()`` and the least wall time of ``repeats`` calls (the least: other work on a shared machine only adds)."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return out, best
 
 
 def _mesh_free(model: CollisionModel, q: torch.Tensor, hull: np.ndarray) -> np.ndarray:
@@ -85,9 +89,10 @@ def measure(name: str, source: str, count: int, seed: int = 0) -> dict:
     q = _configs(model, count, seed)
     model.is_free(q[:2])  # first calls check the chain's array twin (and compile with numba): not timed
     with torch.no_grad():
-        clearance, sphere_s = _timed(lambda: model(q))
+        clearance, sphere_s = _timed(lambda: model(q), 3)
+    narrow, narrow_s = _timed(lambda: model.is_free(q).numpy(), 3)
     model.narrow_phase.stats.update(rows_looked_at=0, rows_exact=0, pairs_exact=0)
-    narrow, narrow_s = _timed(lambda: model.is_free(q).numpy())
+    model.is_free(q)
     stats = dict(model.narrow_phase.stats)
     hull, exact_s = _timed(lambda: geometry.self_distances(q, model.self_pairs))
     exact_free = (hull > 0).all(1) if model.self_pairs else np.ones(count, bool)
