@@ -94,7 +94,7 @@ def test_obstacle_over_the_unconstrained_optimum_moves_it_and_keeps_it_free():
     expected = 1.0 - radius ** 2 / 2  # on the circle, |q - (1, 0)|^2 = 2 - 2 cos(theta) = radius^2
     assert bool(opt.success) and float(clearance(opt.q[None])[0]) > 0
     assert float(opt.value) == pytest.approx(expected, abs=1e-5)
-    assert float(opt.value) <= expected
+    assert float(opt.value) <= expected + 1e-9  # the residual (1e-10) allows a hair past the boundary value
 
 
 def test_two_dimensional_manifold_through_the_frontier():

@@ -24,7 +24,7 @@ from .retract import retract
 from .tangent import tangent_gradient
 
 Tensor = torch.Tensor
-FreeTest = Callable[[Tensor], Tensor]
+FreeTest = Callable[[Tensor], "tuple[Tensor, Tensor | None]"]
 FLAT = 1e-9
 """A row whose tangent gradient is below this fraction of the criterion's full gradient stops (at a stationary
 point of the manifold, or where the joints held at their limits leave no direction)."""
@@ -75,6 +75,8 @@ class _Rows:
     def __init__(self, q: Tensor, value: Tensor, u: Tensor, residual: Tensor, length: float) -> None:
         self.q, self.value, self.u, self.residual = q, value, u, residual
         self.flat = torch.zeros(value.shape, dtype=torch.bool, device=value.device)
+        self.clear: Tensor | None = None  # the collision test's clearance of every row, where it reports one
+        self.owner: Tensor | None = None  # the target of every row
         self.length = torch.full_like(value, length)
         self.accepted = torch.zeros(value.shape, dtype=torch.long, device=value.device)
 
@@ -92,18 +94,24 @@ def _tangent(task: TaskMap, criterion, q: Tensor, tgt: Tensor, space: JointSpace
 
 def ascend(task: TaskMap, tgt: Tensor, criterion, q: Tensor, space: JointSpace, settings: AscentSettings,
            free: FreeTest | None = None, residual: Tensor | None = None, periodic: Tensor | None = None,
-           respect_limits: bool | None = None) -> AscentResult:
+           respect_limits: bool | None = None, owner: Tensor | None = None) -> AscentResult:
     """Ascend ``criterion`` from rows ``q: (B, n)`` that lie on the manifold (exact, inside ``space``, free).
 
-    ``tgt: (B, value_dim)`` the checked target of each row; ``free``: ``q (B, n) -> (B,) bool`` or None;
+    ``tgt: (B, value_dim)`` the checked target of each row; ``free``: ``q (B, n) -> (free (B,), clearance (B,) or
+    None)`` (:mod:`.free`) or None;
     ``residual``: ``(B,)`` residual norms of ``q`` (recomputed when None); ``periodic`` / ``respect_limits``: the
-    joint space handed to the solver (the one ``space`` was resolved from).
+    joint space handed to the solver (the one ``space`` was resolved from); ``owner``: ``(B,)`` long, the target
+    of each row: a row held back by a collision whose value plus twice what its step could gain stays below the best
+    row of its target stops (it cannot become that target's optimum; its value is then its component's within that
+    bound).
     """
     value, u, flat = _tangent(task, criterion, q, tgt, space)
     if residual is None:
         residual = torch.linalg.vector_norm(task.linearize(q, tgt)[0], dim=-1)
     st = _Rows(q, value, u, residual, settings.initial_step)
-    st.flat = flat
+    st.flat, st.owner = flat, owner
+    if free is not None:
+        st.clear = free(q)[1]
     it = 0
     for it in range(1, settings.max_iterations + 1):
         moving = (st.length >= settings.step_tol) & ~st.flat
@@ -135,9 +143,10 @@ def _iterate(task: TaskMap, tgt: Tensor, criterion, st: _Rows, rows: Tensor, spa
     direction = u0 / s0[:, None]
     ref = retract(task, tgt[rows], q0, direction, L, space, settings.tol, settings.solver_iterations, periodic,
                   respect_limits)
-    ok = ref.converged
+    ok, d1 = ref.converged, None
     if free is not None and bool(ok.any()):
-        ok = ok & free(ref.q)
+        f, d1 = free(ref.q)
+        ok = ok & f
     value, u, flat = _tangent(task, criterion, ref.q, tgt[rows], space)
     take = ok & (value > c0)
     s1 = (u * direction).sum(-1)  # the slope along the step at its end
@@ -146,10 +155,21 @@ def _iterate(task: TaskMap, tgt: Tensor, criterion, st: _Rows, rows: Tensor, spa
     kept = torch.where(beyond * s1.abs() * 0.5 <= settings.value_tol * value.abs().clamp_min(1e-12), 0.0, beyond)
     shorter = torch.where(ok & torch.isfinite(peak), torch.minimum(peak.clamp_min(0.05 * L),
                                                                    torch.where(kink, 0.95, 0.5) * L), 0.5 * L)
+    if d1 is not None and st.clear is not None:  # blocked: aim at the boundary the clearances interpolate
+        d0 = st.clear[rows]
+        frac = (d0 / (d0 - d1).clamp_min(1e-300)).clamp(0.05, 0.9)
+        aimed = torch.where((d0 > 0) & (d1 < d0), frac, 0.5) * L
+        shorter = torch.where(ref.converged & ~ok, aimed, shorter)
     tol = torch.where(ok, settings.value_tol, settings.boundary_tol) * c0.abs().clamp_min(1e-12)
     shorter = torch.where(shorter * s0 * torch.where(ok, 0.5, 1.0) <= tol, 0.0, shorter)
+    if st.owner is not None:  # blocked rows that cannot catch up with their target's best row stop
+        best = torch.full_like(st.value, -torch.inf).scatter_reduce(0, st.owner, st.value, reduce="amax")
+        behind = c0 + 2.0 * s0 * L < best[st.owner[rows]]
+        shorter = torch.where(ref.converged & ~ok & behind, 0.0, shorter)
     st.length[rows] = torch.where(take, kept.clamp(max=settings.max_step), shorter)
     idx = rows[take]
     st.q[idx], st.value[idx], st.u[idx], st.flat[idx] = ref.q[take], value[take], u[take], flat[take]
     st.residual[idx] = ref.residual_norm[take]
+    if st.clear is not None and d1 is not None:
+        st.clear[idx] = d1[take]
     st.accepted[idx] += 1

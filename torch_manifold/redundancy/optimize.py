@@ -158,7 +158,7 @@ def _optimise(task, targets, criterion, samples, unreachable, free, settings: As
     if samples.free is not None:
         usable = usable & samples.free
     elif free is not None:
-        usable = usable & free(q)
+        usable = usable & free(q)[0]
     timings["evaluate"] = time.perf_counter() - t
     t = time.perf_counter()
     C = int(samples.component.max()) + 1
@@ -184,10 +184,10 @@ def _ascend(task, targets, criterion, q0: Tensor, owner: Tensor, space, settings
         return AscentResult(q0, empty, empty, 0, owner.new_zeros(0)), owner.new_zeros(0, dtype=torch.bool)
     ref = refine_to_task(task, tgt, q0, tol=settings.tol, max_iterations=settings.solver_iterations,
                          periodic=periodic, respect_limits=respect_limits)
-    ok = ref.converged if free is None else ref.converged & free(ref.q)
+    ok = ref.converged if free is None else ref.converged & free(ref.q)[0]
     q_start = ref.q if bool(ok.all()) else torch.where(ok[:, None], ref.q, q0)  # rows it could not make exact stay
     result = ascend(task, tgt, criterion, q_start, space, settings, free, ref.residual_norm.clone(), periodic,
-                    respect_limits) if bool(ok.any()) else None
+                    respect_limits, owner) if bool(ok.any()) else None
     if result is None:
         v = evaluate(criterion, q_start, "the candidates")
         result = AscentResult(q_start, v.detach(), ref.residual_norm, 0, owner.new_zeros(q0.shape[0]))

@@ -30,7 +30,7 @@ def _final_checks(task, targets: Tensor, owner: Tensor, q: Tensor, success_tol: 
         r = torch.linalg.vector_norm(task.linearize(q, targets[owner])[0], dim=-1)
     ok = (r <= success_tol) & space.inside(q)
     if free is not None and q.shape[0]:
-        ok = ok & free(q)
+        ok = ok & free(q)[0]
     return r, ok
 
 
