@@ -20,8 +20,6 @@ from ..jit import leaf
 from .gp_query import field_row
 
 MEAN_SHIFT, FIELD, GAUSS_NEWTON = range(3)
-#: columns of :func:`project_rows`'s ``flags (B, 5)``.
-STALLED, NEAR, ON, MOVING, CONVERGED = range(5)
 _TINY = 2.2250738585072014e-308  # torch.finfo(float64).tiny
 
 
@@ -88,11 +86,11 @@ def progress(phi, m, phi_try, m_try, ascent, round_off):
 @leaf(error_model="numpy")
 def project_rows(Q, kind, center, bound, Xs, bias, alpha, il2, Xs2, bias2, alpha2, il2_2, arg_min, rule, method,
                  l, max_steps, tol, max_length, round_off, cap_limit, scratch, q, phi, distance, gradient,
-                 distance_gradient, measure, accepted, flags):
+                 distance_gradient, measure, accepted, stalled, near, on, moving, converged):
     """Project the rows of ``Q (B, n)``: ``q (B, n)``, the query there (``phi, distance (B,)``, ``gradient,
-    distance_gradient (B, n)``), ``measure (B,)``, ``accepted (B,)`` int64 and ``flags (B, 5)`` bool (columns
-    :data:`STALLED` ... :data:`CONVERGED`) written in place; False (nothing written) where ``Q`` holds NaN or inf.
-    Field arrays as :func:`~torch_manifold.compiled.gp_query.field_rows`; ``scratch (2 D + 5 n + 2,)``."""
+    distance_gradient (B, n)``), ``measure (B,)``, ``accepted (B,)`` int64 and the bool masks ``stalled, near, on,
+    moving, converged (B,)`` written in place; False (nothing written) where ``Q`` holds NaN or inf. Field arrays as
+    :func:`~torch_manifold.compiled.gp_query.field_rows`; ``scratch (2 D + 5 n + 2,)``."""
     B, n = Q.shape
     D = center.shape[0]
     for b in range(B):
@@ -114,7 +112,7 @@ def project_rows(Q, kind, center, bound, Xs, bias, alpha, il2, Xs2, bias2, alpha
                          ge, g2, slopes, g, dg)
         m = measure_of(p, d, g, method, l)
         done = m <= tol
-        stalled = False
+        stuck = False
         steps = 0
         for _ in range(max_steps):
             if done:
@@ -132,14 +130,13 @@ def project_rows(Q, kind, center, bound, Xs, bias, alpha, il2, Xs2, bias2, alpha
                 p, d, m = p_try, d_try, m_try
                 steps += 1
             else:
-                stalled = True
+                stuck = True
             done = not accept or m <= tol
         phi[b], distance[b], measure[b], accepted[b] = p, d, m, steps
-        moving = False
+        turns = False
         for j in range(n):
             if g[j] != 0.0:
-                moving = True
-        near, on = d < cap_limit, d <= tol
-        flags[b, STALLED], flags[b, NEAR], flags[b, ON], flags[b, MOVING] = stalled, near, on, moving
-        flags[b, CONVERGED] = (on or (m <= tol and moving)) and near
+                turns = True
+        stalled[b], near[b], on[b], moving[b] = stuck, d < cap_limit, d <= tol, turns
+        converged[b] = (on[b] or (m <= tol and turns)) and near[b]
     return True

@@ -45,6 +45,7 @@ _features_rows = lazy_loop("torch_manifold.compiled.gp_fit", "features_rows")
 _median_spacing = lazy_loop("torch_manifold.compiled.gp_fit", "median_spacing")
 _fit_dense = lazy_loop("torch_manifold.compiled.gp_fit", "fit_dense")
 _LADDER = np.asarray(JITTER_LADDER, dtype=np.float64)
+_EPS = float(np.finfo(np.float64).eps)
 
 
 def check_backend(backend: str) -> str:
@@ -58,7 +59,8 @@ class CompiledField(NamedTuple):
     """The arrays :func:`~torch_manifold.compiled.gp_query.field_rows` reads (float64, C-contiguous): ``kind (n,)``
     per joint (0 Euclidean, 1 chordal, 2 wrapped), ``center (D,)``, the feature clamp ``bound``, per field
     ``Xs (N, D) = X / l^2``, ``bias (N,) = -|x|^2 / (2 l^2)``, ``alpha (N,)``, ``il2 = 1 / l^2`` (the second field's
-    ``Xs2, bias2, alpha2`` have 0 rows single-scale), ``arg_min`` and the inversion's ``rule (7,)``."""
+    ``Xs2, bias2, alpha2`` have 0 rows single-scale), ``arg_min``, the inversion's ``rule (7,)`` and the kernel's
+    ``lengthscale`` (the mean-shift step's)."""
 
     kind: np.ndarray
     center: np.ndarray
@@ -73,6 +75,7 @@ class CompiledField(NamedTuple):
     il2_2: float
     arg_min: float
     rule: np.ndarray
+    lengthscale: float
 
 
 def joint_kinds(kernel: SEKernel) -> np.ndarray:
@@ -101,7 +104,7 @@ def compiled_field(plan: object) -> CompiledField | None:
         c.Xs.numpy().copy(), c.bias.numpy().copy(), c.alpha.numpy().copy(), float(c.il2),
         none if c2 is None else c2.Xs.numpy().copy(), none[:, 0] if c2 is None else c2.bias.numpy().copy(),
         none[:, 0] if c2 is None else c2.alpha.numpy().copy(), 0.0 if c2 is None else float(c2.il2),
-        float(c.arg_min), np.asarray(values, dtype=np.float64))
+        float(c.arg_min), np.asarray(values, dtype=np.float64), float(plan.kernel.lengthscale))  # type: ignore[attr-defined]
 
 
 def serves(q: object) -> bool:
@@ -171,28 +174,26 @@ def fit_exact(X: Tensor, lengthscale: float, noise: float) -> tuple[Tensor, Tens
 
 
 def iterate_projection(cf: CompiledField, q: Tensor, method: str, max_steps: int, tol: float,
-                       max_step_length: float | None, lengthscale: float) -> FieldIteration:
+                       max_step_length: float | None) -> FieldIteration:
     """The projection iteration of ``q: (B, n)`` (a plain CPU float64 batch of ``n`` columns) on the compiled field,
     as a :class:`~torch_manifold.field.FieldIteration` of fresh tensors; :class:`ManifoldError` for NaN or inf."""
     x = np.ascontiguousarray(q.numpy())
     B, n = x.shape
     D = cf.center.shape[0]
     out_q, grad, dgrad = np.empty((B, n)), np.empty((B, n)), np.empty((B, n))
-    phi, distance, measure = np.empty(B), np.empty(B), np.empty(B)
-    accepted, flags = np.empty(B, dtype=np.int64), np.empty((B, 5), dtype=np.bool_)
-    eps = float(np.finfo(np.float64).eps)
+    phi, distance, measure, accepted = np.empty(B), np.empty(B), np.empty(B), np.empty(B, dtype=np.int64)
+    masks = [np.empty(B, dtype=np.bool_) for _ in range(5)]  # stalled, near, on, moving, field_converged
     ok = _project_rows()(x, cf.kind, cf.center, cf.bound, cf.Xs, cf.bias, cf.alpha, cf.il2, cf.Xs2, cf.bias2,
-                         cf.alpha2, cf.il2_2, cf.arg_min, cf.rule, STEP_CODES[method], float(lengthscale),
+                         cf.alpha2, cf.il2_2, cf.arg_min, cf.rule, STEP_CODES[method], cf.lengthscale,
                          int(max_steps), float(tol), -1.0 if max_step_length is None else float(max_step_length),
-                         PHI_ROUND_OFF * eps, cf.rule[0] * (1.0 - 8.0 * eps), np.empty(2 * D + 5 * n + 2),
-                         out_q, phi, distance, grad, dgrad, measure, accepted, flags)
+                         PHI_ROUND_OFF * _EPS, cf.rule[0] * (1.0 - 8.0 * _EPS), np.empty(2 * D + 5 * n + 2),
+                         out_q, phi, distance, grad, dgrad, measure, accepted, *masks)
     if not ok:
         raise ManifoldError("q contains NaN or inf")
-    masks = torch.from_numpy(flags.T.copy())
     query = FieldQuery(torch.from_numpy(phi), torch.from_numpy(distance), torch.from_numpy(grad),
                        torch.from_numpy(dgrad))
     return FieldIteration(torch.from_numpy(out_q), query, torch.from_numpy(measure), torch.from_numpy(accepted),
-                          *masks.unbind(0))
+                          *(torch.from_numpy(m) for m in masks))
 
 
 def compiled_answer(gp: Any, q: Any) -> FieldQuery | None:
@@ -210,3 +211,13 @@ def compiled_answer(gp: Any, q: Any) -> FieldQuery | None:
     if q.shape[-1] != gp.n:
         raise ManifoldError(f"q must have {gp.n} columns (configuration dimension), got shape {tuple(q.shape)}")
     return query_rows(cf, q)
+
+
+def compiled_iteration(gp: Any, q: Tensor, method: str, max_steps: int, tol: float,
+                       max_step_length: float | None) -> FieldIteration | None:
+    """:func:`iterate_projection` on a model ``gp`` (``backend="auto"``) where the compiled path serves the
+    validated ``q: (B, n)`` and ``method``, else None."""
+    if method not in STEP_CODES or not serves(q) or q.dim() != 2:
+        return None
+    cf = gp._plan(torch.float64, q.device).compiled
+    return None if cf is None else iterate_projection(cf, q, method, max_steps, tol, max_step_length)

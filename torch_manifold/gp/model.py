@@ -25,7 +25,7 @@ from ..errors import ManifoldError, NotFittedError
 from ..field import FieldIteration, FieldQuery
 from ..validation import as_batch, check_positive
 from . import diagnostics
-from .compiled_field import STEP_CODES, check_backend, compiled_answer, fits, iterate_projection, serves
+from .compiled_field import check_backend, compiled_answer, compiled_iteration, fits
 from .evaluation import transforms_active
 from .fitting import FitResult, choose_hyper_parameters, fit_arrays, fit_compiled, read_samples
 from .hyper import DEFAULT_NOISE, checked_hyper_parameters
@@ -197,6 +197,16 @@ class ManifoldGP(StateDictMixin, nn.Module):
         return self.kernel.n
 
     @property
+    def dtype(self) -> torch.dtype:
+        """The dtype of the fitted buffers (float64 unless moved with ``.to()``): the field's dtype."""
+        return self._buffers["X"].dtype  # type: ignore[union-attr]
+
+    @property
+    def device(self) -> torch.device:
+        """The device of the fitted buffers: the field's device."""
+        return self._buffers["X"].device  # type: ignore[union-attr]
+
+    @property
     def lengthscale(self) -> float:
         return float(self.kernel.lengthscale)
 
@@ -352,12 +362,7 @@ class ManifoldGP(StateDictMixin, nn.Module):
         """The safeguarded iteration of :func:`~torch_manifold.projection.project` on this field in one compiled
         call (the optional field member of :mod:`torch_manifold.field`), for validated ``q: (B, n)`` in the working
         dtype; ``None`` where the compiled path does not serve ``q`` (the caller's torch loop is the reference)."""
-        if self._backend != "auto" or method not in STEP_CODES or not serves(q) or q.dim() != 2:
-            return None
-        cf = self._plan(torch.float64, q.device).compiled
-        if cf is None:
-            return None
-        return iterate_projection(cf, q, method, max_steps, tol, max_step_length, self.lengthscale)
+        return compiled_iteration(self, q, method, max_steps, tol, max_step_length) if self._backend == "auto" else None
 
     def far(self, q: Tensor) -> Tensor:
         """Bool mask ``(B,)``: the distance is at the cap ``max_distance`` (the field does not locate the
