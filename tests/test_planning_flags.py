@@ -306,7 +306,8 @@ def test_running_out_of_repairs_names_the_knobs(family_start, first_layer_route)
     k = int(torch.argmin((first.info["s"] - 1.5).abs()))
     block_12 = ball(first.path[k], 0.2 * float(wrap(rows[2] - rows[1]).norm()))
     both = lambda q: torch.minimum(block_tracking(q), block_12(q))  # noqa: E731
-    plan = plan_task_path(ARM, FAMILY, family_start, collision=both, smooth_iterations=0, max_repairs=0)
+    plan = plan_task_path(ARM, FAMILY, family_start, collision=both, smooth_iterations=0, max_repairs=0,
+                          grow=False)  # the caller's coverage only (growing it finds a route)
     assert not plan.success and "max_repairs=0" in plan.reason and plan.info["repairs"] == 0
     assert plan.info["forbidden"] == [(2, route[1], route[2])]
 
@@ -340,9 +341,9 @@ def test_an_empty_layer_names_max_components_and_more_components_find_free_sampl
     sign = float(torch.sign(start[2]))
     own_branch = lambda q: (q[:, 2] * sign > 0) & ((q - start).norm(dim=-1) > 0.05)  # noqa: E731
     free_elsewhere = lambda q: ~own_branch(q)  # noqa: E731  (the start's loop blocked but around the start)
-    one = plan_task_path(ARM2, fam, start, collision=free_elsewhere)
+    one = plan_task_path(ARM2, fam, start, collision=free_elsewhere, grow=False)  # the caller's coverage only
     assert not one.success and "are in collision" in one.reason and "max_components (now 1)" in one.reason
-    two = plan_task_path(ARM2, fam, start, collision=free_elsewhere, max_components=2)  # only the knob differs
+    two = plan_task_path(ARM2, fam, start, collision=free_elsewhere, max_components=2, grow=False)  # the knob
     assert "are in collision" not in two.reason  # the other loop has free samples in the layer ...
     assert "no allowed route reaches layer 1" in two.reason and "max_jump=1" in two.reason  # ... too far to jump to
     far = lambda q: wrap(q - start).norm(dim=-1)  # noqa: E731

@@ -176,7 +176,7 @@ def test_the_plain_tracking_is_the_plan_only_while_its_waypoints_are_free(start)
 
 
 def test_smoothing_stops_when_the_energy_stalls_or_every_move_is_refused(start, monkeypatch):
-    import torch_manifold.planning.task_path as tp
+    import torch_manifold.planning.smoothing as tp
     from torch_manifold.planning import Clearance
 
     fam = PANDA.check_target(LINE)

@@ -21,6 +21,9 @@
    are at most ``max_gap`` apart (and, with ``between_tol``, chord midpoints within it);
 6. *check*: every waypoint free and inside the limits, every segment free at ``check_resolution``. A layer
    transition that fails 5 or 6 is forbidden and 3-6 repeat, up to ``max_repairs`` times.
+7. *grow*: when no route passed, 2-6 run again with more coverage (:mod:`.coverage`: every component and a longer
+   trace, then finer steps, then intermediate layers between the targets with transitions of any length judged by
+   their densification) before the planner gives up, saying which layer and stretch of the family blocked it.
 
 What is held: waypoint ``k`` with parameter ``s_k`` satisfies ``|f(q_k) - target_at(s_k)| <= tol``, where
 ``target_at(t) = targets[t]`` at the layers and the interpolation of the two neighbouring targets between
@@ -50,8 +53,10 @@ from .common import (
     moved_problem,
     onto_manifold,
 )
-from .densify import densify_path, project_rows, track_rows
+from .coverage import Coverage, coverage_levels, index_to_parameter, layer_parameters, reparametrised, stretch
+from .densify import densify_path, track_rows
 from .plan import ManifoldPlan, StageClock, failed_plan, unwrap_path
+from .smoothing import _EnergyStep, path_energy, smooth_on_manifolds  # noqa: F401  (re-exported)
 from .targets import align_family, family_interpolator
 
 Tensor = torch.Tensor
@@ -66,7 +71,7 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
                    on_unreachable: str = "raise", check_resolution: float | None = None,
                    periodic: Tensor | bool | None = None, respect_limits: bool | None = None,
                    max_jump: float = 1.0, max_steps: int = 30, max_repairs: int = 10,
-                   max_endpoint_move: float | None = 0.1, seed: int | None = 0) -> ManifoldPlan:
+                   max_endpoint_move: float | None = 0.1, grow: bool = True, seed: int | None = 0) -> ManifoldPlan:
     """A path from ``q_start`` through the manifolds of ``targets`` in order (module docstring).
 
     Args:
@@ -94,6 +99,10 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
         max_repairs: DP routes tried after a transition fails (each failed transition is forbidden; they are
             listed in ``info["forbidden"]`` as ``(t, i, j)``: sample ``i`` of layer ``t - 1`` to sample ``j`` of
             layer ``t``, layer 0 the start and layer ``t`` the kept target ``t``).
+        grow: when the layers at the settings above give no route, sample them again with more coverage before
+            giving up (:func:`.coverage.coverage_levels`: every component, finer steps, intermediate layers, and
+            transitions judged by their densification rather than by ``max_jump``); ``info["coverage"]`` says which
+            level planned (0: the settings above). False: the settings above only.
         max_endpoint_move: the most (rad) the start may move when it is brought onto the first target's manifold;
             farther is a failure saying so (``None``: any move, ``info["start_moved"]``).
         seed: random seed of the sampler's guesses.
@@ -102,7 +111,8 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
         :class:`ManifoldPlan`; its ``path`` is continuous (periodic joints unwrapped along it from a wrapped start,
         every step the short way round), ``plan.wrapped_path`` the same rows wrapped to ``[-pi, pi)``. ``info``:
         ``start_moved`` (rad), ``route`` (``"tracked"``: the plain tracking was the plan; ``"layers"``: the layer
-        programme), ``skipped_targets``, ``samples`` (layer samples drawn, absent on the tracked route), ``repairs``
+        programme), ``coverage`` (the level of :func:`.coverage.coverage_levels` that planned), ``skipped_targets``,
+        ``samples`` (layer samples drawn, absent on the tracked route), ``repairs``
         and ``forbidden`` (see ``max_repairs``), ``smooth_iterations`` (refinement iterations run), ``smoothed`` (the
         plan is the refined path, which moved the layer samples; False: the layer samples themselves), ``s``
         (``(T,)`` every waypoint's path parameter), ``rounds`` (densification rounds).
@@ -151,19 +161,36 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
         if not bad:
             return _success(dense, chk, target_at, opts, {**info, "route": "tracked", "skipped_targets": [],
                                                            "repairs": 0, "forbidden": []}, clock, per)
-    with clock("sample"):
-        samples, kept, why = _sample_family(task, fam, seeds, opts, clearance, max_components, on_unreachable,
-                                            periodic, respect_limits, seed, max_steps)
-    if why:
-        return failed_plan(PLANNER, why, clock, task.n, start, info=info, periodic=per)
-    info.update(samples=len(samples), skipped_targets=[t for t in range(fam.shape[0]) if t not in kept])
-    layers, why = _layers(samples, kept, start, max_components, max_steps)
-    if why:
-        return failed_plan(PLANNER, why, clock, task.n, start, info=info, periodic=per)
-    family = align_family(task, fam[kept])
-    target_at = family_interpolator(task, family)
-    return _plan_layers(task, family, target_at, layers, space, clearance, opts, between_tol, resolution,
-                        int(smooth_iterations), opts["max_jump"], max_repairs, clock, info)
+    family = align_family(task, fam)
+    levels = coverage_levels(opts["step"], max_components, max_steps, opts["max_jump"], max_repairs, bool(grow))
+    failed: tuple[str, Tensor | None, dict] = ("", None, {})
+    kept: list[int] = []
+    for level, cover in enumerate(levels):
+        if level == 0:
+            with clock("sample"):
+                samples, kept, why = _sample_family(task, fam, seeds, cover, opts["tol"], clearance, on_unreachable,
+                                                    periodic, respect_limits, seed)
+            if why:
+                return failed_plan(PLANNER, why, clock, task.n, start, info=info, periodic=per)
+            info["skipped_targets"] = [t for t in range(fam.shape[0]) if t not in kept]
+            target_at = family_interpolator(task, family[kept])
+        with clock("sample"):
+            sigma, layer_targets, layers, drawn, why = _level_layers(
+                task, fam, family[kept], seeds, kept, samples, level, cover, start, opts["tol"], clearance, space,
+                periodic, respect_limits, seed)
+        info.update(samples=drawn, coverage=level)
+        if why:
+            failed = (why, None, {})
+            continue
+        plan, failure = _plan_layers(task, layer_targets, target_at, sigma, layers, space, clearance, opts,
+                                     between_tol, resolution, int(smooth_iterations), cover, clock, info)
+        if plan is not None:
+            return plan
+        failed = failure
+    why, attempt, extra = failed
+    if len(levels) > 1:
+        why = f"no route at any coverage tried (the last: {levels[-1].describe()}): {why}"
+    return failed_plan(PLANNER, why, clock, task.n, start, path=attempt, info={**info, **extra}, periodic=per)
 
 
 def track_family(task, fam: Tensor, start: Tensor, tol: float, space: JointSpace) -> Tensor:
@@ -178,18 +205,23 @@ def _own_seeds(seeds: Tensor, fam: Tensor) -> Tensor:
     return seeds[idx][:, None]
 
 
-def _sample_family(task, fam: Tensor, seeds: Tensor, opts: dict, clearance: Clearance, max_components: int,
-                   on_unreachable: str, periodic, respect_limits, seed, max_steps: int
-                   ) -> tuple[Any, list[int], str | None]:
+def _draw(task, fam: Tensor, q0: Tensor, cover: Coverage, tol: float, clearance: Clearance, periodic,
+          respect_limits, seed):
+    """One collision-aware sampling of the manifolds of ``fam: (L, value_dim)`` at ``cover``'s settings, each walk
+    from its own first guess ``q0: (L, 1, n)``; unreachable rows are left out and listed in ``settings``."""
+    with warnings.catch_warnings():  # the planner reports skipped targets itself
+        warnings.filterwarnings("ignore", message=".*unreachable", category=ManifoldWarning)
+        return sample_manifold(task, fam, step=cover.step, tol=tol, q0=q0, max_components=cover.max_components,
+                               periodic=periodic, respect_limits=respect_limits, on_budget="ignore",
+                               on_unreachable="skip", seed=seed, collision=clearance.fn,
+                               collision_margin=clearance.margin, max_steps=cover.max_steps)
+
+
+def _sample_family(task, fam: Tensor, seeds: Tensor, cover: Coverage, tol: float, clearance: Clearance,
+                   on_unreachable: str, periodic, respect_limits, seed) -> tuple[Any, list[int], str | None]:
     """The family's samples, the kept target rows and a failure sentence (see ``on_unreachable``)."""
     try:
-        with warnings.catch_warnings():  # the planner reports skipped targets itself
-            warnings.filterwarnings("ignore", message=".*unreachable", category=ManifoldWarning)
-            samples = sample_manifold(task, fam, step=opts["step"], tol=opts["tol"], q0=_own_seeds(seeds, fam),
-                                      max_components=int(max_components), periodic=periodic,
-                                      respect_limits=respect_limits, on_budget="ignore", on_unreachable="skip",
-                                      seed=seed, collision=clearance.fn, collision_margin=clearance.margin,
-                                      max_steps=int(max_steps))
+        samples = _draw(task, fam, _own_seeds(seeds, fam), cover, tol, clearance, periodic, respect_limits, seed)
     except UnreachableTargetError as err:  # no target at all was reached
         if on_unreachable == "fail":
             return None, [], f"the family is unreachable: {err}"
@@ -197,10 +229,10 @@ def _sample_family(task, fam: Tensor, seeds: Tensor, opts: dict, clearance: Clea
     bad = list(samples.settings.get("unreachable", []))
     if bad and on_unreachable == "raise":
         raise UnreachableTargetError(f"targets {bad} of the family look unreachable (no guess converged to "
-                                     f"tol {opts['tol']:g}); pass on_unreachable='fail' or 'skip' to plan anyway")
+                                     f"tol {tol:g}); pass on_unreachable='fail' or 'skip' to plan anyway")
     ends = {0, fam.shape[0] - 1} & set(bad)
     if bad and (on_unreachable == "fail" or ends):
-        why = f"targets {bad} of the family are unreachable (no guess converged to tol {opts['tol']:g})"
+        why = f"targets {bad} of the family are unreachable (no guess converged to tol {tol:g})"
         if on_unreachable == "skip":  # the path would start or end elsewhere than the family does
             why += f"; on_unreachable='skip' leaves out inner targets only, not the family's ends {sorted(ends)}"
         return None, [], why
@@ -211,21 +243,50 @@ def _sample_family(task, fam: Tensor, seeds: Tensor, opts: dict, clearance: Clea
     return samples, kept, None
 
 
-def _layers(samples, kept: list[int], start: Tensor, max_components: int, max_steps: int
+def _level_layers(task, fam: Tensor, kept_family: Tensor, seeds: Tensor, kept: list[int], samples, level: int,
+                  cover: Coverage, start: Tensor, tol: float, clearance: Clearance, space: JointSpace, periodic,
+                  respect_limits, seed) -> tuple[Tensor, Tensor, list[Tensor], int, str | None]:
+    """The layers of one coverage level: their family parameters ``sigma (L,)``, targets ``(L, value_dim)``, the
+    layers ``[start (1, n), free samples (N_l, n), ...]``, the samples drawn and why a layer is empty (``None``).
+
+    Level 0 uses the family's own sampling (``samples``); a level with one layer per target samples the family again
+    at its settings; one with intermediate layers samples the task path at ``split`` parameters per segment, each
+    walk from the start's tracking of those targets (unreachable intermediate targets are left out)."""
+    if cover.split == 1:
+        if level > 0:
+            samples = _draw(task, fam, _own_seeds(seeds, fam), cover, tol, clearance, periodic, respect_limits, seed)
+        sigma = torch.arange(len(kept), dtype=start.dtype, device=start.device)
+        layers, why = _layers(samples, kept, start, cover, sigma)
+        return sigma, kept_family, layers, len(samples), why
+    sigma = layer_parameters(len(kept), cover.split, start)
+    targets = family_interpolator(task, kept_family)(sigma)
+    own = track_family(task, targets, start, tol, space)
+    samples = _draw(task, targets, _own_seeds(own, targets), cover, tol, clearance, periodic, respect_limits, seed)
+    rows = [t for t in range(targets.shape[0]) if t not in set(samples.settings.get("unreachable", []))]
+    if rows[0] != 0 or rows[-1] != targets.shape[0] - 1:
+        why = "the family's ends were not reached by the intermediate-layer sampling"
+        return sigma, targets, [start[None]], len(samples), why
+    layers, why = _layers(samples, rows, start, cover, sigma)
+    return sigma[rows], targets[rows], layers, len(samples), why
+
+
+def _layers(samples, rows: list[int], start: Tensor, cover: Coverage, sigma: Tensor
             ) -> tuple[list[Tensor], str | None]:
-    """``[start (1, n), free samples of target kept[1] (N_1, n), ...]`` or why a layer is empty (naming the knobs
+    """``[start (1, n), free samples of row rows[1] (N_1, n), ...]`` or why a layer is empty (naming the knobs
     that sample more of the target's manifold)."""
     free = samples.free if samples.free is not None else torch.ones(len(samples), dtype=torch.bool)
     layers = [start[None]]
-    for t in kept[1:]:
+    for t in rows[1:]:
         mine = samples.task_index == t
         q = samples.q[mine & free]
         if q.shape[0] == 0:
             comps = int(samples.component[mine].unique().numel())
-            return layers, (f"no free configuration reaches target {t}: all {int(mine.sum())} samples of the "
-                            f"{comps} component(s) of its manifold sampled are in collision; other components may be "
-                            f"free: raise max_components (now {max_components}), or max_steps (now {max_steps}) "
-                            "to trace farther along the sampled one")
+            where = f"target {t}" if cover.split == 1 else f"the layer at family parameter s = {float(sigma[t]):g}"
+            return layers, (f"no free configuration reaches {where}: all {int(mine.sum())} samples of the {comps} "
+                            f"component(s) of its manifold sampled are in collision; other components may be free: "
+                            f"raise max_components (now {cover.max_components}), or max_steps (now "
+                            f"{cover.max_steps}) to trace farther along the sampled one, or a smaller step (now "
+                            f"{cover.step:g}) for free stretches narrower than it")
         layers.append(q)
     return layers, None
 
@@ -259,142 +320,20 @@ def shortest_through_layers(layers: list[Tensor], space: JointSpace,
     return route[::-1], -1
 
 
-def path_energy(q: Tensor, space: JointSpace) -> Tensor:
-    """``sum_t |q_{t+1} - q_t|^2`` of ``q: (T, n)`` (periodic joints wrapped)."""
-    return space.wrap(torch.diff(q, dim=0)).square().sum()
-
-
-class _EnergyStep:
-    """Null-space displacements ``(T - 1, n)`` of waypoints ``1..T-1`` of ``q: (T, n)`` minimising the path energy
-    of the linearised manifolds: block-tridiagonal normal equations ``H a = -g`` in null coordinates ``a``.
-
-    ``step(pinned)``: ``pinned (T - 1,)`` waypoints are held where they are (their basis is zeroed, so the others
-    adapt to them). The bases are computed once, and each set of pinned waypoints is solved once: the pinned
-    rounds and the halvings of one refinement iteration ask again for the same few at the same ``q``.
-    """
-
-    def __init__(self, task, q: Tensor, family: Tensor, space: JointSpace) -> None:
-        from ..solvers.linalg import null_basis
-
-        _, J = task.linearize(q[1:], family[1:])
-        self.N = null_basis(J, q.shape[1] - J.shape[-2])  # (T-1, n, k)
-        self.D = space.wrap(q[1:] - q[:-1])  # (T-1, n): segment t = waypoint t -> t+1
-        self._solved: dict[tuple[bool, ...], Tensor] = {}
-
-    def __call__(self, pinned: Tensor) -> Tensor:
-        key = tuple(pinned.tolist())
-        if key not in self._solved:
-            self._solved[key] = _energy_solve(self.N * (~pinned).to(self.N.dtype)[:, None, None], self.D)
-        return self._solved[key]
-
-
-def _energy_solve(N: Tensor, D: Tensor) -> Tensor:
-    """The displacements ``N a`` ``(V, n)`` of bases ``N: (V, n, k)`` that minimise the energy of the segments
-    ``D: (V, n)`` (segment ``t`` ends at waypoint ``t``; the last waypoint has no segment out)."""
-    V, k = N.shape[0], N.shape[-1]
-    H = N.new_zeros(V, k, V, k)
-    g = N.new_zeros(V, k)
-    eye = torch.eye(k, dtype=N.dtype, device=N.device)
-    idx = torch.arange(V, device=N.device)
-    H[idx, :, idx, :] = eye  # segment into each waypoint
-    H[idx[:-1], :, idx[:-1], :] += eye  # segment out of every waypoint but the last
-    C = -(N[:-1].transpose(-1, -2) @ N[1:])  # (V-1, k, k) coupling of consecutive waypoints
-    H[idx[:-1], :, idx[1:], :] = C
-    H[idx[1:], :, idx[:-1], :] = C.transpose(-1, -2)
-    g += (N.transpose(-1, -2) @ D.unsqueeze(-1))[..., 0]  # segment t-1 ends at waypoint t
-    g[:-1] -= (N[:-1].transpose(-1, -2) @ D[1:].unsqueeze(-1))[..., 0]  # segment t starts at waypoint t
-    Hm = H.reshape(V * k, V * k) + 1e-9 * torch.eye(V * k, dtype=N.dtype, device=N.device)
-    a = torch.linalg.solve(Hm, -g.reshape(-1)).reshape(V, k)
-    return (N @ a.unsqueeze(-1))[..., 0]
-
-
-def smooth_on_manifolds(task, q: Tensor, family: Tensor, space: JointSpace, clearance: Clearance, tol: float,
-                        iterations: int, max_move: float = 0.3, keep_clearance: float = 0.02, rtol: float = 1e-3
-                        ) -> tuple[Tensor, int]:
-    """Step 4 of the module docstring on ``q: (T, n)`` (row ``t`` on ``family[t]``'s manifold, row 0 fixed).
-
-    Each iteration solves for the null-space displacements that minimise the path energy of the linearised
-    manifolds (:class:`_EnergyStep`, each row's move capped at ``max_move``), projects the moved waypoints back
-    onto their targets and accepts a waypoint's move only if the projection converged, it is free and its
-    clearance stays above ``min(old clearance, keep_clearance)`` (so the smoothing does not pull the path onto
-    the obstacles); refused waypoints are pinned and the step solved again for the others. A step that moves
-    waypoints but does not lower the energy is halved (up to 3 times); one whose every move is refused ends
-    the smoothing (shorter moves toward the same obstacles gained < 0.3% of the energy on the planning
-    benchmark, at up to 3 more projections and collision checks each), as does a step that moves less than
-    1e-4 rad or lowers the energy by less than ``rtol`` of itself.
-    """
-    done = 0
-    energy = path_energy(q, space)
-    for done in range(1, iterations + 1):  # noqa: B007
-        floor = _clearance_floor(clearance, q, keep_clearance)
-        step = _EnergyStep(task, q, family, space)
-        trial = _pinned_step(step, task, q, family, space, clearance, tol, max_move, floor)
-        e = path_energy(trial, space)
-        scale = 1.0
-        while not bool(e < energy) and scale > 0.125 and not torch.equal(trial, q):
-            scale *= 0.5
-            trial = _pinned_step(step, task, q, family, space, clearance, tol, max_move * scale, floor)
-            e = path_energy(trial, space)
-        if not bool(e < energy):
-            break
-        moved = float(torch.linalg.vector_norm(space.wrap(trial - q), dim=-1).max())
-        q, energy, gain = trial, e, float(energy - e)
-        if moved < 1e-4 or gain < rtol * float(e):
-            break
-    return q, done
-
-
-def _clearance_floor(clearance: Clearance, q: Tensor, keep_clearance: float) -> Tensor | None:
-    """``(T - 1,)`` signed distance a moved waypoint ``1..T-1`` of ``q`` must keep: its current one, capped at
-    ``keep_clearance`` above the margin (``None`` without distances)."""
-    if not clearance.active:
-        return None
-    _, dist = clearance.check(q[1:])
-    return None if dist is None else torch.clamp(dist, max=keep_clearance + clearance.margin)
-
-
-def _pinned_step(step: _EnergyStep, task, q: Tensor, family: Tensor, space: JointSpace, clearance: Clearance,
-                 tol: float, max_move: float, floor: Tensor | None, rounds: int = 3) -> Tensor:
-    """One energy step; waypoints whose move is refused are pinned and the step re-solved (``rounds`` times)."""
-    pinned = torch.zeros(q.shape[0] - 1, dtype=torch.bool, device=q.device)
-    trial = q
-    for _ in range(rounds):
-        d = step(pinned)
-        d = d * (max_move / torch.linalg.vector_norm(d, dim=-1, keepdim=True).clamp_min(max_move))
-        trial, ok = _accepted_moves(task, q, d, family, space, clearance, tol, floor)
-        refused = ~ok & ~pinned
-        if not bool(refused.any()):
-            break
-        pinned |= refused
-    return trial
-
-
-def _accepted_moves(task, q: Tensor, d: Tensor, family: Tensor, space: JointSpace, clearance: Clearance,
-                    tol: float, floor: Tensor | None) -> tuple[Tensor, Tensor]:
-    """``q`` with waypoints ``1..T-1`` moved by ``d`` and projected where the move is acceptable (converged, free,
-    signed distance at least ``floor``), and the acceptance ``(T - 1,)``."""
-    proj, _, ok = project_rows(task, space.constrain(q[1:] + d), family[1:], tol, space)
-    if clearance.active:
-        free_new, dist_new = clearance.check(proj)
-        ok = ok & free_new
-        if dist_new is not None and floor is not None:
-            ok = ok & (dist_new >= floor)
-    out = q.clone()
-    out[1:][ok] = proj[ok]
-    return out, ok
-
-
-def _plan_layers(task, family: Tensor, target_at, layers: list[Tensor], space: JointSpace, clearance: Clearance,
-                 opts: dict, between_tol: float | None, resolution: float, iterations: int, max_jump: float,
-                 max_repairs: int, clock: StageClock, info: dict) -> ManifoldPlan:
-    """Steps 3-6 with forbidden transitions (module docstring)."""
+def _plan_layers(task, family: Tensor, target_at, sigma: Tensor, layers: list[Tensor], space: JointSpace,
+                 clearance: Clearance, opts: dict, between_tol: float | None, resolution: float, iterations: int,
+                 cover: Coverage, clock: StageClock, info: dict
+                 ) -> tuple[ManifoldPlan | None, tuple[str, Tensor | None, dict]]:
+    """Steps 3-6 with forbidden transitions (module docstring) on the layers at family parameters ``sigma (L,)``
+    with targets ``family (L, value_dim)``: the plan, or ``None`` and the failure (reason, attempt, info)."""
     forbidden: set[tuple[int, int, int]] = set()
+    held = reparametrised(target_at, sigma)
     attempt = None
     dead = -1
     repair = 0
-    for repair in range(max_repairs + 1):  # noqa: B007  (the count is reported)
+    for repair in range(cover.max_repairs + 1):  # noqa: B007  (the count is reported)
         with clock("layers"):
-            route, dead = shortest_through_layers(layers, space, forbidden, max_jump)
+            route, dead = shortest_through_layers(layers, space, forbidden, cover.max_jump)
         if route is None:
             break
         raw = torch.stack([layers[t][i] for t, i in enumerate(route)])
@@ -402,24 +341,32 @@ def _plan_layers(task, family: Tensor, target_at, layers: list[Tensor], space: J
             smooth, its = smooth_on_manifolds(task, raw, family, space, clearance, opts["tol"], iterations)
         moved = not torch.equal(smooth, raw)
         for coarse, refined in ((smooth, moved), (raw, False)):  # the smoothed path, else the layer samples
-            dense, chk, bad = _densify_and_check(task, target_at, coarse, space, clearance, opts, between_tol,
+            dense, chk, bad = _densify_and_check(task, held, coarse, space, clearance, opts, between_tol,
                                                  resolution, clock)
             attempt = dense.q
             if not bad:
                 return _success(dense, chk, target_at, opts, {**info, "route": "layers", "repairs": repair,
                                                                "forbidden": sorted(forbidden),
                                                                "smooth_iterations": its, "smoothed": refined}, clock,
-                                space.periodic)
+                                space.periodic, sigma), ("", None, {})
             if not moved or not set(bad) - set(dense.bad_segments):
                 break  # nothing smoothed, or only densification failed: the layer samples fail alike
         forbidden |= {(k + 1, route[k], route[k + 1]) for k in bad}
-    where = (f"no allowed route reaches layer {dead} of {len(layers)}" if dead >= 0 else
-             f"the {repair + 1} routes tried all failed (max_repairs={max_repairs})")
-    reason = (f"no route through the layers passed the checks: {where} (free samples of consecutive layers farther "
-              f"than max_jump={max_jump:g} rad apart, or {len(forbidden)} layer transitions failed densification or "
-              "the collision check; a larger max_jump, max_components or max_repairs gives the layers more routes)")
-    return failed_plan(PLANNER, reason, clock, task.n, layers[0][0], path=attempt,
-                       info={**info, "repairs": repair, "forbidden": sorted(forbidden)}, periodic=space.periodic)
+    if dead >= 0:
+        jump = (f"farther than max_jump={cover.max_jump:g} rad apart, or " if math.isfinite(cover.max_jump)
+                else "")
+        blamed = sum(1 for t, _, _ in forbidden if t == dead)
+        where = (f"no allowed route reaches {stretch(sigma, dead)} of {len(layers)} layers ({layers[dead].shape[0]} "
+                 f"free samples there; {jump}{blamed} transitions into it failed densification or the collision check)")
+    else:
+        where = f"the {repair + 1} routes tried all failed (max_repairs={cover.max_repairs})"
+        worst = max({t for t, _, _ in forbidden}, key=lambda t: sum(1 for f in forbidden if f[0] == t))
+        where += f", most often on the stretch into {stretch(sigma, worst)}"
+    jump_knob = "max_jump, " if math.isfinite(cover.max_jump) else ""
+    reason = (f"no route through the layers passed the checks: {where}; {len(forbidden)} layer transitions failed in "
+              f"all; a larger {jump_knob}max_components, max_steps or max_repairs, or a smaller step, gives the layers "
+              "more routes")
+    return None, (reason, attempt, {"repairs": repair, "forbidden": sorted(forbidden)})
 
 
 def _densify_and_check(task, target_at, coarse: Tensor, space: JointSpace, clearance: Clearance, opts: dict,
@@ -436,13 +383,17 @@ def _densify_and_check(task, target_at, coarse: Tensor, space: JointSpace, clear
     return dense, chk, bad
 
 
-def _success(dense, chk, target_at, opts: dict, info: dict, clock: StageClock, periodic: Tensor) -> ManifoldPlan:
+def _success(dense, chk, target_at, opts: dict, info: dict, clock: StageClock, periodic: Tensor,
+             sigma: Tensor | None = None) -> ManifoldPlan:
+    """The plan of a densified path that passed the checks (``sigma``: the layers' family parameters, the path's
+    parameters ``dense.s`` being layer indices; ``None``: the layers are the targets)."""
+    s = dense.s if sigma is None else index_to_parameter(sigma, dense.s)
     max_res = float(dense.residual_norm.max())
     ok = max_res <= opts["tol"] and dense.max_gap <= opts["max_gap"] + 1e-12
     reason = "" if ok else f"a waypoint's residual {max_res:.3g} exceeds tol {opts['tol']:g}"
     T = dense.q.shape[0]
     return ManifoldPlan(path=unwrap_path(dense.q, periodic), success=ok, reason=reason, max_residual=max_res,
-                        min_clearance=chk.min_clearance, timings=clock.timings, targets=target_at(dense.s),
+                        min_clearance=chk.min_clearance, timings=clock.timings, targets=target_at(s),
                         constrained=torch.ones(T, dtype=torch.bool, device=dense.q.device), max_gap=dense.max_gap,
                         max_between_residual=dense.max_between_residual, planner=PLANNER,
-                        info={**info, "s": dense.s, "rounds": dense.rounds}, periodic=periodic)
+                        info={**info, "s": s, "rounds": dense.rounds}, periodic=periodic)
