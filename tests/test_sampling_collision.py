@@ -44,6 +44,12 @@ def test_a_nan_distance_from_the_checker_is_refused_not_counted_as_a_collision()
         sample_manifold(ARM, TARGET, step=0.1, seed=0, collision=nan_elbow)
 
 
+@pytest.mark.parametrize("margin", [math.nan, math.inf])
+def test_a_margin_that_is_not_a_finite_number_is_refused(margin):
+    with pytest.raises(CollisionError, match="collision_margin must be a finite number"):
+        sample_manifold(ARM, TARGET, step=0.1, seed=0, collision=lambda q: q[:, 1] - 1.0, collision_margin=margin)
+
+
 def test_signed_distances_give_clearance_and_a_margin():
     clearance = lambda q: q[:, 1] - 1.0  # noqa: E731  (free where the elbow angle exceeds 1 rad)
     s = sample_manifold(ARM, TARGET, step=0.2, seed=0, collision=clearance, collision_margin=0.25)

@@ -13,6 +13,8 @@ Blocked stretches (runs of samples in collision) are reported in ``settings["blo
 """
 from __future__ import annotations
 
+import math
+
 from typing import Any, Callable
 
 import numpy as np
@@ -36,6 +38,8 @@ def check_collision(collision: Any, q: Tensor, margin: float = 0.0) -> tuple[Ten
     if not callable(collision):
         raise ManifoldTypeError(f"collision must be a CollisionModel or a callable q -> (B,), "
                                 f"got {type(collision).__name__}")
+    if not math.isfinite(margin):  # NaN > margin is False: every row would count as in collision
+        raise CollisionError(f"collision_margin must be a finite number of metres, got {margin!r}")
     with torch.no_grad():
         out = collision(q)
     if not isinstance(out, torch.Tensor) or out.shape != (q.shape[0],):
