@@ -219,6 +219,10 @@ def test_batching_dtype_and_world_replacement(model):
     assert torch.equal(check(q), full(q) > 0.01)
     f32 = CollisionModel.from_task(robots.load("panda"), obstacles=_world()).to(torch.float32)
     assert f32(q).dtype == torch.float32 and torch.allclose(f32(q).double(), full(q), atol=2e-4)
+    built32 = CollisionModel.from_urdf(robots.urdf_path("panda"), end_link="panda_link8", obstacles=_world(),
+                                       dtype=torch.float32)  # a float32 chain from the start (its offsets in float64)
+    assert built32(q.float()).dtype == torch.float32
+    assert torch.allclose(built32(q.float()).double(), full(q), atol=2e-4)
     W, radii = full._W, full.radii
     full.set_obstacles([Sphere([5.0, 0, 0], 0.1)])
     assert full._W is W and full.radii is radii and len(full.obstacles) == 1

@@ -3,12 +3,11 @@ import math
 
 import pytest
 import torch
+from _sampling_truth import LINKS, wrap
 
 from torch_manifold import PlanarArm
 from torch_manifold.errors import CollisionError, ManifoldTypeError
 from torch_manifold.sampling import sample_manifold
-
-from _sampling_truth import LINKS, wrap
 
 ARM = PlanarArm(LINKS)
 TARGET = torch.tensor([0.3, 0.4], dtype=torch.float64)

@@ -19,6 +19,7 @@ one rigid body), when their rigid bodies are joined by one chain joint (adjacent
 """
 from __future__ import annotations
 
+import copy
 import logging
 import math
 from collections.abc import Iterable, Mapping, Sequence
@@ -234,8 +235,9 @@ def build_robot_spheres(text: str, urdf_dir: Path | None, chain, max_overshoot: 
                 f"links {bad} are not below base_link {chain.base_link!r}; links there: {sorted(poses)}")
     wanted = [lk for lk in known if lk in poses and (links is None or lk in links)]
     shapes = collision_shapes(text, urdf_dir, package_dirs, wanted)
-    with torch.no_grad():
-        F0 = chain.joint_frames(torch.zeros(1, chain.n, dtype=torch.float64, device=chain.lower.device))[0]
+    exact = chain if chain.lower.dtype == torch.float64 else copy.deepcopy(chain).to(torch.float64)
+    with torch.no_grad():  # the link offsets C_link from the chain's frames at q = 0, in float64 whatever its dtype
+        F0 = exact.joint_frames(torch.zeros(1, chain.n, dtype=torch.float64, device=chain.lower.device))[0]
     F0 = F0.detach().cpu().to(torch.float64).numpy()
 
     names, anchors, offsets, centres, radii, owner = [], [], [], [], [], []

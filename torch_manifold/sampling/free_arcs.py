@@ -14,7 +14,6 @@ Blocked stretches (runs of samples in collision) are reported in ``settings["blo
 from __future__ import annotations
 
 import math
-
 from typing import Any, Callable
 
 import numpy as np
