@@ -44,10 +44,11 @@ def dense(path, per=10):
 # ## 1. Self-motion: hold the pose, swing the elbow
 #
 # The collision-aware sampler already splits the manifold into free arcs: the obstacle blocks a
-# stretch of it. Start and goal half a free arc apart (its rows are in path order, but on a closed loop
-# they may wrap round its first sample, where the first and last row are neighbours): the planner traces the manifold from
-# the start, routes through the free samples and densifies the route by Newton projection, so every
-# waypoint is on the manifold and consecutive ones are at most 0.05 rad apart.
+# stretch of it. Start and goal half a free arc apart (its rows are in path order, but on a closed
+# loop they may wrap round its first sample, where the first and last row are neighbours): the
+# planner traces the manifold from the start, routes through the free samples and densifies the
+# route by Newton projection, so every waypoint is on the manifold and consecutive ones are at most
+# 0.05 rad apart.
 
 # %%
 from torch_manifold.planning import plan_self_motion
