@@ -95,6 +95,22 @@ def test_obstacle_over_the_unconstrained_optimum_moves_it_and_keeps_it_free():
     assert bool(opt.success) and float(clearance(opt.q[None])[0]) > 0
     assert float(opt.value) == pytest.approx(expected, abs=1e-5)
     assert float(opt.value) <= expected + 1e-9  # the residual (1e-10) allows a hair past the boundary value
+    assert opt.iterations <= 12  # steps aimed at the boundary the clearances interpolate (halving took 28)
+
+
+def test_a_blocked_lower_maximum_stops_early():
+    """cos(2 theta) + 0.1 cos(theta) on the unit circle: maxima 1.1 at theta = 0 and 0.9 at theta = pi, the second
+    behind an obstacle. Its row cannot catch up with the first and stops instead of creeping to the obstacle."""
+    task = circles([(0.0, 0.0)])
+    centre, radius = torch.tensor([-1.0, 0.0], dtype=torch.float64), 0.3
+
+    def criterion(q):
+        return q[:, 0] ** 2 - q[:, 1] ** 2 + 0.1 * q[:, 0]
+
+    opt = optimize_on_manifold(task, torch.zeros(1, dtype=torch.float64), criterion, step=0.1,
+                               collision=lambda q: (q - centre).norm(dim=-1) - radius)
+    assert float(opt.value) == pytest.approx(1.1, abs=1e-8) and bool(opt.success)
+    assert int(opt.n_candidates) >= 2 and opt.iterations <= 4  # 11 when the blocked row creeps on
 
 
 def test_two_dimensional_manifold_through_the_frontier():
