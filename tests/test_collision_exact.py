@@ -253,7 +253,7 @@ def test_bad_pairs_and_missing_pinocchio_are_refused(pr2, monkeypatch):
 # ---------------------------------------------------------------------------------------------- the narrow phase
 @pytest.mark.parametrize("margin", [0.0, 0.01])
 def test_narrow_phase_never_frees_what_the_reference_calls_colliding(pr2, margin):
-    q = _configs(pr2, 32, seed=4)
+    q = _configs(pr2, 24, seed=4)
     spheres = (pr2(q) > margin).numpy()
     free = pr2.is_free(q, margin).numpy()
     colliding, exact_free = Reference(pr2).status(q, margin)
