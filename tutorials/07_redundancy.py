@@ -125,6 +125,8 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 root = Path.cwd() if (Path.cwd() / "benchmarks").is_dir() else Path.cwd().parent
+if not (root / "benchmarks").is_dir():
+    root = Path(tm.__file__).resolve().parents[1]  # run from elsewhere: the checkout the package is installed from
 sys.path.insert(0, str(root))
 from benchmarks import bench_redundancy as bench  # noqa: E402
 
