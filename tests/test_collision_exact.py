@@ -261,6 +261,17 @@ def test_narrow_phase_never_frees_what_the_reference_calls_colliding(pr2, margin
     assert not (spheres & ~free).any()  # the spheres' free rows stay free
     assert (free & ~spheres).sum() >= (3 if margin == 0 else 1)  # and rows in the band are freed
     assert (exact_free & ~free).sum() <= 0.05 * exact_free.sum() + 1
+    assert np.array_equal(free, _exact_decision(pr2, q, margin))  # past its band a pair is in collision
+
+
+def _exact_decision(model: CollisionModel, q: torch.Tensor, margin: float) -> np.ndarray:
+    """``(B,)`` free by exact hull distances of every pair (MeshGeometry, no sphere in the loop)."""
+    g = MeshGeometry.from_model(model).set_obstacles(model.obstacles)
+    free = g.self_distances(q, model.self_pairs).min(1) > margin
+    if model.obstacles:
+        world = [(link, o) for link in model.link_names for o in range(len(model.obstacles))]
+        free &= g.world_distances(q, world).min(1) > margin
+    return free
 
 
 def test_talos_arm_is_free_where_its_meshes_are(talos):
@@ -271,6 +282,7 @@ def test_talos_arm_is_free_where_its_meshes_are(talos):
     colliding, exact_free = Reference(talos).status(q, 0.0)
     assert int(spheres.sum()) <= 1 and free.float().mean() > 0.7
     assert not (free.numpy() & colliding).any() and (exact_free & ~free.numpy()).sum() <= 1
+    assert np.array_equal(free.numpy(), _exact_decision(talos, q, 0.0))
     ok, dist = check_collision(talos, q)  # what collision-aware sampling and the planners ask
     assert torch.equal(ok, free) and torch.equal(dist, talos(q))
     single = talos.is_free(q[int(free.nonzero()[0, 0])])
@@ -303,29 +315,29 @@ def test_point_clouds_stay_on_the_spheres_and_the_option_turns_it_off(pr2):
     point = _point_in_the_band(pr2, q0, "r_forearm_link", radius=0.001)
     ball = copy.deepcopy(pr2).set_obstacles([Sphere(point, 0.001)])
     cloud = copy.deepcopy(pr2).set_obstacles([PointCloud(point[None], 0.001)])
-    assert float(ball(q0)) < 0 and float(cloud(q0)) < 0  # the spheres touch it
+    deep = -0.5 * pr2.overshoot["r_forearm_link"]
+    assert float(ball(q0)) < deep and float(cloud(q0)) < deep  # the spheres reach it, past half their band
     assert bool(ball.is_free(q0)) and not bool(cloud.is_free(q0))  # a ball is decided exactly, a cloud is not
 
 
 def _point_in_the_band(model: CollisionModel, q: torch.Tensor, link: str, radius: float) -> np.ndarray:
-    """A point ``radius`` + 1-4 mm outside the link's hull (on a ray from its centre) that its spheres reach."""
+    """The point ``radius`` + 1 mm or more outside the link's hull (on a ray from its centre; proven by a facet
+    plane) that its spheres reach deepest, over 2000 directions."""
     (_, V), = Reference(model).posed(q)[0][link]
     hull = scipy_spatial.ConvexHull(V)
+    n, b = hull.equations[:, :3], hull.equations[:, 3]
     centre = V.mean(0)
     X = model.sphere_centres(q)[0].numpy()
     own = (model.sphere_link == model.link_names.index(link)).numpy()
-    rng = np.random.default_rng(0)
-    for _ in range(2000):
-        u = rng.standard_normal(3)
-        u /= np.linalg.norm(u)
-        n, b = hull.equations[:, :3], hull.equations[:, 3]
-        along = n @ u
-        exit_at = np.min(-(n @ centre + b)[along > 0] / along[along > 0])
-        p = centre + (exit_at + radius + 0.004) * u
-        gap = np.max(n @ p + b)  # the distance to the hull is at least the largest facet-plane gap
-        if gap > radius + 1e-3 and (np.linalg.norm(X[own] - p, axis=1) - model.radii[own].numpy()).min() < radius:
-            return p
-    raise AssertionError("no point in the band found")
+    U = np.random.default_rng(0).standard_normal((2000, 3))
+    U /= np.linalg.norm(U, axis=1, keepdims=True)
+    along = U @ n.T  # (directions, facets)
+    reach = np.where(along > 0, -(n @ centre + b) / np.where(along > 0, along, 1.0), np.inf).min(1)
+    P = centre + (reach + radius + 1.5e-3)[:, None] * U
+    gap = (P @ n.T + b).max(1)  # the distance to the hull is at least the largest facet-plane gap
+    depth = (np.linalg.norm(P[:, None] - X[own], axis=-1) - model.radii[own].numpy()).min(1) - radius
+    depth[gap <= radius + 1e-3] = np.inf
+    return P[int(np.argmin(depth))]
 
 
 def test_copies_and_float32_models_decide_the_same_way(pr2):
