@@ -18,7 +18,8 @@ Tables (each with the paper's figure or an in-run baseline beside ours):
    pose manifold's 29 at beta = 0.5, periodic): the whole ``ManifoldGP.fit``, one ``gp.query`` of a ``(1, n)`` batch
    and one ``project(gp, q[None], max_steps=1)``, on the compiled small-batch path (``backend="auto"``) against the
    torch path (``backend="torch"``) in the same run: A and B alternate, each the minimum over repeats of a loop's
-   mean (this host is shared); ``target_ms`` is issue 28's goal.
+   mean, in wall and in this thread's CPU time (``*_cpu_ms``: this host is shared); ``target_ms`` is issue 28's
+   goal.
 4. ``accuracy``: distance RMSE by true-distance band for the 3-link planar arm (links 0.3, 0.25, 0.2),
    target ``(0.1, -0.4)`` (hyper-parameter rules were tuned on another target, ``(0.35, 0.25)``), GP on the
    Newton samples at beta = 0.5 with the default rules; ground truth = distance to 2 x 20000 points of the
@@ -248,17 +249,20 @@ def latency_rows(quick: bool) -> list[dict]:
 SMALL_BATCH_TARGET_MS = {"fit": 0.10, "query B=1": 0.02, "project B=1": 0.03}
 
 
-def _min_pair_seconds(fast, reference, iters: int, repeats: int) -> tuple[float, float]:
-    """Minimum over ``repeats`` of each callable's mean over ``iters`` calls, the two alternating."""
+def _min_pair_seconds(fast, reference, iters: int, repeats: int) -> tuple[list[float], list[float]]:
+    """Minimum over ``repeats`` of each callable's mean over ``iters`` calls, the two alternating: ``[fast,
+    reference]`` wall seconds and the same in this thread's CPU seconds (what a shared host's other processes do
+    not inflate)."""
     fast(), reference()
-    best = [math.inf, math.inf]
+    wall, cpu = [math.inf, math.inf], [math.inf, math.inf]
     for _ in range(repeats):
         for k, fn in enumerate((fast, reference)):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             for _ in range(iters):
                 fn()
-            best[k] = min(best[k], (time.perf_counter() - t0) / iters)
-    return best[0], best[1]
+            wall[k] = min(wall[k], (time.perf_counter() - t0) / iters)
+            cpu[k] = min(cpu[k], (time.thread_time() - c0) / iters)
+    return wall, cpu
 
 
 def _panda_samples():
@@ -284,9 +288,10 @@ def small_batch_rows(quick: bool) -> list[dict]:
             "project B=1": (lambda: project(fast, q, max_steps=1), lambda: project(ref, q, max_steps=1)),
         }
         for op, (a, b) in ops.items():
-            t_fast, t_ref = _min_pair_seconds(a, b, iters, repeats)
-            rows.append(dict(case=case, N=fast.num_samples, op=op, compiled_ms=t_fast * 1e3, torch_ms=t_ref * 1e3,
-                             speedup=t_ref / t_fast, target_ms=SMALL_BATCH_TARGET_MS[op],
+            wall, cpu = _min_pair_seconds(a, b, iters, repeats)
+            rows.append(dict(case=case, N=fast.num_samples, op=op, compiled_ms=wall[0] * 1e3, torch_ms=wall[1] * 1e3,
+                             speedup=wall[1] / wall[0], compiled_cpu_ms=cpu[0] * 1e3, torch_cpu_ms=cpu[1] * 1e3,
+                             target_ms=SMALL_BATCH_TARGET_MS[op],
                              paper_ms=TABLE_II["panda"]["gp_ms"] if op == "fit" else IN_TEXT["projection_ms"]))
     return rows
 

@@ -148,3 +148,16 @@ def fit_dense(X, lengthscale, noise, ladder, min_pivot_sq, L, alpha):
             solve_ones(L, alpha)
             return attempt - 1
     return ladder.shape[0]
+
+
+@leaf(error_model="numpy")
+def fit_samples(Q, kind, lengthscale, second, noise, ladder, min_pivot_sq, X, center, x_sq, L, alpha, L2, alpha2):
+    """The whole exact fit of samples ``Q (N, n)`` in one call: features (:func:`features_rows`), then
+    :func:`fit_dense` at ``lengthscale`` (``L``, ``alpha``) and, where ``second > 0``, at ``second`` (``L2``
+    scratch, ``alpha2``). Returns the two jitter indices of :func:`fit_dense` (the second -1 without it)."""
+    features_rows(Q, kind, X, center, x_sq)
+    used = fit_dense(X, lengthscale, noise, ladder, min_pivot_sq, L, alpha)
+    used2 = -1
+    if second > 0.0 and used < ladder.shape[0]:
+        used2 = fit_dense(X, second, noise, ladder, min_pivot_sq, L2, alpha2)
+    return used, used2

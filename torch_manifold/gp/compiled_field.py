@@ -4,7 +4,8 @@ For the sizes a single manifold has (up to :data:`COMPILED_MAX_SAMPLES` samples)
 (up to :data:`COMPILED_MAX_BATCH` rows), a torch query costs its ~20 tensor operations' dispatch (5-10 us each on
 tiny tensors), not its arithmetic; the compiled kernels do the same sums in one call. :func:`compiled_field` turns a
 float64 CPU :class:`~torch_manifold.gp.plan.QueryPlan` into the arrays the kernels read, :func:`query_rows` answers
-a plain float64 batch with them, :func:`fit_features` and :func:`fit_exact` are the exact fit's twins.
+a plain float64 batch with them, :func:`fit_exact` (with :func:`fit_features` and :func:`spacing` for the
+median-spacing rule) is the exact fit's twin.
 
 ``backend="auto"`` (the model's default) takes this path where it serves the call: numba installed and on, a CPU
 float64 model of at most :data:`COMPILED_MAX_SAMPLES` rows, a CPU float64 ``q`` without autograd history, outside
@@ -43,7 +44,7 @@ STEP_CODES = {"mean_shift": 0, "field": 1, "gauss_newton": 2}
 PHI_ROUND_OFF = 256.0
 _features_rows = lazy_loop("torch_manifold.compiled.gp_fit", "features_rows")
 _median_spacing = lazy_loop("torch_manifold.compiled.gp_fit", "median_spacing")
-_fit_dense = lazy_loop("torch_manifold.compiled.gp_fit", "fit_dense")
+_fit_samples = lazy_loop("torch_manifold.compiled.gp_fit", "fit_samples")
 _LADDER = np.asarray(JITTER_LADDER, dtype=np.float64)
 _EPS = float(np.finfo(np.float64).eps)
 
@@ -159,18 +160,45 @@ def spacing(X: Tensor) -> float:
     return float(_median_spacing()(X.numpy(), np.empty(X.shape[0])))
 
 
-def fit_exact(X: Tensor, lengthscale: float, noise: float) -> tuple[Tensor, Tensor, float]:
-    """The compiled twin of :func:`~torch_manifold.gp.dense.fit_dense`: ``alpha (N,)``, lower factor ``L (N, N)``
-    and the jitter used (with :func:`~torch_manifold.gp.dense.cholesky_with_jitter`'s warning and error)."""
-    N = X.shape[0]
-    L, alpha = np.empty((N, N)), np.empty(N)
-    used = _fit_dense()(X.numpy(), float(lengthscale), float(noise), _LADDER, MIN_PIVOT_SQ, L, alpha)
+def _jitter(used: int) -> float:
+    """The jitter of a :func:`~torch_manifold.compiled.gp_fit.fit_dense` index, with
+    :func:`~torch_manifold.gp.dense.cholesky_with_jitter`'s warning and error."""
     if used >= len(JITTER_LADDER):
         raise RuntimeError(f"Cholesky of K failed even with jitter {JITTER_LADDER[-1]:g}; increase the noise")
-    jitter = 0.0 if used < 0 else JITTER_LADDER[used]
-    if used >= 0:
-        jitter_warning("K", jitter, stacklevel=4)
-    return torch.from_numpy(alpha), torch.from_numpy(L), jitter
+    if used < 0:
+        return 0.0
+    jitter_warning("K", JITTER_LADDER[used], stacklevel=5)
+    return JITTER_LADDER[used]
+
+
+class CompiledFit(NamedTuple):
+    """The exact fit's arrays (as tensors): centred features ``X (N, D)``, ``center (D,)``, ``x_sq (N,)``, the
+    lower factor ``L (N, N)``, ``alpha (N,)``, ``alpha2 (N,)`` (``(0,)`` single-scale) and the jitter used."""
+
+    X: Tensor
+    center: Tensor
+    x_sq: Tensor
+    L: Tensor
+    alpha: Tensor
+    alpha2: Tensor
+    jitter: float
+
+
+def fit_exact(kernel: SEKernel, q: Tensor, lengthscale: float, second: float | None, noise: float) -> CompiledFit:
+    """The compiled twin of the torch exact fit of CPU float64 samples ``q (N, n)``: features, then
+    :func:`~torch_manifold.gp.dense.fit_dense` at ``lengthscale`` and, two-scale, at ``second`` (one call)."""
+    N, D = q.shape[0], kernel.feature_dim
+    X, center, x_sq, L, alpha = np.empty((N, D)), np.empty(D), np.empty(N), np.empty((N, N)), np.empty(N)
+    two = second is not None
+    L2, alpha2 = (np.empty((N, N)), np.empty(N)) if two else (np.empty((0, 0)), np.empty(0))
+    l2 = 0.0 if second is None else float(second)
+    used, used2 = _fit_samples()(np.ascontiguousarray(q.numpy()), joint_kinds(kernel), float(lengthscale), l2,
+                                 float(noise), _LADDER, MIN_PIVOT_SQ, X, center, x_sq, L, alpha, L2, alpha2)
+    jitter = _jitter(used)
+    if two:
+        _jitter(used2)
+    return CompiledFit(torch.from_numpy(X), torch.from_numpy(center), torch.from_numpy(x_sq), torch.from_numpy(L),
+                       torch.from_numpy(alpha), torch.from_numpy(alpha2), jitter)
 
 
 def iterate_projection(cf: CompiledField, q: Tensor, method: str, max_steps: int, tol: float,

@@ -210,14 +210,15 @@ def fit_compiled(
     noise: float, keep_factor: bool,
 ) -> tuple[float, float, FitResult]:
     """``(l, l_2 / l, the exact fit)`` of CPU float64 samples through the compiled kernels (the caller checked
-    :func:`~torch_manifold.gp.compiled_field.fits`): features, the length-scale rule (the median spacing where
-    neither ``lengthscale`` nor a step is given), one or two dense fits."""
-    X, center, x_sq = compiled_field.fit_features(kernel, data.q)
-    step = data.step
+    :func:`~torch_manifold.gp.compiled_field.fits`): the length-scale rule (reading the features' median spacing only
+    where neither ``lengthscale`` nor a step is given), then features and one or two dense fits in one call."""
+    step, points = data.step, data.q  # points: read by the rule only without a step
     if step is None and lengthscale is None:
-        step = compiled_field.spacing(X)
-    l, ratio = choose_hyper_parameters(kernel, X, step, lengthscale, scale_ratio, two_scale)
-    alpha, L, jitter = compiled_field.fit_exact(X, l, noise)
-    alpha2 = compiled_field.fit_exact(X, l * ratio, noise)[0] if two_scale else _no_rows(X)
-    L = L if keep_factor else _no_factor(X)
-    return l, ratio, FitResult(X, center, alpha, L, jitter, alpha2, _no_rows(X, torch.long), "exact", {}, x_sq)
+        points = compiled_field.fit_features(kernel, data.q)[0]
+        step = compiled_field.spacing(points)
+    l, ratio = choose_hyper_parameters(kernel, points, step, lengthscale, scale_ratio, two_scale)
+    fit = compiled_field.fit_exact(kernel, data.q, l, l * ratio if two_scale else None, noise)
+    L = fit.L if keep_factor else _no_factor(fit.X)
+    result = FitResult(fit.X, fit.center, fit.alpha, L, fit.jitter, fit.alpha2, _no_rows(fit.X, torch.long), "exact",
+                       {}, fit.x_sq)
+    return l, ratio, result

@@ -98,11 +98,13 @@ class SEKernel(nn.Module):
         buffers["lengthscale"] = small_tensor(l, np.float64)
         buffers["periodic"] = mask
         buffers["wrap"] = small_tensor(mode == "wrap", np.bool_)
-        self._update_index()
+        self._update_index(mask.tolist(), mode == "wrap")
 
-    def _update_index(self) -> None:
-        flags = self.periodic.tolist()
-        wrap = bool(self.wrap) and any(flags)
+    def _update_index(self, flags: list[bool] | None = None, wrap: bool | None = None) -> None:
+        """The column lists and index buffers of the feature map, from the ``periodic`` and ``wrap`` buffers (or
+        their values, passed by the constructor)."""
+        flags = self.periodic.tolist() if flags is None else flags
+        wrap = (bool(self.wrap) if wrap is None else wrap) and any(flags)
         if wrap:  # wrapped angles are the features: no cos/sin columns
             free, per = list(range(len(flags))), []
         else:
@@ -112,7 +114,7 @@ class SEKernel(nn.Module):
         inverse = [0] * len(order)
         for position, joint in enumerate(order):
             inverse[joint] = position
-        dev = self.periodic.device
+        dev = self._buffers["periodic"].device  # type: ignore[union-attr]
         # feature columns [free, cos(periodic), sin(periodic)] back to joint order (non-persistent: follows .to())
         for name, index in (("_free_index", free), ("_periodic_index", per), ("_joint_order", inverse)):
             self._buffers[name] = small_tensor(index, np.int64, dev)
