@@ -274,6 +274,18 @@ def _exact_decision(model: CollisionModel, q: torch.Tensor, margin: float) -> np
     return free
 
 
+def test_a_self_pair_deep_in_its_band_is_decided_exactly(pr2):
+    # PR2's base and right elbow: spheres 57 mm into each other, the hulls 12.6 mm apart (band 90 mm)
+    model = copy.deepcopy(pr2).set_obstacles([])
+    q = _configs(model, 200, seed=0)[176:177]
+    pair = model.self_pairs.index(("base_link", "r_elbow_flex_link"))
+    spheres, _ = model.narrow_phase.pair_clearances(model, q)
+    band = model.overshoot["base_link"] + model.overshoot["r_elbow_flex_link"]
+    colliding, free = Reference(model).status(q, 0.0)
+    assert float(spheres[0, pair]) < -0.5 * band and free.all() and not colliding.any()
+    assert bool(model.is_free(q).all())
+
+
 def test_talos_arm_is_free_where_its_meshes_are(talos):
     # the spheres put arm_left_3_link / arm_left_5_link in contact wherever the arm folds: nothing is free
     q = _configs(talos, 16, seed=5)
