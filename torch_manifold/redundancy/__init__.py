@@ -7,11 +7,14 @@
   (:mod:`.criterion`);
 * :func:`optimize_on_manifold` (:mod:`.optimize`): trace every component, the local maxima of each
   (:mod:`.candidates`), projected gradient ascent on the manifold with the shared solver (:mod:`.ascent`,
-  :mod:`.tangent`), the best returned as a :class:`ManifoldOptimum` (:mod:`.optimum`) with the best of each component.
+  :mod:`.tangent`), the best returned as a :class:`ManifoldOptimum` (:mod:`.optimum`) with the best of each component;
+* :class:`ValueField` (:mod:`.field`): a criterion's values over the samples as a smooth field (value, gradient,
+  variance), for planners.
 """
 from .ascent import AscentSettings
 from .clearance import Clearance
 from .criterion import CallableCriterion, Criterion, Minimum, WeightedSum, as_criterion, evaluate, value_and_gradient
+from .field import ValueField, ValueQuery
 from .jacobian import task_jacobian
 from .manipulability import InverseCondition, Manipulability
 from .margin import JointLimitMargin
@@ -24,4 +27,5 @@ __all__ = [
     "Criterion", "CallableCriterion", "WeightedSum", "Minimum", "as_criterion", "evaluate", "value_and_gradient",
     "Manipulability", "InverseCondition", "JointLimitMargin", "Clearance", "PostureDistance", "task_jacobian",
     "optimize_on_manifold", "ManifoldOptimum", "AscentSettings", "project_to_null", "tangent_gradient",
+    "ValueField", "ValueQuery",
 ]
