@@ -27,7 +27,12 @@ and at interior points every 0.01 rad; joint limits; joint-space length. ``valid
 no penetration by the reference, inside the limits, and (constrained planners) residual <= 1e-4 along the
 whole path.
 
-Usage: ``python benchmarks/bench_planning.py [--quick] [--problems N] [--no-peer]``
+Completeness (``--truth``, task-path problems): each problem's feasibility by an independent tracer of its layers
+(:mod:`benchmarks.planning_truth`: pinocchio kinematics, its own Newton and predictor-corrector, forward reachability
+through layers at every quarter of a family segment). A problem is feasible only when the truth's witness path passes
+the checks above; "valid on feasible" is the share of those a planner solved with a valid path, beside the raw rates.
+
+Usage: ``python benchmarks/bench_planning.py [--quick] [--problems N] [--no-peer] [--kinds task_path] [--truth]``
 """
 from __future__ import annotations
 
@@ -57,6 +62,15 @@ LINKS_NEAR = ("panda_link3", "panda_link4", "panda_link5", "panda_link6", "panda
 # ---------------------------------------------------------------------------- problem generation
 class World:
     """The task, a self-collision-only model (problem generation) and a model per problem."""
+
+    _shared: World | None = None
+
+    @classmethod
+    def shared(cls) -> World:
+        """One world per process (the truth's checker needs the task, not a fresh model)."""
+        if cls._shared is None:
+            cls._shared = cls()
+        return cls._shared
 
     def __init__(self) -> None:
         self.task = robots.load("panda", kind="pose")
@@ -338,20 +352,45 @@ def _row(kind: str, planner: str, index: int, success: bool, seconds: float, che
             "note": note, **checks, **extra}
 
 
-def problem_rows(world: World, problem: dict, index: int, peer: bool) -> list[dict]:
-    """Rows of one problem: ours, then the peer's."""
+def feasibility(problem: dict) -> dict:
+    """The independent truth of a task-path problem (:mod:`benchmarks.planning_truth`): ``feasible`` is True only when
+    its witness path passes this module's checker (exact clearance >= 0, limits, distance to the task path <=
+    BETWEEN_TOL), False when the truth is blocked (``blocked_s``: the family parameter of the first layer it could not
+    reach); ``None`` for the other kinds (no truth yet) or a witness the checker refused."""
+    if problem["kind"] != "task_path":
+        return {"feasible": None}
+    from benchmarks import planning_truth as truth
+
+    model = problem["model"]
+    t0 = time.perf_counter()
+    verdict = truth.task_path_truth(problem["targets"].numpy(), problem["start"].numpy(),
+                                    lambda q: model.is_free(torch.as_tensor(q)).numpy())
+    out = {"truth_s": time.perf_counter() - t0, "blocked_s": verdict.blocked_s}
+    if not verdict.feasible:
+        return {**out, "feasible": False}
+    checker = Checker(World.shared(), model)
+    w = verdict.witness
+    ok = (checker.clearance(w) >= 0.0 and checker.limits_ok(w)
+          and float(_distance_to_task_path(checker, w, problem["targets"]).max()) <= BETWEEN_TOL)
+    return {**out, "feasible": True if ok else None}
+
+
+def problem_rows(world: World, problem: dict, index: int, peer: bool, truth: bool = False) -> list[dict]:
+    """Rows of one problem: ours, then the peer's (each with the problem's independent feasibility when ``truth``)."""
     checker = Checker(world, problem["model"])
+    known = feasibility(problem) if truth else {"feasible": None}
     plan, seconds, extra = _ours(world, problem)
     path = plan.path.detach().numpy()
     targets = plan.targets if problem["kind"] == "task_path" else None
     rows = [_row(problem["kind"], "ours", index, plan.success, seconds, check_plan(checker, problem, path, targets),
-                 plan.reason, own_min_clearance=plan.min_clearance, **extra)]
+                 plan.reason, own_min_clearance=plan.min_clearance, coverage=plan.info.get("coverage"), **extra,
+                 **known)]
     if peer:
         from benchmarks.planning_peer import build_planning_scene
 
         res = _peer(build_planning_scene(problem["model"]), problem)
         rows.append(_row(problem["kind"], "drake", index, res.success, res.seconds,
-                         check_plan(checker, problem, res.path), res.status))
+                         check_plan(checker, problem, res.path), res.status, **known))
     return rows
 
 
@@ -370,6 +409,8 @@ def summary_rows(rows: list[dict]) -> list[dict]:
                 continue
             ok = [r for r in mine if r["success"]]
             times = [r["seconds"] for r in mine]
+            judged = [r for r in mine if r.get("feasible") is not None]
+            feasible = [r for r in judged if r["feasible"]]
             fin = lambda key, ok=ok: [r[key] for r in ok if not math.isnan(r[key])]  # noqa: E731
             out.append({"table": "planning_summary", "problem": kind, "planner": planner, "problems": len(mine),
                         "success_rate": len(ok) / len(mine), "valid_rate": sum(r["valid"] for r in mine) / len(mine),
@@ -380,12 +421,15 @@ def summary_rows(rows: list[dict]) -> list[dict]:
                         "collisions": sum(r["collision"] for r in ok),
                         "median_length": statistics.median([r["length"] for r in ok]) if ok else math.nan,
                         "median_prepare_s": statistics.median([r["prepare_s"] for r in mine]) if "prepare_s" in mine[0]
+                        else math.nan,
+                        "judged": len(judged), "feasible": len(feasible),
+                        "valid_on_feasible": (sum(r["valid"] for r in feasible) / len(feasible)) if feasible
                         else math.nan})
     return out
 
 
 def run(quick: bool = False, problems: int | None = None, peer: bool = True, seed: int = 0,
-        task_path_points: int | None = None) -> list[dict]:
+        task_path_points: int | None = None, kinds: tuple[str, ...] = KINDS, truth: bool = False) -> list[dict]:
     """Rows ``{table: "planning", ...}`` per problem and planner, ``{table: "planning_summary", ...}`` per kind
     and planner, and one ``{table: "planning_peers", peer, status}`` row on OMPL (module docstring).
 
@@ -399,6 +443,8 @@ def run(quick: bool = False, problems: int | None = None, peer: bool = True, see
     rows: list[dict] = []
     try:
         for k, kind in enumerate(KINDS):
+            if kind not in kinds:
+                continue
             rng = np.random.default_rng(seed + 1000 * k)
             for i in range(problems):
                 if kind == "self_motion":
@@ -407,7 +453,7 @@ def run(quick: bool = False, problems: int | None = None, peer: bool = True, see
                     problem = task_path_problem(world, rng, count)
                 else:
                     problem = to_manifold_problem(world, rng)
-                rows += problem_rows(world, problem, i, peer)
+                rows += problem_rows(world, problem, i, peer, truth)
     finally:
         torch.set_num_threads(threads)
     rows += summary_rows(rows)
@@ -421,12 +467,16 @@ def run(quick: bool = False, problems: int | None = None, peer: bool = True, see
 def table(rows: list[dict]) -> str:
     """Markdown: the summary per kind and planner, ratios of the peer's median time to ours, the OMPL note."""
     summ = [r for r in rows if r.get("table") == "planning_summary"]
-    lines = ["| problem | planner | problems | success | valid | median s | p90 s | max residual (waypoints) "
-             "| max residual (between) | min clearance (m, Drake) | collisions | median length (rad) |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| problem | planner | problems | success | valid | feasible (truth) | valid on feasible | median s "
+             "| p90 s | max residual (waypoints) | max residual (between) | min clearance (m, Drake) | collisions "
+             "| median length (rad) |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in summ:
+        truth = ((f"{r['feasible']} of {r['judged']}", f"{r['valid_on_feasible']:.0%}") if r.get("judged")
+                 else ("-", "-"))
         lines.append(f"| {r['problem']} | {r['planner']} | {r['problems']} | {r['success_rate']:.0%} | "
-                     f"{r['valid_rate']:.0%} | {r['median_s']:.3f} | {r['p90_s']:.3f} | {r['max_residual']:.1e} | "
+                     f"{r['valid_rate']:.0%} | {truth[0]} | {truth[1]} | {r['median_s']:.3f} | {r['p90_s']:.3f} | "
+                     f"{r['max_residual']:.1e} | "
                      f"{r['max_between']:.1e} | {r['min_clearance']:.4f} | {r['collisions']} | "
                      f"{r['median_length']:.2f} |")
     ratios = []
@@ -451,9 +501,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--problems", type=int, default=None, help="problems per kind (default 2 quick, 50 full)")
     parser.add_argument("--no-peer", action="store_true", help="skip Drake")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--kinds", default=",".join(KINDS), help="problem kinds to run, comma-separated")
+    parser.add_argument("--truth", action="store_true",
+                        help="independent feasibility of each task-path problem (benchmarks/planning_truth.py; "
+                             "10-70 s a problem on a loaded 2-core host)")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
-    rows = run(quick=args.quick, problems=args.problems, peer=not args.no_peer, seed=args.seed)
+    rows = run(quick=args.quick, problems=args.problems, peer=not args.no_peer, seed=args.seed,
+               kinds=tuple(args.kinds.split(",")), truth=args.truth)
     print(f"Planning on the Panda, torch {torch.__version__}, one thread, {time.perf_counter() - t0:.0f} s")
     print(table(rows))
 
