@@ -199,3 +199,61 @@ def test_compiled_projection_iteration_equals_the_torch_loop(case, method, max_s
         assert torch.equal(run.field_converged, ref.field_converged)
         verdict = RowVerdict(run.field_converged, run.near, run.on, run.moving, run.stalled)
         assert torch.equal(verdict.codes(), ref.status_code)
+
+
+_LEAF_SCRIPT = """
+import gc, json, torch
+from numba.core import types
+from numba.core.runtime import rtsys
+from torch_manifold import ManifoldGP
+from torch_manifold.jit import LEAVES
+from torch_manifold.projection import project
+
+t = torch.linspace(0.0, 4.0, 30, dtype=torch.float64)
+X = torch.stack((torch.cos(t), torch.sin(t), 0.3 * t), -1)
+
+def work():
+    for kw in ({"periodic": False}, {"periodic": True, "distance": "two_scale"}):
+        gp = ManifoldGP.fit(X, **kw)
+        ManifoldGP.fit(X[:20], **kw)  # no step, no length-scale: the median-spacing rule
+        gp.query(X[3] + 0.1), gp.query(X[:5] + 0.1)
+        for method in ("mean_shift", "field", "gauss_newton"):
+            project(gp, X[:4] + 0.2, max_steps=3, method=method, max_step_length=0.05)
+            gp.iterate_projection(X[:4] + 0.2, method, 3, 1e-6, None)
+
+def outstanding():
+    gc.collect()
+    s = rtsys.get_allocation_stats()
+    return [s.alloc - s.free, s.mi_alloc - s.mi_free]
+
+def arrays_in(t):
+    return isinstance(t, types.Array) or (isinstance(t, types.BaseTuple) and any(arrays_in(x) for x in t.types))
+
+work()
+before = outstanding()
+for _ in range(3):
+    work()
+gp_leaves = {d.py_func.__qualname__: [arrays_in(s.return_type) for s in d.nopython_signatures]
+             for d in LEAVES if d.py_func.__module__.startswith("torch_manifold.compiled.")}
+print(json.dumps({"before": before, "after": outstanding(), "leaves": gp_leaves}))
+"""
+
+
+def test_the_gp_kernels_are_leaves_that_return_no_array_and_leak_nothing(tmp_path):
+    """The GP kernels are built without reference counting (:func:`torch_manifold.jit.leaf`): none may hand back
+    an array, and numba's allocation counts balance over repeated fits, queries and projections (a fresh process and
+    cache, so every kernel is compiled there and its signatures can be read)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path), NUMBA_NRT_STATS="1")
+    out = subprocess.run([sys.executable, "-c", _LEAF_SCRIPT], capture_output=True, text=True, env=env, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    report = json.loads(out.stdout.strip().splitlines()[-1])
+    leaves = report["leaves"]
+    assert {"field_rows", "project_rows", "fit_samples", "median_spacing", "field_row"} <= set(leaves)
+    assert all(sigs for sigs in leaves.values()), leaves  # every kernel ran
+    assert not any(any(sigs) for sigs in leaves.values())
+    assert report["after"] == report["before"]
