@@ -152,7 +152,46 @@ def test_a_large_point_cloud_query_is_bounded_by_the_chunk_not_the_batch(panda):
     assert torch.equal(m.is_free(q, 0.0), d > 0.0)
 
 
-@pytest.mark.skipif(not os.access("/proc/self/clear_refs", os.W_OK), reason="needs Linux's peak-RSS reset")
+_SMOOTH_GRADIENT_PEAK = """
+import sys, torch
+from torch_manifold import robots
+from torch_manifold.collision import CollisionModel, PointCloud
+from torch_manifold.collision import model as model_module
+model_module.CHUNK_ELEMENTS = 1 << 18  # two configurations a chunk at this cloud's size
+g = torch.Generator().manual_seed(5)
+pts = torch.rand(6000, 3, generator=g, dtype=torch.float64) * torch.tensor([1.2, 1.2, 0.6]) \\
+    + torch.tensor([-0.6, -0.6, 0.9])
+task = robots.load("panda")
+m = CollisionModel.from_task(task, obstacles=[PointCloud(pts, 0.01)], self_collision=False,
+                             narrow_phase=False).float()
+q = (task.lower + (task.upper - task.lower) * torch.rand(16, 7, generator=g, dtype=torch.float64)).float()
+def peak():
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmHWM")) / 1024
+m.smooth_distance_and_gradient(q[:2], 0.01)
+with open("/proc/self/clear_refs", "w") as f:
+    f.write("5")
+start = peak()
+if sys.argv[1] == "chunked":
+    m.smooth_distance_and_gradient(q, 0.01)
+else:
+    x = q.clone().requires_grad_(True)
+    torch.autograd.grad(m(x, smooth=0.01).sum(), x)
+print(peak() - start)
+"""
+
+
+def _smooth_gradient_peak_mb(mode: str) -> float:
+    """Peak-RSS growth (MB) of one smooth clearance-and-gradient query in a fresh process: a long test process
+    reuses the memory it freed earlier, so its peak says little about one call."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _SMOOTH_GRADIENT_PEAK, mode], capture_output=True, text=True,
+                         timeout=300, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def test_the_autograd_smooth_gradient_holds_one_chunk_graph_at_a_time(panda, monkeypatch):
     """smooth_distance_and_gradient outside the compiled loop (float32 here) runs one autograd pass per chunk: the
     same values and gradients as one pass over the whole batch, whose graph holds every chunk's pair distances."""
@@ -164,15 +203,13 @@ def test_the_autograd_smooth_gradient_holds_one_chunk_graph_at_a_time(panda, mon
                                  narrow_phase=False).float()
     q = _configs(16, seed=6).float()
     assert m._rows_per_chunk() <= 2
-    m.smooth_distance_and_gradient(q[:2], 0.01)
-    start = _reset_peak()
     c, grad = m.smooth_distance_and_gradient(q, 0.01)
-    chunked = _peak_rss_mb() - start
     x = q.clone().requires_grad_(True)
-    start = _reset_peak()
     whole = m(x, smooth=0.01)
     (ref,) = torch.autograd.grad(whole.sum(), x)
-    one_pass = _peak_rss_mb() - start
     assert torch.allclose(c, whole.detach()) and torch.allclose(grad, ref, atol=1e-5)
+    if not os.access("/proc/self/clear_refs", os.W_OK):
+        pytest.skip("the memory half needs Linux's peak-RSS reset")
+    chunked, one_pass = _smooth_gradient_peak_mb("chunked"), _smooth_gradient_peak_mb("one_pass")
     print(f"peak grew {chunked:.0f} MB chunked, {one_pass:.0f} MB in one pass")
     assert chunked < 0.35 * one_pass, (chunked, one_pass)
