@@ -7,7 +7,6 @@ References: the joint limits come from the URDF through yourdfpy; clearances aga
 """
 from __future__ import annotations
 
-import math
 import os
 
 import pytest
