@@ -82,6 +82,24 @@ def test_compiled_queries_equal_the_torch_path(case, distance):
     torch.testing.assert_close(gp.gradient(q), gp.query(q).gradient, rtol=0, atol=0)
 
 
+@pytest.mark.parametrize("case", list(CASES))
+def test_compiled_variance_equals_the_torch_path(case):
+    X = _samples(case)
+    gp = ManifoldGP.fit(X, lengthscale=0.3, **CASES[case])
+    q = _queries(X, 30, seed=8, radius=0.4)
+    q[:2] += 5.0  # far: the prior variance 1
+    q[2] = X[5]  # on a sample: about the noise
+    fast = gp.variance(q)
+    gp.backend = "torch"
+    ref = gp.variance(q)
+    torch.testing.assert_close(fast, ref, rtol=0, atol=1e-12)
+    assert float(ref.max()) > 0.99 and float(ref.min()) < 1e-3  # far rows and rows on the manifold
+    gp.backend = "auto"
+    torch.testing.assert_close(gp.variance(q[5]), ref[5], rtol=0, atol=1e-12)
+    with pytest.raises(ManifoldError, match="neighbours"):
+        gp.variance(q, neighbours=0)
+
+
 @pytest.mark.parametrize("distance", ["paper", "two_scale"])
 @pytest.mark.parametrize("case", ["euclidean", "chordal", "mixed"])
 def test_compiled_fit_equals_the_torch_fit(case, distance):
@@ -216,7 +234,7 @@ def work():
     for kw in ({"periodic": False}, {"periodic": True, "distance": "two_scale"}):
         gp = ManifoldGP.fit(X, **kw)
         ManifoldGP.fit(X[:20], **kw)  # no step, no length-scale: the median-spacing rule
-        gp.query(X[3] + 0.1), gp.query(X[:5] + 0.1)
+        gp.query(X[3] + 0.1), gp.query(X[:5] + 0.1), gp.variance(X[:5] + 0.1)
         for method in ("mean_shift", "field", "gauss_newton"):
             project(gp, X[:4] + 0.2, max_steps=3, method=method, max_step_length=0.05)
             gp.iterate_projection(X[:4] + 0.2, method, 3, 1e-6, None)
@@ -253,7 +271,7 @@ def test_the_gp_kernels_are_leaves_that_return_no_array_and_leak_nothing(tmp_pat
     assert out.returncode == 0, out.stderr[-3000:]
     report = json.loads(out.stdout.strip().splitlines()[-1])
     leaves = report["leaves"]
-    assert {"field_rows", "project_rows", "fit_samples", "median_spacing", "field_row"} <= set(leaves)
+    assert {"field_rows", "project_rows", "fit_samples", "median_spacing", "variance_rows"} <= set(leaves)
     assert all(sigs for sigs in leaves.values()), leaves  # every kernel ran
     assert not any(any(sigs) for sigs in leaves.values())
     assert report["after"] == report["before"]

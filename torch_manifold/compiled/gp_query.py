@@ -152,3 +152,32 @@ def field_rows(Q, kind, center, bound, Xs, bias, alpha, il2, Xs2, bias2, alpha2,
         phi[b], distance[b] = field_row(Q[b], kind, center, bound, Xs, bias, alpha, il2, Xs2, bias2, alpha2, il2_2,
                                         arg_min, rule, e, ge, g2, slopes, gradient[b], distance_gradient[b])
     return True
+
+
+@leaf(error_model="numpy")
+def variance_rows(Q, kind, center, bound, X, il2, L, scratch, out):
+    """Posterior variance ``max(0, 1 - k^T K^{-1} k)`` of ``phi`` at ``Q (B, n)`` through the lower Cholesky factor
+    ``L (N, N)`` of the exact fit (``k_i = exp(-|e - x_i|^2 il2 / 2)`` at the centred, clamped features ``e``), written
+    to ``out (B,)``; False (nothing written) where ``Q`` holds NaN or inf. ``scratch (D + N,)``."""
+    B, n = Q.shape
+    D, N = center.shape[0], X.shape[0]
+    for b in range(B):
+        for j in range(n):
+            if not math.isfinite(Q[b, j]):
+                return False
+    e, v = scratch[:D], scratch[D:D + N]
+    for b in range(B):
+        features_row(Q[b], kind, center, bound, e)
+        total = 0.0
+        for i in range(N):
+            d2 = 0.0
+            for c in range(D):
+                t = e[c] - X[i, c]
+                d2 += t * t
+            acc = math.exp(-0.5 * il2 * d2)
+            for k in range(i):
+                acc -= L[i, k] * v[k]
+            v[i] = acc / L[i, i]
+            total += v[i] * v[i]
+        out[b] = 1.0 - total if total < 1.0 else 0.0
+    return True

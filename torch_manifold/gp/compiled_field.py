@@ -38,6 +38,7 @@ BACKENDS = ("auto", "torch")
 
 _field_rows = lazy_loop("torch_manifold.compiled.gp_query", "field_rows")
 _project_rows = lazy_loop("torch_manifold.compiled.gp_project", "project_rows")
+_variance_rows = lazy_loop("torch_manifold.compiled.gp_query", "variance_rows")
 #: the steps of :mod:`torch_manifold.projection.step` by their codes in :mod:`torch_manifold.compiled.gp_project`
 STEP_CODES = {"mean_shift": 0, "field": 1, "gauss_newton": 2}
 #: :data:`torch_manifold.projection.iterate.PHI_ROUND_OFF` (mean-shift's progress test), in float64 eps
@@ -60,8 +61,9 @@ class CompiledField(NamedTuple):
     """The arrays :func:`~torch_manifold.compiled.gp_query.field_rows` reads (float64, C-contiguous): ``kind (n,)``
     per joint (0 Euclidean, 1 chordal, 2 wrapped), ``center (D,)``, the feature clamp ``bound``, per field
     ``Xs (N, D) = X / l^2``, ``bias (N,) = -|x|^2 / (2 l^2)``, ``alpha (N,)``, ``il2 = 1 / l^2`` (the second field's
-    ``Xs2, bias2, alpha2`` have 0 rows single-scale), ``arg_min``, the inversion's ``rule (7,)`` and the kernel's
-    ``lengthscale`` (the mean-shift step's)."""
+    ``Xs2, bias2, alpha2`` have 0 rows single-scale), ``arg_min``, the inversion's ``rule (7,)``, the kernel's
+    ``lengthscale`` (the mean-shift step's), and for the exact variance the features ``X (N, D)`` and the fit's
+    lower factor ``L (N, N)`` (``(0, 0)`` without one, or in wrap mode)."""
 
     kind: np.ndarray
     center: np.ndarray
@@ -77,6 +79,8 @@ class CompiledField(NamedTuple):
     arg_min: float
     rule: np.ndarray
     lengthscale: float
+    X: np.ndarray
+    L: np.ndarray
 
 
 def joint_kinds(kernel: SEKernel) -> np.ndarray:
@@ -89,13 +93,15 @@ def joint_kinds(kernel: SEKernel) -> np.ndarray:
     return kinds
 
 
-def compiled_field(plan: object) -> CompiledField | None:
-    """The compiled twin's arrays of a float64 CPU :class:`~torch_manifold.gp.plan.QueryPlan` (``None`` where the
-    plan is not one, or has more than :data:`COMPILED_MAX_SAMPLES` rows, or numba is off)."""
+def compiled_field(plan: object, L: Tensor) -> CompiledField | None:
+    """The compiled twin's arrays of a float64 CPU :class:`~torch_manifold.gp.plan.QueryPlan` and the model's factor
+    ``L`` (``None`` where the plan is not one, or has more than :data:`COMPILED_MAX_SAMPLES` rows, or numba is
+    off)."""
     c, c2 = plan.c, plan.c2  # type: ignore[attr-defined]
     if c.X.dtype != torch.float64 or not c.X.is_cpu or c.X.shape[0] > COMPILED_MAX_SAMPLES or not numba_available():
         return None
     none = np.zeros((0, c.X.shape[1]))
+    factor = L.numpy().copy() if L.shape[0] == c.X.shape[0] else np.zeros((0, 0))  # no factor, or images
     rule = plan.rule  # type: ignore[attr-defined]
     two = rule.floor2 is not None
     values = [rule.cap, rule.scale, 0.5 * rule.floor, rule.floor2 if two else 0.0, 2.0 * rule.scale, -rule.scale,
@@ -105,7 +111,8 @@ def compiled_field(plan: object) -> CompiledField | None:
         c.Xs.numpy().copy(), c.bias.numpy().copy(), c.alpha.numpy().copy(), float(c.il2),
         none if c2 is None else c2.Xs.numpy().copy(), none[:, 0] if c2 is None else c2.bias.numpy().copy(),
         none[:, 0] if c2 is None else c2.alpha.numpy().copy(), 0.0 if c2 is None else float(c2.il2),
-        float(c.arg_min), np.asarray(values, dtype=np.float64), float(plan.kernel.lengthscale))  # type: ignore[attr-defined]
+        float(c.arg_min), np.asarray(values, dtype=np.float64), float(plan.kernel.lengthscale),  # type: ignore[attr-defined]
+        c.X.numpy().copy(), factor)
 
 
 def serves(q: object) -> bool:
@@ -249,3 +256,24 @@ def compiled_iteration(gp: Any, q: Tensor, method: str, max_steps: int, tol: flo
         return None
     cf = gp._plan(torch.float64, q.device).compiled
     return None if cf is None else iterate_projection(cf, q, method, max_steps, tol, max_step_length)
+
+
+def compiled_variance(gp: Any, q: Any, neighbours: int) -> Tensor | None:
+    """The exact posterior variance ``(B,)`` (or 0-d for ``(n,)``) of a model ``gp`` at ``q`` through the compiled
+    kernel where it serves (as :func:`compiled_answer`, and the fit kept its factor), else None."""
+    if neighbours < 1:
+        raise ManifoldError(f"neighbours must be >= 1, got {neighbours!r}")
+    if type(q) is not torch.Tensor or not serves(q):
+        return None
+    cf = gp._plan(torch.float64, q.device).compiled
+    if cf is None or cf.L.shape[0] == 0:
+        return None
+    if q.shape[-1] != gp.n:
+        raise ManifoldError(f"q must have {gp.n} columns (configuration dimension), got shape {tuple(q.shape)}")
+    x = q.numpy()
+    rows = np.ascontiguousarray(x.reshape(1, -1) if x.ndim == 1 else x)
+    out = np.empty(rows.shape[0])
+    if not _variance_rows()(rows, cf.kind, cf.center, cf.bound, cf.X, cf.il2, cf.L,
+                            np.empty(cf.center.shape[0] + cf.X.shape[0]), out):
+        raise ManifoldError("q contains NaN or inf")
+    return torch.from_numpy(out.reshape(()) if x.ndim == 1 else out)

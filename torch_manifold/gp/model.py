@@ -21,16 +21,16 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..errors import ManifoldError, NotFittedError
+from ..errors import ManifoldError
 from ..field import FieldIteration, FieldQuery
 from ..validation import as_batch, check_positive
 from . import diagnostics
-from .compiled_field import check_backend, compiled_answer, compiled_iteration, fits
+from .compiled_field import check_backend, compiled_answer, compiled_iteration, compiled_variance, fits
 from .evaluation import transforms_active
 from .fitting import FitResult, choose_hyper_parameters, fit_arrays, fit_compiled, read_samples
 from .hyper import DEFAULT_NOISE, checked_hyper_parameters
 from .kernels import SEKernel, small_tensor
-from .plan import LOCAL_QUERY_MIN_SAMPLES, QueryPlan, build_plan, compute_dtype
+from .plan import LOCAL_QUERY_MIN_SAMPLES, QueryPlan, cached_plan, compute_dtype
 from .state import StateDictMixin
 from .torch_query import centred_features, field_answer, phi_and_gradient, single_query
 
@@ -271,22 +271,8 @@ class ManifoldGP(StateDictMixin, nn.Module):
 
     # ------------------------------------------------------------------ internals
     def _plan(self, dtype: torch.dtype, device: torch.device) -> QueryPlan:
-        """The cached :class:`QueryPlan` for queries computed in ``dtype`` on ``device``."""
-        buffers: dict[str, Any] = self._buffers  # direct dict reads: this runs on every query
-        X = buffers["X"]
-        key = (dtype, device, X.data_ptr(), X._version, buffers["alpha"]._version, buffers["max_distance"]._version)
-        plan = self._cache.get(key)
-        if plan is not None:
-            return plan
-        if not self.is_fitted:
-            raise NotFittedError("ManifoldGP is not fitted: build it with ManifoldGP.fit(samples)")
-        if device != self.X.device:
-            raise ManifoldError(f"q is on {device} but the model is on {self.X.device}; move one with .to()")
-        plan = build_plan(self, dtype, device)
-        if len(self._cache) > 8:
-            self._cache.clear()
-        self._cache[key] = plan
-        return plan
+        """The cached :class:`QueryPlan` for queries computed in ``dtype`` on ``device`` (:func:`.plan.cached_plan`)."""
+        return cached_plan(self, dtype, device)
 
     def _compiled(self, q: Tensor) -> FieldQuery | None:
         """The compiled small-batch answer to ``q`` where that path serves it (:mod:`.compiled_field`), else None."""
@@ -381,6 +367,9 @@ class ManifoldGP(StateDictMixin, nn.Module):
 
         Exact fit: through the stored Cholesky factor (``O(N^2)`` per query). Sparse fit (no factor):
         conditioned on the ``neighbours`` nearest samples only (see :mod:`.diagnostics`)."""
+        fast = compiled_variance(self, q, neighbours) if self._backend == "auto" else None
+        if fast is not None:
+            return fast
         q, single, dtype = self._prepare(q)
         self._plan(q.dtype, q.device)  # fitted and device checks
         return self._out(diagnostics.posterior_variance(self, q, neighbours), single, dtype)

@@ -7,10 +7,11 @@ of a small model also carries the arrays of the compiled small-batch path (:mod:
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import torch
 
+from ..errors import ManifoldError, NotFittedError
 from .compiled_field import CompiledField, compiled_field
 from .distance import DistanceRule
 from .evaluation import SampleConstants, make_constants
@@ -80,4 +81,29 @@ def build_plan(gp: ManifoldGP, dtype: torch.dtype, device: torch.device) -> Quer
         c2 = _sample_constants(gp, gp.alpha2, gp.lengthscale * float(gp.scale_ratio), dtype)
     bound = torch.tensor(feature_bound(gp), dtype=dtype, device=device)
     plan = QueryPlan(c, c2, gp.center.to(dtype), distance_rule(gp, dtype, device), bound, -bound, gp.kernel)
-    return plan._replace(compiled=compiled_field(plan))
+    return plan._replace(compiled=compiled_field(plan, gp.L))
+
+
+#: query plans a model keeps (one per dtype and device; rebuilt when its buffers change).
+MAX_CACHED_PLANS = 8
+
+
+def cached_plan(gp: ManifoldGP, dtype: torch.dtype, device: torch.device) -> QueryPlan:
+    """The model's cached :class:`QueryPlan` for queries computed in ``dtype`` on ``device``, built on first use and
+    again after its buffers change (the key holds their data pointer and versions); refuses an unfitted model and a
+    ``device`` other than the model's."""
+    buffers: dict[str, Any] = gp._buffers  # direct dict reads: this runs on every query
+    X = buffers["X"]
+    key = (dtype, device, X.data_ptr(), X._version, buffers["alpha"]._version, buffers["max_distance"]._version)
+    plan = gp._cache.get(key)
+    if plan is not None:
+        return plan
+    if not gp.is_fitted:
+        raise NotFittedError("ManifoldGP is not fitted: build it with ManifoldGP.fit(samples)")
+    if device != X.device:
+        raise ManifoldError(f"q is on {device} but the model is on {X.device}; move one with .to()")
+    plan = build_plan(gp, dtype, device)
+    if len(gp._cache) > MAX_CACHED_PLANS:
+        gp._cache.clear()
+    gp._cache[key] = plan
+    return plan
