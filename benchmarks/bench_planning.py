@@ -27,12 +27,14 @@ and at interior points every 0.01 rad; joint limits; joint-space length. ``valid
 no penetration by the reference, inside the limits, and (constrained planners) residual <= 1e-4 along the
 whole path.
 
-Completeness (``--truth``, task-path problems): each problem's feasibility by an independent tracer of its layers
-(:mod:`benchmarks.planning_truth`: pinocchio kinematics, its own Newton and predictor-corrector, forward reachability
-through layers at every quarter of a family segment). A problem is feasible only when the truth's witness path passes
+Completeness (``--truth``, task-path and self-motion problems): each problem's feasibility by an independent tracer
+(:mod:`benchmarks.planning_truth`: pinocchio kinematics, its own Newton and predictor-corrector; a task path by forward
+reachability through layers at every quarter of a family segment, a self-motion by a free way along the start's
+traced component to the goal). A problem is feasible only when the truth's witness path passes
 the checks above; "valid on feasible" is the share of those a planner solved with a valid path, beside the raw rates.
 
-Usage: ``python benchmarks/bench_planning.py [--quick] [--problems N] [--no-peer] [--kinds task_path] [--truth]``
+Usage: ``python benchmarks/bench_planning.py [--quick] [--problems N] [--no-peer] [--kinds task_path] [--truth]
+[--rows rows.jsonl]``
 """
 from __future__ import annotations
 
@@ -353,25 +355,33 @@ def _row(kind: str, planner: str, index: int, success: bool, seconds: float, che
 
 
 def feasibility(problem: dict) -> dict:
-    """The independent truth of a task-path problem (:mod:`benchmarks.planning_truth`): ``feasible`` is True only when
-    its witness path passes this module's checker (exact clearance >= 0, limits, distance to the task path <=
-    BETWEEN_TOL), False when the truth is blocked (``blocked_s``: the family parameter of the first layer it could not
-    reach); ``None`` for the other kinds (no truth yet) or a witness the checker refused."""
-    if problem["kind"] != "task_path":
+    """The independent truth of a task-path or self-motion problem (:mod:`benchmarks.planning_truth`): ``feasible`` is
+    True only when its witness path passes this module's checker (exact clearance >= 0, limits, residual or distance
+    to the task path <= BETWEEN_TOL), False when the truth is blocked (``blocked_s``: for a task path the family
+    parameter of the first layer it could not reach); ``None`` for reaching a manifold (no truth yet) or a witness the
+    checker refused."""
+    if problem["kind"] == "to_manifold":
         return {"feasible": None}
     from benchmarks import planning_truth as truth
 
     model = problem["model"]
+    free = lambda q: model.is_free(torch.as_tensor(q)).numpy()  # noqa: E731
     t0 = time.perf_counter()
-    verdict = truth.task_path_truth(problem["targets"].numpy(), problem["start"].numpy(),
-                                    lambda q: model.is_free(torch.as_tensor(q)).numpy())
+    if problem["kind"] == "task_path":
+        verdict = truth.task_path_truth(problem["targets"].numpy(), problem["start"].numpy(), free)
+    else:
+        verdict = truth.self_motion_truth(problem["target"].numpy(), problem["start"].numpy(),
+                                          problem["goal"].numpy(), free)
     out = {"truth_s": time.perf_counter() - t0, "blocked_s": verdict.blocked_s}
     if not verdict.feasible:
         return {**out, "feasible": False}
     checker = Checker(World.shared(), model)
     w = verdict.witness
-    ok = (checker.clearance(w) >= 0.0 and checker.limits_ok(w)
-          and float(_distance_to_task_path(checker, w, problem["targets"]).max()) <= BETWEEN_TOL)
+    if problem["kind"] == "task_path":
+        held = float(_distance_to_task_path(checker, w, problem["targets"]).max())
+    else:
+        held = float(checker.residual(w, problem["target"]).max())
+    ok = checker.clearance(w) >= 0.0 and checker.limits_ok(w) and held <= BETWEEN_TOL
     return {**out, "feasible": True if ok else None}
 
 
@@ -495,6 +505,15 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _plain(value):
+    """A row's value as JSON takes it (tensors and numpy scalars as numbers, anything else as text)."""
+    if isinstance(value, (bool, int, float, str)) or value is None:
+        return value
+    if isinstance(value, (np.generic, torch.Tensor)) and np.ndim(value) == 0:
+        return value.item()
+    return str(value)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="2 problems per kind (well under a minute)")
@@ -503,12 +522,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--kinds", default=",".join(KINDS), help="problem kinds to run, comma-separated")
     parser.add_argument("--truth", action="store_true",
-                        help="independent feasibility of each task-path problem (benchmarks/planning_truth.py; "
-                             "10-70 s a problem on a loaded 2-core host)")
+                        help="independent feasibility of each task-path and self-motion problem "
+                             "(benchmarks/planning_truth.py; task path 10-70 s a problem on a loaded 2-core host)")
+    parser.add_argument("--rows", default=None, help="also write every row as JSON lines to this file")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     rows = run(quick=args.quick, problems=args.problems, peer=not args.no_peer, seed=args.seed,
                kinds=tuple(args.kinds.split(",")), truth=args.truth)
+    if args.rows:
+        import json
+
+        with open(args.rows, "w") as fh:
+            for r in rows:
+                fh.write(json.dumps({k: _plain(v) for k, v in r.items()}) + "\n")
     print(f"Planning on the Panda, torch {torch.__version__}, one thread, {time.perf_counter() - t0:.0f} s")
     print(table(rows))
 

@@ -240,3 +240,29 @@ def densify(kin: PandaKinematics, path: np.ndarray, params: np.ndarray, targets:
             out_s.append(params[k + 1])
         path, params = np.array(out_q), np.array(out_s)
     return path
+
+
+def self_motion_truth(target: np.ndarray, start: np.ndarray, goal: np.ndarray, free_fn,
+                      kin: PandaKinematics | None = None) -> Verdict:
+    """Feasibility of a self-motion from ``start`` to ``goal`` on the manifold of ``target (7,)``: the start's
+    component traced (:func:`trace`), and one of the two ways along it to the sample nearest ``goal`` free at every
+    sample and chord midpoint (corrected onto the target). Infeasible also when the goal is not on the start's
+    component (no sample within ``2 STEP``). ``blocked_s`` is unused (``nan``); the witness ends exactly at ``goal``."""
+    kin = kin or PandaKinematics()
+    curve = trace(kin, start, target)
+    i0 = int(np.argmin(np.linalg.norm(curve - start, axis=-1)))
+    d = np.linalg.norm(curve - goal, axis=-1)
+    i1 = int(np.argmin(d))
+    if d[i1] > 2 * STEP:
+        return Verdict(False, 1, math.nan, np.zeros((0, 7)), 1)
+    closed = len(curve) > 2 and np.linalg.norm(curve[-1] - curve[0]) < 2 * STEP
+    ways = [curve[i0:i1 + 1] if i1 >= i0 else curve[i1:i0 + 1][::-1]]
+    if closed and i0 == 0:  # a closed trace starts at the start: the other way round the loop
+        ways.append(np.concatenate((curve[:1], curve[:i1 - 1:-1])) if i1 > 0 else curve[:1])
+    for way in ways:
+        way = np.concatenate((start[None], way[1:-1], goal[None])) if len(way) > 1 else np.stack((start, goal))
+        mids = [correct(kin, 0.5 * (a + b), target) for a, b in zip(way[:-1], way[1:])]
+        if any(m is None for m in mids) or not bool(free_fn(way).all()) or not bool(free_fn(np.array(mids)).all()):
+            continue
+        return Verdict(True, -1, math.nan, densify(kin, way, np.zeros(len(way)), np.stack((target, target))), 1)
+    return Verdict(False, 1, math.nan, np.zeros((0, 7)), 1)
