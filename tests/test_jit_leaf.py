@@ -71,7 +71,7 @@ _SCRIPT = textwrap.dedent("""
 """)
 
 _HOT = {"walk_steps", "walker_step", "correct_row", "closure_row", "store_row", "iterate_rows", "evaluate",
-        "step_row", "damped_row", "_lu_solve", "bordered_null_row", "_rotation_log", "copy_into",
+        "step_row", "damped_row", "_lu_solve", "bordered_null_row", "rotation_log", "copy_into",
         "_frames", "_world_rows", "_soft", "_joint_gradient"}
 
 

@@ -251,7 +251,7 @@ def test_the_compiled_closure_test_equals_the_banks(periodic, skip, layout):
     """``closure_row`` against :meth:`ClosureBank.hits`: on clustered random samples (hits near the threshold,
     invalid stored samples, every step and walker), so the eligibility rules and both distance forms are held,
     and on long smooth paths (walkers that stop, loops that meet), where its search passes over most samples."""
-    from torch_manifold.sampling._numba_walk import closure_row, embed_row, path_lengths
+    from torch_manifold.compiled.walk import closure_row, embed_row, path_lengths
     from torch_manifold.sampling.closure import ClosureBank
 
     rng = np.random.default_rng(skip)
@@ -302,7 +302,8 @@ def test_it_stays_off_where_it_cannot_serve(monkeypatch):
 
 
 def test_the_planar_arms_chain_description_is_checked_against_its_arrays(monkeypatch):
-    from torch_manifold.tasks import _fused_numba, planar
+    from torch_manifold.compiled import task_error
+    from torch_manifold.tasks import planar
 
     arm = tm.PlanarArm((0.3, 0.25, 0.2))
     kernel = arm.numpy_kernel()
@@ -310,7 +311,7 @@ def test_the_planar_arms_chain_description_is_checked_against_its_arrays(monkeyp
     assert desc is not None and desc.p_star.tolist() == [[0.3, 0.4, 0.0]] and desc.rows.tolist() == [0, 1]
     q = np.random.default_rng(3).uniform(-3, 3, size=(20, 3))
     r, J = kernel(q, np.array([[0.3, 0.4]]))
-    r_c, J_c = _fused_numba.end_error_rows(q, *desc.chain, True, False, desc.readers, desc.p_star)
+    r_c, J_c = task_error.end_error_rows(q, *desc.chain, True, False, desc.readers, desc.p_star)
     np.testing.assert_allclose(r_c[:, :2], r, rtol=0, atol=1e-14)
     np.testing.assert_allclose(J_c[:, :2], J, rtol=0, atol=1e-14)
     wrong = planar.PlanarArrays(np.array([0.3, 0.25, 0.2]), np.array([0, 1]))

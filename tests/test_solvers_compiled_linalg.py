@@ -11,7 +11,7 @@ from torch_manifold.solvers import linalg
 if not numba_available():
     pytest.skip("numba (the [fast] extra) is not installed or TORCH_MANIFOLD_NUMBA=0", allow_module_level=True)
 
-from torch_manifold.solvers._numba_linalg import damped_rows  # noqa: E402
+from torch_manifold.compiled.linalg import damped_rows  # noqa: E402
 
 
 def _dense(J, r, lam):
@@ -64,7 +64,7 @@ def test_only_float64_arrays_take_the_compiled_step(monkeypatch):
 
 @pytest.mark.parametrize("n", [2, 3, 7, 9])
 def test_the_compiled_bordered_null_direction_equals_the_plain_one_and_the_svd(n):
-    from torch_manifold.solvers._numba_linalg import bordered_null_row
+    from torch_manifold.compiled.linalg import bordered_null_row
 
     rng = np.random.default_rng(n)
     J = rng.normal(size=(30, n - 1, n))

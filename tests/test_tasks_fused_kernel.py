@@ -106,14 +106,14 @@ def test_fused_orientation_error_near_a_half_turn_and_near_the_identity():
 
 def test_fused_rotation_log_of_exact_rotations():
     """The identity (the small-angle series: the closed form is 0/0 there) and exact half turns."""
-    from torch_manifold.tasks import _fused_numba
+    from torch_manifold.compiled import task_error
 
     e, Jinv = np.empty(3), np.empty((3, 3))
-    _fused_numba._rotation_log(np.eye(3), e, Jinv, np.empty(3))
+    task_error.rotation_log(np.eye(3), e, Jinv, np.empty(3))
     np.testing.assert_array_equal(e, np.zeros(3))
     np.testing.assert_allclose(Jinv, np.eye(3), atol=1e-15, rtol=0)
     for axis, M in ((0, np.diag([1.0, -1.0, -1.0])), (1, np.diag([-1.0, 1.0, -1.0])), (2, np.diag([-1.0, -1.0, 1.0]))):
-        _fused_numba._rotation_log(M, e, Jinv, np.empty(3))
+        task_error.rotation_log(M, e, Jinv, np.empty(3))
         np.testing.assert_allclose(np.abs(e), math.pi * np.eye(3)[axis], atol=1e-15, rtol=0)
 
 

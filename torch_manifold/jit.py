@@ -1,7 +1,7 @@
 """Whether the compiled twins (numba, the ``[fast]`` extra) may run, their lazy import, and :func:`leaf`, the
 decorator of their helpers that allocate nothing.
 
-Every compiled loop of the library lives in a private ``_numba_*`` module beside its plain numpy twin and is
+Every compiled loop of the library lives in :mod:`torch_manifold.compiled` (one module per concern) and is
 imported on first use (the import compiles it, or loads the machine code cached by an earlier process). Set
 ``TORCH_MANIFOLD_NUMBA=0`` to keep numba out of a process: the numpy twins then serve every call. This module
 imports numba only inside :func:`leaf`, which only the compiled modules call.
@@ -81,7 +81,7 @@ def cache_location() -> str:
 
 
 def lazy_loop(module: str, name: str) -> Callable[[], Any]:
-    """``() -> module.name`` (``module`` absolute, e.g. ``"torch_manifold.solvers._numba_linalg"``), imported on
+    """``() -> module.name`` (``module`` absolute, e.g. ``"torch_manifold.compiled.linalg"``), imported on
     the first call and remembered."""
     found: list = []
 

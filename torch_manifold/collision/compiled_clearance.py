@@ -14,7 +14,7 @@ import numpy as np
 from ..jit import lazy_loop
 from ..kinematics.numba_chain import NumbaChain
 
-_loop = lazy_loop("torch_manifold.collision._numba_clearance", "smooth_clearance")
+_loop = lazy_loop("torch_manifold.compiled.clearance", "smooth_clearance")
 
 
 def smooth_clearance(chain: NumbaChain, buf: dict[str, np.ndarray], q: np.ndarray, temperature: float,

@@ -16,8 +16,8 @@ from .spec import ChainSpec
 
 __all__ = ["NumbaChain", "numba_available"]
 
-_fk_and_jacobian = lazy_loop("torch_manifold.kinematics._numba_loops", "fk_and_jacobian")
-_joint_frames = lazy_loop("torch_manifold.kinematics._numba_loops", "joint_frames")
+_fk_and_jacobian = lazy_loop("torch_manifold.compiled.kinematics", "fk_and_jacobian")
+_joint_frames = lazy_loop("torch_manifold.compiled.kinematics", "joint_frames")
 
 
 class NumbaChain:

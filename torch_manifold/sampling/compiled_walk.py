@@ -25,9 +25,9 @@ from ..jit import lazy_loop, numba_available
 from ..space import JointSpace
 from .closure import ClosureBank, embedding_layout
 
-_loop = lazy_loop("torch_manifold.sampling._numba_walk", "walk_rows")
-_first = lazy_loop("torch_manifold.sampling._numba_walk", "first_step")
-_paths = lazy_loop("torch_manifold.sampling._numba_walk", "along_paths")
+_loop = lazy_loop("torch_manifold.compiled.walk", "walk_rows")
+_first = lazy_loop("torch_manifold.compiled.walk", "first_step")
+_paths = lazy_loop("torch_manifold.compiled.walk", "along_paths")
 _FIRST_CHUNK = 64
 
 
@@ -110,7 +110,7 @@ class CompiledWalk:
 
     def _chunk(self, q_pred: np.ndarray, state: Sequence[np.ndarray], bank: tuple, k: int, k_end: int, P: int,
                hist: tuple) -> tuple[int, bool]:
-        """Steps ``k + 1 .. k_end`` (:func:`~torch_manifold.sampling._numba_walk.walk_rows`): ``state`` the walkers'
+        """Steps ``k + 1 .. k_end`` (:func:`~torch_manifold.compiled.walk.walk_rows`): ``state`` the walkers'
         ``q, v, v_prev, active, closed, at_limit, met``, ``bank`` the closure bank's ``embT, sq, all_periodic, per_idx,
         lin_idx, const``, ``hist`` the histories' rows of those steps. Returns the last step done and whether the
         walk stopped for a singular bordered system."""

@@ -20,7 +20,7 @@ from ..jit import lazy_loop, numba_available
 from ..space import JointSpace
 from .limits import LimitAware
 
-_loop = lazy_loop("torch_manifold.solvers._numba_solve", "solve_rows")
+_loop = lazy_loop("torch_manifold.compiled.solve", "solve_rows")
 _RULES = {"freeze": 0, "halving": 1, "crossing": 2}
 _NO_START = np.zeros((0, 0)), np.zeros((0, 0, 0))
 

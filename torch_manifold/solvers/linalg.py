@@ -14,7 +14,7 @@ import numpy as np
 from ..arrays import Array, namespace
 from ..jit import lazy_loop, numba_available
 
-_damped_rows = lazy_loop("torch_manifold.solvers._numba_linalg", "damped_rows")
+_damped_rows = lazy_loop("torch_manifold.compiled.linalg", "damped_rows")
 
 
 def damped_step(J: Array, r: Array, damping: float = 1e-3, damping_floor: float = 1e-12) -> Array:

@@ -21,12 +21,12 @@ __all__ = ["CompiledError", "FusedLinearize", "numba_available"]
 
 _NO_ROWS = np.zeros((0, 3))
 _NO_READERS = np.zeros((0, 4, 4))
-_error_loop = lazy_loop("torch_manifold.tasks._fused_numba", "end_error_rows")
+_error_loop = lazy_loop("torch_manifold.compiled.task_error", "end_error_rows")
 
 
 class CompiledError(NamedTuple):
     """What a compiled loop needs to evaluate a task's rows itself (the arguments of
-    :func:`~torch_manifold.tasks._fused_numba.error_row`): the chain's arrays, which error parts are on, the
+    :func:`~torch_manifold.compiled.task_error.error_row`): the chain's arrays, which error parts are on, the
     prepared targets (``readers (1 or B, 4, 4)``, ``p_star (1 or B, 3)``, either empty when its part is off) and
     the residual rows kept (``rows (m,)`` int64 of the full error)."""
 

@@ -22,7 +22,7 @@ it the torch path is faster; measured in ``benchmarks/bench_kinematics.py``)."""
 BACKENDS = ("auto", "torch")
 _NO_READERS = np.zeros((0, 4, 4))
 _CHECK_TOL = 1e-12  # the compiled chain's rows against the arrays' (round-off only)
-_error_loop = lazy_loop("torch_manifold.tasks._fused_numba", "end_error_rows")
+_error_loop = lazy_loop("torch_manifold.compiled.task_error", "end_error_rows")
 
 
 class PlanarArm(TaskMap):

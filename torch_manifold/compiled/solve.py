@@ -3,7 +3,7 @@ traversal's compiled walk (imported only when numba is installed).
 
 :func:`solve_rows` is the masked :func:`~torch_manifold.solvers.solve` loop without a look-ahead written out per
 row: the damped step (clipped, scaled by the gain), the joint wrap and clip, the task's end-link error
-(:func:`~torch_manifold.tasks._fused_numba.error_row`), with ``hold`` the Jacobian columns of joints held at an
+(:func:`~torch_manifold.compiled.task_error.error_row`), with ``hold`` the Jacobian columns of joints held at an
 enforced limit zeroed after every evaluation (:class:`~torch_manifold.solvers.LimitAware`'s rule, :func:`hold_row`),
 and the ``"freeze"``, ``"halving"`` or ``"crossing"`` rule.
 Rows advance in lock step, so the iteration count and the stopping test (every row, or ``need`` finished rows in
@@ -17,8 +17,8 @@ import numpy as np
 from numba import njit
 
 from ..jit import leaf
-from ..tasks._fused_numba import error_row, workspace
-from ._numba_linalg import damped_row
+from .linalg import damped_row
+from .task_error import error_row, workspace
 
 _TWO_PI = 2.0 * math.pi
 FREEZE, HALVING, CROSSING = 0, 1, 2

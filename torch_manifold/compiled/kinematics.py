@@ -6,8 +6,8 @@ Per row: the joint frames ``F_j = F_{j-1} O'_j Rz(t_j)`` (or ``Tz(t_j)``) with `
 added to its master's). The algebra of :class:`~torch_manifold.kinematics.NumpyChain`, written out per entry;
 ``cache=True`` keeps the machine code between processes. The per-row functions are inlined into their callers in
 other modules (``inline="always"``), and numba's disk cache checks only each function's own file: after editing
-this file in a source checkout, delete the ``__pycache__/*.nbi`` and ``*.nbc`` files of the package (an install
-rewrites every file, which invalidates them all).
+this file in a source checkout, delete the ``__pycache__/*.nbi`` and ``*.nbc`` files of :mod:`torch_manifold.compiled`
+(an install rewrites every file, which invalidates them all).
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
-def _advance(F, G, origins, jt, revolute, t):
+def advance(F, G, origins, jt, revolute, t):
     """``F <- F O_jt Rz(t)`` (revolute) or ``F O_jt Tz(t)`` (prismatic) of rigid transforms ``(4, 4)``: their last
     row is ``(0, 0, 0, 1)``, so only the top three rows are computed (``F``'s last row is left as it is); ``G`` a
     scratch ``(4, 4)``. The joint origin is read in place from ``origins (k, 4, 4)`` (no view per joint)."""
@@ -41,7 +41,7 @@ def _advance(F, G, origins, jt, revolute, t):
 
 
 @njit(cache=True, inline="always")
-def _times(A, B, out):
+def times(A, B, out):
     """``out <- A B`` of rigid transforms ``(4, 4)`` (the last row ``(0, 0, 0, 1)`` is written, not computed)."""
     for i in range(3):
         a0, a1, a2 = A[i, 0], A[i, 1], A[i, 2]
@@ -58,11 +58,11 @@ def row_kinematics(q, b, origins, revolute, variable, multiplier, offset, tail, 
         for j in range(4):
             F[i, j] = 1.0 if i == j else 0.0
     for jt in range(origins.shape[0]):
-        _advance(F, G, origins, jt, revolute[jt], q[b, variable[jt]] * multiplier[jt] + offset[jt])
+        advance(F, G, origins, jt, revolute[jt], q[b, variable[jt]] * multiplier[jt] + offset[jt])
         for i in range(3):
             axes[jt, i] = F[i, 2]
             points[jt, i] = F[i, 3]
-    _times(F, tail, end)
+    times(F, tail, end)
 
 
 @njit(cache=True, inline="always")
@@ -112,6 +112,6 @@ def joint_frames(q, origins, revolute, variable, multiplier, offset, tail):
                 F[i, j] = 1.0 if i == j else 0.0
         for jt in range(k):
             out[b, jt + 1] = out[b, jt]
-            _advance(out[b, jt + 1], G, origins, jt, revolute[jt], q[b, variable[jt]] * multiplier[jt] + offset[jt])
-        _times(out[b, k], tail, out[b, k + 1])
+            advance(out[b, jt + 1], G, origins, jt, revolute[jt], q[b, variable[jt]] * multiplier[jt] + offset[jt])
+        times(out[b, k], tail, out[b, k + 1])
     return out

@@ -21,9 +21,9 @@ import numpy as np
 from numba import njit
 
 from ..jit import leaf
-from ..solvers._numba_linalg import bordered_null_row
-from ..solvers._numba_solve import copy_into, evaluate, project, step_row, sumsq
-from ..tasks._fused_numba import workspace
+from .linalg import bordered_null_row
+from .solve import copy_into, evaluate, project, step_row, sumsq
+from .task_error import workspace
 
 
 @njit(cache=True, error_model="numpy")

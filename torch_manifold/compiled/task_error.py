@@ -1,9 +1,9 @@
 """The compiled loop of :mod:`torch_manifold.tasks.fused_kernel` (imported only when numba is installed).
 
-One pass per row: the chain's kinematics (:mod:`torch_manifold.kinematics._numba_loops`), then the end-link
-error of :mod:`torch_manifold.tasks.end_error_numpy` (position ``p - p*``, orientation ``log(R R*^T)`` with
-``J_l^{-1}``) and its Jacobian. The formulas are those of the numpy twin, written out per entry; ``cache=True``
-keeps the machine code between processes.
+One pass per row: the chain's kinematics (:mod:`.kinematics`), then the end-link error of
+:mod:`torch_manifold.tasks.end_error_numpy` (position ``p - p*``, orientation ``log(R R*^T)`` with ``J_l^{-1}``) and
+its Jacobian. The formulas are those of the numpy twin, written out per entry; ``cache=True`` keeps the machine code
+between processes.
 """
 from __future__ import annotations
 
@@ -13,14 +13,14 @@ import numpy as np
 from numba import njit
 
 from ..jit import leaf
-from ..kinematics._numba_loops import row_jacobian, row_kinematics
+from .kinematics import row_jacobian, row_kinematics
 
 _SMALL = 1e-4  # as end_error_numpy
 _NEAR_PI_COS = -0.9
 
 
 @leaf()
-def _rotation_log(M, e, Jinv, u):
+def rotation_log(M, e, Jinv, u):
     """``e = log(M)`` (3,) and ``J_l^{-1}(e)`` (3, 3) of a rotation ``M (3, 3)`` (end_error_numpy's formulas);
     ``u (3,)`` scratch."""
     vx, vy, vz = M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]
@@ -84,7 +84,7 @@ def error_row(q, b, origins, revolute, variable, multiplier, offset, tail, posit
         for i in range(3):
             for j in range(3):
                 M[i, j] = end[i, 0] * R[0, j] + end[i, 1] * R[1, j] + end[i, 2] * R[2, j]
-        _rotation_log(M, e, Jinv, u)
+        rotation_log(M, e, Jinv, u)
         for i in range(3):
             r[P + i] = e[i]
             for j in range(n):

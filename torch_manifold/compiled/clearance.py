@@ -1,11 +1,11 @@
 """The compiled loop of :mod:`torch_manifold.collision.compiled_clearance` (imported only when numba is installed).
 
-Per configuration: the chain's joint frames (:mod:`torch_manifold.kinematics._numba_loops`), the sphere centres
-``X_s = F_a(s) [p_s; 1]``, every world row (sphere, box, capsule element x robot sphere) and self row (sphere
-pair) by the formulas of :mod:`._kernels`, their smooth minima ``-t log sum exp(-d / t)`` (world, self, and the
-two combined) and, when asked, the gradient of the combined one: the soft-min weights times each row's
-``d d / d X``, gathered per anchor frame and carried to the joints (``z x (X - o)`` for a revolute joint, ``z``
-for a prismatic one, times the mimic multiplier).
+Per configuration: the chain's joint frames (:mod:`.kinematics`), the sphere centres ``X_s = F_a(s) [p_s; 1]``,
+every world row (sphere, box, capsule element x robot sphere) and self row (sphere pair) by the formulas of
+:mod:`torch_manifold.collision._kernels`, their smooth minima ``-t log sum exp(-d / t)`` (world, self, and the two
+combined) and, when asked, the gradient of the combined one: the soft-min weights times each row's ``d d / d X``,
+gathered per anchor frame and carried to the joints (``z x (X - o)`` for a revolute joint, ``z`` for a prismatic
+one, times the mimic multiplier).
 """
 from __future__ import annotations
 
@@ -15,9 +15,9 @@ import numpy as np
 from numba import njit
 
 from ..jit import leaf
-from ..kinematics._numba_loops import _advance, _times
+from .kinematics import advance, times
 
-EPS = 1e-12  # as _kernels.EPS
+EPS = 1e-12  # as collision._kernels.EPS
 _EPS2 = EPS * EPS
 
 
@@ -32,8 +32,8 @@ def _frames(q, b, origins, revolute, variable, multiplier, offset, tail, F, G):
         for i in range(4):  # a loop: an array assignment may copy through a temporary, which a leaf cannot allocate
             for j in range(4):
                 F[jt + 1, i, j] = F[jt, i, j]
-        _advance(F[jt + 1], G, origins, jt, revolute[jt], q[b, variable[jt]] * multiplier[jt] + offset[jt])
-    _times(F[k], tail, F[k + 1])
+        advance(F[jt + 1], G, origins, jt, revolute[jt], q[b, variable[jt]] * multiplier[jt] + offset[jt])
+    times(F[k], tail, F[k + 1])
 
 
 @leaf()
