@@ -26,7 +26,7 @@ from ..redundancy import Criterion, as_criterion, evaluate
 
 Tensor = torch.Tensor
 
-DEFAULT_WEIGHT = 3.0
+DEFAULT_WEIGHT = 8.0
 
 
 class PathMinimum(NamedTuple):

@@ -46,6 +46,7 @@ from .common import (
 from .densify import Densified, densify_path
 from .graph import Graph, path_edges, radius_edges
 from .plan import ManifoldPlan, StageClock, failed_plan, unwrap_path
+from .preference import DEFAULT_WEIGHT, check_criterion, check_weight, criterion_values, edge_costs, path_minimum
 
 Tensor = torch.Tensor
 
@@ -58,7 +59,8 @@ def plan_self_motion(task, target: Tensor, q_start: Tensor, q_goal: Tensor, coll
                      link: float | None = None, periodic: Tensor | bool | None = None,
                      respect_limits: bool | None = None, max_repairs: int = 20, max_steps: int = 1000,
                      max_samples: int = 20000, max_endpoint_move: float | None = 0.1,
-                     seed: int | None = 0) -> ManifoldPlan:
+                     seed: int | None = 0, criterion: Any = None,
+                     criterion_weight: float = DEFAULT_WEIGHT) -> ManifoldPlan:
     """A path from ``q_start`` to ``q_goal`` on which ``f(q) = target`` holds at every waypoint (module docstring).
 
     Args:
@@ -81,6 +83,11 @@ def plan_self_motion(task, target: Tensor, q_start: Tensor, q_goal: Tensor, coll
             they are brought onto the manifold; one that must move farther is not on the manifold and the plan
             fails saying so (``None``: any move is accepted; ``info["start_moved"]``, ``info["goal_moved"]``).
         seed: random seed of the tracer's initial search (only used if the start cannot seed it).
+        criterion: ``None`` (shortest route) or a :class:`~torch_manifold.redundancy.Criterion` / callable
+            ``q (B, n) -> (B,)``, larger is better, to keep high along the path: the graph's edges are weighted by
+            :func:`.preference.edge_costs` (length stretched by ``exp(criterion_weight * shortfall)`` of the edge's
+            worse end, the shortfall scaled by the range over the graph's nodes).
+        criterion_weight: ``>= 0``, how strongly the criterion is preferred to a short path (``0``: shortest).
 
     Returns:
         :class:`ManifoldPlan` (``success=False`` with ``reason`` when no route exists or the checks fail). Its
@@ -89,10 +96,12 @@ def plan_self_motion(task, target: Tensor, q_start: Tensor, q_goal: Tensor, coll
         ``start_moved``, ``goal_moved`` (rad the projection moved them), ``samples`` (traced), ``closed`` (the trace
         closed a loop), ``blocked`` (the sampler's blocked stretches), ``repairs`` (route edges removed and routes
         tried again), ``route_nodes`` (start, samples and goal of the final coarse route), ``rounds`` (densification
-        rounds).
+        rounds); with a ``criterion``, ``criterion_min`` (its smallest value over the returned waypoints) and
+        ``criterion_weight``.
 
     Raises:
-        ManifoldError: bad task, target, configurations (shape, NaN, outside the limits) or options.
+        ManifoldError: bad task, target, configurations (shape, NaN, outside the limits) or options; a criterion
+            that is not callable or returns a wrong shape or NaN (the message starts with ``criterion``).
     """
     clock = StageClock()
     with clock("check"):
@@ -114,6 +123,8 @@ def plan_self_motion(task, target: Tensor, q_start: Tensor, q_goal: Tensor, coll
         max_move = check_move_limit(max_endpoint_move, "max_endpoint_move")
         if between_tol is not None:
             between_tol = check_options(between_tol=between_tol)["between_tol"]
+        crit = None if criterion is None else check_criterion(criterion)
+        weight = check_weight(criterion_weight)
     with clock("onto"):
         ends = [onto_manifold(task, tgt, q, opts["tol"], space) for q in (start, goal)]
     info: dict[str, Any] = {"start_moved": ends[0].moved, "goal_moved": ends[1].moved}
@@ -137,10 +148,35 @@ def plan_self_motion(task, target: Tensor, q_start: Tensor, q_goal: Tensor, coll
         graph, why = _sample_graph(samples, start, goal, space, link)
     if why:
         return failed_plan(PLANNER, why, clock, task.n, start, info=info, periodic=per)
+    if crit is not None:
+        with clock("criterion"):
+            _prefer(graph, crit, torch.cat((start[None], goal[None], samples.q)), weight)
     plan = _route_densify_check(task, tgt, graph, samples, start, goal, space, clearance, opts, resolution,
                                 between_tol, max_repairs, clock, info)
+    if crit is not None and plan.success:
+        with clock("criterion"):
+            plan.info.update(criterion_min=path_minimum(crit, plan.wrapped_path, "the returned path").value,
+                             criterion_weight=weight)
     plan.timings = clock.timings
     return plan
+
+
+def _prefer(graph: Graph, crit, nodes: Tensor, weight: float) -> None:
+    """Reweight every edge of ``graph`` (on ``nodes: (N, n)``) by :func:`.preference.edge_costs`, the shortfall
+    scaled by the criterion's range over the nodes that have an edge."""
+    values = criterion_values(crit, nodes, "the start, goal and traced samples")
+    linked = [a for a in range(graph.N) if graph.adj[a]]
+    if not linked:
+        return
+    used = values[linked]
+    low, high = float(used.min()), float(used.max())
+    pairs = [(a, b, length) for a in linked for b, length in graph.adj[a].items() if b > a]
+    i = torch.tensor([p[0] for p in pairs], device=values.device)
+    j = torch.tensor([p[1] for p in pairs], device=values.device)
+    lengths = values.new_tensor([p[2] for p in pairs])
+    costs = edge_costs(lengths, values[i], values[j], low, high, weight)
+    for a, b, cost in zip(i.tolist(), j.tolist(), costs.tolist()):
+        graph.adj[a][b] = graph.adj[b][a] = cost
 
 
 def _sample_graph(samples, start: Tensor, goal: Tensor, space, link: float) -> tuple[Graph, str | None]:
