@@ -265,8 +265,8 @@ def first_layer_route(family_start):
     seen = []
     real = tp.shortest_through_layers
 
-    def spy(layers, space, forbidden=None, max_jump=math.inf):
-        route, dead = real(layers, space, forbidden, max_jump)
+    def spy(layers, space, forbidden=None, max_jump=math.inf, costs=None):
+        route, dead = real(layers, space, forbidden, max_jump, costs)
         seen.append((route, None if route is None else [layers[t][i] for t, i in enumerate(route)]))
         return route, dead
 

@@ -197,12 +197,13 @@ def test_smoothing_stops_when_the_energy_stalls_or_every_move_is_refused(start, 
 
 
 def test_each_layer_is_sampled_from_its_own_tracked_solution(start, monkeypatch):
+    import torch_manifold.planning.layers as layers
     import torch_manifold.planning.task_path as tp
 
     seeds = tp.track_family(PANDA, PANDA.check_target(LINE), start, 1e-6, resolve_space(PANDA))
     seen = {}
-    real = tp.sample_manifold
-    monkeypatch.setattr(tp, "sample_manifold", lambda *a, **k: seen.update(q0=k["q0"]) or real(*a, **k))
+    real = layers.sample_manifold
+    monkeypatch.setattr(layers, "sample_manifold", lambda *a, **k: seen.update(q0=k["q0"]) or real(*a, **k))
     ball = lambda q: (q - seeds[2]).norm(dim=-1) - 0.05  # noqa: E731  (the tracking alone is not the plan)
     plan_task_path(PANDA, LINE, start, collision=ball)
     assert seen["q0"].shape == (LINE.shape[0], 1, 7) and torch.equal(seen["q0"][:, 0], seeds)

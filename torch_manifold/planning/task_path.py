@@ -32,13 +32,12 @@ them (``plan.targets`` lists the value of every waypoint).
 from __future__ import annotations
 
 import math
-import warnings
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Callable
 
 import torch
 
-from ..errors import ManifoldError, ManifoldWarning, UnreachableTargetError
-from ..sampling import sample_manifold
+from ..errors import ManifoldError
 from ..space import JointSpace, resolve_space
 from .collision import Clearance
 from .common import (
@@ -53,9 +52,19 @@ from .common import (
     moved_problem,
     onto_manifold,
 )
-from .coverage import Coverage, coverage_levels, index_to_parameter, layer_parameters, reparametrised, stretch
+from .coverage import Coverage, coverage_levels, index_to_parameter, reparametrised, stretch
 from .densify import densify_path, track_rows
+from .layers import level_layers, sample_family
 from .plan import ManifoldPlan, StageClock, failed_plan, unwrap_path
+from .preference import (
+    DEFAULT_WEIGHT,
+    check_criterion,
+    check_weight,
+    criterion_values,
+    edge_costs,
+    path_minimum,
+    value_range,
+)
 from .smoothing import _EnergyStep, path_energy, smooth_on_manifolds  # noqa: F401  (re-exported)
 from .targets import align_family, family_interpolator
 
@@ -71,7 +80,8 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
                    on_unreachable: str = "raise", check_resolution: float | None = None,
                    periodic: Tensor | bool | None = None, respect_limits: bool | None = None,
                    max_jump: float = 1.0, max_steps: int = 30, max_repairs: int = 10,
-                   max_endpoint_move: float | None = 0.1, grow: bool = True, seed: int | None = 0) -> ManifoldPlan:
+                   max_endpoint_move: float | None = 0.1, grow: bool = True, seed: int | None = 0,
+                   criterion: Any = None, criterion_weight: float = DEFAULT_WEIGHT) -> ManifoldPlan:
     """A path from ``q_start`` through the manifolds of ``targets`` in order (module docstring).
 
     Args:
@@ -106,6 +116,13 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
         max_endpoint_move: the most (rad) the start may move when it is brought onto the first target's manifold;
             farther is a failure saying so (``None``: any move, ``info["start_moved"]``).
         seed: random seed of the sampler's guesses.
+        criterion: ``None`` (the shortest route) or a :class:`~torch_manifold.redundancy.Criterion` / callable
+            ``q (B, n) -> (B,)``, larger is better, to keep high along the path: the layer programme weighs each
+            transition by :func:`.preference.edge_costs` (its length stretched by ``exp(criterion_weight *
+            shortfall)`` of its worse end, the shortfall scaled by the range over the layers' samples), the plain
+            tracking is not taken as the plan, and a refinement that lowers the criterion's minimum over the layer
+            waypoints is not kept.
+        criterion_weight: ``>= 0``, how strongly the criterion is preferred to a short path (``0``: shortest).
 
     Returns:
         :class:`ManifoldPlan`; its ``path`` is continuous (periodic joints unwrapped along it from a wrapped start,
@@ -115,7 +132,12 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
         ``samples`` (layer samples drawn, absent on the tracked route), ``repairs``
         and ``forbidden`` (see ``max_repairs``), ``smooth_iterations`` (refinement iterations run), ``smoothed`` (the
         plan is the refined path, which moved the layer samples; False: the layer samples themselves), ``s``
-        (``(T,)`` every waypoint's path parameter), ``rounds`` (densification rounds).
+        (``(T,)`` every waypoint's path parameter), ``rounds`` (densification rounds); with a ``criterion``,
+        ``criterion_min`` (its smallest value over the returned waypoints) and ``criterion_weight``.
+
+    Raises:
+        ManifoldError: bad task, targets, start or options; a criterion that is not callable or returns a wrong
+            shape or NaN (the message starts with ``criterion``).
     """
     clock = StageClock()
     with clock("check"):
@@ -130,6 +152,8 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
         max_move = check_move_limit(max_endpoint_move, "max_endpoint_move")
         if between_tol is not None:
             between_tol = check_options(between_tol=between_tol)["between_tol"]
+        crit = None if criterion is None else check_criterion(criterion)
+        weight = check_weight(criterion_weight)
         space = resolve_space(task, periodic, respect_limits)
         fam = task.check_target(targets)
         if fam.shape[0] < 2:
@@ -153,7 +177,7 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
         # the plain tracking reached every target with free waypoints inside the limits: try it as it is first
         # (its waypoints stay in the densified path, so one that collides would fail step 6 anyway)
         tracked = seeds.shape[0] == fam.shape[0] and bool((clearance.free(seeds) & space.inside(seeds)).all())
-    if tracked:
+    if tracked and crit is None:  # a criterion wants the layers' choice of the redundancy
         family = align_family(task, fam)
         target_at = family_interpolator(task, family)
         dense, chk, bad = _densify_and_check(task, target_at, seeds, space, clearance, opts, between_tol,
@@ -168,23 +192,30 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
     for level, cover in enumerate(levels):
         if level == 0:
             with clock("sample"):
-                samples, kept, why = _sample_family(task, fam, seeds, cover, opts["tol"], clearance, on_unreachable,
+                samples, kept, why = sample_family(task, fam, seeds, cover, opts["tol"], clearance, on_unreachable,
                                                     periodic, respect_limits, seed)
             if why:
                 return failed_plan(PLANNER, why, clock, task.n, start, info=info, periodic=per)
             info["skipped_targets"] = [t for t in range(fam.shape[0]) if t not in kept]
             target_at = family_interpolator(task, family[kept])
         with clock("sample"):
-            sigma, layer_targets, layers, drawn, why = _level_layers(
+            sigma, layer_targets, layers, drawn, why = level_layers(
                 task, fam, family[kept], seeds, kept, samples, level, cover, start, opts["tol"], clearance, space,
                 periodic, respect_limits, seed)
         info.update(samples=drawn, coverage=level)
         if why:
             failed = (why, None, {})
             continue
+        with clock("criterion"):
+            prefer = None if crit is None else _Preference.of(crit, layers, weight)
         plan, failure = _plan_layers(task, layer_targets, target_at, sigma, layers, space, clearance, opts,
-                                     between_tol, resolution, int(smooth_iterations), cover, clock, info)
+                                     between_tol, resolution, int(smooth_iterations), cover, clock, info, prefer)
         if plan is not None:
+            if crit is not None and plan.success:
+                with clock("criterion"):
+                    plan.info.update(criterion_min=path_minimum(crit, plan.wrapped_path, "the returned path").value,
+                                     criterion_weight=weight)
+                plan.timings = clock.timings
             return plan
         failed = failure
     why, attempt, extra = failed
@@ -199,112 +230,45 @@ def track_family(task, fam: Tensor, start: Tensor, tol: float, space: JointSpace
     return track_rows(task, start, fam, tol, space)
 
 
-def _own_seeds(seeds: Tensor, fam: Tensor) -> Tensor:
-    """``(T, 1, n)``: each target's first guess is its own tracked solution (the last one past the tracking's end)."""
-    idx = torch.arange(fam.shape[0], device=seeds.device).clamp(max=seeds.shape[0] - 1)
-    return seeds[idx][:, None]
+@dataclass(frozen=True)
+class _Preference:
+    """A criterion's values at every layer sample (``values[t]: (N_t,)``) and their range: the layer programme's
+    transition costs (:func:`.preference.edge_costs`)."""
 
+    crit: Any
+    values: list[Tensor]
+    low: float
+    high: float
+    weight: float
 
-def _draw(task, fam: Tensor, q0: Tensor, cover: Coverage, tol: float, clearance: Clearance, periodic,
-          respect_limits, seed):
-    """One collision-aware sampling of the manifolds of ``fam: (L, value_dim)`` at ``cover``'s settings, each walk
-    from its own first guess ``q0: (L, 1, n)``; unreachable rows are left out and listed in ``settings``."""
-    with warnings.catch_warnings():  # the planner reports skipped targets itself
-        warnings.filterwarnings("ignore", message=".*unreachable", category=ManifoldWarning)
-        return sample_manifold(task, fam, step=cover.step, tol=tol, q0=q0, max_components=cover.max_components,
-                               periodic=periodic, respect_limits=respect_limits, on_budget="ignore",
-                               on_unreachable="skip", seed=seed, collision=clearance.fn,
-                               collision_margin=clearance.margin, max_steps=cover.max_steps)
+    @classmethod
+    def of(cls, crit, layers: list[Tensor], weight: float) -> _Preference:
+        values = [criterion_values(crit, q, f"the samples of layer {t}") for t, q in enumerate(layers)]
+        return cls(crit, values, *value_range(*values), weight)
 
+    def costs(self, t: int, d: Tensor) -> Tensor:
+        """``(N_{t-1}, N_t)``: the transitions into layer ``t`` of lengths ``d``, stretched by their worse end."""
+        return edge_costs(d, self.values[t - 1][:, None], self.values[t][None, :], self.low, self.high, self.weight)
 
-def _sample_family(task, fam: Tensor, seeds: Tensor, cover: Coverage, tol: float, clearance: Clearance,
-                   on_unreachable: str, periodic, respect_limits, seed) -> tuple[Any, list[int], str | None]:
-    """The family's samples, the kept target rows and a failure sentence (see ``on_unreachable``)."""
-    try:
-        samples = _draw(task, fam, _own_seeds(seeds, fam), cover, tol, clearance, periodic, respect_limits, seed)
-    except UnreachableTargetError as err:  # no target at all was reached
-        if on_unreachable == "fail":
-            return None, [], f"the family is unreachable: {err}"
-        raise
-    bad = list(samples.settings.get("unreachable", []))
-    if bad and on_unreachable == "raise":
-        raise UnreachableTargetError(f"targets {bad} of the family look unreachable (no guess converged to "
-                                     f"tol {tol:g}); pass on_unreachable='fail' or 'skip' to plan anyway")
-    ends = {0, fam.shape[0] - 1} & set(bad)
-    if bad and (on_unreachable == "fail" or ends):
-        why = f"targets {bad} of the family are unreachable (no guess converged to tol {tol:g})"
-        if on_unreachable == "skip":  # the path would start or end elsewhere than the family does
-            why += f"; on_unreachable='skip' leaves out inner targets only, not the family's ends {sorted(ends)}"
-        return None, [], why
-    if bad:
-        warnings.warn(f"plan_task_path: unreachable targets {bad} left out of the path", ManifoldWarning,
-                      stacklevel=3)
-    kept = [t for t in range(fam.shape[0]) if t not in bad]
-    return samples, kept, None
-
-
-def _level_layers(task, fam: Tensor, kept_family: Tensor, seeds: Tensor, kept: list[int], samples, level: int,
-                  cover: Coverage, start: Tensor, tol: float, clearance: Clearance, space: JointSpace, periodic,
-                  respect_limits, seed) -> tuple[Tensor, Tensor, list[Tensor], int, str | None]:
-    """The layers of one coverage level: their family parameters ``sigma (L,)``, targets ``(L, value_dim)``, the
-    layers ``[start (1, n), free samples (N_l, n), ...]``, the samples drawn and why a layer is empty (``None``).
-
-    Level 0 uses the family's own sampling (``samples``); a level with one layer per target samples the family again
-    at its settings; one with intermediate layers samples the task path at ``split`` parameters per segment, each
-    walk from the start's tracking of those targets (unreachable intermediate targets are left out)."""
-    if cover.split == 1:
-        if level > 0:
-            samples = _draw(task, fam, _own_seeds(seeds, fam), cover, tol, clearance, periodic, respect_limits, seed)
-        sigma = torch.arange(len(kept), dtype=start.dtype, device=start.device)
-        layers, why = _layers(samples, kept, start, cover, sigma)
-        return sigma, kept_family, layers, len(samples), why
-    sigma = layer_parameters(len(kept), cover.split, start)
-    targets = family_interpolator(task, kept_family)(sigma)
-    own = track_family(task, targets, start, tol, space)
-    samples = _draw(task, targets, _own_seeds(own, targets), cover, tol, clearance, periodic, respect_limits, seed)
-    rows = [t for t in range(targets.shape[0]) if t not in set(samples.settings.get("unreachable", []))]
-    if rows[0] != 0 or rows[-1] != targets.shape[0] - 1:
-        why = "the family's ends were not reached by the intermediate-layer sampling"
-        return sigma, targets, [start[None]], len(samples), why
-    layers, why = _layers(samples, rows, start, cover, sigma)
-    return sigma[rows], targets[rows], layers, len(samples), why
-
-
-def _layers(samples, rows: list[int], start: Tensor, cover: Coverage, sigma: Tensor
-            ) -> tuple[list[Tensor], str | None]:
-    """``[start (1, n), free samples of row rows[1] (N_1, n), ...]`` or why a layer is empty (naming the knobs
-    that sample more of the target's manifold)."""
-    free = samples.free if samples.free is not None else torch.ones(len(samples), dtype=torch.bool)
-    layers = [start[None]]
-    for t in rows[1:]:
-        mine = samples.task_index == t
-        q = samples.q[mine & free]
-        if q.shape[0] == 0:
-            comps = int(samples.component[mine].unique().numel())
-            where = f"target {t}" if cover.split == 1 else f"the layer at family parameter s = {float(sigma[t]):g}"
-            return layers, (f"no free configuration reaches {where}: all {int(mine.sum())} samples of the {comps} "
-                            f"component(s) of its manifold sampled are in collision; other components may be free: "
-                            f"raise max_components (now {cover.max_components}), or max_steps (now "
-                            f"{cover.max_steps}) to trace farther along the sampled one, or a smaller step (now "
-                            f"{cover.step:g}) for free stretches narrower than it")
-        layers.append(q)
-    return layers, None
+    def minimum(self, q: Tensor) -> float:
+        return float(criterion_values(self.crit, q, "the route's layer waypoints").min())
 
 
 def shortest_through_layers(layers: list[Tensor], space: JointSpace,
-                            forbidden: set[tuple[int, int, int]] | None = None,
-                            max_jump: float = math.inf) -> tuple[list[int] | None, int]:
+                            forbidden: set[tuple[int, int, int]] | None = None, max_jump: float = math.inf,
+                            costs: Callable[[int, Tensor], Tensor] | None = None) -> tuple[list[int] | None, int]:
     """Index of one sample per layer minimising the summed joint motion (dynamic programming over layers).
 
     ``forbidden``: transitions ``(t, i, j)`` (sample ``i`` of layer ``t - 1`` to ``j`` of layer ``t``) not allowed;
-    transitions longer than ``max_jump`` (rad) neither. Returns the route and ``-1``, or ``None`` and the first
-    layer that no allowed route reaches.
+    transitions longer than ``max_jump`` (rad) neither. ``costs(t, d)``: the cost of the transitions into layer ``t``
+    from their lengths ``d (N_{t-1}, N_t)`` (default: the lengths; non-negative). Returns the route and ``-1``, or
+    ``None`` and the first layer that no allowed route reaches.
     """
     cost = layers[0].new_zeros(layers[0].shape[0])
     back = []
     for t in range(1, len(layers)):
         d = space.sqdist(layers[t - 1][:, None, :], layers[t][None, :, :]).sqrt()
-        total = cost[:, None] + torch.where(d <= max_jump, d, math.inf)
+        total = cost[:, None] + torch.where(d <= max_jump, d if costs is None else costs(t, d), math.inf)
         for (tt, i, j) in forbidden or ():
             if tt == t:
                 total[i, j] = math.inf
@@ -322,10 +286,11 @@ def shortest_through_layers(layers: list[Tensor], space: JointSpace,
 
 def _plan_layers(task, family: Tensor, target_at, sigma: Tensor, layers: list[Tensor], space: JointSpace,
                  clearance: Clearance, opts: dict, between_tol: float | None, resolution: float, iterations: int,
-                 cover: Coverage, clock: StageClock, info: dict
+                 cover: Coverage, clock: StageClock, info: dict, prefer: _Preference | None = None
                  ) -> tuple[ManifoldPlan | None, tuple[str, Tensor | None, dict]]:
     """Steps 3-6 with forbidden transitions (module docstring) on the layers at family parameters ``sigma (L,)``
-    with targets ``family (L, value_dim)``: the plan, or ``None`` and the failure (reason, attempt, info)."""
+    with targets ``family (L, value_dim)``: the plan, or ``None`` and the failure (reason, attempt, info).
+    ``prefer``: the criterion's transition costs, and a refinement lowering its minimum is dropped."""
     forbidden: set[tuple[int, int, int]] = set()
     held = reparametrised(target_at, sigma)
     attempt = None
@@ -333,12 +298,15 @@ def _plan_layers(task, family: Tensor, target_at, sigma: Tensor, layers: list[Te
     repair = 0
     for repair in range(cover.max_repairs + 1):  # noqa: B007  (the count is reported)
         with clock("layers"):
-            route, dead = shortest_through_layers(layers, space, forbidden, cover.max_jump)
+            route, dead = shortest_through_layers(layers, space, forbidden, cover.max_jump,
+                                                  None if prefer is None else prefer.costs)
         if route is None:
             break
         raw = torch.stack([layers[t][i] for t, i in enumerate(route)])
         with clock("refine"):
             smooth, its = smooth_on_manifolds(task, raw, family, space, clearance, opts["tol"], iterations)
+        if prefer is not None and prefer.minimum(smooth) < prefer.minimum(raw):
+            smooth = raw  # the refinement gave up some of the criterion the route was chosen for
         moved = not torch.equal(smooth, raw)
         for coarse, refined in ((smooth, moved), (raw, False)):  # the smoothed path, else the layer samples
             dense, chk, bad = _densify_and_check(task, held, coarse, space, clearance, opts, between_tol,
