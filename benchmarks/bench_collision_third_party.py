@@ -3,27 +3,30 @@ the narrow phase.
 
 Per robot and self-collision source (the SRDF the package ships, and the automatic allowed-collision matrix,
 ``srdf="acm"``, as a user without an SRDF gets it), uniformly random configurations inside the joint limits,
-self-collision only (no obstacles). The reference is the exact distance of every pair the model checks
-(``model.self_pairs``, i.e. neither adjacent nor disabled by the SRDF / matrix) between the collision elements
-with meshes as their convex hulls (:class:`~torch_manifold.collision.exact.MeshGeometry`, coal; the shapes the
-spheres cover; held in ``tests/test_collision_exact.py`` against a reference without coal or pinocchio).
-Counted, for the spheres alone (``narrow_phase=False``) and with the narrow phase (the default):
+self-collision only (no obstacles). Two exact references on every pair the model checks (``model.self_pairs``,
+i.e. neither adjacent nor disabled by the SRDF / matrix): the collision elements with meshes as their convex hulls
+(:class:`~torch_manifold.collision.exact.MeshGeometry`, coal; the shapes the spheres cover; held in
+``tests/test_collision_exact.py`` against a reference without coal or pinocchio), and the triangle meshes
+themselves (coal's BVH distance, asked only where the hulls collide: a hull-free configuration is mesh-free; the
+narrow phase's mesh test is held in ``tests/test_collision_meshes.py`` against trimesh). Counted for the spheres
+alone (``narrow_phase=False``), the narrow phase on hulls alone (``NarrowPhase(meshes=False)``) and the default
+narrow phase (hull-colliding pairs asked again of the meshes):
 
-* ``unsafe``: called free where the reference is in collision (must be 0);
+* ``unsafe``: called free where the reference is in collision (must be 0; the hulls for the first two, the meshes
+  for the default);
 * ``over-conservative``: among the configurations the reference calls free, the share called colliding
-  (the issue's target: at most 5 %);
-* ``free (meshes)``: the share free by the triangle meshes themselves (coal's BVH distance, queried only where the
-  hulls collide: a hull-free configuration is mesh-free), the tighter truth a hull-based check cannot reach.
+  (the issue's target: at most 5 % against the meshes).
 
 Times: building the model (sphere fits, SRDF or matrix, its own health check), building the exact geometry,
-and per configuration the sphere clearance, ``is_free`` with the narrow phase (least of three runs each), and
-the full exact reference (single process, one torch thread).
+and per configuration the sphere clearance, ``is_free`` with each narrow phase (least of three runs each), and
+the full exact hull reference (single process, one torch thread).
 
-Usage: ``python benchmarks/bench_collision_third_party.py [--quick]``
+Usage: ``python benchmarks/bench_collision_third_party.py [--quick] [--robots ur5 pr2 ...] [--count 200]``
 """
 from __future__ import annotations
 
 import argparse
+import copy
 import sys
 import time
 from pathlib import Path
@@ -33,6 +36,7 @@ import torch
 
 from torch_manifold.collision import CollisionModel
 from torch_manifold.collision.exact import MeshGeometry
+from torch_manifold.collision.narrow import NarrowPhase
 
 ROBOTS = ("baxter", "tiago", "pr2", "talos", "xarm7", "ur5", "kinova")
 QUICK_ROBOTS = ("xarm7",)
@@ -86,43 +90,52 @@ def measure(name: str, source: str, count: int, seed: int = 0) -> dict:
     model, build_s = _timed(lambda: CollisionModel.from_urdf(r.urdf_path, r.end, r.base, srdf=srdf))
     spheres = CollisionModel.from_urdf(r.urdf_path, r.end, r.base, srdf=srdf, narrow_phase=False)
     geometry, geometry_s = _timed(lambda: MeshGeometry.from_model(model))
+    hulls_only = copy.deepcopy(model)
+    hulls_only.narrow_phase = NarrowPhase(meshes=False)
     q = _configs(model, count, seed)
-    model.is_free(q[:2])  # first calls check the chain's array twin (and compile with numba): not timed
+    for m in (model, hulls_only):
+        m.narrow_phase.geometry(m)  # built once (timed above): not in is_free's time
+        m.is_free(q[:2])  # first calls check the chain's array twin (and compile with numba): not timed
     with torch.no_grad():
         clearance, sphere_s = _timed(lambda: model(q), 3)
     narrow, narrow_s = _timed(lambda: model.is_free(q).numpy(), 3)
-    model.narrow_phase.stats.update(rows_looked_at=0, rows_exact=0, pairs_exact=0)
+    by_hulls, hulls_s = _timed(lambda: hulls_only.is_free(q).numpy(), 3)
+    model.narrow_phase.stats.update(rows_looked_at=0, rows_exact=0, pairs_exact=0, pairs_meshes=0)
     model.is_free(q)
     stats = dict(model.narrow_phase.stats)
     hull, exact_s = _timed(lambda: geometry.self_distances(q, model.self_pairs))
     exact_free = (hull > 0).all(1) if model.self_pairs else np.ones(count, bool)
     mesh_free = _mesh_free(model, q, hull) if model.self_pairs else exact_free
     alone = spheres.is_free(q).numpy()
+    rows_exact = max(stats["rows_exact"], 1)
     return {
         "table": "third_party", "robot": name, "source": source, "configs": count, "links": len(model.link_names),
         "self_pairs": len(model.self_pairs), "spheres": model.num_spheres, "max_overshoot": model.max_overshoot,
         "exact_free": float(exact_free.mean()), "mesh_free": float(mesh_free.mean()),
         **{f"spheres_{k}": v for k, v in _rates(alone, exact_free).items()},
-        **{f"narrow_{k}": v for k, v in _rates(narrow, exact_free).items()},
-        "narrow_over_conservative_meshes": float((~narrow & mesh_free).sum() / max(int(mesh_free.sum()), 1)),
+        **{f"hulls_{k}": v for k, v in _rates(by_hulls, exact_free).items()},
+        "hulls_over_conservative_meshes": float((~by_hulls & mesh_free).sum() / max(int(mesh_free.sum()), 1)),
+        **{f"narrow_{k}": v for k, v in _rates(narrow, mesh_free).items()},
+        "narrow_unsafe_hulls": int((narrow & ~exact_free).sum()),
         "build_s": build_s, "geometry_s": geometry_s, "sphere_ms": sphere_s / count * 1e3,
-        "narrow_ms": narrow_s / count * 1e3, "exact_ms": exact_s / count * 1e3,
-        "rows_exact": stats["rows_exact"] / count, "pairs_exact": stats["pairs_exact"] / max(stats["rows_exact"], 1),
-        "spheres_min_clearance": float(clearance.min()),
+        "hulls_ms": hulls_s / count * 1e3, "narrow_ms": narrow_s / count * 1e3, "exact_ms": exact_s / count * 1e3,
+        "rows_exact": stats["rows_exact"] / count, "pairs_exact": stats["pairs_exact"] / rows_exact,
+        "pairs_meshes": stats["pairs_meshes"] / rows_exact, "spheres_min_clearance": float(clearance.min()),
     }
 
 
-def run(quick: bool = False) -> list[dict]:
-    """Rows of the table: every robot of :data:`ROBOTS` (quick: :data:`QUICK_ROBOTS`) with its shipped SRDF and
-    with the automatic matrix, 200 configurations each (quick: 16)."""
+def run(quick: bool = False, robots: list[str] | None = None, count: int | None = None) -> list[dict]:
+    """Rows of the table: every robot of ``robots`` (default :data:`ROBOTS`; quick: :data:`QUICK_ROBOTS`) with its
+    shipped SRDF and with the automatic matrix, ``count`` configurations each (default 200; quick: 16)."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     rows = []
     try:
-        for name in QUICK_ROBOTS if quick else ROBOTS:
+        for name in robots or (QUICK_ROBOTS if quick else ROBOTS):
             sources = (["srdf"] if _third_party()[name].srdf else []) + ["acm"]
             for source in sources:
-                rows.append(measure(name, source, 16 if quick else 200))
+                rows.append(measure(name, source, count or (16 if quick else 200)))
+                print(rows[-1], flush=True)
     finally:
         torch.set_num_threads(threads)
     return rows
@@ -131,31 +144,36 @@ def run(quick: bool = False) -> list[dict]:
 def table(rows: list[dict]) -> str:
     """The markdown table of :func:`run` rows."""
     lines = [
-        "| robot | self pairs from | links / checked pairs / spheres | max overshoot (m) | exact free (hulls) |"
-        " free (meshes) | spheres: free / unsafe / over-conservative | + narrow phase: free / unsafe /"
-        " over-conservative (vs meshes) | build model / exact geometry (s) | ms per config: spheres / is_free /"
-        " exact reference | exact rows per config, pairs per row |",
-        "|---|---|---|---:|---:|---:|---|---|---|---|---|",
+        "| robot | self pairs from | links / checked pairs / spheres | max overshoot (m) | exact free: hulls /"
+        " meshes | spheres: free / unsafe / over-conservative (vs hulls) | narrow phase, hulls only: free / unsafe /"
+        " over-conservative vs hulls (vs meshes) | narrow phase, meshes (default): free / unsafe / over-conservative"
+        " (vs meshes) | build model / exact geometry (s) | ms per config: spheres / is_free hulls only / is_free"
+        " meshes / exact hull reference | rows to coal per config; pairs, mesh pairs per row |",
+        "|---|---|---|---:|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         source = "shipped SRDF" if r["source"] == "srdf" else "automatic matrix (no SRDF)"
         lines.append(
             f"| {r['robot']} | {source} | {r['links']} / {r['self_pairs']} / {r['spheres']} | "
-            f"{r['max_overshoot']:.3f} | {r['exact_free']:.3f} | {r['mesh_free']:.3f} | "
+            f"{r['max_overshoot']:.3f} | {r['exact_free']:.3f} / {r['mesh_free']:.3f} | "
             f"{r['spheres_free']:.3f} / {r['spheres_unsafe']} / {r['spheres_over_conservative']:.3f} | "
-            f"{r['narrow_free']:.3f} / {r['narrow_unsafe']} / {r['narrow_over_conservative']:.3f} "
-            f"({r['narrow_over_conservative_meshes']:.3f}) | {r['build_s']:.1f} / {r['geometry_s']:.2f} | "
-            f"{r['sphere_ms']:.3f} / {r['narrow_ms']:.2f} / {r['exact_ms']:.2f} | "
-            f"{r['rows_exact']:.2f}, {r['pairs_exact']:.1f} |")
+            f"{r['hulls_free']:.3f} / {r['hulls_unsafe']} / {r['hulls_over_conservative']:.3f} "
+            f"({r['hulls_over_conservative_meshes']:.3f}) | "
+            f"{r['narrow_free']:.3f} / {r['narrow_unsafe']} / {r['narrow_over_conservative']:.3f} | "
+            f"{r['build_s']:.1f} / {r['geometry_s']:.2f} | "
+            f"{r['sphere_ms']:.3f} / {r['hulls_ms']:.2f} / {r['narrow_ms']:.2f} / {r['exact_ms']:.2f} | "
+            f"{r['rows_exact']:.2f}; {r['pairs_exact']:.1f}, {r['pairs_meshes']:.1f} |")
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one small robot, 16 configurations")
+    parser.add_argument("--robots", nargs="+", choices=ROBOTS, help="a subset of the robots")
+    parser.add_argument("--count", type=int, help="configurations per row (default 200; quick: 16)")
     args = parser.parse_args(argv)
-    print(f"CollisionModel on third-party robots vs exact hulls, CPU, torch {torch.__version__}")
-    print(table(run(quick=args.quick)))
+    print(f"CollisionModel on third-party robots vs exact hulls and meshes, CPU, torch {torch.__version__}")
+    print(table(run(quick=args.quick, robots=args.robots, count=args.count)))
 
 
 if __name__ == "__main__":

@@ -8,8 +8,9 @@ References, independent of the code under test (no coal, no pinocchio):
 * distances: a linear program (scipy) for the max-norm distance ``d_inf`` between two such polytopes, with
   ``d_inf <= d <= sqrt(3) d_inf`` (``d_inf = 0``: they intersect), and trimesh's closest points of one hull's
   vertices on the other for an upper bound;
-* the narrow phase: a configuration it calls free must not be in collision by that reference on any pair the
-  model checks (inner polytopes, which the true shapes contain: intersecting, or ``sqrt(3) d_inf <= margin``).
+* the narrow phase on the hulls alone (``NarrowPhase(meshes=False)``; the meshes' test, the default, is in
+  ``tests/test_collision_meshes.py``): a configuration it calls free must not be in collision by that reference on
+  any pair the model checks (inner polytopes, which the hulls contain: intersecting, or ``sqrt(3) d_inf <= margin``).
 """
 import copy
 import math
@@ -39,15 +40,23 @@ def _model(name: str, **kwargs) -> CollisionModel:
     return CollisionModel.from_urdf(r.urdf_path, r.end, r.base, **kwargs)
 
 
+def _hulls_only(model: CollisionModel) -> CollisionModel:
+    """The narrow phase on the hulls alone (the reference here is the hulls; the meshes' second test, the default,
+    is held in ``tests/test_collision_meshes.py``)."""
+    model.narrow_phase = NarrowPhase(meshes=False)
+    return model
+
+
 @pytest.fixture(scope="module")
 def talos():
-    return _model("talos")
+    return _hulls_only(_model("talos"))
 
 
 @pytest.fixture(scope="module")
 def pr2():
     world = [Sphere([0.3, -0.5, 0.8], 0.08), Box([0.1, -0.6, 0.5], [0.08, 0.05, 0.1])]  # beside the right arm
-    return _model("pr2", obstacles=world, joint_values={"l_shoulder_pan_joint": 0.5, "head_pan_joint": 0.7})
+    return _hulls_only(_model("pr2", obstacles=world,
+                              joint_values={"l_shoulder_pan_joint": 0.5, "head_pan_joint": 0.7}))
 
 
 def _configs(model: CollisionModel, B: int, seed: int) -> torch.Tensor:

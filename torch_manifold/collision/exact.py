@@ -38,6 +38,7 @@ import torch
 
 from .errors import CollisionError
 from .shapes import Box, Capsule, Obstacle, Sphere
+from .triangles import MeshDecider
 from .urdf_geometry import PackageDirs, resolve_mesh_path
 
 if TYPE_CHECKING:
@@ -215,14 +216,17 @@ class MeshGeometry:
         """The geometry objects of the model's links (hulls when ``convex``), grouped in ``self.elements``."""
         wanted = set(link_names)
         objects: list[Any] = []
+        self._robot_meshes: list[Any] = []  # each object's triangle mesh (BVH), None for a primitive
         self.elements: dict[str, list[int]] = {}
         for obj in geoms.geometryObjects:
             link = self.model.frames[obj.parentFrame].name
             if link not in wanted:
                 continue
             obj = self._pin.GeometryObject(obj)
-            if self.convex and hasattr(obj.geometry, "vertices"):  # a triangle mesh (BVH): its hull
-                obj.geometry = _hull(obj.geometry)
+            mesh = obj.geometry if hasattr(obj.geometry, "vertices") else None  # a triangle mesh (BVH)
+            self._robot_meshes.append(mesh)
+            if self.convex and mesh is not None:  # its hull
+                obj.geometry = _hull(mesh)
             self.elements.setdefault(link, []).append(len(objects))
             objects.append(obj)
         return objects
@@ -246,6 +250,8 @@ class MeshGeometry:
         self.geometry_model = gm
         self._geometry_data = pin.GeometryData(gm)
         self._shapes = [obj.geometry for obj in gm.geometryObjects]
+        meshes = self._robot_meshes + [None] * (len(self._shapes) - len(self._robot))
+        self._decider = MeshDecider(self._coal, meshes, self._shapes, getattr(self, "_decider", None))
         return self
 
     def _base_placement(self) -> np.ndarray:
@@ -355,6 +361,33 @@ class MeshGeometry:
             self._placed(q_pin)
             out.append(np.array([self._distance(ks) for ks in element_pairs]))
         return out
+
+    def free_rows(self, q: torch.Tensor | np.ndarray, wanted: Sequence[Sequence[tuple[str | int, str | int]]],
+                  margin: float, meshes: bool = True) -> tuple[list[bool], int]:
+        """Per row of ``q: (B, n)``, whether every pair of ``wanted[b]`` is free at ``margin``: its elements' exact
+        distances (hulls) above it, or (``meshes``, where :attr:`convex`) the element pairs within it free by the
+        triangle meshes (:mod:`.triangles`), asked in ``wanted``'s order after every hull and stopping at the first
+        contact. Returns the rows' answers and the number of element pairs the meshes were asked."""
+        Q = self.configurations(q)
+        if len(wanted) != Q.shape[0]:
+            raise CollisionError(f"free_rows: {len(wanted)} pair lists for {Q.shape[0]} configurations")
+        meshes = meshes and self.convex
+        out, asked = [], 0
+        shapes, request, decider = self._shapes, self._request, self._decider
+        distance, result = self._coal.distance, self._coal.DistanceResult
+        for q_pin, pairs in zip(Q, wanted):
+            self._placed(q_pin)
+            placed = self._geometry_data.oMg
+            close = [(i, j) for ks in self._element_pairs(pairs) for i, j in ks
+                     if float(distance(shapes[i], placed[i], shapes[j], placed[j], request, result())) <= margin]
+            free = not close or (meshes and all(decider.decidable(i, j) for i, j in close))
+            for i, j in close if free else ():
+                asked += 1
+                if not decider.free(i, j, placed, margin):
+                    free = False
+                    break
+            out.append(free)
+        return out, asked
 
     def __repr__(self) -> str:
         count = sum(len(v) for v in self.elements.values())

@@ -13,6 +13,14 @@ So at margin ``m`` a pair is free when ``d_spheres > m`` (the spheres' own answe
 and above ``m - 2 max_overshoot - BAND_SLACK`` are looked at, and of those only the undecided pairs reach coal
 (one configuration at a time). A :class:`PointCloud` has no exact geometry: a pair with one at most ``m`` stays
 in collision. Only the hard decision changes; the clearance values (and their gradients) stay the spheres'.
+
+The hulls are not the meshes: a concave link's hull may overlap another link where its mesh does not. So by
+default (``meshes=True``) an element pair whose hull distance is at most ``m`` is asked again of the triangle
+meshes (:mod:`.triangles`: coal's BVH test with the margin as its security margin, and a containment test),
+and the row is free when every such pair is free by the meshes. The band above no longer bounds what the meshes
+may free, so every row the spheres call colliding is looked at (pairs in the order of their sphere clearance,
+stopping at the first contact); a row with a point cloud within the margin stays in collision. ``meshes=False``
+decides by the hulls alone (faster where the hulls are tight, and then the band's bound holds).
 """
 from __future__ import annotations
 
@@ -47,17 +55,20 @@ _CLOUD_BLOCK = 1 << 21
 
 class NarrowPhase:
     """The exact test of a :class:`CollisionModel`'s undecided rows (module docstring), its geometry built on first
-    use. ``convex``: meshes as their hulls (the shapes the overshoot bounds refer to). ``required``: a geometry that
-    cannot be built raises; otherwise it warns once and the spheres decide alone (``failed`` says why). ``stats``:
-    rows looked at, rows and pairs sent to coal, since it was made."""
+    use. ``convex``: meshes as their hulls (the shapes the overshoot bounds refer to). ``meshes``: hull-colliding
+    pairs asked again of the triangle meshes (module docstring; with ``convex`` only); False for the hulls alone.
+    ``required``: a geometry that cannot be built raises; otherwise it warns once and the spheres decide alone
+    (``failed`` says why). ``stats``: rows looked at, rows and pairs sent to coal, element pairs asked of the
+    meshes, since it was made."""
 
-    def __init__(self, convex: bool = True, required: bool = False) -> None:
+    def __init__(self, convex: bool = True, required: bool = False, meshes: bool = True) -> None:
         self.convex = bool(convex)
+        self.meshes = bool(meshes)
         self.required = bool(required)
         self.failed: str | None = None
         self._geometry: MeshGeometry | None = None
         self._sphere_pairs: tuple[Any, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
-        self.stats = {"rows_looked_at": 0, "rows_exact": 0, "pairs_exact": 0}
+        self.stats = {"rows_looked_at": 0, "rows_exact": 0, "pairs_exact": 0, "pairs_meshes": 0}
 
     @classmethod
     def configured(cls, setting: bool | None) -> NarrowPhase | None:
@@ -73,7 +84,7 @@ class NarrowPhase:
         return cls(required=True) if setting else None
 
     def __deepcopy__(self, memo: dict) -> NarrowPhase:
-        return NarrowPhase(self.convex, self.required)  # pinocchio's objects stay: the copy builds its own
+        return NarrowPhase(self.convex, self.required, self.meshes)  # pinocchio's objects stay: the copy builds its own
 
     def geometry(self, model: CollisionModel) -> MeshGeometry:
         """The exact geometry of ``model`` (built once), holding the model's current obstacles; raises
@@ -145,13 +156,14 @@ class NarrowPhase:
         free = clearance > margin
         if self.failed is not None:
             return free
-        floor = margin - 2.0 * model.max_overshoot - BAND_SLACK
+        meshes = self.meshes and self.convex
+        floor = -float("inf") if meshes else margin - 2.0 * model.max_overshoot - BAND_SLACK
         rows = torch.nonzero(~free & (clearance > floor)).flatten()
         if rows.numel() == 0:
             return free
         self.stats["rows_looked_at"] += int(rows.numel())
         q_rows = q.detach()[rows].cpu().to(torch.float64)
-        wanted, open_rows = self._undecided(model, q_rows, margin)
+        wanted, open_rows = self._undecided(model, q_rows, margin, meshes)
         if not open_rows:
             return free
         try:
@@ -160,18 +172,20 @@ class NarrowPhase:
             if self.required:
                 raise
             return free  # warned once: the spheres' answer
-        exact = geometry.pair_distances(q_rows[open_rows], wanted)
+        answers, asked = geometry.free_rows(q_rows[open_rows], wanted, margin, meshes)
         self.stats["rows_exact"] += len(open_rows)
         self.stats["pairs_exact"] += sum(len(w) for w in wanted)
-        ok = torch.tensor([bool((d > margin).all()) for d in exact])
+        self.stats["pairs_meshes"] += asked
+        ok = torch.tensor(answers, dtype=torch.bool)
         decided = rows.cpu()[torch.tensor(open_rows)][ok]
         out = free.clone()
         out[decided.to(out.device)] = True
         return out
 
-    def _undecided(self, model: CollisionModel, q: Tensor, margin: float
+    def _undecided(self, model: CollisionModel, q: Tensor, margin: float, meshes: bool = False
                    ) -> tuple[list[list[tuple[str, str | int]]], list[int]]:
-        """The rows of ``q: (R, n)`` no pair of which is surely colliding, and each one's pairs within the margin."""
+        """The rows of ``q: (R, n)`` no pair of which is surely colliding, and each one's pairs within the margin
+        (``meshes``: only a point cloud within the margin is sure, and the pairs come deepest first)."""
         self_d, world = self.pair_clearances(model, q)
         ov = torch.tensor([model.overshoot[name] for name in model.link_names], dtype=torch.float64)
         index = {name: k for k, name in enumerate(model.link_names)}
@@ -183,19 +197,24 @@ class NarrowPhase:
         cloud = torch.tensor([isinstance(ob, PointCloud) for ob in model.obstacles], dtype=torch.bool)
         world_hit = world <= hit_tol
         world_sure = (world <= margin - ov[None, :, None] - BAND_SLACK) | (world_hit & cloud)
+        if meshes:  # the meshes may free what the hulls cannot: only a point cloud is sure
+            self_sure, world_sure = torch.zeros_like(self_sure), world_hit & cloud
         sure = self_sure.any(1) | world_sure.flatten(1).any(1)
         wanted, open_rows = [], []
         for b in torch.nonzero(~sure).flatten().tolist():
             hits = torch.nonzero(self_hit[b]).flatten().tolist()
             pairs: list[tuple[str, str | int]] = [model.self_pairs[p] for p in hits]
-            pairs += [(model.link_names[lk], o) for lk, o in torch.nonzero(world_hit[b]).tolist()]
-            wanted.append(pairs)
+            depth = [float(self_d[b, p]) for p in hits]
+            for lk, o in torch.nonzero(world_hit[b]).tolist():
+                pairs.append((model.link_names[lk], o))
+                depth.append(float(world[b, lk, o]))
+            wanted.append([pairs[k] for k in np.argsort(depth, kind="stable")] if meshes else pairs)
             open_rows.append(b)
         return wanted, open_rows
 
     def __repr__(self) -> str:
         built, failed = self._geometry is not None, self.failed is not None
-        return f"NarrowPhase(convex={self.convex}, built={built}, failed={failed})"
+        return f"NarrowPhase(convex={self.convex}, meshes={self.meshes}, built={built}, failed={failed})"
 
 
 def _cloud_sdf(cloud: PointCloud, X: Tensor) -> Tensor:
