@@ -40,9 +40,9 @@ def _reference(model, q):
     """``world, self, combined (B,)`` and the combined one's gradient by the torch kernels and autograd."""
     x = q.clone().requires_grad_(True)
     c = model._batched(x, T, False)[0]
-    from torch_manifold.collision.model import _softmin
+    from torch_manifold.collision.chunks import softmin
 
-    total = _softmin(torch.stack(c), T)
+    total = softmin(torch.stack(c), T)
     (grad,) = torch.autograd.grad(total.sum(), x)
     return c[0].detach(), c[1].detach(), total.detach(), grad
 

@@ -9,6 +9,7 @@ from torch_manifold.collision import Box, Capsule, CollisionModel, PointCloud, S
 from torch_manifold.collision import _kernels as tk
 from torch_manifold.collision import _kernels_numpy as nk
 from torch_manifold.collision import model as model_module
+from torch_manifold.collision.chunks import softmin
 
 
 def _points(S=9, B=40, seed=0):
@@ -51,7 +52,7 @@ def test_each_kernel_equals_its_torch_twin():
     _same(nk.self_min(X.numpy(), i.numpy(), j.numpy(), pr.numpy()), tk.self_min(X, i, j, pr))
     D = torch.randn(30, B, dtype=torch.float64, generator=g)
     for t in (1e-3, 0.01, 1.0):
-        np.testing.assert_allclose(nk.softmin(D.numpy(), t), model_module._softmin(D, t).numpy(), atol=1e-12, rtol=0)
+        np.testing.assert_allclose(nk.softmin(D.numpy(), t), softmin(D, t).numpy(), atol=1e-12, rtol=0)
 
 
 def test_the_packed_world_min_equals_the_torch_pass(model):

@@ -6,20 +6,9 @@ spheres contain the URDF's collision geometry (see :mod:`.spheres`), so ``forwar
 true geometry is free; the value is at most ``overshoot`` (per link, ``model.overshoot``) below the
 true robot-world distance and ``2 * max overshoot`` below a true link-link distance.
 
-Hot path, per chunk of configurations: one :meth:`CompiledChain.joint_frames`, one small GEMM per
-joint frame that carries spheres for every sphere centre (component-major ``(3, S, B)``), then for the
-hard min a pass over every (sphere, object) and self pair without autograd, in place; when a gradient
-is wanted, the closest pair of each configuration is evaluated again with autograd (its gradient is
-the hard min's gradient). ``smooth=t`` evaluates every pair with autograd and returns ``-t logsumexp(-d / t)``,
-never above the hard min. Torch throughout: autograd, CUDA and ``.to(dtype)`` work (float16 and bfloat16 are
-refused with a ``CollisionError``, as half-precision tasks are); no host sync except
-the input check. The one exception is a contained fast path: a plain CPU float64 chunk of at most
-:data:`NUMPY_MAX_ROWS` rows (no gradient wanted; hard or smooth min) runs the same formulas on numpy arrays
-(:mod:`._kernels_numpy`), where a clearance query of a few dozen rows costs about half as much; with numba
-installed its smooth queries, and :meth:`CollisionModel.smooth_distance_and_gradient` (the smooth clearance
-with its gradient, what trajectory optimisers need) for any plain CPU float64 batch, run as one compiled loop
-per configuration (:mod:`.compiled_clearance`: about 6 us per Panda configuration with its gradient, against
-about 65 us by autograd).
+Clearances are evaluated per chunk of configurations (:mod:`.chunks`: the torch kernels, their numpy twins for
+small plain float64 chunks, the compiled loop with numba); the robot spheres are laid out for it by
+:mod:`.sphere_layout`.
 """
 from __future__ import annotations
 
@@ -27,7 +16,6 @@ import copy
 import logging
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -39,17 +27,18 @@ from torch import nn
 from ..arrays import plain_float64
 from ..kinematics.numpy_chain import CheckedNumpyChain
 from ..validation import as_batch
-from . import _kernels_numpy
-from ._kernels import closest_world, self_min, self_pair, self_rows, world_pair, world_rows
 from .acm import AcmSettings, AllowedCollisionMatrix, automatic_matrix
+from .chunks import array_views, chunk_on_arrays, chunk_on_tensors, smooth_value_and_gradient, softmin
 from .compiled_clearance import smooth_clearance
-from .errors import CollisionError
+from .distances import CollisionDistances, closest_pairs, explain_lines
+from .errors import CollisionError, refuse_half
 from .health import check_model
-from .motion import lever_arms, variable_rates
+from .motion import segment_bound
 from .narrow import NarrowPhase
 from .robot import RobotSpheres, build_robot_spheres, checkable_pairs
+from .self_pairs import disabled_links, srdf_source, wants_matrix
 from .shapes import Obstacle, check_obstacles, finite, pack_obstacles, positive
-from .srdf import SrdfChoice, disabled_pairs, find_srdf
+from .sphere_layout import sphere_buffers
 from .urdf_geometry import PackageDirs
 
 Tensor = torch.Tensor
@@ -63,58 +52,6 @@ bounds a query's memory by this, not by the batch (about 32 MB a float64 buffer)
 NUMPY_MAX_ROWS = 512
 """Largest chunk of plain CPU float64 rows whose hard min runs on arrays (:mod:`._kernels_numpy`); above it
 torch's batched kernels cost as much or less (``benchmarks/bench_collision.py``)."""
-
-
-@dataclass
-class CollisionDistances:
-    """Clearances of a batch, split by kind (``+inf`` where there is nothing to check).
-
-    ``world (B,)``, ``self_ (B,)`` signed distances; ``world_link (B,)``, ``world_obstacle (B,)``: the link
-    index (into ``model.link_names``) and obstacle index (into ``model.obstacles``) of the closest
-    robot-world pair; ``self_links (B, 2)``: link indices of the closest self pair (``-1`` when none).
-    """
-
-    world: Tensor
-    self_: Tensor
-    world_link: Tensor
-    world_obstacle: Tensor
-    self_links: Tensor
-
-    @property
-    def total(self) -> Tensor:
-        """``min(world, self_)`` ``(B,)``."""
-        return torch.minimum(self.world, self.self_)
-
-
-def refuse_half(dtype: torch.dtype, what: str) -> torch.dtype:
-    """``dtype``, or :class:`CollisionError` for float16 / bfloat16 (millimetre radii and clearances round off there,
-    and the kernels would mix dtypes): as half-precision tasks are refused (:mod:`torch_manifold.tasks.base`)."""
-    if dtype in (torch.float16, torch.bfloat16):
-        raise CollisionError(f"a CollisionModel in {dtype} is refused (half-precision clearances are not accurate "
-                             f"answers): build or move {what} in float32 or float64 (.float() or .double())")
-    return dtype
-
-
-def _softmin(d: Tensor, temperature: float, dim: int = 0) -> Tensor:
-    """``-t logsumexp(-d / t)`` over ``dim`` (a lower bound of the min, within ``t log(count)``)."""
-    return -temperature * torch.logsumexp(-d / temperature, dim=dim)
-
-
-def _srdf_source(srdf: Any, urdf: Path | None, links: Sequence[str]) -> tuple[Any, SrdfChoice | None]:
-    """``(the SRDF to read or None, the discovery's choice or None)`` for the model's ``srdf=`` argument;
-    ``urdf``: the URDF file (None for XML text, where there is nothing to look beside)."""
-    if isinstance(srdf, str) and srdf in ("auto", "acm"):
-        if srdf == "acm" or urdf is None:
-            return None, None
-        choice = find_srdf(urdf, links)
-        logger.info("collision model of %s: %s", urdf.name, choice.reason)
-        return choice.path, choice
-    return srdf, None
-
-
-def _wants_matrix(srdf: Any, used: Any) -> bool:
-    """Whether ``srdf=`` asks for the automatic allowed-collision matrix: ``"acm"``, or ``"auto"`` with no SRDF."""
-    return isinstance(srdf, str) and (srdf == "acm" or (srdf == "auto" and used is None))
 
 
 class CollisionModel(nn.Module):
@@ -200,18 +137,13 @@ class CollisionModel(nn.Module):
         self.max_overshoot = max(self.overshoot.values())
         self.held_joints = dict(geo.held)
         self.notes = list(geo.notes)
-        self.srdf, self.srdf_choice = _srdf_source(srdf, None if urdf_dir is None else Path(urdf), self.link_names)
-        disabled: list[tuple[str, ...]] = []
-        if self.srdf is not None:
-            disabled += [(a, b) for a, b, _ in disabled_pairs(self.srdf)]
-        for pair in allowed_collisions:
-            if len(pair) != 2 or any(name not in self.link_names for name in pair):
-                raise CollisionError(
-                    f"allowed_collisions pair {pair!r} must name two of the model's links {self.link_names}")
-            disabled.append((pair[0], pair[1]))
+        self.srdf, self.srdf_choice = srdf_source(srdf, None if urdf_dir is None else Path(urdf), self.link_names)
+        if self.srdf_choice is not None:
+            logger.info("collision model of %s: %s", Path(urdf).name, self.srdf_choice.reason)
+        disabled = disabled_links(self.srdf, allowed_collisions, self.link_names)
         self._set_self_pairs(geo, disabled if self_collision else None)
         self.acm: AllowedCollisionMatrix | None = None
-        if self.self_pairs and _wants_matrix(srdf, self.srdf):
+        if self.self_pairs and wants_matrix(srdf, self.srdf):
             self.acm = automatic_matrix(self, acm)
             self._set_self_pairs(geo, disabled + [(a, b, f"acm {why}") for a, b, why in self.acm.disabled()])
         self.obstacles: list[Obstacle] = []
@@ -262,46 +194,9 @@ class CollisionModel(nn.Module):
         self._register_spheres(geo, pairs)
 
     def _register_spheres(self, geo: RobotSpheres, pairs: list[tuple[int, int]]) -> None:
-        dtype, device = self.chain.dtype, self.chain.lower.device
-        S = len(geo.radii)
-        used = sorted({int(a) for a in geo.anchors})  # joint frames that carry spheres
-        slot = {a: k for k, a in enumerate(used)}
-        # X[i, s] = sum_c F_anchor(s)[i, c] p_s[c]: X (3 S, B) = W (3 S, 16 K) @ [F_k^T for the K used frames]
-        W = np.zeros((len(used), 3, S, 4, 4))
-        for s in range(S):
-            link = int(geo.sphere_link[s])
-            p = geo.offsets[link] @ np.append(geo.centres[s], 1.0)  # centre in the anchor frame
-            for i in range(3):
-                W[slot[int(geo.anchors[link])], i, s, i] = p
-        W = W.reshape(len(used), 3 * S, 16).transpose(1, 0, 2).reshape(3 * S, 16 * len(used))
-        self.register_buffer("_W", torch.as_tensor(np.ascontiguousarray(W), dtype=dtype, device=device))
-        self.register_buffer("_frames_used", torch.as_tensor(used, dtype=torch.long, device=device))
-        self.register_buffer("radii", torch.as_tensor(geo.radii, dtype=dtype, device=device))
-        self.register_buffer("_link_anchor", torch.as_tensor(geo.anchors, dtype=torch.long, device=device))
-        self.register_buffer("_link_offset", torch.as_tensor(geo.offsets, dtype=dtype, device=device))
-        self.register_buffer("sphere_link", torch.as_tensor(geo.sphere_link, dtype=torch.long, device=device))
-        si, sj = [], []
-        for a, b in pairs:
-            ia = torch.nonzero(self.sphere_link == a).flatten()
-            ib = torch.nonzero(self.sphere_link == b).flatten()
-            si.append(ia.repeat_interleave(len(ib)))
-            sj.append(ib.repeat(len(ia)))
-        empty = torch.zeros(0, dtype=torch.long, device=device)
-        self.register_buffer("_self_i", torch.cat(si) if si else empty)
-        self.register_buffer("_self_j", torch.cat(sj) if sj else empty)
-        self.register_buffer("_self_rsum", self.radii[self._self_i] + self.radii[self._self_j])
-        anchored = np.stack([geo.offsets[int(link)] @ np.append(c, 1.0)
-                             for link, c in zip(geo.sphere_link, geo.centres)])  # centres in their anchor frames
-        self.register_buffer("_sphere_anchor", torch.as_tensor(geo.anchors[geo.sphere_link], dtype=torch.long,
-                                                               device=device))  # (S,) joint frame of each sphere
-        self.register_buffer("_sphere_local", torch.as_tensor(np.ascontiguousarray(anchored[:, :3]), dtype=dtype,
-                                                              device=device))  # (S, 3) centre in that frame
-        levers = lever_arms(self.chain.spec, geo.anchors[geo.sphere_link], anchored[:, :3])
-        self._bounded = levers is not None  # revolute chains: segments can be certified free (motion.py)
-        self.register_buffer("_levers", torch.as_tensor(np.zeros((S, 0)) if levers is None else levers.T.copy(),
-                                                        dtype=dtype, device=device))  # (k, S)
-        self.register_buffer("_rates", torch.as_tensor(variable_rates(self.chain.spec).T.copy(), dtype=dtype,
-                                                       device=device))  # (n, k)
+        buffers, self._bounded = sphere_buffers(self.chain, geo, pairs)
+        for name, value in buffers.items():
+            self.register_buffer(name, value)
 
     def set_obstacles(self, obstacles: Sequence[Obstacle] | Obstacle | None) -> CollisionModel:
         """Replace the world (a list of shapes, or ``None`` for none); the robot spheres are kept. Returns self."""
@@ -382,72 +277,21 @@ class CollisionModel(nn.Module):
                 and _forward_ad._current_level < 0 and twin.ready())
 
     def _array_buffers(self) -> dict[str, np.ndarray]:
-        """The buffers as numpy views by name, kept while the buffer tensors are the same objects (the views
-        keep them alive, so their ids stay theirs); rebuilt after ``.to()``, ``set_obstacles`` or any
-        re-registration."""
-        key = tuple(map(id, self._buffers.values()))
-        cached = self.__dict__.get("_arrays_cache")
-        if cached is None or cached[0] != key:
-            cached = (key, {name: t.numpy() for name, t in self._buffers.items() if t is not None})
-            self.__dict__["_arrays_cache"] = cached
-        return cached[1]
+        """The buffers as numpy views by name (:func:`.chunks.array_views`)."""
+        return array_views(self)
 
     def _chunk_on_arrays(self, q: np.ndarray, smooth: float | None, detail: bool) -> tuple[Tensor, ...]:
-        """:meth:`_chunk` on arrays: the same values and closest pairs, hard or smooth min (the smooth minima from
-        the compiled loop when numba is there and no closest pair is asked for)."""
+        """:meth:`_chunk` on arrays (:func:`.chunks.chunk_on_arrays`)."""
         assert self._frames_twin is not None
-        buf = self._array_buffers()
-        compiled = self._frames_twin.compiled
-        if compiled is not None and smooth is not None and not detail:
-            world, self_d, _, _ = smooth_clearance(compiled, buf, q, smooth, False)
-            return torch.from_numpy(world), torch.from_numpy(self_d)
-        X = _kernels_numpy.centres(buf["_W"], self._frames_twin.joint_frames(q), buf["_frames_used"])
-        B = q.shape[0]
-        world, wi = np.full(B, np.inf), np.full(B, -1)
-        self_d, si = world.copy(), wi.copy()
-        if buf["_ob_owner"].shape[0]:
-            Dw = _kernels_numpy.world_rows(buf, X)
-            world, wi = _kernels_numpy.min_rows(Dw)
-            world = world if smooth is None else _kernels_numpy.softmin(Dw, smooth)
-        if buf["_self_i"].shape[0]:
-            Ds = _kernels_numpy.self_rows(X, buf["_self_i"], buf["_self_j"], buf["_self_rsum"])
-            self_d, si = _kernels_numpy.min_rows(Ds)
-            self_d = self_d if smooth is None else _kernels_numpy.softmin(Ds, smooth)
-        out = (world, self_d, wi, si) if detail else (world, self_d)
-        return tuple(torch.from_numpy(np.ascontiguousarray(a)) for a in out)
+        return chunk_on_arrays(self._frames_twin, self._array_buffers(), q, smooth, detail)
 
     def _chunk(self, q: Tensor, smooth: float | None, detail: bool) -> tuple[Tensor, ...]:
-        """``(world, self)`` minima ``(B,)`` of one chunk, plus the argmin indices when ``detail``.
-
-        Hard min: an argmin pass without autograd, then the closest pair's exact distance (its gradient is
-        the hard min's gradient). Smooth min: every pair with autograd. Either on arrays for small plain
-        float64 chunks that want no gradient (:meth:`_on_arrays`).
-        """
+        """``(world, self)`` minima ``(B,)`` of one chunk, plus the argmin indices when ``detail``: on arrays for
+        small plain float64 chunks that want no gradient (:meth:`_on_arrays`), else by the torch kernels
+        (:func:`.chunks.chunk_on_tensors`)."""
         if self._on_arrays(q):
             return self._chunk_on_arrays(q.numpy(), smooth, detail)
-        X = self._centres(q)
-        B = X.shape[-1]
-        inf = X.new_full((B,), float("inf"))
-        none = torch.full((B,), -1, dtype=torch.long, device=X.device)
-        world, self_d, wi, si = inf, inf, none, none
-        grad = X.requires_grad
-        if self._ob_owner.shape[0]:
-            if smooth is None:
-                world, wi = closest_world(self._tensors(), X)
-                world = world_pair(self._tensors(), X, wi) if grad else world
-            else:
-                Dw = world_rows(self._tensors(), X).reshape(-1, B)  # row = element * S + sphere
-                world = _softmin(Dw, smooth)
-                wi = Dw.detach().argmin(0) if detail else wi
-        if self._self_i.shape[0]:
-            if smooth is None:
-                self_d, si = self_min(X.detach(), self._self_i, self._self_j, self._self_rsum)
-                self_d = self_pair(X, self._self_i, self._self_j, self._self_rsum, si) if grad else self_d
-            else:
-                Ds = self_rows(X, self._self_i, self._self_j, self._self_rsum)
-                self_d = _softmin(Ds, smooth)
-                si = Ds.detach().argmin(0) if detail else si
-        return (world, self_d, wi, si) if detail else (world, self_d)
+        return chunk_on_tensors(self._tensors(), self._centres(q), smooth, detail)
 
     def _batched(self, q: Tensor, smooth: float | None, detail: bool) -> tuple[tuple[Tensor, ...], bool]:
         q, single = as_batch(q, self.n)
@@ -469,7 +313,7 @@ class CollisionModel(nn.Module):
         """
         t = self.smooth if smooth is ... else (None if smooth is None else positive(smooth, "smooth"))
         (world, self_d), single = self._batched(q, t, False)
-        out = torch.minimum(world, self_d) if t is None else _softmin(torch.stack((world, self_d)), t)
+        out = torch.minimum(world, self_d) if t is None else softmin(torch.stack((world, self_d)), t)
         return out[0] if single else out
 
     def smooth_distance_and_gradient(self, q: Tensor, smooth: float | None = None) -> tuple[Tensor, Tensor]:
@@ -488,37 +332,13 @@ class CollisionModel(nn.Module):
                 and twin.compiled is not None):
             _, _, c_np, grad_np = smooth_clearance(twin.compiled, self._array_buffers(), q.numpy(), t, True)
             return torch.from_numpy(c_np), torch.from_numpy(grad_np)
-        rows = self._rows_per_chunk()  # one autograd pass per chunk: the graph of one chunk is held at a time
-        parts = [self._smooth_value_and_gradient(q[i:i + rows], t) for i in range(0, q.shape[0], rows)]
-        if len(parts) == 1:
-            return parts[0]
-        return torch.cat([c for c, _ in parts]), torch.cat([g for _, g in parts])
-
-    def _smooth_value_and_gradient(self, q: Tensor, t: float) -> tuple[Tensor, Tensor]:
-        """The smooth clearance ``(b,)`` and its gradient ``(b, n)`` of one chunk ``q: (b, n)`` by autograd."""
-        x = q.detach().clone().requires_grad_(True)
-        with torch.enable_grad():
-            c = self(x, smooth=t)
-            (grad,) = torch.autograd.grad(c.sum(), x) if x.shape[0] else (torch.zeros_like(x),)
-        return c.detach(), torch.where(torch.isinf(c.detach()).unsqueeze(-1), 0.0, grad)
+        return smooth_value_and_gradient(lambda x: self(x, smooth=t), q, self._rows_per_chunk())
 
     def distances(self, q: Tensor, smooth: float | None = None) -> CollisionDistances:
         """World and self clearances separately, with which pair is closest (see :class:`CollisionDistances`)."""
         t = None if smooth is None else positive(smooth, "smooth")
         (world, self_d, wi, si), _ = self._batched(q, t, True)
-        S = self.num_spheres
-        has_world = wi >= 0
-        element = torch.div(wi.clamp_min(0), S, rounding_mode="floor")
-        sphere = wi.clamp_min(0) % S
-        world_link = torch.where(has_world, self.sphere_link[sphere], -1)
-        world_ob = torch.where(has_world, self._ob_owner[element] if self._ob_owner.shape[0] else element, -1)
-        if self._self_i.shape[0]:
-            pair = si.clamp_min(0)
-            links = torch.stack((self.sphere_link[self._self_i[pair]], self.sphere_link[self._self_j[pair]]), -1)
-            links = torch.where((si >= 0).unsqueeze(-1), links, -1)
-        else:
-            links = torch.full((world.shape[0], 2), -1, dtype=torch.long, device=world.device)
-        return CollisionDistances(world, self_d, world_link, world_ob, links)
+        return closest_pairs(self, world, self_d, wi, si)
 
     @torch.no_grad()
     def motion_bound(self, dq: Tensor) -> Tensor | None:
@@ -530,12 +350,7 @@ class CollisionModel(nn.Module):
         if not self._bounded:
             return None
         travel = (dq.abs().to(self.dtype) @ self._rates) @ self._levers  # (B, S): the most each centre moves
-        bound = travel.new_zeros(dq.shape[0])
-        if self._ob_owner.shape[0]:
-            bound = travel.max(-1).values
-        if self._self_i.shape[0]:
-            bound = torch.maximum(bound, (travel[:, self._self_i] + travel[:, self._self_j]).max(-1).values)
-        return bound
+        return segment_bound(travel, bool(self._ob_owner.shape[0]), self._self_i, self._self_j)
 
     @torch.no_grad()
     def is_free(self, q: Tensor, margin: float = 0.0) -> Tensor:
@@ -571,18 +386,7 @@ class CollisionModel(nn.Module):
 
     def explain(self, q: Tensor) -> list[str]:
         """One line per configuration naming the closest world pair and self pair (for diagnostics)."""
-        d = self.distances(q)
-        lines = []
-        for b in range(d.world.shape[0]):
-            parts = []
-            if int(d.world_link[b]) >= 0:
-                ob = self.obstacles[int(d.world_obstacle[b])]
-                parts.append(f"world {float(d.world[b]):+.4f} m ({self.link_names[int(d.world_link[b])]} - {ob!r})")
-            if int(d.self_links[b, 0]) >= 0:
-                a, c = (self.link_names[int(i)] for i in d.self_links[b])
-                parts.append(f"self {float(d.self_[b]):+.4f} m ({a} - {c})")
-            lines.append("; ".join(parts) or "nothing to check")
-        return lines
+        return explain_lines(self, self.distances(q))
 
     def extra_repr(self) -> str:
         return (f"links={len(self.link_names)}, spheres={self.num_spheres}, self_pairs={self.num_self_pairs}, "

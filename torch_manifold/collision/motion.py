@@ -17,6 +17,7 @@ Prismatic joints make the offsets configuration-dependent; chains with one get n
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from ..kinematics.compiled import local_transform_terms
 from ..kinematics.spec import ChainSpec
@@ -50,3 +51,15 @@ def variable_rates(spec: ChainSpec) -> np.ndarray:
     rates = np.zeros((len(spec.joint_names), spec.n))
     rates[np.arange(len(spec.joint_names)), spec.variable] = np.abs(spec.multiplier)
     return rates
+
+
+def segment_bound(travel: torch.Tensor, world: bool, self_i: torch.Tensor, self_j: torch.Tensor) -> torch.Tensor:
+    """``(B,)``: the most the clearance can change along each segment, from ``travel (B, S)``, the most each sphere
+    centre moves (``|dq| @ variable_rates @ lever_arms``): the largest travel where there is a world to check
+    (``world``), and the largest summed travel of a self pair ``self_i, self_j`` (sphere indices)."""
+    bound = travel.new_zeros(travel.shape[0])
+    if world:
+        bound = travel.max(-1).values
+    if self_i.shape[0]:
+        bound = torch.maximum(bound, (travel[:, self_i] + travel[:, self_j]).max(-1).values)
+    return bound
