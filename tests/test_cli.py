@@ -14,7 +14,7 @@ import pytest
 
 from torch_manifold import cli, robots
 
-CLI_FILE = str(Path(cli.__file__).resolve())
+CLI_DIR = Path(cli.__file__).resolve().parent  # the command's package: one module per sub-command
 
 
 def _one_error_line(err: str) -> str:
@@ -38,7 +38,8 @@ def test_quick_demo_writes_the_figures_and_projects_onto_the_manifold(tmp_path, 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         summary = cli.run_demo(tmp_path / "demo", quick=True, progress=False)
-    deprecated = [w for w in caught if issubclass(w.category, DeprecationWarning) and w.filename == CLI_FILE]
+    deprecated = [w for w in caught
+                  if issubclass(w.category, DeprecationWarning) and Path(w.filename).resolve().parent == CLI_DIR]
     assert not deprecated, [str(w.message) for w in deprecated]  # the demo uses the library's current names
     out = capsys.readouterr().out
     assert "samples" in out and "projection + refinement success" in out
@@ -182,7 +183,7 @@ def test_prepare_out_accepts_an_existing_folder_and_creates_a_missing_one(tmp_pa
 def _search_only(monkeypatch, root):
     """Make the command look for benchmarks/ from ``root`` only (not from the cwd or this checkout)."""
     find = cli.find_benchmarks
-    monkeypatch.setattr(cli, "find_benchmarks", lambda roots=None: find([root]))
+    monkeypatch.setattr(cli.bench, "find_benchmarks", lambda roots=None: find([root]))
 
 
 def test_find_benchmarks_needs_a_checkout(tmp_path):
