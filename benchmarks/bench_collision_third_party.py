@@ -7,8 +7,10 @@ self-collision only (no obstacles). Two exact references on every pair the model
 i.e. neither adjacent nor disabled by the SRDF / matrix): the collision elements with meshes as their convex hulls
 (:class:`~torch_manifold.collision.exact.MeshGeometry`, coal; the shapes the spheres cover; held in
 ``tests/test_collision_exact.py`` against a reference without coal or pinocchio), and the triangle meshes
-themselves (coal's BVH distance, asked only where the hulls collide: a hull-free configuration is mesh-free; the
-narrow phase's mesh test is held in ``tests/test_collision_meshes.py`` against trimesh). Counted for the spheres
+themselves (asked only where the hulls collide: a hull-free configuration is mesh-free): coal's BVH distance above 0
+and neither solid holding the other by trimesh's ray parity (``untold``: rows freed with an open mesh in a pair,
+whose inside trimesh cannot tell). The narrow phase's mesh test is held in ``tests/test_collision_meshes.py``
+against trimesh. Counted for the spheres
 alone (``narrow_phase=False``), the narrow phase on hulls alone (``NarrowPhase(meshes=False)``) and the default
 narrow phase (hull-colliding pairs asked again of the meshes):
 
@@ -33,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import trimesh
 
 from torch_manifold.collision import CollisionModel
 from torch_manifold.collision.exact import MeshGeometry
@@ -68,14 +71,64 @@ def _timed(fn, repeats: int = 1):
     return out, best
 
 
-def _mesh_free(model: CollisionModel, q: torch.Tensor, hull: np.ndarray) -> np.ndarray:
-    """``(B,)`` free by the triangle meshes: hull-free rows are; elsewhere the hull-colliding pairs are asked."""
+def _trimesh(shape) -> trimesh.Trimesh:
+    """A collision element as a trimesh mesh in its link's frame (mesh files scaled; primitives tessellated)."""
+    if shape.kind == "mesh":
+        m = trimesh.load(str(shape.path), force="mesh")
+        m.apply_scale(shape.scale)
+    elif shape.kind == "box":
+        m = trimesh.creation.box(extents=2 * np.asarray(shape.half))
+    elif shape.kind == "cylinder":
+        m = trimesh.creation.cylinder(radius=shape.radius, height=shape.length, sections=64)
+    elif shape.kind == "sphere":
+        m = trimesh.creation.icosphere(subdivisions=3, radius=shape.radius)
+    else:
+        m = trimesh.creation.capsule(height=shape.length, radius=shape.radius)
+    return m.apply_transform(shape.origin)
+
+
+class _Solids:
+    """Whether one link's solid holds the other's where their surfaces are apart: trimesh's ray-parity ``contains``
+    of every vertex of one element in the other (watertight elements only; the narrow phase's own test is a winding
+    number, :mod:`torch_manifold.collision.triangles`), posed by the model's kinematics."""
+
+    def __init__(self, model: CollisionModel) -> None:
+        self.model = model
+        self.elements = {link: [_trimesh(s) for s in shapes] for link, shapes in model.geometry.shapes.items()}
+
+    def contained(self, q: torch.Tensor, pairs: list[tuple[str, str]]) -> tuple[bool, bool]:
+        """``(held, untold)`` at one configuration ``q (n,)``: a solid holds a vertex of the other; a pair had an
+        open (not watertight) element, whose inside trimesh cannot tell."""
+        T = dict(zip(self.model.link_names, self.model.link_poses(q[None])[0].numpy()))
+        untold = False
+        for a, b in pairs:
+            A = [m.copy().apply_transform(T[a]) for m in self.elements[a]]
+            B = [m.copy().apply_transform(T[b]) for m in self.elements[b]]
+            for x in A:
+                for y in B:
+                    for outer, inner in ((x, y), (y, x)):
+                        if not outer.is_watertight:
+                            untold = True
+                        elif bool(outer.contains(inner.vertices).any()):
+                            return True, untold
+        return False, untold
+
+
+def _mesh_free(model: CollisionModel, q: torch.Tensor, hull: np.ndarray) -> tuple[np.ndarray, int]:
+    """``(B,)`` free by the triangle meshes: hull-free rows are; elsewhere the hull-colliding pairs must be apart
+    by coal's BVH distance and neither solid hold the other (:class:`_Solids`). Also the count of rows freed where
+    an open mesh left containment untold."""
     meshes = MeshGeometry.from_model(model, convex=False)
+    solids = _Solids(model)
     free = np.asarray((hull > 0).all(1))
+    untold = 0
     for b in np.flatnonzero(~free):
         pairs = [model.self_pairs[p] for p in np.flatnonzero(hull[b] <= 0)]
-        free[b] = bool((meshes.self_distances(q[b:b + 1], pairs) > 0).all())
-    return free
+        if bool((meshes.self_distances(q[b:b + 1], pairs) > 0).all()):
+            held, unknown = solids.contained(q[b], pairs)
+            free[b] = not held
+            untold += int(unknown and not held)
+    return free, untold
 
 
 def _rates(free: np.ndarray, exact_free: np.ndarray) -> dict:
@@ -105,13 +158,13 @@ def measure(name: str, source: str, count: int, seed: int = 0) -> dict:
     stats = dict(model.narrow_phase.stats)
     hull, exact_s = _timed(lambda: geometry.self_distances(q, model.self_pairs))
     exact_free = (hull > 0).all(1) if model.self_pairs else np.ones(count, bool)
-    mesh_free = _mesh_free(model, q, hull) if model.self_pairs else exact_free
+    mesh_free, untold = _mesh_free(model, q, hull) if model.self_pairs else (exact_free, 0)
     alone = spheres.is_free(q).numpy()
     rows_exact = max(stats["rows_exact"], 1)
     return {
         "table": "third_party", "robot": name, "source": source, "configs": count, "links": len(model.link_names),
         "self_pairs": len(model.self_pairs), "spheres": model.num_spheres, "max_overshoot": model.max_overshoot,
-        "exact_free": float(exact_free.mean()), "mesh_free": float(mesh_free.mean()),
+        "exact_free": float(exact_free.mean()), "mesh_free": float(mesh_free.mean()), "mesh_untold": untold,
         **{f"spheres_{k}": v for k, v in _rates(alone, exact_free).items()},
         **{f"hulls_{k}": v for k, v in _rates(by_hulls, exact_free).items()},
         "hulls_over_conservative_meshes": float((~by_hulls & mesh_free).sum() / max(int(mesh_free.sum()), 1)),
@@ -145,17 +198,17 @@ def table(rows: list[dict]) -> str:
     """The markdown table of :func:`run` rows."""
     lines = [
         "| robot | self pairs from | links / checked pairs / spheres | max overshoot (m) | exact free: hulls /"
-        " meshes | spheres: free / unsafe / over-conservative (vs hulls) | narrow phase, hulls only: free / unsafe /"
-        " over-conservative vs hulls (vs meshes) | narrow phase, meshes (default): free / unsafe / over-conservative"
-        " (vs meshes) | build model / exact geometry (s) | ms per config: spheres / is_free hulls only / is_free"
-        " meshes / exact hull reference | rows to coal per config; pairs, mesh pairs per row |",
+        " meshes (untold) | spheres: free / unsafe / over-conservative (vs hulls) | narrow phase, hulls only: free /"
+        " unsafe / over-conservative vs hulls (vs meshes) | narrow phase, meshes (default): free / unsafe /"
+        " over-conservative (vs meshes) | build model / exact geometry (s) | ms per config: spheres / is_free hulls"
+        " only / is_free meshes / exact hull reference | rows to coal per config; pairs, mesh pairs per row |",
         "|---|---|---|---:|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         source = "shipped SRDF" if r["source"] == "srdf" else "automatic matrix (no SRDF)"
         lines.append(
             f"| {r['robot']} | {source} | {r['links']} / {r['self_pairs']} / {r['spheres']} | "
-            f"{r['max_overshoot']:.3f} | {r['exact_free']:.3f} / {r['mesh_free']:.3f} | "
+            f"{r['max_overshoot']:.3f} | {r['exact_free']:.3f} / {r['mesh_free']:.3f} ({r['mesh_untold']}) | "
             f"{r['spheres_free']:.3f} / {r['spheres_unsafe']} / {r['spheres_over_conservative']:.3f} | "
             f"{r['hulls_free']:.3f} / {r['hulls_unsafe']} / {r['hulls_over_conservative']:.3f} "
             f"({r['hulls_over_conservative_meshes']:.3f}) | "

@@ -130,6 +130,7 @@ def test_ur5_rows_freed_by_the_meshes_are_free_by_the_reference_and_crossings_st
     hulls_only.narrow_phase = NarrowPhase(meshes=False)
     by_hulls = hulls_only.is_free(q).numpy()
     assert not (by_hulls & ~by_meshes).any()  # the meshes only free more
+    assert torch.equal(copy.deepcopy(ur5).is_free(q), ur5.is_free(q))  # a copy keeps the setting
     assert (by_hulls == (hull_d > 0).all(1)).all()
     ref = Reference(ur5)
     freed = np.flatnonzero(by_meshes & ~by_hulls)

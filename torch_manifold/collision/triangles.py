@@ -43,8 +43,10 @@ class TriangleMesh:
                          dtype=np.int64).reshape(-1, 3)
         mesh = trimesh.Trimesh(vertices, faces, process=True)
         trimesh.repair.fix_normals(mesh)  # consistent winding, outward where the mesh is closed enough to tell
-        self.faces = np.asarray(mesh.vertices)[np.asarray(mesh.faces)]
-        self.lower, self.upper = self.faces.reshape(-1, 3).min(0), self.faces.reshape(-1, 3).max(0)
+        self.faces = np.asarray(mesh.vertices)[np.asarray(mesh.faces)].reshape(-1, 3, 3)
+        corners = self.faces.reshape(-1, 3)
+        self.lower = corners.min(0) if len(corners) else np.full(3, np.inf)  # no face: nothing is inside
+        self.upper = corners.max(0) if len(corners) else np.full(3, -np.inf)
         labels = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
         first = np.unique(labels, return_index=True)[1]
         self.witnesses = self.faces[first, 0]  # the first vertex of each component's first face
