@@ -53,7 +53,6 @@ from collections.abc import Sequence
 
 import torch
 
-from .. import so3
 from ..errors import ManifoldError
 from ..kinematics import CompiledChain
 from ..kinematics.orientation import EndPoseError
@@ -62,59 +61,13 @@ from .array_kernel import ArrayLinearize
 from .axis import axis_alignment_error
 from .base import SEED_RANGE_PRISMATIC, TaskMap
 from .end_error_numpy import NumpyEndError
+from .kinds import KINDS, normalize_target, resolve_rows, tool_axis_vector, value_from_pose
 from .small_batch import NumpyLinearize, PinocchioLinearize, dtype_and_device_ok, pinocchio_kernel
 
 Tensor = torch.Tensor
 
-# kind -> (value size, residual row names)
-KINDS: dict[str, tuple[int, tuple[str, ...]]] = {
-    "position": (3, ("x", "y", "z")),
-    "orientation": (4, ("rx", "ry", "rz")),
-    "pose": (7, ("x", "y", "z", "rx", "ry", "rz")),
-    "axis": (3, ("a1", "a2")),
-    "position+axis": (6, ("x", "y", "z", "a1", "a2")),
-}
 BACKENDS = ("auto", "torch", "pinocchio")
-_TOOL_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0),
-              "-x": (-1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0)}
 LEGACY_END_LINK = "panda_link8"  # from_urdf's old default; kept for one release on ambiguous URDFs
-
-
-def _any(mask: Tensor) -> bool:
-    """``bool(mask.any())``, or False while tracing under ``torch.func`` transforms."""
-    try:
-        return bool(mask.any())
-    except RuntimeError:
-        return False
-
-
-def _resolve_rows(kind: str, components: Sequence[str | int] | None) -> list[int]:
-    names = KINDS[kind][1]
-    if components is None:
-        return list(range(len(names)))
-    if isinstance(components, (str, int)):
-        components = (components,)
-    rows = []
-    for c in components:
-        if isinstance(c, str) and c in names:
-            rows.append(names.index(c))
-        elif isinstance(c, int) and not isinstance(c, bool) and 0 <= c < len(names):
-            rows.append(c)
-        else:
-            raise ManifoldError(
-                f"unknown component {c!r} for kind {kind!r}; choose from {names} or indices 0..{len(names) - 1}")
-    if not rows or len(set(rows)) != len(rows):
-        raise ManifoldError(f"components must be a non-empty selection without repeats, got {tuple(components)}")
-    return rows
-
-
-def _tool_axis(tool_axis: str | Sequence[float] | Tensor, dtype: torch.dtype) -> Tensor:
-    if isinstance(tool_axis, str) and tool_axis not in _TOOL_AXES:
-        raise ManifoldError(f"tool_axis must be one of {tuple(_TOOL_AXES)} or a 3-vector, got {tool_axis!r}")
-    u = torch.as_tensor(_TOOL_AXES[tool_axis] if isinstance(tool_axis, str) else tool_axis, dtype=dtype)
-    if u.shape != (3,) or not bool(torch.isfinite(u).all()) or float(u.norm()) < 1e-12:
-        raise ManifoldError(f"tool_axis must be a finite nonzero 3-vector, got {u.tolist()}")
-    return u / u.norm()
 
 
 def default_end_link(path_or_string: str | os.PathLike, base_link: str | None = None) -> str:
@@ -187,7 +140,7 @@ class ChainTask(TaskMap):
             compiled = chain.to(dtype)
         else:
             compiled = CompiledChain.from_pk(chain, end_link, base_link, dtype=dtype)
-        rows = _resolve_rows(kind, components)
+        rows = resolve_rows(kind, components)
         super().__init__(compiled.n, len(rows), value_dim=KINDS[kind][0], lower=compiled.lower.clone(),
                          upper=compiled.upper.clone(), periodic=compiled.periodic.clone(), dtype=dtype)
         self.chain = compiled
@@ -195,7 +148,7 @@ class ChainTask(TaskMap):
         self.components = tuple(KINDS[kind][1][i] for i in rows)
         self._all_rows = len(rows) == len(KINDS[kind][1])
         self.register_buffer("_rows", torch.tensor(rows, dtype=torch.long))
-        self.register_buffer("tool_axis", _tool_axis(tool_axis, dtype))
+        self.register_buffer("tool_axis", tool_axis_vector(tool_axis, dtype))
         self._end_error = EndPoseError(kind == "pose", dtype) if kind in ("pose", "orientation") else None
         self.backend = backend
         error = NumpyEndError(kind, rows, self.tool_axis.tolist())  # the task error on arrays
@@ -257,14 +210,7 @@ class ChainTask(TaskMap):
     # ------------------------------------------------------------------ targets
     def _value_from_pose(self, p: Tensor, R: Tensor) -> Tensor:
         """Task value of end-link poses ``p: (B, 3)``, ``R: (B, 3, 3)`` -> ``(B, value_dim)``."""
-        kind = self.kind
-        if kind == "position":
-            return p
-        if kind in ("axis", "position+axis"):
-            a = R @ self.tool_axis.to(R.dtype)
-            return a if kind == "axis" else torch.cat((p, a), -1)
-        quat = so3.to_quaternion(R)
-        return quat if kind == "orientation" else torch.cat((p, quat), -1)
+        return value_from_pose(self.kind, self.tool_axis, p, R)
 
     def _is_matrix_target(self, t: Tensor) -> bool:
         if t.dim() == 3 and t.shape[-2:] == (4, 4):
@@ -281,16 +227,7 @@ class ChainTask(TaskMap):
         return super()._validate_target(t)
 
     def _normalize_target(self, target: Tensor) -> Tensor:
-        kind = self.kind
-        if kind == "position":
-            return target
-        start = 0 if kind in ("orientation", "axis") else 3
-        part = target[:, start:]
-        norm = part.norm(dim=-1, keepdim=True)
-        what = "quaternion" if kind in ("orientation", "pose") else "direction"
-        if _any(norm < 1e-9):
-            raise ManifoldError(f"target {what} must be nonzero")
-        return torch.cat((target[:, :start], part / norm), -1)
+        return normalize_target(self.kind, target)
 
     def pose_target(self, position: Tensor | None = None, rotation: Tensor | None = None) -> Tensor:
         """Target of this task's kind from an end-link pose.
