@@ -70,17 +70,64 @@ _SCRIPT = textwrap.dedent("""
                       "offered": hasattr(DefaultOptions, "_nrt")}))
 """)
 
+_WITHOUT_OPTION = textwrap.dedent("""
+    import json, torch
+    from numba.core.options import DefaultOptions
+    del DefaultOptions._nrt  # a numba without the option: leaves are plain njit functions
+    import torch_manifold as tm
+    from torch_manifold.jit import LEAVES
+
+    arm = tm.PlanarArm((0.3, 0.25, 0.2))
+    s = tm.random_ik_samples(arm, torch.tensor([0.3, 0.4], dtype=torch.float64), 20, seed=1)  # the solver's leaves
+    flags = {d.targetoptions.get("_nrt", True) for d in LEAVES if d.nopython_signatures}
+    print(json.dumps({"q": s.q.tolist(), "flags": sorted(flags)}))
+""")
+
+
 _HOT = {"walk_steps", "walker_step", "correct_row", "closure_row", "store_row", "iterate_rows", "evaluate",
         "step_row", "damped_row", "_lu_solve", "bordered_null_row", "rotation_log", "copy_into",
         "_frames", "_world_rows", "_soft", "_joint_gradient"}
 
 
+class _Run:
+    """A script started in a fresh process with an empty numba cache (``folder/cache``), its output in files of
+    ``folder``; :meth:`result` waits for its last JSON line. Both of this module's compiles start together, so on two
+    cores they overlap instead of queueing."""
+
+    def __init__(self, script: str, folder, **env: str) -> None:
+        self.out, self.err = open(folder / "out", "w+"), open(folder / "err", "w+")  # noqa: SIM115 (open while the process runs)
+        self.proc = subprocess.Popen([sys.executable, "-c", script], stdout=self.out, stderr=self.err, text=True,
+                                     env=dict(os.environ, NUMBA_CACHE_DIR=str(folder / "cache"), **env))
+
+    def result(self) -> dict:
+        try:
+            self.proc.wait(timeout=600)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            raise
+        self.out.seek(0), self.err.seek(0)
+        assert self.proc.returncode == 0, self.err.read()[-3000:]
+        return json.loads(self.out.read().strip().splitlines()[-1])
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self.out.close(), self.err.close()
+
+
 @pytest.fixture(scope="module")
-def report(tmp_path_factory):
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path_factory.mktemp("numba_cache")), NUMBA_NRT_STATS="1")
-    out = subprocess.run([sys.executable, "-c", _SCRIPT], capture_output=True, text=True, env=env, timeout=600)
-    assert out.returncode == 0, out.stderr[-3000:]
-    return json.loads(out.stdout.strip().splitlines()[-1])
+def runs(tmp_path_factory):
+    started = {"leaves": _Run(_SCRIPT, tmp_path_factory.mktemp("leaves"), NUMBA_NRT_STATS="1"),
+               "without": _Run(_WITHOUT_OPTION, tmp_path_factory.mktemp("without"))}
+    yield started
+    for run in started.values():
+        run.close()
+
+
+@pytest.fixture(scope="module")
+def report(runs):
+    return runs["leaves"].result()
 
 
 def test_no_compiled_leaf_returns_an_array(report):
@@ -99,32 +146,16 @@ def test_numbas_allocation_counts_balance_over_repeated_runs(report):
     assert report["after"] == report["before"]
 
 
-_WITHOUT_OPTION = textwrap.dedent("""
-    import json, torch
-    from numba.core.options import DefaultOptions
-    del DefaultOptions._nrt  # a numba without the option: leaves are plain njit functions
-    import torch_manifold as tm
-    from torch_manifold.jit import LEAVES
-
-    arm = tm.PlanarArm((0.3, 0.25, 0.2))
-    s = tm.random_ik_samples(arm, torch.tensor([0.3, 0.4], dtype=torch.float64), 20, seed=1)  # the solver's leaves
-    flags = {d.targetoptions.get("_nrt", True) for d in LEAVES if d.nopython_signatures}
-    print(json.dumps({"q": s.q.tolist(), "flags": sorted(flags)}))
-""")
 
 
-def test_without_numbas_option_the_leaves_count_references_and_give_the_same_samples(tmp_path):
+def test_without_numbas_option_the_leaves_count_references_and_give_the_same_samples(runs):
     """The fallback for a numba without ``_nrt`` (numba is required as ``>= 0.59``, unbounded): the same leaves built
     as plain njit functions solve to the same configurations."""
     import torch
 
     import torch_manifold as tm
 
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
-    out = subprocess.run([sys.executable, "-c", _WITHOUT_OPTION], capture_output=True, text=True, env=env,
-                         timeout=600)
-    assert out.returncode == 0, out.stderr[-3000:]
-    got = json.loads(out.stdout.strip().splitlines()[-1])
+    got = runs["without"].result()
     assert got["flags"] == [True]  # compiled, with reference counting
     arm = tm.PlanarArm((0.3, 0.25, 0.2))
     here = tm.random_ik_samples(arm, torch.tensor([0.3, 0.4], dtype=torch.float64), 20, seed=1)
