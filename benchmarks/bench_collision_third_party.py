@@ -88,29 +88,38 @@ def _trimesh(shape) -> trimesh.Trimesh:
 
 
 class _Solids:
-    """Whether one link's solid holds the other's where their surfaces are apart: trimesh's ray-parity ``contains``
-    of every vertex of one element in the other (watertight elements only; the narrow phase's own test is a winding
-    number, :mod:`torch_manifold.collision.triangles`), posed by the model's kinematics."""
+    """Whether one link's solid holds the other's where their surfaces are apart, by trimesh (the narrow phase's own
+    test is a winding number, :mod:`torch_manifold.collision.triangles`), posed by the model's kinematics: a
+    watertight element holds another when it ``contains`` (ray parity) one of its vertices; an open element holds
+    none of the other's bodies that has a vertex outside its convex hull, and cannot tell for one that has none."""
 
     def __init__(self, model: CollisionModel) -> None:
         self.model = model
-        self.elements = {link: [_trimesh(s) for s in shapes] for link, shapes in model.geometry.shapes.items()}
+        self.elements = {}
+        for link, shapes in model.geometry.shapes.items():
+            self.elements[link] = []
+            for shape in shapes:
+                m = _trimesh(shape)
+                bodies = [np.asarray(b.vertices) for b in m.split(only_watertight=False)] or [np.asarray(m.vertices)]
+                self.elements[link].append((m, bodies, None if m.is_watertight else m.convex_hull))
 
     def contained(self, q: torch.Tensor, pairs: list[tuple[str, str]]) -> tuple[bool, bool]:
-        """``(held, untold)`` at one configuration ``q (n,)``: a solid holds a vertex of the other; a pair had an
-        open (not watertight) element, whose inside trimesh cannot tell."""
+        """``(held, untold)`` at one configuration ``q (n,)``: a solid holds a vertex of the other; an open element
+        left it untold."""
         T = dict(zip(self.model.link_names, self.model.link_poses(q[None])[0].numpy()))
         untold = False
         for a, b in pairs:
-            A = [m.copy().apply_transform(T[a]) for m in self.elements[a]]
-            B = [m.copy().apply_transform(T[b]) for m in self.elements[b]]
-            for x in A:
-                for y in B:
-                    for outer, inner in ((x, y), (y, x)):
-                        if not outer.is_watertight:
-                            untold = True
-                        elif bool(outer.contains(inner.vertices).any()):
-                            return True, untold
+            for outer_link, inner_link in ((a, b), (b, a)):
+                M = np.linalg.solve(T[outer_link], T[inner_link])  # the inner link's frame in the outer's
+                for outer, _, hull in self.elements[outer_link]:
+                    for _, bodies, _ in self.elements[inner_link]:
+                        for V in bodies:
+                            P = V @ M[:3, :3].T + M[:3, 3]
+                            if hull is None:
+                                if bool(outer.contains(P[:1]).any()):
+                                    return True, untold
+                            elif bool(hull.contains(P).all()):
+                                untold = True
         return False, untold
 
 
