@@ -1,11 +1,11 @@
 """``plan_to_manifold``: reach a goal manifold from an arbitrary start around obstacles.
 
-1. *goals*: free configurations on the manifold to aim at: the given ``goals``, else the field's own
-   ``samples`` (a fitted :class:`~torch_manifold.ManifoldGP`'s: points the sampler traced, checked nearest to
-   the start first), else (a field without samples, or none free) :func:`~torch_manifold.manifold_solutions`
-   (field projection of random starts, exact refinement when a task is given); the collision test applied and
-   those clear of the collision hinge preferred; ``n_candidates`` of the ``3 n_candidates`` nearest to the start
-   are kept, spread by farthest-point selection from the nearest;
+1. *goals* (:mod:`.reach_goals`): free configurations on the manifold to aim at: the given ``goals``, else the
+   field's own ``samples`` (a fitted :class:`~torch_manifold.ManifoldGP`'s: points the sampler traced, checked
+   nearest to the start first), else (a field without samples, or none free)
+   :func:`~torch_manifold.manifold_solutions` (field projection of random starts, exact refinement when a task is
+   given); the collision test applied and those clear of the collision hinge preferred; ``n_candidates`` of the
+   ``3 n_candidates`` nearest to the start are kept, spread by farthest-point selection from the nearest;
 2. *init*: one straight joint-space trajectory of ``horizon`` waypoints from the start to each goal;
 3. *optimise*: all candidates at once, the cost of :class:`ReachCost` (field terminal distance, collision
    hinge through the smooth min at the waypoints and the segment midpoints, smoothness, joint-limit hinge)
@@ -31,12 +31,13 @@ from typing import Any
 import torch
 
 from ..errors import ManifoldError, ManifoldTypeError
-from ..field import check_device, check_field, field_dtype, field_samples, query_finite
+from ..field import check_field, field_dtype, query_finite
 from ..space import JointSpace, resolve_space
 from ..validation import as_batch
 from .collision import Clearance, segment_points
 from .common import check_count, check_options, check_path, check_weights, collision_problem
 from .plan import ManifoldPlan, StageClock, failed_plan, unwrap_path
+from .reach_goals import check_goals, reach_goals
 
 Tensor = torch.Tensor
 
@@ -175,7 +176,7 @@ def plan_to_manifold(field, q_start: Tensor, collision: Any = None, task=None, t
         space = resolve_space(task, periodic, respect_limits) if task is not None else JointSpace(
             torch.zeros(n, dtype=torch.bool))
         start = _check_start(q_start, n, dtype, space)
-        goals = None if goals is None else _check_goals(goals, n, start)
+        goals = None if goals is None else check_goals(goals, n, start)
         tgt = task.check_target(target) if task is not None else None
         clearance = Clearance(collision, collision_margin)
         resolution = opts["max_gap"] / 5 if check_resolution is None else check_options(
@@ -184,7 +185,7 @@ def plan_to_manifold(field, q_start: Tensor, collision: Any = None, task=None, t
     if why:
         return failed_plan(PLANNER, why, clock, n, start, periodic=space.periodic)
     with clock("goals"):
-        aims, why = _goals(field, start, goals, task, tgt, clearance, space, n_candidates, seed,
+        aims, why = reach_goals(field, start, goals, task, tgt, clearance, space, n_candidates, seed,
                            clearance.margin + opts["safety"])
     if why:
         return failed_plan(PLANNER, why, clock, n, start, periodic=space.periodic)
@@ -244,96 +245,6 @@ def _check_mppi_options(options: Any) -> None:
     unknown = sorted(set(options) - set(allowed))
     if unknown:
         raise ManifoldError(f"mppi_options has unknown keywords {unknown}; make_mppi takes {allowed}")
-
-
-def _check_goals(goals: Any, n: int, start: Tensor) -> Tensor:
-    """``goals`` as finite ``(K, n)`` rows in the start's dtype and device (one ``(n,)`` goal as ``K = 1``)."""
-    if not isinstance(goals, torch.Tensor):
-        raise ManifoldTypeError(f"goals must be a torch.Tensor of shape (K, {n}), got {type(goals).__name__}")
-    if goals.dim() == 1:
-        goals = goals[None]
-    if goals.dim() != 2 or goals.shape[1] != n or goals.shape[0] == 0:
-        raise ManifoldError(f"goals must be configurations of shape (K, {n}) with K >= 1, got {tuple(goals.shape)}")
-    if not goals.is_floating_point() or not bool(torch.isfinite(goals).all()):
-        bad = int((~torch.isfinite(goals.double())).any(-1).sum()) if goals.is_floating_point() else goals.shape[0]
-        raise ManifoldError(f"goals must be finite floating-point configurations: {bad} of {goals.shape[0]} rows "
-                            f"are not (dtype {goals.dtype})")
-    check_device(goals, start.device, "goals", "q_start")
-    return goals.detach().to(start.dtype)
-
-
-def _goals(field, start: Tensor, goals: Tensor | None, task, tgt: Tensor | None, clearance: Clearance,
-           space: JointSpace, k: int, seed: int | None, roomy: float) -> tuple[Tensor, str | None]:
-    """``k`` free goal configurations near ``start`` (step 1) or why there are none; goals with clearance above
-    ``roomy`` (outside the collision hinge) are preferred when the checker reports distances."""
-    from ..projection import farthest_point_indices
-
-    if goals is not None:
-        cand, dist = _usable(goals, clearance, space)
-        if cand.shape[0] == 0:
-            return start[None], "none of the given goals is free and inside the joint limits"
-    else:
-        cand, dist = _known_goals(field, start, clearance, space, 3 * k, roomy)
-        if cand.shape[0] == 0:
-            cand, why = _drawn_goals(field, start, task, tgt, clearance, k, seed)
-            if why:
-                return start[None], why
-            dist = clearance.check(cand)[1]
-    if dist is not None and bool((dist > roomy).any()):
-        cand = cand[dist > roomy]
-    near = cand[torch.argsort(space.sqdist(cand, start[None]))[:3 * k]]  # the nearest, spread out
-    picked = near[farthest_point_indices(near, k)]
-    d = space.sqdist(picked[:, None], picked[None])
-    keep = ~torch.triu(d < 1e-4, diagonal=1).any(0)  # drop repeats (within 0.01 rad of an earlier pick)
-    return picked[keep], None
-
-
-def _usable(cand: Tensor, clearance: Clearance, space: JointSpace) -> tuple[Tensor, Tensor | None]:
-    """The rows of ``cand: (K, n)`` that are free and inside the limits, and their clearance (``None`` when the
-    checker reports none)."""
-    cand = cand[space.inside(cand)]
-    free, dist = clearance.check(cand)
-    return cand[free], None if dist is None else dist[free]
-
-
-def _known_goals(field, start: Tensor, clearance: Clearance, space: JointSpace, want: int,
-                 roomy: float) -> tuple[Tensor, Tensor | None]:
-    """Goal candidates from the field's own ``samples`` (:func:`~torch_manifold.field.field_samples`), nearest to
-    ``start`` first, checked in growing chunks until ``want`` of them have clearance above ``roomy`` (free, for a
-    checker without distances) or all were checked: ``(K, n)`` free rows and their clearance; empty when the
-    field has no samples or none is usable."""
-    known = field_samples(field, start.shape[0])
-    if known is None or known.shape[0] == 0:
-        return start[:0], None
-    known = known.to(device=start.device, dtype=start.dtype)
-    known = known[torch.argsort(space.sqdist(known, start[None]))]
-    rows, dists, found, chunk, at = [], [], 0, max(4 * want, 64), 0
-    while at < known.shape[0] and found < want:
-        cand, dist = _usable(known[at:at + chunk], clearance, space)
-        rows.append(cand)
-        if dist is not None:
-            dists.append(dist)
-        found += cand.shape[0] if dist is None else int((dist > roomy).sum())
-        at, chunk = at + chunk, 2 * chunk
-    return torch.cat(rows), torch.cat(dists) if dists else None
-
-
-def _drawn_goals(field, start: Tensor, task, tgt: Tensor | None, clearance: Clearance, k: int,
-                 seed: int | None) -> tuple[Tensor, str | None]:
-    """Goal candidates drawn from the field by :func:`~torch_manifold.manifold_solutions` (a field without usable
-    samples), or why there are none."""
-    from ..projection import manifold_solutions
-
-    gen = torch.Generator().manual_seed(int(seed)) if seed is not None else None
-    try:
-        sol = manifold_solutions(field, max(4 * k, 16), task=task, target=None if tgt is None else tgt[0],
-                                 generator=gen, dtype=start.dtype, device=start.device,
-                                 collision=clearance.free if clearance.active else None)
-    except RuntimeError as err:
-        return start[None], (f"no free goal configuration on the manifold was found ({err}); the planner draws "
-                             f"max(4 n_candidates, 16) = {max(4 * k, 16)} starts: raise n_candidates, or pass goals= "
-                             "(free configurations on the manifold)")
-    return sol.q, None
 
 
 def _straight_lines(start: Tensor, goals: Tensor, horizon: int, space: JointSpace) -> Tensor:
