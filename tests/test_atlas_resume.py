@@ -122,3 +122,29 @@ def test_other_task_and_criteria_are_refused(tmp_path):
     with pytest.raises(ManifoldError, match="criteria.manipulability"):
         build_atlas(task, pos, None, store, criteria=[Manipulability(task)],
                     settings=dict(n_guesses=4, max_components=1))
+
+
+class _Crash(RuntimeError):
+    pass
+
+
+def test_crash_inside_a_chunk_write_then_resume_equals_uninterrupted(tmp_path, reference, monkeypatch):
+    """A deterministic complement of the SIGKILL test: chunk 5 dies while its rows are being written (after some
+    arrays were); the resume must compute it again (its marker was never written)."""
+    from torch_manifold.atlas import engines
+
+    class Rows(dict):
+        def __getitem__(self, name):
+            if name == "spread":
+                raise _Crash("killed while writing chunk 5")
+            return dict.__getitem__(self, name)
+
+    real = engines.compute_chunk
+    monkeypatch.setattr(engines, "compute_chunk", lambda spec, k: Rows(real(spec, k)) if k == 5 else real(spec, k))
+    store = tmp_path / "crashed.zarr"
+    with pytest.raises(_Crash):
+        planar_build(store, chunk=1)
+    monkeypatch.setattr(engines, "compute_chunk", real)
+    resumed = planar_build(store, chunk=1)
+    assert resumed.build_report["chunks_computed"] == planar_positions()[0].shape[0] - 5
+    assert_same_arrays(read_arrays(store), reference)
