@@ -52,7 +52,9 @@ def build_atlas(task: TaskMap, positions: np.ndarray | Grid, orientations: np.nd
         progress: a progress bar (tqdm, if installed; else one line per chunk on stderr) with poses/s and time left.
 
     Returns:
-        The :class:`~.atlas.Atlas` of the store.
+        The :class:`~.atlas.Atlas` of the store; its ``build_report`` has this run's ``chunks_computed``,
+        ``poses_computed``, ``seconds`` (wall), ``chunk_seconds`` (the workers' time inside chunks, summed) and
+        ``peak_rss_per_worker`` (bytes).
 
     Raises:
         ManifoldError: bad input (NaN or wrongly shaped positions, orientations that are not rotations, a bad
@@ -77,13 +79,20 @@ def build_atlas(task: TaskMap, positions: np.ndarray | Grid, orientations: np.nd
     missing = [int(k) for k in np.flatnonzero(~layout.done_chunks(group))]
     bar = _Progress(len(missing) * spec.chunk * rot.shape[0], progress)
     t0 = time.perf_counter()
-    rss = run(engine, store, spec, missing, workers, address, bar.update) if missing else []
+    busy = [0.0]
+
+    def done(index: int, poses: int, seconds: float) -> None:
+        busy[0] += seconds
+        bar.update(index, poses, seconds)
+
+    rss = run(engine, store, spec, missing, workers, address, done) if missing else []
     bar.close()
     atlas = Atlas.open(store)
     atlas.build_report = {"engine": engine, "workers": workers, "chunks_computed": len(missing),
                           "poses_computed": int(sum(min(spec.chunk, pos.shape[0] - k * spec.chunk)
                                                     for k in missing) * rot.shape[0]),
-                          "seconds": time.perf_counter() - t0, "peak_rss_per_worker": max(rss, default=0)}
+                          "seconds": time.perf_counter() - t0, "chunk_seconds": busy[0],
+                          "peak_rss_per_worker": max(rss, default=0)}
     return atlas
 
 
