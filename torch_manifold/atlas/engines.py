@@ -8,7 +8,8 @@ and a worker's memory is bounded by one chunk, whatever the atlas size.
 * ``"local"``: ``workers`` None or 1: in this process; ``workers = k > 1``: a ``spawn`` process pool of ``k``
   (each worker one torch thread);
 * ``"ray"``: one ``ray.remote`` task per chunk (one CPU each); Ray is started with ``ray.init(address=address)``
-  when it is not running yet (``address=None``: a local cluster of ``workers`` CPUs), and left running.
+  when it is not running yet (``address=None``: a local cluster of ``workers`` CPUs, its workers at normal
+  priority, see :data:`NICENESS`), and left running.
 """
 from __future__ import annotations
 
@@ -23,6 +24,9 @@ from .record import compute_chunk
 from .spec import AtlasSpec
 
 ENGINES = ("local", "ray")
+NICENESS = "RAY_worker_niceness"
+"""The environment variable of Ray workers' niceness: a local cluster started here gets 0 (the local engine's
+priority) unless it is set; Ray's default (15) leaves its workers only the idle CPU of a shared machine."""
 
 Done = Callable[[int, int, float], None]
 """Progress callback ``(chunk index, poses, seconds)``, called as each chunk's marker is written."""
@@ -111,6 +115,7 @@ def _ray(store, spec, chunks, workers: int | None, address: str | None, done: Do
         options: dict = {"address": address, "include_dashboard": False, "log_to_driver": False}
         if address is None:
             options["num_cpus"] = workers or os.cpu_count() or 1
+            os.environ.setdefault(NICENESS, "0")  # Ray's default 15 starves its workers beside busy processes
         ray.init(**options)
     task = ray.remote(num_cpus=1)(_ray_chunk)
     spec_ref = ray.put(spec)
