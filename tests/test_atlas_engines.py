@@ -59,6 +59,11 @@ def test_cli_build_info_show_export(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "positions: 25" in out and "poses/s" in out
     assert main(["atlas", "info", store]) == 0 and "chunks: 1/1 done" in capsys.readouterr().out
+    from torch_manifold.atlas import open_atlas
+    atlas = open_atlas(store)
+    points = np.random.default_rng(0).uniform(-1.2, 1.2, (300, 2))
+    assert [atlas.lookup(p).p for p in points] == atlas.nearest(points).tolist()  # the float fast path = arrays
+    assert np.abs(atlas.positions[atlas.nearest(points)] - np.clip(points, -0.8, 0.8)).max() <= 0.2 + 1e-12
     assert main(["atlas", "show", store, "--out", str(tmp_path / "s.png"), "--criterion", "manipulability"]) == 0
     assert (tmp_path / "s.png").stat().st_size > 1000
     assert main(["atlas", "export", store, str(tmp_path / "m.h5")]) == 0 and (tmp_path / "m.h5").exists()

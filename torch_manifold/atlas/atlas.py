@@ -73,6 +73,9 @@ class Atlas:
         grid = self.arguments.get("grid")
         self.grid = None if grid is None else Grid(tuple(grid["lower"]), tuple(grid["upper"]), grid["resolution"])
         self._tree: Any = None
+        if self.grid is not None:
+            self._lower, self._shape, self._res = self.grid.lower, self.grid.shape, self.grid.resolution
+            self._strides = tuple(int(np.prod(self._shape[i + 1:])) for i in range(len(self._shape)))
         self.build_report: dict = {}
 
     @classmethod
@@ -150,16 +153,28 @@ class Atlas:
 
     def nearest_orientation(self, orientation) -> int:
         """The stored orientation closest (largest ``trace(R_o^T R)``) to ``orientation (3, 3)``."""
-        if orientation is None:
+        if orientation is None or self.orientations.shape[0] == 1:
             return 0
         R = np.asarray(orientation, dtype=np.float64)
         if R.shape != (3, 3) or not np.isfinite(R).all():
             raise ManifoldError(f"orientation must be a finite (3, 3) matrix, got shape {R.shape}")
         return int(np.argmax(np.einsum("oij,ij->o", self.orientations, R)))
 
+    def _nearest_one(self, position) -> int:
+        """The nearest voxel of one ``(D,)`` position; on a grid by plain float arithmetic (no array set-up)."""
+        if self.grid is None or len(position) != len(self._lower):
+            return int(self.nearest(position)[0])
+        index = 0
+        for x, lo, k, stride in zip(position, self._lower, self._shape, self._strides):
+            i = round((float(x) - lo) / self._res)
+            if i != i:  # NaN
+                raise ManifoldError(f"position has non-finite entries: {list(position)}")
+            index += min(max(i, 0), k - 1) * stride
+        return index
+
     def lookup(self, position, orientation=None) -> PoseRecord:
         """The record of the stored pose nearest to ``(position (D,), orientation (3, 3) or None)``."""
-        p, o = int(self.nearest(position)[0]), self.nearest_orientation(orientation)
+        p, o = self._nearest_one(position), self.nearest_orientation(orientation)
         k = int(self.n_components[p, o])
         spread_q, spread_n = self._spreads()
         return PoseRecord(p, o, self.positions[p], self.orientations[o], bool(self.reachable[p, o]), self.q[p, o],

@@ -9,8 +9,9 @@
   criterion's voxel mean) at the grid layer nearest ``z``;
 * ``export STORE OUT.h5``: HDF5 in Reuleaux's layout (:mod:`.export`).
 
-:func:`add_subcommand` adds ``atlas`` to the main parser's sub-parsers; :func:`run` executes parsed arguments and
-returns the exit status (a ``ManifoldError`` is one line on stderr and status 2).
+:func:`register` adds ``atlas`` to the main parser's sub-parsers (:data:`torch_manifold.cli.COMMANDS` names this
+module) with :func:`run` as its ``run`` default; :func:`run` executes parsed arguments and returns the exit status (a
+``ManifoldError`` is one line on stderr and status 2).
 """
 from __future__ import annotations
 
@@ -59,6 +60,11 @@ def add_subcommand(sub) -> argparse.ArgumentParser:
     e.add_argument("store")
     e.add_argument("out", help="the .h5 file to write")
     return atlas
+
+
+def register(sub) -> None:
+    """Add ``atlas`` to the sub-command parsers ``sub`` (the main CLI's protocol: ``args.run(args)`` runs it)."""
+    add_subcommand(sub).set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
