@@ -22,6 +22,7 @@ from _third_party import robot
 from torch_manifold.collision import CollisionModel, disabled_pairs
 from torch_manifold.collision import exact as exact_module
 from torch_manifold.collision.acm import CACHE_ENV, AcmSettings, cache_dir, default_state, random_states
+from torch_manifold.collision.narrow import NarrowPhase
 from torch_manifold.collision.srdf import find_srdf, name_closeness, pair_key
 from torch_manifold.errors import ManifoldWarning
 
@@ -217,8 +218,11 @@ def test_no_srdf_passed_finds_the_shipped_one_and_has_free_configurations(name):
     model = _build(name)
     assert model.srdf == robot(name).srdf_path and model.acm is None
     q = random_states(model, 16, seed=5)
+    by_meshes = model.is_free(q)  # the default narrow phase: the triangle meshes where the hulls overlap
+    model.narrow_phase = NarrowPhase(meshes=False)  # the hulls alone, the reference's shapes here
     free = model.is_free(q)
     assert free.any(), model.explain(q[:3])
+    assert not (free & ~by_meshes).any()  # the meshes only free more (held against meshes in test_collision_meshes)
     d = Reference(model, robot(name).urdf_path).distances(q[free], model.self_pairs)
     assert (d > 0).all(), d.min()  # what the model calls free is free by the reference
 
