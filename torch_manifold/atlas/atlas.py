@@ -60,6 +60,7 @@ class Atlas:
         self.positions = np.asarray(group["positions"][:])
         self.orientations = np.asarray(group["orientations"][:])
         self.targets = np.asarray(group["targets"][:])
+        self._flat_orientations = np.ascontiguousarray(self.orientations.reshape(-1, 9))
         self.done = layout.done_chunks(group)
         self.reachable = np.asarray(group["reachable"][:])
         self.q = np.asarray(group["q"][:])
@@ -156,9 +157,12 @@ class Atlas:
         if orientation is None or self.orientations.shape[0] == 1:
             return 0
         R = np.asarray(orientation, dtype=np.float64)
-        if R.shape != (3, 3) or not np.isfinite(R).all():
-            raise ManifoldError(f"orientation must be a finite (3, 3) matrix, got shape {R.shape}")
-        return int(np.argmax(np.einsum("oij,ij->o", self.orientations, R)))
+        if R.shape != (3, 3):
+            raise ManifoldError(f"orientation must be a (3, 3) matrix, got shape {R.shape}")
+        score = self._flat_orientations @ R.reshape(9)  # trace(R_o^T R) for every o
+        if score[0] != score[0]:
+            raise ManifoldError("orientation has non-finite entries")
+        return int(score.argmax())
 
     def _nearest_one(self, position) -> int:
         """The nearest voxel of one ``(D,)`` position; on a grid by plain float arithmetic (no array set-up)."""
