@@ -10,7 +10,8 @@ Geometry: with ``convex=True`` (the default) every mesh is replaced by its conve
 ``buildConvexRepresentation``): the shape the sphere cover holds and whose overshoot it bounds
 (:mod:`.spheres`), so a sphere clearance and the exact one differ by at most the overshoots, and coal's
 GJK/EPA gives a signed distance (negative = penetration depth). ``convex=False`` keeps the triangle meshes
-(BVH; tighter for concave links, but the distance of touching meshes is 0, not a depth).
+(BVH; tighter for concave links, but the distance of touching meshes is 0, not a depth). Hulls keep the meshes
+too: :meth:`MeshGeometry.free_rows` asks them where the hulls are within the margin (:mod:`.triangles`).
 
 Configurations: the chain's ``q (B, n)`` becomes pinocchio's configuration through the chain's joint
 names (``theta = multiplier * q[variable] + offset``; a continuous joint is ``(cos, sin)`` there), every
