@@ -225,6 +225,12 @@ def test_a_solid_inside_another_is_in_collision_though_the_surfaces_are_apart():
         assert decider.free(0, 2, placements, 0.0) == free, x  # a primitive inside the wall
         assert decider.free(1, 0, placements, 0.0) == free, x  # either order
     assert not decider.free(0, 1, [_placed(0.0), _placed(0.0)], 0.09)  # cavity wall within the margin
+    # two bodies, the first outside the shell, the second in its wall: every body has its witness
+    pair = trimesh.util.concatenate([small.copy().apply_translation([-0.5, 0, 0]), small])
+    two = MeshDecider(coal, [meshes[0], _bvh(pair)], [None, None])
+    assert len(two.triangles(1).witnesses) == 2
+    assert two.free(0, 1, [_placed(0.0), _placed(0.3)], 0.0)  # -0.2 and 0.3: both outside
+    assert not two.free(0, 1, [_placed(0.0), _placed(0.125)], 0.0)  # -0.375 outside, 0.125 in the wall
     assert not decider.decidable(2, 2)  # two primitives: the exact distance decides alone
     big = coal.Box(1.0, 1.0, 1.0)  # a mesh inside a primitive is a contact for coal
     assert not MeshDecider(coal, [_bvh(small), None], [None, big]).free(0, 1, [_placed(0.0), _placed(0.0)], 0.0)
