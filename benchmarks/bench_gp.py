@@ -17,9 +17,10 @@ Tables (each with the paper's figure or an in-run baseline beside ours):
 3b. ``small_batch``: the paper's single-manifold rows (the planar arm's 35 Newton samples at beta = 0.5, the Panda
    pose manifold's 29 at beta = 0.5, periodic): the whole ``ManifoldGP.fit``, one ``gp.query`` of a ``(1, n)`` batch
    and one ``project(gp, q[None], max_steps=1)``, on the compiled small-batch path (``backend="auto"``) against the
-   torch path (``backend="torch"``) in the same run: A and B alternate, each the minimum over repeats of a loop's
-   mean, in wall and in this thread's CPU time (``*_cpu_ms``: this host is shared); ``target_ms`` is issue 28's
-   goal.
+   torch path (``backend="torch"``) in the same run: A and B alternate, each the median over 41 repeats of a loop's
+   mean, in wall and in this thread's CPU time (``*_cpu_ms``: a shared host's other processes inflate it less),
+   ``cpu_iqr`` the compiled side's CPU interquartile range over its median (the noise); ``target_ms`` is issue 28's
+   goal; ``query B=1e4`` is the throughput row (``auto`` sends it to the torch path, so the two should agree).
 4. ``accuracy``: distance RMSE by true-distance band for the 3-link planar arm (links 0.3, 0.25, 0.2),
    target ``(0.1, -0.4)`` (hyper-parameter rules were tuned on another target, ``(0.35, 0.25)``), GP on the
    Newton samples at beta = 0.5 with the default rules; ground truth = distance to 2 x 20000 points of the
@@ -249,20 +250,24 @@ def latency_rows(quick: bool) -> list[dict]:
 SMALL_BATCH_TARGET_MS = {"fit": 0.10, "query B=1": 0.02, "project B=1": 0.03}
 
 
-def _min_pair_seconds(fast, reference, iters: int, repeats: int) -> tuple[list[float], list[float]]:
-    """Minimum over ``repeats`` of each callable's mean over ``iters`` calls, the two alternating: ``[fast,
-    reference]`` wall seconds and the same in this thread's CPU seconds (what a shared host's other processes do
-    not inflate)."""
+def _pair_seconds(fast, reference, iters: int, repeats: int) -> dict[str, list[float]]:
+    """Each callable's mean over ``iters`` calls, ``repeats`` times, the two alternating: per measure (``wall``:
+    perf_counter; ``cpu``: this thread's CPU time, which a shared host's other processes inflate less) the
+    ``[fast, reference]`` medians over the repeats, and ``spread``: the fast side's CPU interquartile range over
+    its median (the run's noise)."""
     fast(), reference()
-    wall, cpu = [math.inf, math.inf], [math.inf, math.inf]
+    wall: list[list[float]] = [[], []]
+    cpu: list[list[float]] = [[], []]
     for _ in range(repeats):
         for k, fn in enumerate((fast, reference)):
             t0, c0 = time.perf_counter(), time.thread_time()
             for _ in range(iters):
                 fn()
-            wall[k] = min(wall[k], (time.perf_counter() - t0) / iters)
-            cpu[k] = min(cpu[k], (time.thread_time() - c0) / iters)
-    return wall, cpu
+            wall[k].append((time.perf_counter() - t0) / iters)
+            cpu[k].append((time.thread_time() - c0) / iters)
+    q = statistics.quantiles(cpu[0], n=4) if repeats > 1 else [cpu[0][0]] * 3
+    return dict(wall=[statistics.median(w) for w in wall], cpu=[statistics.median(c) for c in cpu],
+                spread=[(q[2] - q[0]) / q[1]])
 
 
 def _panda_samples():
@@ -278,21 +283,30 @@ def small_batch_rows(quick: bool) -> list[dict]:
     from torch_manifold.projection import project
 
     rows = []
-    iters, repeats = (50, 3) if quick else (400, 15)
+    iters, repeats = (50, 3) if quick else (200, 41)
+    batch = 1000 if quick else 10_000
     for case, samples in (("planar3 Newton beta=0.5", planar_samples()), ("panda pose beta=0.5", _panda_samples())):
         fast, ref = ManifoldGP.fit(samples), ManifoldGP.fit(samples, backend="torch")
         q = (samples.q[3] + 0.05).unsqueeze(0)
+        wide = near_manifold_queries(samples.q, batch, 0.3, seed=2)
         ops = {
             "fit": (lambda: ManifoldGP.fit(samples), lambda: ManifoldGP.fit(samples, backend="torch")),
             "query B=1": (lambda: fast.query(q), lambda: ref.query(q)),
             "project B=1": (lambda: project(fast, q, max_steps=1), lambda: project(ref, q, max_steps=1)),
+            f"query B={batch}": (lambda: fast.query(wide), lambda: ref.query(wide)),
         }
         for op, (a, b) in ops.items():
-            wall, cpu = _min_pair_seconds(a, b, iters, repeats)
-            rows.append(dict(case=case, N=fast.num_samples, op=op, compiled_ms=wall[0] * 1e3, torch_ms=wall[1] * 1e3,
-                             speedup=wall[1] / wall[0], compiled_cpu_ms=cpu[0] * 1e3, torch_cpu_ms=cpu[1] * 1e3,
-                             target_ms=SMALL_BATCH_TARGET_MS[op],
-                             paper_ms=TABLE_II["panda"]["gp_ms"] if op == "fit" else IN_TEXT["projection_ms"]))
+            wide_op = op.startswith("query B=") and op != "query B=1"
+            t = _pair_seconds(a, b, 2 if wide_op else iters, 5 if wide_op else repeats)
+            (wall, ref_wall), (cpu, ref_cpu) = t["wall"], t["cpu"]
+            row = dict(case=case, N=fast.num_samples, op=op, compiled_ms=wall * 1e3, torch_ms=ref_wall * 1e3,
+                       compiled_cpu_ms=cpu * 1e3, torch_cpu_ms=ref_cpu * 1e3, speedup_cpu=ref_cpu / cpu,
+                       cpu_iqr=t["spread"][0], target_ms=SMALL_BATCH_TARGET_MS.get(op),
+                       paper_ms=TABLE_II["panda"]["gp_ms"] if op == "fit" else IN_TEXT["projection_ms"])
+            if wide_op:  # throughput: the auto backend (torch above COMPILED_MAX_BATCH rows) against the torch one
+                row.update(target_ms=None, paper_ms=None, queries_per_s=batch / wall,
+                           torch_queries_per_s=batch / ref_wall)
+            rows.append(row)
     return rows
 
 

@@ -39,6 +39,8 @@ def test_bench_gp_quick_rows():
     assert accuracy[("euclidean", "two_scale")]["lengthscale"] == 0.4
     small = [r for r in rows if r["table"] == "small_batch"]
     assert {(r["case"].split()[0], r["op"]) for r in small} == {
-        (case, op) for case in ("planar3", "panda") for op in ("fit", "query B=1", "project B=1")}
+        (case, op) for case in ("planar3", "panda") for op in ("fit", "query B=1", "project B=1", "query B=1000")}
+    wide = [r for r in small if r["op"] == "query B=1000"]  # the throughput rows: auto against torch
+    assert all(r["queries_per_s"] > 0 and r["torch_queries_per_s"] > 0 for r in wide)
     assert {r["N"] for r in small} == {35, 31}  # the paper's planar case and the Panda pose case
     assert bench.table(rows).count("###") == 5

@@ -219,6 +219,39 @@ def test_compiled_projection_iteration_equals_the_torch_loop(case, method, max_s
         assert torch.equal(verdict.codes(), ref.status_code)
 
 
+def test_project_runs_the_compiled_iteration_and_answers_as_the_torch_loop(monkeypatch):
+    """The public ``project`` hands a served batch to the field's own compiled iteration (counted here) and returns
+    what the torch loop returns on the torch backend: rows, distances, steps, verdicts and statuses; batches the
+    compiled path does not serve (float32, autograd) run the torch loop."""
+    from torch_manifold.projection import project
+
+    X = _samples("chordal")
+    gp = ManifoldGP.fit(X, lengthscale=0.3, periodic=True, distance="two_scale")
+    q = _queries(X, 12, seed=9, radius=0.3)
+    q[:2] += 6.0  # far
+    calls = []
+    real = compiled_field.iterate_projection
+    monkeypatch.setattr(compiled_field, "iterate_projection", lambda *a: calls.append(1) or real(*a))
+    for method, steps, cap in (("auto", 1, None), ("gauss_newton", 3, 0.05), ("field", 2, None)):
+        fast = project(gp, q, max_steps=steps, method=method, max_step_length=cap)
+        one = project(gp, q[5], max_steps=steps, method=method, max_step_length=cap)
+        gp.backend = "torch"
+        ref = project(gp, q, max_steps=steps, method=method, max_step_length=cap)
+        gp.backend = "auto"
+        torch.testing.assert_close(fast.q, ref.q, rtol=0, atol=1e-12)
+        torch.testing.assert_close(fast.distance, ref.distance, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(one.q, ref.q[5], rtol=0, atol=1e-12)
+        assert torch.equal(fast.accepted_steps, ref.accepted_steps)
+        assert torch.equal(fast.converged, ref.converged) and torch.equal(fast.field_converged, ref.field_converged)
+        assert fast.status == ref.status and one.status == ref.status[5]
+    assert len(calls) == 6
+    project(gp, q.float(), max_steps=1)
+    project(gp, q.clone().requires_grad_(), max_steps=1)
+    assert len(calls) == 6
+    with pytest.raises(ManifoldError, match="q contains NaN or inf"):
+        project(gp, torch.full((1, 3), float("nan"), dtype=F64))
+
+
 _LEAF_SCRIPT = """
 import gc, json, torch
 from numba.core import types

@@ -6,6 +6,9 @@ argument and the problem, so that bad input never turns into a silent NaN later.
 """
 from __future__ import annotations
 
+import math
+from itertools import chain
+
 import numpy as np
 import torch
 
@@ -43,7 +46,10 @@ def check_finite(x: Tensor, name: str) -> None:
     bad = None
     if x.is_cpu and not x.requires_grad and x.dtype in _NUMPY_VIEWABLE and x.numel() <= 4096:
         try:
-            bad = not bool(np.isfinite(x.numpy()).all())
+            if x.numel() <= _LISTED and x.dim() == 2:  # a few rows: Python floats beat numpy's reduction (~1 us)
+                bad = not all(map(math.isfinite, chain.from_iterable(x.tolist())))
+            else:
+                bad = not bool(np.isfinite(x.numpy()).all())
         except (RuntimeError, TypeError):  # a functorch-wrapped tensor has no numpy view
             bad = None
     if bad is None:
@@ -55,6 +61,8 @@ def check_finite(x: Tensor, name: str) -> None:
         raise ManifoldError(f"{name} contains NaN or inf")
 
 
+#: tensors of at most this many entries (2-D: the validated batch-1 calls) are checked as a Python list.
+_LISTED = 64
 _NUMPY_VIEWABLE = (torch.float64, torch.float32, torch.float16, torch.int64, torch.int32, torch.bool)
 
 

@@ -56,7 +56,7 @@ def _gp() -> None:
     for kw in ({"periodic": False}, {"periodic": True, "distance": "two_scale"}):
         gp = ManifoldGP.fit(X, **kw)
         gp.query(X[0] + 0.05)
-        gp.query(X[:4] + 0.05)
+        gp.query(X[:4] + 0.05), gp.variance(X[:4] + 0.05)
         project(gp, X[:1] + 0.05, max_steps=1)
         project(gp, X.repeat(3, 1) + 0.05, max_steps=1)  # a large batch: torch's own first-call set-up
 

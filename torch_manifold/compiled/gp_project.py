@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 
 from ..jit import leaf
-from .gp_query import field_row
+from .gp_query import LENGTH, REACH, ROUND_OFF, field_row
 
 MEAN_SHIFT, FIELD, GAUSS_NEWTON = range(3)
 _TINY = 2.2250738585072014e-308  # torch.finfo(float64).tiny
@@ -84,19 +84,20 @@ def progress(phi, m, phi_try, m_try, ascent, round_off):
 
 
 @leaf(error_model="numpy")
-def project_rows(Q, kind, center, bound, Xs, bias, alpha, il2, Xs2, bias2, alpha2, il2_2, arg_min, rule, method,
-                 l, max_steps, tol, max_length, round_off, cap_limit, scratch, q, phi, distance, gradient,
-                 distance_gradient, measure, accepted, stalled, near, on, moving, converged):
-    """Project the rows of ``Q (B, n)``: ``q (B, n)``, the query there (``phi, distance (B,)``, ``gradient,
-    distance_gradient (B, n)``), ``measure (B,)``, ``accepted (B,)`` int64 and the bool masks ``stalled, near, on,
-    moving, converged (B,)`` written in place; False (nothing written) where ``Q`` holds NaN or inf. Field arrays as
-    :func:`~torch_manifold.compiled.gp_query.field_rows`; ``scratch (2 D + 5 n + 2,)``."""
+def project_rows(Q, kind, center, data, data2, rule, method, max_steps, tol, max_length, scratch, rows, values,
+                 accepted, masks):
+    """Project the rows of ``Q (B, n)``, written in place: ``rows (3, B, n)`` the rows reached, ``gradient`` and
+    ``distance_gradient`` there, ``values (3, B)`` ``phi``, ``distance`` and ``measure`` there, ``accepted (B,)``
+    int64 and the bool ``masks (5, B)`` ``stalled, near, on, moving, converged``; False (nothing written) where
+    ``Q`` holds NaN or inf. Field arrays as :func:`~torch_manifold.compiled.gp_query.field_rows` (whose ``rule``
+    also holds the mean-shift length-scale, the reach limit and the round-off); ``scratch (2 D + 5 n + 2,)``."""
     B, n = Q.shape
     D = center.shape[0]
     for b in range(B):
         for j in range(n):
             if not math.isfinite(Q[b, j]):
                 return False
+    l, round_off, cap_limit = rule[LENGTH], rule[ROUND_OFF], rule[REACH]
     e, ge = scratch[:D], scratch[D:2 * D]
     g2, slopes = scratch[2 * D:2 * D + n], scratch[2 * D + n:2 * D + n + 2]
     delta = scratch[2 * D + n + 2:2 * D + 2 * n + 2]
@@ -105,11 +106,10 @@ def project_rows(Q, kind, center, bound, Xs, bias, alpha, il2, Xs2, bias2, alpha
     dg_try = scratch[2 * D + 4 * n + 2:2 * D + 5 * n + 2]
     ascent = method == MEAN_SHIFT
     for b in range(B):
-        x, g, dg = q[b], gradient[b], distance_gradient[b]
+        x, g, dg = rows[0, b], rows[1, b], rows[2, b]
         for j in range(n):
             x[j] = Q[b, j]
-        p, d = field_row(x, kind, center, bound, Xs, bias, alpha, il2, Xs2, bias2, alpha2, il2_2, arg_min, rule, e,
-                         ge, g2, slopes, g, dg)
+        p, d = field_row(x, kind, center, data, data2, rule, e, ge, g2, slopes, g, dg)
         m = measure_of(p, d, g, method, l)
         done = m <= tol
         stuck = False
@@ -120,8 +120,7 @@ def project_rows(Q, kind, center, bound, Xs, bias, alpha, il2, Xs2, bias2, alpha
             step_into(p, d, g, dg, method, l, max_length, delta)
             for j in range(n):
                 x_try[j] = x[j] + delta[j]
-            p_try, d_try = field_row(x_try, kind, center, bound, Xs, bias, alpha, il2, Xs2, bias2, alpha2, il2_2,
-                                     arg_min, rule, e, ge, g2, slopes, g_try, dg_try)
+            p_try, d_try = field_row(x_try, kind, center, data, data2, rule, e, ge, g2, slopes, g_try, dg_try)
             m_try = measure_of(p_try, d_try, g_try, method, l)
             accept = progress(p, m, p_try, m_try, ascent, round_off)
             if accept:
@@ -132,11 +131,12 @@ def project_rows(Q, kind, center, bound, Xs, bias, alpha, il2, Xs2, bias2, alpha
             else:
                 stuck = True
             done = not accept or m <= tol
-        phi[b], distance[b], measure[b], accepted[b] = p, d, m, steps
+        values[0, b], values[1, b], values[2, b], accepted[b] = p, d, m, steps
         turns = False
         for j in range(n):
             if g[j] != 0.0:
                 turns = True
-        stalled[b], near[b], on[b], moving[b] = stuck, d < cap_limit, d <= tol, turns
-        converged[b] = (on[b] or (m <= tol and turns)) and near[b]
+        near, on = d < cap_limit, d <= tol
+        masks[0, b], masks[1, b], masks[2, b], masks[3, b] = stuck, near, on, turns
+        masks[4, b] = (on or (m <= tol and turns)) and near
     return True

@@ -8,9 +8,10 @@ wrap-mode joints wrapped to ``[-pi, pi)``), centred and clamped to the feature b
 the pullback of the gradient to joint space; and the guarded inversion ``d = sqrt(2 C (log phi_2 - log phi))``
 (single-scale: ``C = l^2``, no second field) with its slopes, exactly as :func:`torch_manifold.gp.distance.invert`.
 
-Arrays: ``layout`` (see :func:`field_rows`), sample data ``X (N, D)`` centred features, ``Xs = X / l^2``,
-``bias = -|x|^2 / (2 l^2)``, ``alpha (N,)`` (and the second field's ``Xs2, bias2, alpha2``; length 0
-single-scale). Outputs ``phi (B,)``, ``distance (B,)``, ``gradient (B, n)``, ``distance_gradient (B, n)``.
+Arrays: ``kind (n,)``, ``center (D,)``, per field ``data (N, D + 2)`` holding each sample's ``Xs = x / l^2``, ``bias =
+-|x|^2 / (2 l^2)`` and ``alpha`` (the second field's ``data2`` has 0 rows single-scale), the scalars in ``rule
+(RULE_SIZE,)`` (one array: every argument of a compiled call costs its dispatch about 50 ns). Outputs ``values (2,
+B)`` (``phi``, distance) and ``rows (2, B, n)`` (gradient, distance gradient).
 """
 from __future__ import annotations
 
@@ -18,8 +19,12 @@ import math
 
 from ..jit import leaf
 
-#: rule entries of :func:`field_rows`'s ``rule (7,)``: cap, C, phi floor / 2, phi_2's floor (two-scale), 2 C, -C, -2C
-CAP, SCALE, GUARD, FLOOR2, TWO_SCALE, NEG_SCALE, LOG_SCALE = range(7)
+#: entries of :func:`field_rows`'s ``rule (RULE_SIZE,)``: the inversion's cap, C, phi floor / 2, phi_2's floor
+#: (two-scale), 2 C, -C, -2C; the feature clamp, ``1 / l^2`` of each field, the kernel exponent's floor; the
+#: projection's length-scale ``l`` (mean-shift), the distance below which a row is within reach, mean-shift's round-off.
+CAP, SCALE, GUARD, FLOOR2, TWO_SCALE, NEG_SCALE, LOG_SCALE, BOUND, IL2, IL2_2, ARG_MIN, LENGTH, REACH, ROUND_OFF = \
+    range(14)
+RULE_SIZE = 14
 
 
 @leaf(error_model="numpy")
@@ -51,8 +56,9 @@ def features_row(q, kind, center, bound, e):
 
 
 @leaf(error_model="numpy")
-def kernel_sums(e, Xs, bias, alpha, il2, arg_min, ge):
-    """``phi`` of one centred feature row ``e (D,)`` (returned) and ``ge <- grad_e phi (D,)``."""
+def kernel_sums(e, data, il2, arg_min, ge):
+    """``phi`` of one centred feature row ``e (D,)`` (returned) and ``ge <- grad_e phi (D,)``; ``data (N, D + 2)``
+    holds per sample ``Xs = x / l^2``, ``bias`` and ``alpha``."""
     D = e.shape[0]
     ee = 0.0
     for c in range(D):
@@ -60,15 +66,15 @@ def kernel_sums(e, Xs, bias, alpha, il2, arg_min, ge):
         ge[c] = 0.0
     half = -0.5 * il2 * ee
     phi = 0.0
-    for i in range(Xs.shape[0]):
-        arg = bias[i] + half
+    for i in range(data.shape[0]):
+        arg = data[i, D] + half
         for c in range(D):
-            arg += e[c] * Xs[i, c]
+            arg += e[c] * data[i, c]
         arg = arg_min if arg < arg_min else (0.0 if arg > 0.0 else arg)
-        ka = alpha[i] * math.exp(arg)
+        ka = data[i, D + 1] * math.exp(arg)
         phi += ka
         for c in range(D):
-            ge[c] += ka * Xs[i, c]
+            ge[c] += ka * data[i, c]
     for c in range(D):
         ge[c] -= il2 * phi * e[c]
     return phi
@@ -113,17 +119,16 @@ def invert_row(rule, phi, phi2, two, slopes):
 
 
 @leaf(error_model="numpy")
-def field_row(q, kind, center, bound, Xs, bias, alpha, il2, Xs2, bias2, alpha2, il2_2, arg_min, rule, e, ge, g2,
-              slopes, grad, dgrad):
+def field_row(q, kind, center, data, data2, rule, e, ge, g2, slopes, grad, dgrad):
     """One row: ``grad (n,) <- grad phi``, ``dgrad (n,) <- grad d``; returns ``(phi, d)``. ``e, ge (D,)``,
     ``g2 (n,)``, ``slopes (2,)`` scratch."""
-    features_row(q, kind, center, bound, e)
-    phi = kernel_sums(e, Xs, bias, alpha, il2, arg_min, ge)
+    features_row(q, kind, center, rule[BOUND], e)
+    phi = kernel_sums(e, data, rule[IL2], rule[ARG_MIN], ge)
     pullback_row(q, kind, ge, grad)
-    two = alpha2.shape[0] > 0
+    two = data2.shape[0] > 0
     phi2 = 0.0
     if two:
-        phi2 = kernel_sums(e, Xs2, bias2, alpha2, il2_2, arg_min, ge)
+        phi2 = kernel_sums(e, data2, rule[IL2_2], rule[ARG_MIN], ge)
         pullback_row(q, kind, ge, g2)
     d = invert_row(rule, phi, phi2, two, slopes)
     for j in range(q.shape[0]):
@@ -134,10 +139,11 @@ def field_row(q, kind, center, bound, Xs, bias, alpha, il2, Xs2, bias2, alpha2, 
 
 
 @leaf(error_model="numpy")
-def field_rows(Q, kind, center, bound, Xs, bias, alpha, il2, Xs2, bias2, alpha2, il2_2, arg_min, rule, scratch,
-               phi, distance, gradient, distance_gradient):
-    """The field at ``Q (B, n)``: ``phi (B,)``, ``distance (B,)``, ``gradient (B, n)``, ``distance_gradient (B, n)``
-    written in place; False (and nothing written) where ``Q`` holds NaN or inf. ``scratch (2 D + n + 2,)``."""
+def field_rows(Q, kind, center, data, data2, rule, scratch, values, rows):
+    """The field at ``Q (B, n)``: ``values (2, B)`` ``phi`` and the distance, ``rows (2, B, n)`` the gradient and the
+    distance gradient, written in place; False (and nothing written) where ``Q`` holds NaN or inf. ``data (N, D +
+    2)`` per sample ``Xs, bias, alpha`` (``data2`` the second field's, 0 rows single-scale), ``rule
+    (RULE_SIZE,)``, ``scratch (2 D + n + 2,)``."""
     n = Q.shape[1]
     for b in range(Q.shape[0]):
         for j in range(n):
@@ -149,13 +155,13 @@ def field_rows(Q, kind, center, bound, Xs, bias, alpha, il2, Xs2, bias2, alpha2,
     g2 = scratch[2 * D:2 * D + n]
     slopes = scratch[2 * D + n:2 * D + n + 2]
     for b in range(Q.shape[0]):
-        phi[b], distance[b] = field_row(Q[b], kind, center, bound, Xs, bias, alpha, il2, Xs2, bias2, alpha2, il2_2,
-                                        arg_min, rule, e, ge, g2, slopes, gradient[b], distance_gradient[b])
+        values[0, b], values[1, b] = field_row(Q[b], kind, center, data, data2, rule, e, ge, g2, slopes, rows[0, b],
+                                               rows[1, b])
     return True
 
 
 @leaf(error_model="numpy")
-def variance_rows(Q, kind, center, bound, X, il2, L, scratch, out):
+def variance_rows(Q, kind, center, rule, X, L, scratch, out):
     """Posterior variance ``max(0, 1 - k^T K^{-1} k)`` of ``phi`` at ``Q (B, n)`` through the lower Cholesky factor
     ``L (N, N)`` of the exact fit (``k_i = exp(-|e - x_i|^2 il2 / 2)`` at the centred, clamped features ``e``), written
     to ``out (B,)``; False (nothing written) where ``Q`` holds NaN or inf. ``scratch (D + N,)``."""
@@ -166,8 +172,9 @@ def variance_rows(Q, kind, center, bound, X, il2, L, scratch, out):
             if not math.isfinite(Q[b, j]):
                 return False
     e, v = scratch[:D], scratch[D:D + N]
+    il2 = rule[IL2]
     for b in range(B):
-        features_row(Q[b], kind, center, bound, e)
+        features_row(Q[b], kind, center, rule[BOUND], e)
         total = 0.0
         for i in range(N):
             d2 = 0.0

@@ -48,6 +48,7 @@ _median_spacing = lazy_loop("torch_manifold.compiled.gp_fit", "median_spacing")
 _fit_samples = lazy_loop("torch_manifold.compiled.gp_fit", "fit_samples")
 _LADDER = np.asarray(JITTER_LADDER, dtype=np.float64)
 _EPS = float(np.finfo(np.float64).eps)
+_PHI_ROUND_OFF = PHI_ROUND_OFF * _EPS
 
 
 def check_backend(backend: str) -> str:
@@ -58,27 +59,20 @@ def check_backend(backend: str) -> str:
 
 
 class CompiledField(NamedTuple):
-    """The arrays :func:`~torch_manifold.compiled.gp_query.field_rows` reads (float64, C-contiguous): ``kind (n,)``
-    per joint (0 Euclidean, 1 chordal, 2 wrapped), ``center (D,)``, the feature clamp ``bound``, per field
-    ``Xs (N, D) = X / l^2``, ``bias (N,) = -|x|^2 / (2 l^2)``, ``alpha (N,)``, ``il2 = 1 / l^2`` (the second field's
-    ``Xs2, bias2, alpha2`` have 0 rows single-scale), ``arg_min``, the inversion's ``rule (7,)``, the kernel's
-    ``lengthscale`` (the mean-shift step's), and for the exact variance the features ``X (N, D)`` and the fit's
-    lower factor ``L (N, N)`` (``(0, 0)`` without one, or in wrap mode)."""
+    """The arrays the kernels of :mod:`torch_manifold.compiled.gp_query` read (float64, C-contiguous): ``kind (n,)``
+    per joint (0 Euclidean, 1 chordal, 2 wrapped), ``center (D,)``, per field ``data (N, D + 2)`` holding each
+    sample's ``Xs = x / l^2``, ``bias = -|x|^2 / (2 l^2)`` and ``alpha`` (the second field's ``data2`` has 0 rows
+    single-scale), the scalars in ``rule (RULE_SIZE,)`` (the inversion's rule, the feature clamp, each field's ``1 /
+    l^2``, the exponent's floor, the kernel's length-scale for the mean-shift step, the distance below which a row is
+    within the field's reach as :func:`~torch_manifold.projection.status.field_outcome` judges it, mean-shift's
+    round-off), and for the exact variance the features ``X (N, D)`` and the fit's lower factor ``L (N, N)`` (``(0,
+    0)`` without one, or in wrap mode)."""
 
     kind: np.ndarray
     center: np.ndarray
-    bound: float
-    Xs: np.ndarray
-    bias: np.ndarray
-    alpha: np.ndarray
-    il2: float
-    Xs2: np.ndarray
-    bias2: np.ndarray
-    alpha2: np.ndarray
-    il2_2: float
-    arg_min: float
+    data: np.ndarray
+    data2: np.ndarray
     rule: np.ndarray
-    lengthscale: float
     X: np.ndarray
     L: np.ndarray
 
@@ -100,19 +94,20 @@ def compiled_field(plan: object, L: Tensor) -> CompiledField | None:
     c, c2 = plan.c, plan.c2  # type: ignore[attr-defined]
     if c.X.dtype != torch.float64 or not c.X.is_cpu or c.X.shape[0] > COMPILED_MAX_SAMPLES or not numba_available():
         return None
-    none = np.zeros((0, c.X.shape[1]))
     factor = L.numpy().copy() if L.shape[0] == c.X.shape[0] else np.zeros((0, 0))  # no factor, or images
     rule = plan.rule  # type: ignore[attr-defined]
     two = rule.floor2 is not None
     values = [rule.cap, rule.scale, 0.5 * rule.floor, rule.floor2 if two else 0.0, 2.0 * rule.scale, -rule.scale,
-              -2.0 * rule.scale]
-    return CompiledField(
-        joint_kinds(plan.kernel), plan.center.numpy().copy(), float(plan.bound),  # type: ignore[attr-defined]
-        c.Xs.numpy().copy(), c.bias.numpy().copy(), c.alpha.numpy().copy(), float(c.il2),
-        none if c2 is None else c2.Xs.numpy().copy(), none[:, 0] if c2 is None else c2.bias.numpy().copy(),
-        none[:, 0] if c2 is None else c2.alpha.numpy().copy(), 0.0 if c2 is None else float(c2.il2),
-        float(c.arg_min), np.asarray(values, dtype=np.float64), float(plan.kernel.lengthscale),  # type: ignore[attr-defined]
-        c.X.numpy().copy(), factor)
+              -2.0 * rule.scale, float(plan.bound), float(c.il2), 0.0 if c2 is None else float(c2.il2),  # type: ignore[attr-defined]
+              float(c.arg_min), float(plan.kernel.lengthscale), rule.cap * (1.0 - 8.0 * _EPS), _PHI_ROUND_OFF]  # type: ignore[attr-defined]
+    return CompiledField(joint_kinds(plan.kernel), plan.center.numpy().copy(), _field_data(c),  # type: ignore[attr-defined]
+                         np.zeros((0, c.X.shape[1] + 2)) if c2 is None else _field_data(c2),
+                         np.asarray(values, dtype=np.float64), c.X.numpy().copy(), factor)
+
+
+def _field_data(c: Any) -> np.ndarray:
+    """``(N, D + 2)``: the columns ``Xs``, ``bias``, ``alpha`` of one field's sample constants."""
+    return np.ascontiguousarray(np.concatenate((c.Xs.numpy(), c.bias.numpy()[:, None], c.alpha.numpy()[:, None]), 1))
 
 
 def serves(q: object) -> bool:
@@ -128,21 +123,16 @@ def query_rows(cf: CompiledField, q: Tensor) -> FieldQuery:
     kernel: fresh tensors, the batch dimension dropped for ``(n,)``; :class:`ManifoldError` for NaN or inf."""
     x = q.numpy()
     single = x.ndim == 1
-    rows = x.reshape(1, -1) if single else x
+    rows = np.ascontiguousarray(x.reshape(1, -1) if single else x)
     B, n = rows.shape
-    D = cf.center.shape[0]
-    out = np.empty(B * (2 + 2 * n))
-    phi, distance = out[:B], out[B:2 * B]
-    grad, dgrad = out[2 * B:2 * B + B * n].reshape(B, n), out[2 * B + B * n:].reshape(B, n)
-    if not _field_rows()(np.ascontiguousarray(rows), cf.kind, cf.center, cf.bound, cf.Xs, cf.bias, cf.alpha, cf.il2,
-                         cf.Xs2, cf.bias2, cf.alpha2, cf.il2_2, cf.arg_min, cf.rule, np.empty(2 * D + n + 2),
-                         phi, distance, grad, dgrad):
+    values, grads = np.empty((2, B)), np.empty((2, B, n))  # phi, distance; gradient, distance gradient
+    if not _field_rows()(rows, cf.kind, cf.center, cf.data, cf.data2, cf.rule, np.empty(2 * cf.center.shape[0] + n + 2),
+                         values, grads):
         raise ManifoldError("q contains NaN or inf")
+    t = torch.from_numpy
     if single:
-        return FieldQuery(torch.from_numpy(phi.reshape(())), torch.from_numpy(distance.reshape(())),
-                          torch.from_numpy(grad[0]), torch.from_numpy(dgrad[0]))
-    return FieldQuery(torch.from_numpy(phi), torch.from_numpy(distance), torch.from_numpy(grad),
-                      torch.from_numpy(dgrad))
+        return FieldQuery(t(values[0, 0, ...]), t(values[1, 0, ...]), t(grads[0, 0]), t(grads[1, 0]))
+    return FieldQuery(t(values[0]), t(values[1]), t(grads[0]), t(grads[1]))
 
 
 def fits(kernel: SEKernel, count: int, method: str, backend: str) -> bool:
@@ -214,21 +204,15 @@ def iterate_projection(cf: CompiledField, q: Tensor, method: str, max_steps: int
     as a :class:`~torch_manifold.field.FieldIteration` of fresh tensors; :class:`ManifoldError` for NaN or inf."""
     x = np.ascontiguousarray(q.numpy())
     B, n = x.shape
-    D = cf.center.shape[0]
-    out_q, grad, dgrad = np.empty((B, n)), np.empty((B, n)), np.empty((B, n))
-    phi, distance, measure, accepted = np.empty(B), np.empty(B), np.empty(B), np.empty(B, dtype=np.int64)
-    masks = [np.empty(B, dtype=np.bool_) for _ in range(5)]  # stalled, near, on, moving, field_converged
-    ok = _project_rows()(x, cf.kind, cf.center, cf.bound, cf.Xs, cf.bias, cf.alpha, cf.il2, cf.Xs2, cf.bias2,
-                         cf.alpha2, cf.il2_2, cf.arg_min, cf.rule, STEP_CODES[method], cf.lengthscale,
-                         int(max_steps), float(tol), -1.0 if max_step_length is None else float(max_step_length),
-                         PHI_ROUND_OFF * _EPS, cf.rule[0] * (1.0 - 8.0 * _EPS), np.empty(2 * D + 5 * n + 2),
-                         out_q, phi, distance, grad, dgrad, measure, accepted, *masks)
-    if not ok:
+    rows, values = np.empty((3, B, n)), np.empty((3, B))  # q, gradient, distance gradient; phi, distance, measure
+    accepted, masks = np.empty(B, dtype=np.int64), np.empty((5, B), dtype=np.bool_)
+    if not _project_rows()(x, cf.kind, cf.center, cf.data, cf.data2, cf.rule, STEP_CODES[method], int(max_steps),
+                           float(tol), -1.0 if max_step_length is None else float(max_step_length),
+                           np.empty(2 * cf.center.shape[0] + 5 * n + 2), rows, values, accepted, masks):
         raise ManifoldError("q contains NaN or inf")
-    query = FieldQuery(torch.from_numpy(phi), torch.from_numpy(distance), torch.from_numpy(grad),
-                       torch.from_numpy(dgrad))
-    return FieldIteration(torch.from_numpy(out_q), query, torch.from_numpy(measure), torch.from_numpy(accepted),
-                          *(torch.from_numpy(m) for m in masks))
+    t = torch.from_numpy
+    return FieldIteration(t(rows[0]), FieldQuery(t(values[0]), t(values[1]), t(rows[1]), t(rows[2])), t(values[2]),
+                          t(accepted), t(masks[0]), t(masks[1]), t(masks[2]), t(masks[3]), t(masks[4]))
 
 
 def compiled_answer(gp: Any, q: Any) -> FieldQuery | None:
@@ -273,7 +257,7 @@ def compiled_variance(gp: Any, q: Any, neighbours: int) -> Tensor | None:
     x = q.numpy()
     rows = np.ascontiguousarray(x.reshape(1, -1) if x.ndim == 1 else x)
     out = np.empty(rows.shape[0])
-    if not _variance_rows()(rows, cf.kind, cf.center, cf.bound, cf.X, cf.il2, cf.L,
-                            np.empty(cf.center.shape[0] + cf.X.shape[0]), out):
+    if not _variance_rows()(rows, cf.kind, cf.center, cf.rule, cf.X, cf.L, np.empty(cf.center.shape[0] + cf.X.shape[0]),
+                            out):
         raise ManifoldError("q contains NaN or inf")
     return torch.from_numpy(out.reshape(()) if x.ndim == 1 else out)

@@ -72,6 +72,8 @@ def _settings_mask(settings: dict, n: int) -> Tensor | None:
     mask = settings.get("periodic")
     if mask is None:
         return None
+    if type(mask) is torch.Tensor and mask.dtype is torch.bool and mask.shape == (n,) and mask.is_cpu:
+        return mask  # the sampler's own mask (a bool tensor has no autograd history)
     mask = torch.as_tensor(mask, dtype=torch.bool).detach().reshape(-1).cpu()
     if mask.numel() == 1 and n > 1:
         mask = mask.expand(n).clone()
@@ -117,7 +119,8 @@ def read_samples(samples_or_q: Any, only_free: bool = True) -> FitInput:
         if settings.get("step") is not None:
             step = float(settings["step"])
         periodic = _settings_mask(settings, q.shape[1])
-    return FitInput(q.detach().to(torch.float64), step, periodic)
+    plain = q.dtype is torch.float64 and not q.requires_grad  # detach and cast only what needs it
+    return FitInput(q if plain else q.detach().to(torch.float64), step, periodic)
 
 
 def choose_hyper_parameters(

@@ -194,7 +194,7 @@ class ManifoldGP(StateDictMixin, nn.Module):
     @property
     def n(self) -> int:
         """Configuration dimension."""
-        return self.kernel.n
+        return self._modules["kernel"]._buffers["periodic"].shape[0]  # type: ignore[union-attr]  # direct reads
 
     @property
     def dtype(self) -> torch.dtype:
@@ -208,7 +208,7 @@ class ManifoldGP(StateDictMixin, nn.Module):
 
     @property
     def lengthscale(self) -> float:
-        return float(self.kernel.lengthscale)
+        return self._modules["kernel"]._buffers["lengthscale"].item()  # type: ignore[union-attr]
 
     @property
     def two_scale(self) -> bool:
@@ -238,7 +238,7 @@ class ManifoldGP(StateDictMixin, nn.Module):
 
     @property
     def is_fitted(self) -> bool:
-        return self.X.shape[0] > 0
+        return self._buffers["X"].shape[0] > 0  # type: ignore[union-attr]
 
     @property
     def chunk_elements(self) -> int:

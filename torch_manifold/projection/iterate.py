@@ -12,6 +12,7 @@ then seed the task's own Gauss-Newton (:func:`.refine.refine_to_task`), and ever
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import torch
 
@@ -86,8 +87,7 @@ class ProjectionResult:
         return self.q.shape[0] if self.q.dim() == 2 else 1
 
 
-@dataclass
-class _FieldRun:
+class _FieldRun(NamedTuple):
     """Rows after the field iteration: ``q (B, n)``, the query there, its measure, accepted steps, stalled rows."""
 
     q: Tensor
@@ -147,6 +147,26 @@ def _at_caller_precision(field: Field, run: _FieldRun, dtype: torch.dtype, metho
     m = step_measure(res, method_lengthscale(field, method))
     lost = ((run.measure <= tol) | (run.res.distance <= tol)) & ~((m <= tol) | (res.distance <= tol))
     return _FieldRun(x, res, m, run.accepted, run.stalled | lost)
+
+
+def _field_run(field: Field, qb: Tensor, max_steps: int, method: str, tol: float,
+               max_step_length: float | None) -> tuple[_FieldRun, RowVerdict]:
+    """The field iteration from validated ``qb: (B, n)`` and the field's verdict on its rows: the field's own
+    ``iterate_projection`` (a compiled twin of :func:`_iterate`, :mod:`torch_manifold.field`) where it serves the
+    call, else the torch loop (rounded to the caller's precision below float32)."""
+    dtype = working_dtype(qb.dtype)
+    own = getattr(field, "iterate_projection", None) if dtype is qb.dtype else None
+    it = None if own is None else own(qb, method, max_steps, tol, max_step_length)
+    if it is not None:
+        return (_FieldRun(it.q, it.query, it.measure, it.accepted, it.stalled),
+                RowVerdict(it.field_converged, it.near, it.on, it.moving, it.stalled))
+    work = qb if dtype is qb.dtype else qb.to(dtype)
+    run = _iterate(field, work, max_steps, method, tol, max_step_length)
+    if run.q.dtype != qb.dtype:
+        run = _at_caller_precision(field, run, qb.dtype, method, tol)
+    cap = getattr(field, "max_distance", None)
+    return run, field_outcome(run.res.distance, run.res.gradient, run.measure, tol,
+                              None if cap is None else float(cap), run.stalled)
 
 
 def _check_arguments(max_steps: int, refine: bool, task: TaskMap | None, target: Tensor | None) -> int:
@@ -258,12 +278,7 @@ def project(
         if task.n != n:
             raise ManifoldError(f"task has n={task.n} joints but the field is defined on dimension {n}")
         check_device(qb, task.device, "q", "the task")
-    run = _iterate(field, qb.to(working_dtype(qb.dtype)), max_steps, method, tol, max_step_length)
-    if run.q.dtype != qb.dtype:
-        run = _at_caller_precision(field, run, qb.dtype, method, tol)
-    cap = getattr(field, "max_distance", None)
-    verdict = field_outcome(run.res.distance, run.res.gradient, run.measure, tol,
-                            None if cap is None else float(cap), run.stalled)
+    run, verdict = _field_run(field, qb, max_steps, method, tol, max_step_length)
     qp, residual_norm, met, inside = run.q, None, verdict.field_converged, None
     if task is not None and target is not None:
         space = resolve_space(task, periodic, respect_limits)
@@ -271,8 +286,9 @@ def project(
         qp, residual_norm, met, inside = outcome.q, outcome.residual_norm, outcome.met, outcome.inside
     free = check_free(collision, qp)
     converged, verdict = final_status(met, free, verdict, inside)
-    out = ProjectionResult(qp, run.res.distance.to(qb.dtype), run.accepted, converged, residual_norm,
-                           verdict.field_converged, free, verdict)
+    distance = run.res.distance
+    out = ProjectionResult(qp, distance if distance.dtype is qb.dtype else distance.to(qb.dtype), run.accepted,
+                           converged, residual_norm, verdict.field_converged, free, verdict)
     return _single(out) if single else out
 
 
