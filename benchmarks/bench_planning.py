@@ -27,14 +27,16 @@ and at interior points every 0.01 rad; joint limits; joint-space length. ``valid
 no penetration by the reference, inside the limits, and (constrained planners) residual <= 1e-4 along the
 whole path.
 
-Completeness (``--truth``, task-path and self-motion problems): each problem's feasibility by an independent tracer
-(:mod:`benchmarks.planning_truth`: pinocchio kinematics, its own Newton and predictor-corrector; a task path by forward
-reachability through layers at every quarter of a family segment, a self-motion by a free way along the start's
-traced component to the goal). A problem is feasible only when the truth's witness path passes
+Completeness (``--truth``): each problem's feasibility by an independent tracer (:mod:`benchmarks.planning_truth`:
+pinocchio kinematics, its own Newton and predictor-corrector; a task path by forward reachability through layers at
+every quarter of a family segment, a self-motion by a free way along the start's traced component to the goal,
+reaching a manifold by the free samples of every component 200 random seeds find and a free joint-space route to one
+of them, straight or by its own bidirectional RRT). A problem is feasible only when the truth's witness path passes
 the checks above; "valid on feasible" is the share of those a planner solved with a valid path, beside the raw rates.
+Reaching a manifold, a route the RRT did not find within its budget leaves the problem unjudged (not infeasible).
 
 Usage: ``python benchmarks/bench_planning.py [--quick] [--problems N] [--no-peer] [--kinds task_path] [--truth]
-[--rows rows.jsonl]``
+[--rows rows.jsonl] [--truth-cache truth.jsonl]``
 """
 from __future__ import annotations
 
@@ -355,13 +357,12 @@ def _row(kind: str, planner: str, index: int, success: bool, seconds: float, che
 
 
 def feasibility(problem: dict) -> dict:
-    """The independent truth of a task-path or self-motion problem (:mod:`benchmarks.planning_truth`): ``feasible`` is
-    True only when its witness path passes this module's checker (exact clearance >= 0, limits, residual or distance
-    to the task path <= BETWEEN_TOL), False when the truth is blocked (``blocked_s``: for a task path the family
-    parameter of the first layer it could not reach); ``None`` for reaching a manifold (no truth yet) or a witness the
-    checker refused."""
-    if problem["kind"] == "to_manifold":
-        return {"feasible": None}
+    """The independent truth of a problem (:mod:`benchmarks.planning_truth`): ``feasible`` is True only when its
+    witness path passes this module's checker (exact clearance >= 0, limits, residual or distance to the task path
+    <= BETWEEN_TOL), False when the truth is blocked (``blocked_s``: for a task path the family parameter of the
+    first layer it could not reach; reaching a manifold: no free configuration on any component found); ``None`` for
+    a witness the checker refused, or reaching a manifold with free goals but no route found in the search's budget
+    (``unknown``)."""
     from benchmarks import planning_truth as truth
 
     model = problem["model"]
@@ -369,26 +370,34 @@ def feasibility(problem: dict) -> dict:
     t0 = time.perf_counter()
     if problem["kind"] == "task_path":
         verdict = truth.task_path_truth(problem["targets"].numpy(), problem["start"].numpy(), free)
-    else:
+    elif problem["kind"] == "self_motion":
         verdict = truth.self_motion_truth(problem["target"].numpy(), problem["start"].numpy(),
                                           problem["goal"].numpy(), free)
+    else:
+        verdict = truth.to_manifold_truth(problem["target"].numpy(), problem["start"].numpy(), free)
     out = {"truth_s": time.perf_counter() - t0, "blocked_s": verdict.blocked_s}
     if not verdict.feasible:
-        return {**out, "feasible": False}
+        unknown = problem["kind"] == "to_manifold" and verdict.blocked_layer == 2
+        return {**out, "feasible": None if unknown else False, "unknown": unknown}
     checker = Checker(World.shared(), model)
     w = verdict.witness
     if problem["kind"] == "task_path":
         held = float(_distance_to_task_path(checker, w, problem["targets"]).max())
-    else:
+    elif problem["kind"] == "self_motion":
         held = float(checker.residual(w, problem["target"]).max())
+    else:  # only the goal is on the manifold
+        held = float(checker.residual(w[-1:], problem["target"])[0])
     ok = checker.clearance(w) >= 0.0 and checker.limits_ok(w) and held <= BETWEEN_TOL
     return {**out, "feasible": True if ok else None}
 
 
-def problem_rows(world: World, problem: dict, index: int, peer: bool, truth: bool = False) -> list[dict]:
-    """Rows of one problem: ours, then the peer's (each with the problem's independent feasibility when ``truth``)."""
+def problem_rows(world: World, problem: dict, index: int, peer: bool, truth: bool = False,
+                 known: dict | None = None) -> list[dict]:
+    """Rows of one problem: ours, then the peer's (each with the problem's independent feasibility when ``truth``;
+    ``known``: that feasibility already computed, e.g. from a cache)."""
     checker = Checker(world, problem["model"])
-    known = feasibility(problem) if truth else {"feasible": None}
+    if known is None:
+        known = feasibility(problem) if truth else {"feasible": None}
     plan, seconds, extra = _ours(world, problem)
     path = plan.path.detach().numpy()
     targets = plan.targets if problem["kind"] == "task_path" else None
@@ -438,13 +447,38 @@ def summary_rows(rows: list[dict]) -> list[dict]:
     return out
 
 
+def _truth_key(kind: str, seed: int, index: int, count: int) -> str:
+    return f"{kind}/seed={seed}/index={index}/points={count}"
+
+
+def _load_cache(path: str | None) -> dict:
+    import json
+
+    if not path or not Path(path).exists():
+        return {}
+    return {r["key"]: r["truth"] for r in map(json.loads, Path(path).read_text().splitlines()) if r}
+
+
+def _append_lines(path: str | None, rows: list[dict]) -> None:
+    import json
+
+    if path:
+        with open(path, "a") as fh:
+            fh.writelines(json.dumps({k: _plain(v) for k, v in r.items()}) + "\n" for r in rows)
+
+
 def run(quick: bool = False, problems: int | None = None, peer: bool = True, seed: int = 0,
-        task_path_points: int | None = None, kinds: tuple[str, ...] = KINDS, truth: bool = False) -> list[dict]:
+        task_path_points: int | None = None, kinds: tuple[str, ...] = KINDS, truth: bool = False,
+        truth_cache: str | None = None, rows_file: str | None = None, only: range | None = None) -> list[dict]:
     """Rows ``{table: "planning", ...}`` per problem and planner, ``{table: "planning_summary", ...}`` per kind
     and planner, and one ``{table: "planning_peers", peer, status}`` row on OMPL (module docstring).
 
     ``problems`` per kind: default 2 quick, 50 full; ``task_path_points``: poses per line (default 8 quick, 15 full).
+    ``truth_cache``: a JSON-lines file of feasibility verdicts by problem (kind, seed, index, poses), read and
+    extended (the truth does not depend on the planners); ``rows_file``: every problem's rows appended as they come;
+    ``only``: the problem indices to run (the others are still drawn, so each index is the same problem).
     """
+    cache = _load_cache(truth_cache) if truth else {}
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # Drake's SNOPT runs on one thread: so do we
     problems = (2 if quick else 50) if problems is None else int(problems)
@@ -463,7 +497,18 @@ def run(quick: bool = False, problems: int | None = None, peer: bool = True, see
                     problem = task_path_problem(world, rng, count)
                 else:
                     problem = to_manifold_problem(world, rng)
-                rows += problem_rows(world, problem, i, peer, truth)
+                if only is not None and i not in only:
+                    continue
+                key = _truth_key(kind, seed, i, count)
+                known = cache.get(key)
+                if truth and known is None:
+                    known = feasibility(problem)
+                    _append_lines(truth_cache, [{"key": key, "truth": known}])
+                mine = problem_rows(world, problem, i, peer, truth, known)
+                _append_lines(rows_file, mine)
+                print(f"{kind} {i}: " + ", ".join(f"{r['planner']} {'valid' if r['valid'] else 'no'}" for r in mine)
+                      + f" (feasible {mine[0].get('feasible')})", file=sys.stderr, flush=True)
+                rows += mine
     finally:
         torch.set_num_threads(threads)
     rows += summary_rows(rows)
@@ -522,19 +567,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--kinds", default=",".join(KINDS), help="problem kinds to run, comma-separated")
     parser.add_argument("--truth", action="store_true",
-                        help="independent feasibility of each task-path and self-motion problem "
-                             "(benchmarks/planning_truth.py; task path 10-70 s a problem on a loaded 2-core host)")
-    parser.add_argument("--rows", default=None, help="also write every row as JSON lines to this file")
+                        help="independent feasibility of each problem (benchmarks/planning_truth.py; task path "
+                             "10-70 s a problem on a loaded 2-core host)")
+    parser.add_argument("--rows", default=None, help="also append every row as JSON lines to this file")
+    parser.add_argument("--only", default=None, help="START:STOP, the problem indices to run (e.g. to split a run "
+                        "over processes; --rows files concatenate)")
+    parser.add_argument("--truth-cache", default=None,
+                        help="JSON-lines file of feasibility verdicts, read and extended (with --truth)")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     rows = run(quick=args.quick, problems=args.problems, peer=not args.no_peer, seed=args.seed,
-               kinds=tuple(args.kinds.split(",")), truth=args.truth)
-    if args.rows:
-        import json
-
-        with open(args.rows, "w") as fh:
-            for r in rows:
-                fh.write(json.dumps({k: _plain(v) for k, v in r.items()}) + "\n")
+               kinds=tuple(args.kinds.split(",")), truth=args.truth, truth_cache=args.truth_cache,
+               rows_file=args.rows, only=range(*map(int, args.only.split(":"))) if args.only else None)
+    _append_lines(args.rows, [r for r in rows if r.get("table") != "planning"])
     print(f"Planning on the Panda, torch {torch.__version__}, one thread, {time.perf_counter() - t0:.0f} s")
     print(table(rows))
 

@@ -266,3 +266,97 @@ def self_motion_truth(target: np.ndarray, start: np.ndarray, goal: np.ndarray, f
             continue
         return Verdict(True, -1, math.nan, densify(kin, way, np.zeros(len(way)), np.stack((target, target))), 1)
     return Verdict(False, 1, math.nan, np.zeros((0, 7)), 1)
+
+
+GOAL_SEEDS = 200  # random configurations corrected onto the pose to find its manifold's components
+ROUTE_STEP = 0.2  # the route search's extension step (rad)
+ROUTE_CHECK = 0.02  # its collision checks along an edge (rad)
+ROUTE_ITERATIONS = 4000
+
+
+def manifold_components(kin: PandaKinematics, target: np.ndarray, rng: np.random.Generator,
+                        seeds: int = GOAL_SEEDS) -> list[np.ndarray]:
+    """Every component of the pose's manifold that ``seeds`` random configurations inside the limits reach by
+    :func:`seek` then :func:`correct`, each traced whole (:func:`trace`)."""
+    curves: list[np.ndarray] = []
+    for _ in range(seeds):
+        q = correct(kin, seek(kin, rng.uniform(kin.lower, kin.upper), target), target)
+        if q is None or any(np.min(np.linalg.norm(c - q, axis=-1)) < 2 * STEP for c in curves):
+            continue
+        curves.append(trace(kin, q, target))
+    return curves
+
+
+def seek(kin: PandaKinematics, q: np.ndarray, target: np.ndarray, iters: int = 200, damping: float = 1e-2
+         ) -> np.ndarray:
+    """Damped least squares from ``q`` towards ``target``, clamped to the joint limits after every step (a start
+    for :func:`correct` from far away)."""
+    for _ in range(iters):
+        r, J = kin.residual_jacobian(q, target)
+        if float(np.linalg.norm(r)) <= 1e-6:
+            break
+        q = np.clip(q - J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(6), r), kin.lower, kin.upper)
+    return q
+
+
+def _edge_free(a: np.ndarray, b: np.ndarray, free_fn) -> bool:
+    k = max(1, int(math.ceil(np.linalg.norm(b - a) / ROUTE_CHECK)))
+    return bool(free_fn(a + np.linspace(0.0, 1.0, k + 1)[1:, None] * (b - a)).all())
+
+
+def free_route(start: np.ndarray, goals: np.ndarray, free_fn, lower: np.ndarray, upper: np.ndarray,
+               rng: np.random.Generator, iterations: int = ROUTE_ITERATIONS) -> np.ndarray | None:
+    """A free joint-space path ``(P, 7)`` from ``start`` to one of ``goals (G, 7)`` (each free), or ``None``: the
+    straight line to each goal, nearest first, then a bidirectional RRT (one tree from the start, one rooted at
+    every goal; extension ``ROUTE_STEP``, edges checked every ``ROUTE_CHECK``; written here). ``None`` proves
+    nothing: the search has a budget."""
+    for g in goals[np.argsort(np.linalg.norm(goals - start, axis=-1))]:
+        if _edge_free(start, g, free_fn):
+            return np.stack((start, g))
+    trees = [([start], [-1]), ([g for g in goals], [-1] * len(goals))]
+    for it in range(iterations):
+        grow, other = trees[it % 2], trees[1 - it % 2]
+        x = rng.uniform(lower, upper)
+        nodes = np.array(grow[0])
+        i = int(np.argmin(np.linalg.norm(nodes - x, axis=-1)))
+        d = x - nodes[i]
+        new = nodes[i] + d * min(1.0, ROUTE_STEP / max(float(np.linalg.norm(d)), 1e-12))
+        if not _edge_free(nodes[i], new, free_fn):
+            continue
+        grow[0].append(new)
+        grow[1].append(i)
+        others = np.array(other[0])
+        j = int(np.argmin(np.linalg.norm(others - new, axis=-1)))
+        if np.linalg.norm(others[j] - new) <= 2 * ROUTE_STEP and _edge_free(new, others[j], free_fn):
+            halves = [_branch(grow, len(grow[0]) - 1), _branch(other, j)]
+            from_start = halves if it % 2 == 0 else halves[::-1]
+            return np.concatenate((from_start[0][::-1], from_start[1]))
+    return None
+
+
+def _branch(tree: tuple[list, list], i: int) -> np.ndarray:
+    """The nodes from ``tree``'s node ``i`` back to its root."""
+    out = []
+    while i >= 0:
+        out.append(tree[0][i])
+        i = tree[1][i]
+    return np.array(out)
+
+
+def to_manifold_truth(target: np.ndarray, start: np.ndarray, free_fn, kin: PandaKinematics | None = None,
+                      seed: int = 0) -> Verdict:
+    """Whether a free route from ``start`` reaches a free configuration with the pose ``target (7,)``: the goals are
+    the free samples of every component :func:`manifold_components` finds (none: infeasible at this resolution,
+    ``blocked_layer`` 1), the route :func:`free_route`. A route not found within its budget gives ``feasible``
+    False with ``blocked_layer`` 2 (unknown, not proven infeasible)."""
+    kin = kin or PandaKinematics()
+    rng = np.random.default_rng(seed)
+    curves = manifold_components(kin, target, rng)
+    q = np.concatenate(curves) if curves else np.zeros((0, 7))
+    goals = q[np.asarray(free_fn(q), dtype=bool)] if len(q) else q
+    if len(goals) == 0:
+        return Verdict(False, 1, math.nan, np.zeros((0, 7)), len(curves))
+    route = free_route(start, goals, free_fn, kin.lower, kin.upper, rng)
+    if route is None:
+        return Verdict(False, 2, math.nan, np.zeros((0, 7)), len(curves))
+    return Verdict(True, -1, math.nan, route, len(curves))
