@@ -196,7 +196,7 @@ _HEADLINES = (
     ("planning", "## Planning against Drake",
      "Randomised Panda problems with obstacles placed to block the direct route; every path validated by "
      "code independent of the planners (Drake signed distance, dense residual checks between waypoints)."),
-    ("redundancy", "## Redundancy resolution over the whole manifold",
+    ("redundancy", "## Redundancy resolution",
      "The best configuration by a criterion on random gripper-down Panda poses (a quarter with an obstacle): ours "
      "(trace every component, refine the local maxima) against a dense refined trace, random restarts of our solver "
      "at our time and ten times it, and Drake's InverseKinematics with the criterion as a cost; Table III's line in "
