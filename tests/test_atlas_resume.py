@@ -133,11 +133,15 @@ def test_crash_inside_a_chunk_write_then_resume_equals_uninterrupted(tmp_path, r
     arrays were); the resume must compute it again (its marker was never written)."""
     from torch_manifold.atlas import engines
 
+    class Poison:  # zarr converts it while the chunk's other arrays are being written
+        shape = (1, 1, 16, 3)
+
+        def __array__(self, *args, **kwargs):
+            raise _Crash("killed while writing chunk 5")
+
     class Rows(dict):
         def __getitem__(self, name):
-            if name == "spread":
-                raise _Crash("killed while writing chunk 5")
-            return dict.__getitem__(self, name)
+            return Poison() if name == "spread" else dict.__getitem__(self, name)
 
     real = engines.compute_chunk
     monkeypatch.setattr(engines, "compute_chunk", lambda spec, k: Rows(real(spec, k)) if k == 5 else real(spec, k))

@@ -158,10 +158,11 @@ def write_chunk(group, spec: AtlasSpec, index: int, rows: dict[str, np.ndarray])
     from zarr.core.sync import sync
     start, stop = spec.chunk_range(index)
     names = list(array_specs(spec))
+    values = [rows[name] for name in names]  # every row present before anything is written
     arrays = [group[name]._async_array for name in names]
 
     async def write_all() -> None:
-        await asyncio.gather(*[a.setitem(slice(start, stop), rows[n]) for a, n in zip(arrays, names)])
+        await asyncio.gather(*[a.setitem(slice(start, stop), v) for a, v in zip(arrays, values)])
 
     sync(write_all())
     group["done"][index] = True
