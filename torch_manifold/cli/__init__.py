@@ -17,6 +17,10 @@
     Compute the automatic allowed-collision matrix of a chain (:mod:`torch_manifold.collision.acm`), print its
     report and write it as an SRDF (``--out``; MoveIt and ``srdf=`` read it).
 
+``torch-manifold atlas build | info | show | export ...``
+    Build (or resume) a workspace atlas, describe it, draw a slice, export it to Reuleaux's HDF5
+    (:mod:`torch_manifold.atlas.cli`).
+
 A user error (a bad argument, an ``--out`` that is a file or cannot be written, no benchmarks folder,
 a missing optional dependency) prints one line, ``torch-manifold: error: ...``, on stderr and exits
 with status 2; an unexpected error inside the library keeps its traceback.
@@ -31,6 +35,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from ..atlas import cli as atlas
 from . import acm, bench, demo, warmup
 from .acm import run_acm
 from .bench import find_benchmarks, run_bench
@@ -39,7 +44,7 @@ from .demo import DEMO_POSITION, DEMO_QUATERNION, run_demo
 
 #: The sub-commands, in the order ``--help`` lists them: modules with ``register(sub)`` and ``run(args)``.
 #: To add one (say ``atlas``): write ``cli/atlas.py`` with those two functions and name it here.
-COMMANDS = (demo, warmup, bench, acm)
+COMMANDS = (demo, warmup, bench, acm, atlas)
 
 
 def build_parser() -> argparse.ArgumentParser:
