@@ -7,8 +7,8 @@ For a family ``p_0 .. p_{T-1}`` the value at a path parameter ``s`` in ``[k, k +
 the shortest great-circle arc between the two quaternions (a normalised lerp: the same arc as slerp,
 traversed at a slightly uneven speed); the quaternions of the family are first put in one hemisphere
 (``q`` and ``-q`` are the same rotation) so the arc is the short one. Kind ``"orientation"`` likewise,
-directions (kinds ``"axis"``, ``"position+axis"``) on their great circle; any other task: the straight
-interpolation.
+directions (kinds ``"axis"``, ``"position+axis"``) on their great circle; each kind's chart is its
+:meth:`~torch_manifold.tasks.kinds.EndKind.align_family`; any other task: the straight interpolation.
 """
 from __future__ import annotations
 
@@ -20,27 +20,14 @@ import torch
 Tensor = torch.Tensor
 
 
-def _quaternion_columns(task) -> slice | None:
-    kind = getattr(task, "kind", None)
-    if kind == "pose" and task.value_dim == 7:
-        return slice(3, 7)
-    if kind == "orientation" and task.value_dim == 4:
-        return slice(0, 4)
-    return None
-
-
 def align_family(task, targets: Tensor) -> Tensor:
-    """``targets: (T, value_dim)`` with each quaternion in the hemisphere of the one before (same rotations)."""
-    cols = _quaternion_columns(task)
-    if cols is None or targets.shape[0] < 2:
+    """``targets: (T, value_dim)`` in one chart of the task's kind (each quaternion in the hemisphere of the one
+    before: the same rotations; :meth:`~torch_manifold.tasks.kinds.EndKind.align_family`); unchanged for tasks
+    without a kind."""
+    kind = getattr(task, "end_kind", None)
+    if kind is None or targets.shape[0] < 2 or task.value_dim != kind.value_dim:
         return targets
-    out = targets.clone()
-    quat = out[:, cols]
-    for t in range(1, out.shape[0]):
-        if float((quat[t] * quat[t - 1]).sum()) < 0:
-            quat[t] = -quat[t]
-    out[:, cols] = quat
-    return out
+    return kind.align_family(targets)
 
 
 def family_interpolator(task, targets: Tensor) -> Callable[[Tensor], Tensor]:

@@ -4,10 +4,10 @@
   hot path, ``seed_bounds``) and the seed-range constants;
 * :mod:`~torch_manifold.tasks.planar`, :mod:`~torch_manifold.tasks.function`: :class:`PlanarArm`,
   :class:`FunctionTask`;
-* :mod:`~torch_manifold.tasks.chain`: :class:`ChainTask` (serial-chain end-link kinds), with
-  :mod:`~torch_manifold.tasks.axis` (the axis error), :mod:`~torch_manifold.tasks.targets` (pose and
-  rotation checks) and its small-batch backend (:mod:`~torch_manifold.tasks.small_batch`,
-  :mod:`~torch_manifold.tasks.end_error_numpy`).
+* :mod:`~torch_manifold.tasks.chain`: :class:`ChainTask` (serial-chain end-link kinds: the classes of
+  :mod:`~torch_manifold.tasks.kinds`, one module per kind), with :mod:`~torch_manifold.tasks.axis` (the axis
+  error), :mod:`~torch_manifold.tasks.targets` (pose and rotation checks) and its small-batch backend
+  (:mod:`~torch_manifold.tasks.small_batch`, :mod:`~torch_manifold.tasks.end_error_numpy`).
 """
 from .base import SEED_RANGE_PRISMATIC, SEED_RANGE_REVOLUTE, TaskMap
 from .chain import ChainTask

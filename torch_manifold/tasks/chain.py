@@ -1,16 +1,9 @@
 """Task maps of a serial chain's end link: position, orientation, pose and tool-axis alignment.
 
-Kinds (``value`` is what ``forward`` returns and what a target holds; ``m`` the residual size):
-
-==================  =====================================  ====  ===================================
-kind                value                                  m     residual
-==================  =====================================  ====  ===================================
-``position``        ``p (3)``                              3     ``p(q) - p*``
-``orientation``     quaternion ``(w, x, y, z)`` (4)        3     ``log(R(q) R*^T)`` (world frame)
-``pose``            ``p`` and quaternion (7)               6     both of the above
-``axis``            world tool axis ``a = R(q) u`` (3)     2     axis-alignment error (below)
-``position+axis``   ``p`` and ``a`` (6)                    5     position error and axis error
-==================  =====================================  ====  ===================================
+Kinds (``value`` is what ``forward`` returns and what a target holds; ``m`` the residual size) are the classes
+of :mod:`torch_manifold.tasks.kinds`, one module per kind (its docstring has the table of the built-in ones);
+``kind=`` takes a registered name or an :class:`~torch_manifold.tasks.kinds.EndKind`, and ``task.kind`` is the
+name, ``task.end_kind`` the kind.
 
 "World" is the base link's frame. The Jacobian of ``log(R R*^T)`` is ``J_l^{-1}(e) J_omega`` with
 ``J_omega`` the world-frame angular Jacobian and ``J_l^{-1}`` the inverse left Jacobian of SO(3).
@@ -24,10 +17,11 @@ the angle between ``a`` and ``d``, it is zero only for ``a = d`` and smooth ther
 well-defined gradient at ``a = -d``.
 
 ``components=`` keeps a subset of residual rows by name (``x y z`` position, ``rx ry rz``
-orientation, ``a1 a2`` axis) or by index; the value and the target keep their full size.
+orientation, ``a1 a2`` axis: the kind's ``components``) or by index; the value and the target keep their full
+size.
 
 Targets may also be homogeneous ``(4, 4)`` or ``(B, 4, 4)`` matrices of the end-link pose (for
-kind ``orientation`` a 2-D ``(4, 4)`` input means four quaternions, so pass matrices as
+a kind of four values, such as ``orientation``, a 2-D ``(4, 4)`` input means four values, so pass matrices as
 ``(B, 4, 4)`` there); :meth:`ChainTask.pose_target` builds a target from a position and a
 rotation matrix or quaternion. Rotation matrices are checked (:mod:`torch_manifold.tasks.targets`).
 
@@ -55,13 +49,11 @@ import torch
 
 from ..errors import ManifoldError
 from ..kinematics import CompiledChain
-from ..kinematics.orientation import EndPoseError
 from . import targets
 from .array_kernel import ArrayLinearize
-from .axis import axis_alignment_error
 from .base import SEED_RANGE_PRISMATIC, TaskMap
 from .end_error_numpy import NumpyEndError
-from .kinds import KINDS, normalize_target, resolve_rows, tool_axis_vector, value_from_pose
+from .kinds import KINDS, EndKind, resolve_kind, tool_axis_vector  # noqa: F401  (KINDS: importable here)
 from .small_batch import NumpyLinearize, PinocchioLinearize, dtype_and_device_ok, pinocchio_kernel
 
 Tensor = torch.Tensor
@@ -96,7 +88,8 @@ class ChainTask(TaskMap):
         chain: a :class:`~torch_manifold.kinematics.CompiledChain`, or a pytorch-kinematics
             ``SerialChain``/``Chain`` (compiled here; its origins are float32-exact only, see
             :mod:`torch_manifold.kinematics.pk_source`). Use :meth:`from_urdf` for a URDF.
-        kind: ``"position"``, ``"orientation"``, ``"pose"``, ``"axis"`` or ``"position+axis"``.
+        kind: ``"position"``, ``"orientation"``, ``"pose"``, ``"axis"``, ``"position+axis"``, another name of
+            :data:`~torch_manifold.tasks.kinds.KINDS`, or an :class:`~torch_manifold.tasks.kinds.EndKind`.
         components: optional subset of residual rows (names or indices).
         tool_axis: tool axis ``u`` in the end-link frame for the axis kinds: ``"x"``, ``"y"``,
             ``"z"`` (default), ``"-x"``, ... or a 3-vector.
@@ -117,12 +110,13 @@ class ChainTask(TaskMap):
     chain: CompiledChain
     tool_axis: Tensor
     _rows: Tensor
-    _end_error: EndPoseError | None
+    _end_error: torch.nn.Module | None
+    end_kind: EndKind
 
     def __init__(
         self,
         chain,
-        kind: str = "pose",
+        kind: str | EndKind = "pose",
         components: Sequence[str | int] | None = None,
         tool_axis: str | Sequence[float] | Tensor = "z",
         end_link: str | None = None,
@@ -130,8 +124,7 @@ class ChainTask(TaskMap):
         dtype: torch.dtype = torch.float64,
         backend: str = "auto",
     ) -> None:
-        if kind not in KINDS:
-            raise ManifoldError(f"unknown kind {kind!r}; choose from {tuple(KINDS)}")
+        end_kind = resolve_kind(kind)
         if backend not in BACKENDS:
             raise ManifoldError(f"unknown backend {backend!r}; choose from {BACKENDS}")
         if isinstance(chain, CompiledChain):
@@ -140,24 +133,32 @@ class ChainTask(TaskMap):
             compiled = chain.to(dtype)
         else:
             compiled = CompiledChain.from_pk(chain, end_link, base_link, dtype=dtype)
-        rows = resolve_rows(kind, components)
-        super().__init__(compiled.n, len(rows), value_dim=KINDS[kind][0], lower=compiled.lower.clone(),
+        rows = end_kind.rows(components)
+        super().__init__(compiled.n, len(rows), value_dim=end_kind.value_dim, lower=compiled.lower.clone(),
                          upper=compiled.upper.clone(), periodic=compiled.periodic.clone(), dtype=dtype)
         self.chain = compiled
-        self.kind = kind
-        self.components = tuple(KINDS[kind][1][i] for i in rows)
-        self._all_rows = len(rows) == len(KINDS[kind][1])
+        self.end_kind = end_kind
+        self.kind = end_kind.name
+        self.components = tuple(end_kind.components[i] for i in rows)
+        self._all_rows = len(rows) == len(end_kind.components)
         self.register_buffer("_rows", torch.tensor(rows, dtype=torch.long))
         self.register_buffer("tool_axis", tool_axis_vector(tool_axis, dtype))
-        self._end_error = EndPoseError(kind == "pose", dtype) if kind in ("pose", "orientation") else None
+        self._end_error = end_kind.torch_module(dtype)  # the kind's torch state (a submodule: moved by .to())
         self.backend = backend
-        error = NumpyEndError(kind, rows, self.tool_axis.tolist())  # the task error on arrays
-        self._arrays = ArrayLinearize(self.chain.spec, error, self.chain.fk_and_jacobian) if error.batchable else None
+        # the task error on arrays, where the kind has an array form
+        error = None if end_kind.arrays is None else NumpyEndError(end_kind, rows, self.tool_axis.tolist())
+        self._arrays = None if error is None or not error.batchable else ArrayLinearize(
+            self.chain.spec, error, self.chain.fk_and_jacobian)
         self._small_batch = self._make_small_batch(backend, error)
 
-    def _make_small_batch(self, backend: str, error: NumpyEndError) -> PinocchioLinearize | None:
+    def _make_small_batch(self, backend: str, error: NumpyEndError | None) -> PinocchioLinearize | None:
         """The pinocchio kernel for ``backend`` (None when the torch path is the only one)."""
         if backend == "torch":
+            return None
+        if error is None:
+            if backend == "pinocchio":
+                raise ManifoldError(f"kind {self.kind!r} has no array form: backend='pinocchio' cannot serve it "
+                                    "(use 'auto' or 'torch')")
             return None
         return pinocchio_kernel(self.chain, error, backend, usable=dtype_and_device_ok(self), arrays=self._arrays)
 
@@ -166,7 +167,7 @@ class ChainTask(TaskMap):
         cls,
         path_or_string: str | os.PathLike,
         end_link: str | None = None,
-        kind: str = "pose",
+        kind: str | EndKind = "pose",
         base_link: str | None = None,
         **kwargs,
     ) -> ChainTask:
@@ -210,7 +211,7 @@ class ChainTask(TaskMap):
     # ------------------------------------------------------------------ targets
     def _value_from_pose(self, p: Tensor, R: Tensor) -> Tensor:
         """Task value of end-link poses ``p: (B, 3)``, ``R: (B, 3, 3)`` -> ``(B, value_dim)``."""
-        return value_from_pose(self.kind, self.tool_axis, p, R)
+        return self.end_kind.value(p, R, self.tool_axis)
 
     def _is_matrix_target(self, t: Tensor) -> bool:
         if t.dim() == 3 and t.shape[-2:] == (4, 4):
@@ -227,23 +228,24 @@ class ChainTask(TaskMap):
         return super()._validate_target(t)
 
     def _normalize_target(self, target: Tensor) -> Tensor:
-        return normalize_target(self.kind, target)
+        return self.end_kind.normalize(target)
 
     def pose_target(self, position: Tensor | None = None, rotation: Tensor | None = None) -> Tensor:
         """Target of this task's kind from an end-link pose.
 
         Args:
-            position: ``(3,)`` or ``(B, 3)``; needed by the kinds with a position.
+            position: ``(3,)`` or ``(B, 3)``; needed by the kinds with a position (``needs_position``).
             rotation: ``(3, 3)``/``(B, 3, 3)`` rotation matrices (checked: orthonormal with det +1,
                 to :data:`~torch_manifold.tasks.targets.ROTATION_TOLERANCE`) or ``(4,)``/``(B, 4)``
-                nonzero quaternions ``(w, x, y, z)``; needed by every kind but ``position``.
+                nonzero quaternions ``(w, x, y, z)``; needed by every kind but ``position``
+                (``needs_rotation``).
 
         Returns ``(value_dim,)`` for unbatched input, else ``(B, value_dim)``.
         """
         self._check_usable_dtype()
-        if self.kind in ("position", "pose", "position+axis") and position is None:
+        if self.end_kind.needs_position and position is None:
             raise ManifoldError(f"kind {self.kind!r} needs a position")
-        if self.kind != "position" and rotation is None:
+        if self.end_kind.needs_rotation and rotation is None:
             raise ManifoldError(f"kind {self.kind!r} needs a rotation (3x3 matrix or wxyz quaternion)")
         dtype, device = self.dtype, self.device
         p, single_p = targets.as_positions(position, dtype, device) if position is not None else (None, True)
@@ -264,26 +266,10 @@ class ChainTask(TaskMap):
         T = self.chain.forward_kinematics(q)
         return self._value_from_pose(T[:, :3, 3], T[:, :3, :3])
 
-    def _axis_error(self, T: Tensor, J: Tensor | None, target: Tensor) -> tuple[Tensor, Tensor | None]:
-        """Axis residual ``(B, 2)`` and Jacobian of end poses ``T`` against target directions."""
-        a = T[:, :3, :3] @ self.tool_axis
-        da = None
-        if J is not None:  # d a / d q_j = omega_j x a
-            da = torch.linalg.cross(J[:, 3:], a.unsqueeze(-1).expand_as(J[:, 3:]), dim=-2)
-        return axis_alignment_error(a, target[:, -3:].expand_as(a), da)
-
     def _error(self, T: Tensor, J: Tensor | None, target: Tensor) -> tuple[Tensor, Tensor | None]:
-        """Residual ``(B, m)`` of end poses ``T: (B, 4, 4)`` and, given ``J: (B, 6, n)``, its Jacobian ``(B, m, n)``."""
-        if self._end_error is not None:  # pose / orientation: one fused pass (kinematics.orientation)
-            r, Jr = self._end_error(T, target, J)
-        elif self.kind == "position":
-            r, Jr = T[:, :3, 3] - target[:, :3], None if J is None else J[:, :3]
-        elif self.kind == "axis":
-            r, Jr = self._axis_error(T, J, target)
-        else:  # position+axis
-            ra, Ja = self._axis_error(T, J, target)
-            r = torch.cat((T[:, :3, 3] - target[:, :3], ra), -1)
-            Jr = None if J is None or Ja is None else torch.cat((J[:, :3], Ja), -2)
+        """Residual ``(B, m)`` of end poses ``T: (B, 4, 4)`` and, given ``J: (B, 6, n)``, its Jacobian ``(B, m, n)``
+        (the kind's :meth:`~torch_manifold.tasks.kinds.EndKind.error`, then the rows of ``components``)."""
+        r, Jr = self.end_kind.error(T, J, target, self.tool_axis, self._end_error)
         if not self._all_rows:
             r = r.index_select(-1, self._rows)
             Jr = None if Jr is None else Jr.index_select(-2, self._rows)

@@ -24,6 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ManifoldError
+from .kinds import EndKind, resolve_kind
+
 _SMALL = 1e-4  # angles below which series expansions are used (as in the torch path)
 _NEAR_PI_COS = -0.9  # below this cos(theta) the rotation axis comes from the symmetric part
 
@@ -150,15 +153,14 @@ class PreparedTargets:
     p_star: np.ndarray | None
 
 
-_ROW_COUNT = {"position": 3, "orientation": 3, "pose": 6, "axis": 2, "position+axis": 5}
-
-
 class NumpyEndError:
     """``row(H, const) -> (r (m,), A (m, 6))`` for one end pose ``H (4, 4)``, ``batch`` for ``H (B, 4, 4)``;
     ``prepare`` reads the targets.
 
     Args:
-        kind: a ``ChainTask`` kind.
+        kind: a ``ChainTask`` kind (a name or an :class:`~torch_manifold.tasks.kinds.EndKind`) with an array form
+            (:attr:`~torch_manifold.tasks.kinds.EndKind.arrays`; an unknown kind, or one without, raises
+            :class:`~torch_manifold.errors.ManifoldError`).
         rows: the residual rows kept (``ChainTask.components`` as indices).
         tool_axis: unit tool axis ``u`` in the end-link frame (axis kinds).
 
@@ -167,13 +169,17 @@ class NumpyEndError:
     ``reader = [[u, 0], [0, 1]]`` for the axis kinds. ``A`` is a buffer reused by every call.
     """
 
-    def __init__(self, kind: str, rows: Sequence[int], tool_axis: Sequence[float]) -> None:
-        self.kind = kind
-        self.rows = list(rows)
-        count = _ROW_COUNT[kind]
+    def __init__(self, kind: str | EndKind, rows: Sequence[int], tool_axis: Sequence[float]) -> None:
+        end_kind = resolve_kind(kind)
+        form = end_kind.arrays
+        if form is None:
+            raise ManifoldError(f"kind {end_kind.name!r} has no array form (its tasks run on the torch path)")
+        self.end_kind, self.kind, self.rows = end_kind, end_kind.name, list(rows)
+        count = self._count = len(end_kind.components)
         self._all_rows = self.rows == list(range(count))
-        self._position = kind in ("position", "pose", "position+axis")
-        self._orientation = kind in ("orientation", "pose")
+        self._position = form.position
+        self._orientation = form.angular == "log"
+        self._direction = form.angular == "axis"
         P = 3 if self._position else 0
         self._A = np.zeros((count, 6))
         self._A[:P, :P] = np.eye(P)
@@ -195,21 +201,21 @@ class NumpyEndError:
             readers[:, :3, :3] = rotations_transposed(target[:, -4:])
             readers[:, 3, 3] = 1.0
             return PreparedTargets([(reader, p, None) for reader, p in zip(readers, p_stars)], readers, p_star)
-        if self.kind == "position":
+        if not self._direction:  # position rows alone
             return PreparedTargets([(None, p, None) for p in p_stars], None, p_star)
         return PreparedTargets([(self._axis_reader, p, (t[-3:], *perpendicular_basis(t[-3:])))
                                 for t, p in zip(rows, p_stars)], None, p_star)
 
     @property
     def batchable(self) -> bool:
-        """Whether :meth:`batch` serves this kind (position, orientation, pose)."""
-        return self.kind in ("position", "orientation", "pose")
+        """Whether :meth:`batch` serves this kind (no axis rows: position, orientation, pose)."""
+        return not self._direction
 
     def batch(self, H: np.ndarray, Jg: np.ndarray, prepared: PreparedTargets) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`row` on arrays, with the product by the Jacobian: ``r (B, m)`` and ``J_r (B, m, n)`` of end poses
         ``H (B, 4, 4)`` with geometric Jacobians ``Jg (B, 6, n)`` (:attr:`batchable` kinds; ``prepared`` of 1 or B
         targets)."""
-        B, count = H.shape[0], _ROW_COUNT[self.kind]
+        B, count = H.shape[0], self._count
         r, J = np.empty((B, count)), np.empty((B, count, Jg.shape[-1]))
         P = 0
         if self._position:

@@ -12,6 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..errors import ManifoldError
 from ..jit import lazy_loop, numba_available
 from ..kinematics.numba_chain import NumbaChain
 from ..kinematics.spec import ChainSpec
@@ -40,13 +41,15 @@ class CompiledError(NamedTuple):
 
 class FusedLinearize:
     """``r (B, m)`` and ``J (B, m, n)`` of float64 arrays, the kinematics of ``spec`` and the task error ``error``
-    (a :attr:`NumpyEndError.batchable` kind) compiled together; :attr:`kinematics` is the compiled chain alone
-    (the first-use check against the torch chain)."""
+    (a kind with :attr:`~torch_manifold.tasks.kinds.EndKind.compiled` flags, which the loop takes) compiled
+    together; :attr:`kinematics` is the compiled chain alone (the first-use check against the torch chain)."""
 
     def __init__(self, spec: ChainSpec, error: NumpyEndError) -> None:
         self.kinematics = NumbaChain(spec)
-        self._position = error.kind in ("position", "pose")
-        self._orientation = error.kind in ("orientation", "pose")
+        flags = error.end_kind.compiled  # the kind supplies the kernels' flags
+        if flags is None:
+            raise ManifoldError(f"kind {error.kind!r} has no compiled form")
+        self._position, self._orientation = flags
         count = (3 if self._position else 0) + (3 if self._orientation else 0)
         self._rows = None if error.rows == list(range(count)) else np.asarray(error.rows, dtype=np.int64)
         self._all_rows = np.arange(count, dtype=np.int64)
