@@ -261,7 +261,7 @@ def _trace_alone(bench: Bench, problems: list[dict]) -> dict:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             with contextlib.suppress(ValueError):  # unreachable from these guesses: its time counts all the same
-                sample_manifold(bench.task, prob["target"], step=0.2, max_components=8, n_component_guesses=64,
+                sample_manifold(bench.task, prob["target"], step=0.2, max_components=16, n_component_guesses=256,
                                 seed=0, collision=bench.model)
         runs.append(dict(value=0.0, seconds=time.perf_counter() - t0, valid=True))
     return _summary("-", "trace alone (ours' settings)", runs, [0.0] * len(runs))
@@ -279,7 +279,7 @@ def table_iii_line(bench: Bench, repeats: int) -> dict:
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            sample_manifold(bench.task, targets, step=0.2, max_components=8, n_component_guesses=64, seed=0,
+            sample_manifold(bench.task, targets, step=0.2, max_components=16, n_component_guesses=256, seed=0,
                             on_unreachable="skip")
         trace.append(time.perf_counter() - t0)
     ms, base = statistics.median(one) * 1e3, statistics.median(trace) * 1e3

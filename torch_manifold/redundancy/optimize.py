@@ -37,7 +37,7 @@ tried once more with four times the guesses before the target is called unreacha
 def optimize_on_manifold(task: TaskMap, target: Tensor, criterion: Callable[[Tensor], Tensor], *,
                          samples: ManifoldSamples | None = None, collision: Any = None, step: float = 0.2,
                          periodic: Tensor | bool | None = None, respect_limits: bool | None = None,
-                         max_components: int = 8, n_component_guesses: int = 64, seed: int | None = 0,
+                         max_components: int = 16, n_component_guesses: int = 256, seed: int | None = 0,
                          candidates_per_component: int = 3, radius: float = 1.5, collision_margin: float = 0.0,
                          tol: float = 1e-10, success_tol: float = 1e-6, max_iterations: int = 60,
                          step_tol: float = 1e-7, value_tol: float = 1e-9,
@@ -56,7 +56,8 @@ def optimize_on_manifold(task: TaskMap, target: Tensor, criterion: Callable[[Ten
             ``collision_margin``).
         step: sample spacing of the trace (rad); the ascent starts with half of it.
         periodic, respect_limits: the joint space (:mod:`torch_manifold.space`), as for the sampler.
-        max_components, n_component_guesses, seed: the trace's component search.
+        max_components, n_component_guesses, seed: the trace's component search (64 guesses and 8 components
+            missed a piece of a Panda pose's manifold, and the optimum on it, on 5 of 197 benchmark targets).
         candidates_per_component: local maxima refined per component, best first.
         radius: a sample is a local maximum when no sample within ``radius * step`` is better.
         tol: residual norm the ascent's solver reaches; ``success_tol`` the residual a success needs.
