@@ -279,7 +279,7 @@ def table_iii_line(bench: Bench, repeats: int) -> dict:
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            sample_manifold(bench.task, targets, step=0.2, max_components=16, n_component_guesses=256, seed=0,
+            sample_manifold(bench.task, targets, step=0.2, max_components=8, n_component_guesses=64, seed=0,
                             on_unreachable="skip")
         trace.append(time.perf_counter() - t0)
     ms, base = statistics.median(one) * 1e3, statistics.median(trace) * 1e3

@@ -37,7 +37,8 @@ tried once more with four times the guesses before the target is called unreacha
 def optimize_on_manifold(task: TaskMap, target: Tensor, criterion: Callable[[Tensor], Tensor], *,
                          samples: ManifoldSamples | None = None, collision: Any = None, step: float = 0.2,
                          periodic: Tensor | bool | None = None, respect_limits: bool | None = None,
-                         max_components: int = 16, n_component_guesses: int = 256, seed: int | None = 0,
+                         max_components: int | None = None, n_component_guesses: int | None = None,
+                         seed: int | None = 0,
                          candidates_per_component: int = 3, radius: float = 1.5, collision_margin: float = 0.0,
                          tol: float = 1e-10, success_tol: float = 1e-6, max_iterations: int = 60,
                          step_tol: float = 1e-7, value_tol: float = 1e-9,
@@ -56,8 +57,11 @@ def optimize_on_manifold(task: TaskMap, target: Tensor, criterion: Callable[[Ten
             ``collision_margin``).
         step: sample spacing of the trace (rad); the ascent starts with half of it.
         periodic, respect_limits: the joint space (:mod:`torch_manifold.space`), as for the sampler.
-        max_components, n_component_guesses, seed: the trace's component search (64 guesses and 8 components
-            missed a piece of a Panda pose's manifold, and the optimum on it, on 5 of 197 benchmark targets).
+        max_components, n_component_guesses, seed: the trace's component search; default 16 components from 256
+            guesses for one target, 8 from 64 per target for a family (64 / 8 missed a piece of a Panda pose's
+            manifold, and the optimum on it, on 5 (inverse condition) and 2 (posture distance) of 197
+            benchmark targets; a family's line of targets
+            shares its components, and 256 per target made Table III's line 3.5 times slower).
         candidates_per_component: local maxima refined per component, best first.
         radius: a sample is a local maximum when no sample within ``radius * step`` is better.
         tol: residual norm the ascent's solver reaches; ``success_tol`` the residual a success needs.
@@ -83,7 +87,9 @@ def optimize_on_manifold(task: TaskMap, target: Tensor, criterion: Callable[[Ten
     timings: dict[str, float] = {}
     samples, unreachable = _samples(task, targets, samples, collision, collision_margin, dict(
         step=check_positive(step, "step"), periodic=periodic, respect_limits=respect_limits,
-        max_components=int(max_components), n_component_guesses=int(n_component_guesses), seed=seed,
+        max_components=int(max_components if max_components is not None else (16 if single else 8)),
+        n_component_guesses=int(n_component_guesses if n_component_guesses is not None else (256 if single else 64)),
+        seed=seed,
         **(sample_options or {})))
     timings["trace"] = time.perf_counter() - t0
     settings = AscentSettings(initial_step=0.5 * _spacing(samples, step), max_step=2.0 * _spacing(samples, step),
