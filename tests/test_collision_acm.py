@@ -185,7 +185,7 @@ def tiago():
 def test_tiago_without_srdf_takes_the_matrix_and_has_free_configurations(tiago):
     model, ref = tiago
     assert model.srdf is None and model.srdf_choice is not None and model.srdf_choice.path is None
-    assert model.acm is not None and model.acm.method == "coal hulls" and model.acm.counts()["Adjacent"] > 0
+    assert model.acm is not None and model.acm.method == "coal hulls then meshes" and model.acm.counts()["Adjacent"] > 0
     q = random_states(model, 24, seed=7)
     free = model.is_free(q)
     assert int(free.sum()) >= 4, model.explain(q[:3])
@@ -204,7 +204,10 @@ def test_matrix_against_the_shipped_srdf_and_the_reference(name):
     q = random_states(model, 60, seed=11)  # fresh samples
     share = (ref.distances(q, found) <= 0).mean(0)
     assert (share >= 0.5).all(), dict(zip(found, share))  # no pair disabled that is free on most of them
-    if name == "pr2":  # the same decision as the reference's on every pair and the matrix's own samples, unpruned
+    if name == "pr2":  # by the hulls alone: the reference's decision on every pair and the matrix's own samples
+        hulls = _build(name, srdf="acm", acm=AcmSettings(samples=FEW.samples, meshes=False)).acm
+        assert set(found) <= set(hulls.pairs("Default") + hulls.pairs("Always"))  # the meshes only keep more
+        found = hulls.pairs("Default") + hulls.pairs("Always")
         examined = sorted(set(found) | {pair_key(a, b) for a, b in model.self_pairs})
         hit = ref.distances(torch.cat([default_state(model), random_states(model, FEW.samples, FEW.seed)]),
                             examined) <= 0

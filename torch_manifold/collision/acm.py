@@ -12,13 +12,15 @@ What MoveIt's setup assistant does, for a model built with every checkable pair 
   in collision on none of them.
 
 "In collision" is decided by EXACT geometry, the model's :class:`~.exact.MeshGeometry` (coal through
-pinocchio's URDF geometry; meshes as their convex hulls, as the narrow phase :mod:`.narrow` sees them, or with
-``convex=False`` as triangle meshes, as MoveIt does): a pair collides when its signed distance is at most
-``contact`` (m, default 0: touching or penetrating). The conservative sphere cover prunes: a pair the spheres
-call free is exactly free, so only the (configuration, pair) cells the spheres put in contact are checked,
-and a pair whose spheres are free on more than ``1 - always`` of the samples is never checked at all. Without
-pinocchio and coal (``pip install pin``) the spheres decide alone (``method="spheres"``, warned: they see pairs
-within the cover's overshoot as colliding).
+pinocchio's URDF geometry) as the default narrow phase :mod:`.narrow` decides: a pair collides when its convex
+hulls' signed distance is at most ``contact`` (m, default 0: touching or penetrating) and its triangle meshes
+are not free at that margin either (:mod:`.triangles`: surfaces apart and neither solid inside the other), so a
+concave pair whose hulls always overlap but whose meshes part stays checked. ``meshes=False``: the hulls
+alone; ``convex=False``: coal's triangle-mesh distance alone (as MoveIt). The conservative sphere cover prunes:
+a pair the spheres call free is exactly free, so only the (configuration, pair) cells the spheres put in
+contact are checked, and a pair whose spheres are free on more than ``1 - always`` of the samples is never
+checked at all. Without pinocchio and coal (``pip install pin``) the spheres decide alone (``method="spheres"``,
+warned: they see pairs within the cover's overshoot as colliding).
 
 The result (:class:`AllowedCollisionMatrix`) says which pairs and why (``reasons``, ``counts()``,
 ``report()``), with each examined pair's collision share; ``to_srdf()`` writes it as MoveIt's
@@ -41,15 +43,14 @@ import numpy as np
 import torch
 
 from ..errors import ManifoldWarning
+from .cache import CACHE_ENV, atomic_write, cache_root
 from .errors import CollisionError
 from .srdf import pair_key, write_srdf
 
 logger = logging.getLogger(__name__)
 
 Pair = tuple[str, str]
-CACHE_ENV = "TORCH_MANIFOLD_CACHE"
-"""Environment variable naming the cache folder (the matrices go to its ``acm/`` folder)."""
-_VERSION = 1  # bump when the decisions change, so old cache files are not read
+_VERSION = 2  # bump when the decisions change, so old cache files are not read (2: meshes where the hulls collide)
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,7 @@ class AcmSettings:
     collision of the default state, kept and named in the notes), ``never`` (also disable pairs never in
     collision: unsafe, off), ``contact`` (m) the distance at or below which a pair is in collision, ``convex``
     (the exact geometry takes meshes as their convex hulls, as the narrow phase does; False: the triangle meshes),
+    ``meshes`` (with ``convex``: a pair whose hulls collide is decided by its triangle meshes; False: the hulls),
     ``seed`` of the samples, ``cache`` (read and write the disk cache)."""
 
     samples: int = 1000
@@ -68,6 +70,7 @@ class AcmSettings:
     never: bool = False
     contact: float = 0.0
     convex: bool = True
+    meshes: bool = True
     seed: int = 0
     cache: bool = True
 
@@ -92,8 +95,9 @@ class AllowedCollisionMatrix:
 
     ``reasons``: ``{(a, b): reason}`` (sorted names; reason one of ``Adjacent, Default, Always, Never``);
     ``shares``: ``{(a, b): share}`` the exact collision share over the samples of each pair examined exactly
-    (the others were free by the spheres on more than ``1 - always`` of them); ``method``: ``"coal hulls"``,
-    ``"coal meshes"`` or ``"spheres"``; ``seconds``: time to compute (the original computation when ``cached``).
+    (the others were free by the spheres on more than ``1 - always`` of them); ``method``: ``"coal hulls then
+    meshes"`` (the default), ``"coal hulls"``, ``"coal meshes"`` or ``"spheres"``; ``seconds``: time to compute
+    (the original computation when ``cached``).
     """
 
     robot: str
@@ -221,19 +225,25 @@ def _exact(model, settings: AcmSettings, notes: list[str]) -> Any:
 
 class _Table:
     """Which (configuration, pair) cells are in collision: free where the spheres are apart by more than
-    ``contact``, else decided by the exact geometry (``None``: the spheres decide). Row 0 is the default state."""
+    ``contact``, else decided by the exact geometry (``None``: the spheres decide; ``meshes``: by its
+    :meth:`~.exact.MeshGeometry.free_rows`, the hulls then the meshes). Row 0 is the default state."""
 
-    def __init__(self, model, q: torch.Tensor, pairs: list[Pair], contact: float, exact: Any) -> None:
+    def __init__(self, model, q: torch.Tensor, pairs: list[Pair], contact: float, exact: Any,
+                 meshes: bool = False) -> None:
         self.hit = sphere_pair_distances(model, q, pairs) <= contact  # (R, P)
-        self.q, self.pairs, self.contact, self.exact = q, pairs, contact, exact
+        self.q, self.pairs, self.contact, self.exact, self.meshes = q, pairs, contact, exact, meshes
 
     def cells(self, row: int, ps: np.ndarray) -> np.ndarray:
         """``(len(ps),)`` bool: pairs ``ps`` in collision at row ``row``."""
         out = self.hit[row, ps].copy()
         if self.exact is not None and out.any():
-            wanted = ps[out]
-            d = self.exact.pair_distances(self.q[row:row + 1], [[self.pairs[p] for p in wanted]])[0]
-            out[out] = d <= self.contact
+            wanted = [self.pairs[p] for p in ps[out]]
+            q = self.q[row:row + 1]
+            if self.meshes:  # one pair per row of the same configuration: each pair's own answer
+                free, _ = self.exact.free_rows(q.expand(len(wanted), -1), [[p] for p in wanted], self.contact)
+                out[out] = ~np.asarray(free, dtype=bool)
+            else:
+                out[out] = self.exact.pair_distances(q, [wanted])[0] <= self.contact
         return out
 
     def counts(self, need: np.ndarray, never: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -285,7 +295,8 @@ def compute_matrix(model, settings: AcmSettings | None = None) -> AllowedCollisi
     pairs = [pair_key(a, b) for a, b in model.self_pairs]
     q = torch.cat([default_state(model), random_states(model, settings.samples, settings.seed)])
     exact = _exact(model, settings, notes) if pairs else None
-    found, shares = _decide(_Table(model, q, pairs, settings.contact, exact), settings, notes)
+    meshes = settings.meshes and settings.convex
+    found, shares = _decide(_Table(model, q, pairs, settings.contact, exact, meshes), settings, notes)
     reasons: dict[Pair, str] = {pair_key(a, b): "Adjacent" for (a, b), why in model.excluded_pairs.items()
                                 if why in ("same body", "adjacent")}
     reasons.update(found)
@@ -294,7 +305,9 @@ def compute_matrix(model, settings: AcmSettings | None = None) -> AllowedCollisi
 
 
 def _method(exact: bool, settings: AcmSettings) -> str:
-    return ("coal hulls" if settings.convex else "coal meshes") if exact else "spheres"
+    if not exact:
+        return "spheres"
+    return ("coal hulls then meshes" if settings.meshes else "coal hulls") if settings.convex else "coal meshes"
 
 
 def _robot_name(model) -> str:
@@ -306,24 +319,20 @@ def _robot_name(model) -> str:
 
 # ------------------------------------------------------------------------------------------- the cache
 def cache_dir() -> Path:
-    """Where computed matrices are kept: ``$TORCH_MANIFOLD_CACHE/acm``, else ``$XDG_CACHE_HOME/torch_manifold/acm``,
-    else ``~/.cache/torch_manifold/acm``."""
-    root = os.environ.get(CACHE_ENV)
-    if root:
-        return Path(root).expanduser() / "acm"
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "torch_manifold" / "acm"
+    """Where computed matrices are kept: the ``acm/`` folder of :func:`~.cache.cache_root`
+    (``$TORCH_MANIFOLD_CACHE``, else ``$XDG_CACHE_HOME/torch_manifold``, else ``~/.cache/torch_manifold``)."""
+    return cache_root() / "acm"
 
 
 def cache_key(model, settings: AcmSettings, method: str) -> str:
     """SHA-256 over what decides the matrix: the URDF text, the chain and its limits, the held joints, the links,
-    their mesh files, the pairs examined, the settings, the method and the code that decides (this module and
-    :mod:`.exact`)."""
+    their mesh files, the pairs examined, the settings, the method (hulls, hulls then meshes, meshes, spheres) and
+    the code that decides (this module, :mod:`.exact` and :mod:`.triangles`)."""
     from ..kinematics.urdf_source import read_urdf_text
 
     meshes = sorted({(str(s.path), s.path.stat().st_size if s.path.is_file() else -1)
                      for shapes in model.geometry.shapes.values() for s in shapes if s.path is not None})
-    code = "".join(Path(__file__).with_name(f).read_text() for f in ("acm.py", "exact.py"))
+    code = "".join(Path(__file__).with_name(f).read_text() for f in ("acm.py", "exact.py", "triangles.py"))
     parts = {
         "version": _VERSION, "method": method, "settings": settings.decisive(),
         "code": hashlib.sha256(code.encode()).hexdigest(),  # the decisions change with the exact geometry's code
@@ -349,14 +358,7 @@ def _load(path: Path, settings: AcmSettings, key: str) -> AllowedCollisionMatrix
 
 
 def _store(path: Path, acm: AllowedCollisionMatrix) -> None:
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(acm.to_json()))
-        tmp.replace(path)
-    except OSError as err:
-        logger.warning("cannot write the allowed-collision cache %s (%s; set %s to a writable folder)",
-                       path, err, CACHE_ENV)
+    atomic_write(path, json.dumps(acm.to_json()).encode(), "allowed-collision")
 
 
 def automatic_matrix(model, settings: AcmSettings | None = None) -> AllowedCollisionMatrix:
