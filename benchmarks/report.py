@@ -191,8 +191,9 @@ _HEADLINES = (
      "configurations and obstacles: no configuration the model calls free may be in collision (unsafe = 0)."),
     ("collision_third_party", "## Collision on third-party robots: spheres and the exact narrow phase",
      "example-robot-data robots with the SRDF their package ships and with the automatic allowed-collision "
-     "matrix: random configurations free by the model against exact hull distances on every pair it checks "
-     "(unsafe must be 0; over-conservative at most 5 %), spheres alone and with the narrow phase."),
+     "matrix: random configurations free by the model against exact distances on every pair it checks, by the "
+     "hulls and by the triangle meshes themselves (unsafe must be 0; over-conservative at most 5 %), spheres alone, "
+     "the narrow phase on the hulls alone, and the default narrow phase (hulls, then meshes)."),
     ("planning", "## Planning against Drake",
      "Randomised Panda problems with obstacles placed to block the direct route; every path validated by "
      "code independent of the planners (Drake signed distance, dense residual checks between waypoints)."),
