@@ -11,7 +11,8 @@ def _seed():
 
 @pytest.fixture(scope="session", autouse=True)
 def _acm_cache(tmp_path_factory):
-    """Automatic allowed-collision matrices of the session in a temporary folder, not the user's cache."""
+    """The session's disk cache (automatic allowed-collision matrices, fitted sphere covers) in a temporary folder,
+    not the user's."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("TORCH_MANIFOLD_CACHE", str(tmp_path_factory.mktemp("torch_manifold_cache")))
         yield

@@ -13,6 +13,9 @@ Poses: each link is rigid with one frame of :meth:`CompiledChain.joint_frames` (
 chain joint on its path from the base, or the base), so ``T_link(q) = F_anchor(q) C_link`` with a
 constant ``C_link`` computed once from the URDF at ``q = 0`` (float64).
 
+Spheres: each element's cover (:mod:`.spheres`); a mesh's is fitted once and kept in this process and on disk
+(:mod:`.cache`, ``$TORCH_MANIFOLD_CACHE/spheres``), so a later process reads it instead of fitting again.
+
 Self-collision pairs: two links are never checked when their relative pose is constant (same anchor:
 one rigid body), when their rigid bodies are joined by one chain joint (adjacent), when an SRDF
 ``<disable_collisions>`` names them, or when ``allowed_collisions`` does.
@@ -31,6 +34,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from .cache import cover_key, load_cover, store_cover
 from .errors import CollisionError
 from .spheres import SphereFit, fit_box, fit_capsule, fit_convex, fit_cylinder, fit_sphere
 from .urdf_geometry import CollisionShape, PackageDirs, collision_shapes
@@ -155,7 +159,7 @@ def fit_shape(shape: CollisionShape, tol: float, max_spheres: int = 64) -> Spher
     if shape.kind == "mesh":
         assert shape.vertices is not None
         key = (str(shape.path), tuple(shape.scale.tolist()), float(tol), int(max_spheres))
-        fit = _mesh_fit(key, shape.vertices)
+        fit = _mesh_fit(key, shape.vertices, shape)
     elif shape.kind == "box":
         assert shape.half is not None
         fit = _fit_cached("box", tuple(float(v) for v in shape.half), float(tol), int(max_spheres))
@@ -168,9 +172,20 @@ def fit_shape(shape: CollisionShape, tol: float, max_spheres: int = 64) -> Spher
 _MESH_FITS: dict[tuple, SphereFit] = {}
 
 
-def _mesh_fit(key: tuple, vertices: np.ndarray) -> SphereFit:
+def _mesh_fit(key: tuple, vertices: np.ndarray, shape: CollisionShape | None = None) -> SphereFit:
+    """A mesh element's cover: from this process's memory, else the disk cache (:mod:`.cache`: keyed by the
+    file's content, the vertices, scale, tolerance, ``max_spheres``), else fitted (and written there)."""
     if key not in _MESH_FITS:
-        fit = fit_convex(vertices, key[2], key[3])
+        disk = None
+        if shape is not None and shape.path is not None and Path(shape.path).is_file():
+            disk = cover_key(Path(shape.path), shape.scale, vertices, key[2], key[3])
+        fit = load_cover(disk) if disk is not None else None
+        if fit is not None:
+            logger.debug("mesh %s: sphere cover read from the cache (%s)", key[0], disk)
+        else:
+            fit = fit_convex(vertices, key[2], key[3])
+            if disk is not None:
+                store_cover(disk, fit)
         if fit.overshoot > key[2]:
             logger.warning("mesh %s: %d spheres reach an overshoot of %.4f m > max_overshoot %.4f m",
                            key[0], len(fit), fit.overshoot, key[2])
