@@ -554,6 +554,8 @@ def _plain(value):
     """A row's value as JSON takes it (tensors and numpy scalars as numbers, anything else as text)."""
     if isinstance(value, (bool, int, float, str)) or value is None:
         return value
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
     if isinstance(value, (np.generic, torch.Tensor)) and np.ndim(value) == 0:
         return value.item()
     return str(value)
