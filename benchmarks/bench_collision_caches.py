@@ -6,7 +6,11 @@ reason and each disabled non-adjacent pair with its collision share.
 ``--mode build``: per robot, the default build (``srdf="auto"``: the shipped SRDF, else the matrix, both caches
 on) timed in this process; run it twice with the same ``TORCH_MANIFOLD_CACHE`` for the first and second process.
 
-One JSON line per robot. Usage: ``python benchmarks/bench_collision_caches.py --mode acm|build [--robots ...]``
+``--mode is_free``: per robot, ``is_free`` on 200 random configurations (least of 3) with the matrix decided by
+the hulls alone (``AcmSettings(meshes=False)``) and by the meshes (the default): checked pairs, free share, ms.
+
+One JSON line per robot. Usage: ``python benchmarks/bench_collision_caches.py --mode acm|build|is_free
+[--robots ...]``
 """
 from __future__ import annotations
 
@@ -20,7 +24,7 @@ from pathlib import Path
 import torch
 
 from torch_manifold.collision import CollisionModel
-from torch_manifold.collision.acm import AcmSettings
+from torch_manifold.collision.acm import AcmSettings, random_states
 
 ROBOTS = ("baxter", "tiago", "pr2", "talos", "xarm7", "ur5", "kinova")
 
@@ -34,15 +38,36 @@ def _third_party():
     return _third_party.ROBOTS
 
 
+def _is_free(r) -> dict:
+    out = {}
+    for meshes in (False, True):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            model = CollisionModel.from_urdf(r.urdf_path, end_link=r.end, base_link=r.base, srdf="acm",
+                                             acm=AcmSettings(meshes=meshes))
+        q = random_states(model, 200, 42)
+        best = float("inf")
+        for _ in range(3):
+            t0 = time.perf_counter()
+            free = model.is_free(q)
+            best = min(best, time.perf_counter() - t0)
+        out["meshes" if meshes else "hulls"] = {"pairs": len(model.self_pairs), "free": float(free.double().mean()),
+                                                "ms_per_config": round(1e3 * best / len(q), 3)}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--mode", choices=("acm", "build"), default="acm")
+    parser.add_argument("--mode", choices=("acm", "build", "is_free"), default="acm")
     parser.add_argument("--robots", nargs="+", default=list(ROBOTS))
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     table = _third_party()
     for name in args.robots:
         r = table[name]
+        if args.mode == "is_free":
+            print(json.dumps({"robot": name, "mode": "is_free", **_is_free(r)}), flush=True)
+            continue
         kwargs = {"srdf": "acm", "acm": AcmSettings(cache=False)} if args.mode == "acm" else {}
         t0 = time.perf_counter()
         with warnings.catch_warnings():
