@@ -43,7 +43,7 @@ import numpy as np
 import torch
 
 from ..errors import ManifoldWarning
-from .cache import CACHE_ENV, atomic_write, cache_root
+from .cache import CACHE_ENV, atomic_write, cache_root, file_hash
 from .errors import CollisionError
 from .srdf import pair_key, write_srdf
 
@@ -326,11 +326,11 @@ def cache_dir() -> Path:
 
 def cache_key(model, settings: AcmSettings, method: str) -> str:
     """SHA-256 over what decides the matrix: the URDF text, the chain and its limits, the held joints, the links,
-    their mesh files, the pairs examined, the settings, the method (hulls, hulls then meshes, meshes, spheres) and
-    the code that decides (this module, :mod:`.exact` and :mod:`.triangles`)."""
+    their mesh files (names and contents), the pairs examined, the settings, the method (hulls, hulls then meshes,
+    meshes, spheres) and the code that decides (this module, :mod:`.exact` and :mod:`.triangles`)."""
     from ..kinematics.urdf_source import read_urdf_text
 
-    meshes = sorted({(str(s.path), s.path.stat().st_size if s.path.is_file() else -1)
+    meshes = sorted({(str(s.path), file_hash(s.path) if s.path.is_file() else "")
                      for shapes in model.geometry.shapes.values() for s in shapes if s.path is not None})
     code = "".join(Path(__file__).with_name(f).read_text() for f in ("acm.py", "exact.py", "triangles.py"))
     parts = {
