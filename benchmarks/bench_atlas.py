@@ -9,10 +9,11 @@ voxels, drawn at random, are built three times into fresh stores: local engine i
 with a 2-process pool, ray engine on a 2-CPU local cluster; with the manipulability and joint-limit-margin criteria.
 
 Reported: poses/s of each run (wall, start-up of the pool or cluster included; and per worker-second spent inside
-chunks, which leaves the start-up out), the speed-up of 2 workers, ray
+chunks, which leaves the start-up out), the workers' thread CPU milliseconds per pose (what a pose costs on a
+shared machine, where wall time also counts the other sessions' load), the speed-up of 2 workers, ray
 against local, the peak resident memory per worker, whether the three stores hold identical arrays, the reachable
 share, the median time of ``atlas.lookup(position, R)``, and the time the whole map (all voxels x 50 orientations)
-would take at the 2-worker rate.
+would take at the 2-worker rate and on 2 idle cores (the 1-worker thread CPU time per pose, halved).
 
     python -m benchmarks.bench_atlas [--voxels 8] [--orientations 50] [--json out.json]
 """
@@ -78,8 +79,9 @@ def run(voxels: int, orientations: int, seed: int = 0) -> dict:
                 ray.shutdown()
             poses = atlas.build_report["poses_computed"]
             busy = atlas.build_report["chunk_seconds"]
+            cpu = atlas.build_report.get("chunk_cpu_seconds", float("nan"))
             rows.append(dict(run=name, poses=poses, seconds=wall, poses_per_s=poses / wall,
-                             poses_per_worker_s=poses / max(busy, 1e-9),
+                             poses_per_worker_s=poses / max(busy, 1e-9), ms_cpu_per_pose=1e3 * cpu / poses,
                              peak_rss_mib=atlas.build_report["peak_rss_per_worker"] / 2**20,
                              reachable_share=float(atlas.reachable.mean()),
                              max_residual=float(np.nanmax(atlas.residual)) if atlas.reachable.any() else None))
@@ -96,7 +98,9 @@ def run(voxels: int, orientations: int, seed: int = 0) -> dict:
                 rows=rows, identical=identical, lookup_us=lookup_us,
                 speedup_2_workers=rows[1]["poses_per_s"] / rows[0]["poses_per_s"],
                 ray_over_local=rows[2]["poses_per_s"] / rows[1]["poses_per_s"], full_map_poses=int(total_poses),
-                full_map_hours_at_2_workers=total_poses / rate2 / 3600.0, commit=_commit())
+                full_map_hours_at_2_workers=total_poses / rate2 / 3600.0,
+                full_map_minutes_2_idle_cores=total_poses * rows[0]["ms_cpu_per_pose"] / 1e3 / 2 / 60.0,
+                commit=_commit())
 
 
 def _lookup_us(atlas, positions: np.ndarray, orientations: int) -> float:
@@ -124,12 +128,12 @@ def _commit() -> str:
 
 def table(result: dict) -> str:
     lines = ["| run | poses | seconds (wall) | poses/s (wall) | poses per worker-second in chunks | "
-             "peak memory per worker (MiB) | reachable | max residual |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|"]
+             "thread CPU ms per pose | peak memory per worker (MiB) | reachable | max residual |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in result["rows"]:
         res = "-" if r["max_residual"] is None else f"{r['max_residual']:.1e}"
         lines.append(f"| {r['run']} | {r['poses']} | {r['seconds']:.1f} | {r['poses_per_s']:.2f} | "
-                     f"{r['poses_per_worker_s']:.2f} | "
+                     f"{r['poses_per_worker_s']:.2f} | {r['ms_cpu_per_pose']:.2f} | "
                      f"{r['peak_rss_mib']:.0f} | {r['reachable_share']:.1%} | {res} |")
     lines.append("")
     lines.append(f"2 workers / 1: {result['speedup_2_workers']:.2f}x; ray / local (2 workers): "
@@ -137,7 +141,8 @@ def table(result: dict) -> str:
     lines.append(f"lookup(position, R): median {result['lookup_us']:.1f} us.")
     lines.append(f"Whole map at Reuleaux's defaults (0.08 m, 50 orientations): {result['voxels_in_reach']} voxels in "
                  f"reach, {result['full_map_poses']} poses, {result['full_map_hours_at_2_workers']:.1f} h at the "
-                 f"2-worker rate (commit {result['commit']}).")
+                 f"2-worker rate; {result['full_map_minutes_2_idle_cores']:.0f} min on 2 idle cores at the 1-worker "
+                 f"thread CPU time per pose (commit {result['commit']}).")
     return "\n".join(lines)
 
 

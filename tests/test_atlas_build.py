@@ -142,3 +142,38 @@ def test_open_atlas_of_missing_store_raises(tmp_path):
     from torch_manifold.errors import ManifoldError
     with pytest.raises(ManifoldError, match="no atlas there|not a finished atlas"):
         open_atlas(tmp_path / "nothing.zarr")
+
+
+def test_panda_batched_search_equals_one_pose_at_a_time():
+    """The chunk's batched search (numba kernels on the Panda) gives every pose what it gets alone."""
+    from torch_manifold.atlas.search import chunk_manifolds
+    from torch_manifold.atlas.spec import make_settings
+    panda = robots.load("panda", kind="pose")
+    lo, hi = panda.lower.numpy(), panda.upper.numpy()
+    q = lo + (hi - lo) * np.random.default_rng(2).uniform(0.2, 0.8, (3, 7))
+    T = panda.chain(torch.as_tensor(q)).numpy()
+    targets = panda.pose_target(torch.as_tensor(np.concatenate([T[:, :3, 3], [[0.9, 0.0, 0.9]]])),
+                                torch.as_tensor(np.concatenate([T[:, :3, :3], T[:1, :3, :3]])))
+    settings = make_settings(dict(n_guesses=8, n_component_guesses=8, max_components=3))
+    seeds = [11, 12, 13, 14]
+    batch = chunk_manifolds(panda, targets, seeds, settings)
+    assert all(b is not None for b in batch[:3])
+    for k in range(4):
+        alone = chunk_manifolds(panda, targets[k:k + 1], seeds[k:k + 1], settings)[0]
+        assert (alone is None) == (batch[k] is None)
+        if alone is not None:
+            assert torch.equal(alone.q, batch[k].q) and torch.equal(alone.component, batch[k].component)
+
+
+def test_reach_bound_never_rules_out_a_reachable_pose():
+    from torch_manifold.atlas.bound import reach_bound
+    panda = robots.load("panda", kind="pose")
+    bound = reach_bound(panda)
+    assert bound is not None and reach_bound(robots.load("planar3")) is None
+    assert reach_bound(robots.load("panda", kind="position")) is None
+    lo, hi = panda.lower.numpy(), panda.upper.numpy()
+    q = lo + (hi - lo) * np.random.default_rng(3).uniform(0, 1, (4000, 7))
+    T = panda.chain(torch.as_tensor(q)).numpy()
+    assert not bound.unreachable(T[:, :3, 3], T[:, :3, :3]).any()        # forward kinematics: all reachable
+    far = T[:, :3, 3] + 2.0 * T[:, :3, 3] / np.linalg.norm(T[:, :3, 3], axis=1, keepdims=True)
+    assert bound.unreachable(far, T[:, :3, :3]).all()                     # 2 m beyond: none

@@ -53,8 +53,9 @@ def build_atlas(task: TaskMap, positions: np.ndarray | Grid, orientations: np.nd
 
     Returns:
         The :class:`~.atlas.Atlas` of the store; its ``build_report`` has this run's ``chunks_computed``,
-        ``poses_computed``, ``seconds`` (wall), ``chunk_seconds`` (the workers' time inside chunks, summed) and
-        ``peak_rss_per_worker`` (bytes).
+        ``poses_computed``, ``seconds`` (wall), ``chunk_seconds`` (the workers' time inside chunks, summed),
+        ``chunk_cpu_seconds`` (their threads' CPU time inside chunks, summed: the work itself on a shared machine)
+        and ``peak_rss_per_worker`` (bytes).
 
     Raises:
         ManifoldError: bad input (NaN or wrongly shaped positions, orientations that are not rotations, a bad
@@ -79,10 +80,11 @@ def build_atlas(task: TaskMap, positions: np.ndarray | Grid, orientations: np.nd
     missing = [int(k) for k in np.flatnonzero(~layout.done_chunks(group))]
     bar = _Progress(len(missing) * spec.chunk * rot.shape[0], progress)
     t0 = time.perf_counter()
-    busy = [0.0]
+    busy = [0.0, 0.0]
 
-    def done(index: int, poses: int, seconds: float) -> None:
+    def done(index: int, poses: int, seconds: float, cpu: float) -> None:
         busy[0] += seconds
+        busy[1] += cpu
         bar.update(index, poses, seconds)
 
     rss = run(engine, store, spec, missing, workers, address, done) if missing else []
@@ -92,6 +94,7 @@ def build_atlas(task: TaskMap, positions: np.ndarray | Grid, orientations: np.nd
                           "poses_computed": int(sum(min(spec.chunk, pos.shape[0] - k * spec.chunk)
                                                     for k in missing) * rot.shape[0]),
                           "seconds": time.perf_counter() - t0, "chunk_seconds": busy[0],
+                          "chunk_cpu_seconds": busy[1],
                           "peak_rss_per_worker": max(rss, default=0)}
     return atlas
 

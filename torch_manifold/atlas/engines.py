@@ -28,17 +28,19 @@ NICENESS = "RAY_worker_niceness"
 """The environment variable of Ray workers' niceness: a local cluster started here gets 0 (the local engine's
 priority) unless it is set; Ray's default (15) leaves its workers only the idle CPU of a shared machine."""
 
-Done = Callable[[int, int, float], None]
-"""Progress callback ``(chunk index, poses, seconds)``, called as each chunk's marker is written."""
+Done = Callable[[int, int, float, float], None]
+"""Progress callback ``(chunk index, poses, seconds, CPU seconds of the worker's thread)``, called as each chunk's
+marker is written."""
 
 
-def run_chunk(store, spec: AtlasSpec, index: int) -> tuple[int, int, float, int]:
-    """Compute and write chunk ``index``; ``(index, poses, seconds, peak RSS in bytes)``."""
-    t0 = time.perf_counter()
+def run_chunk(store, spec: AtlasSpec, index: int) -> tuple[int, int, float, int, float]:
+    """Compute and write chunk ``index``; ``(index, poses, seconds, peak RSS in bytes, thread CPU seconds)``."""
+    t0, c0 = time.perf_counter(), time.thread_time()
     rows = compute_chunk(spec, index)
     write_chunk(open_group(store, mode="r+"), spec, index, rows)
     start, stop = spec.chunk_range(index)
-    return index, (stop - start) * spec.orientations.shape[0], time.perf_counter() - t0, peak_rss()
+    return (index, (stop - start) * spec.orientations.shape[0], time.perf_counter() - t0, peak_rss(),
+            time.thread_time() - c0)
 
 
 def peak_rss() -> int:
@@ -74,9 +76,9 @@ def check_workers(workers) -> int | None:
 def _in_process(store, spec, chunks, done: Done) -> list[int]:
     rss = []
     for k in chunks:
-        index, poses, seconds, peak = run_chunk(store, spec, k)
+        index, poses, seconds, peak, cpu = run_chunk(store, spec, k)
         rss.append(peak)
-        done(index, poses, seconds)
+        done(index, poses, seconds, cpu)
     return rss
 
 
@@ -95,9 +97,9 @@ def _pool(store, spec, chunks, workers: int, done: Done) -> list[int]:
         while pending:
             finished, pending = wait(pending, return_when=FIRST_COMPLETED)
             for f in finished:
-                index, poses, seconds, peak = f.result()
+                index, poses, seconds, peak, cpu = f.result()
                 rss.append(peak)
-                done(index, poses, seconds)
+                done(index, poses, seconds, cpu)
     return rss
 
 
@@ -124,9 +126,9 @@ def _ray(store, spec, chunks, workers: int | None, address: str | None, done: Do
     while pending:
         finished, pending = ray.wait(pending, num_returns=1)
         for ref in finished:
-            index, poses, seconds, peak = ray.get(ref)
+            index, poses, seconds, peak, cpu = ray.get(ref)
             rss.append(peak)
-            done(index, poses, seconds)
+            done(index, poses, seconds, cpu)
     return rss
 
 

@@ -1,13 +1,14 @@
 """What the atlas stores at one pose and at one voxel, computed from the spec alone.
 
 :func:`compute_chunk` ``(spec, index) -> {array name: numpy array}`` gives the rows of chunk ``index`` of every
-per-pose and per-voxel array of the layout (:mod:`.layout`); every pose is its own sampler call with its own seed
-(:func:`~.spec.pose_seed`), so the values do not depend on the chunking, the workers or the order.
+per-pose and per-voxel array of the layout (:mod:`.layout`); the chunk's poses are computed in batches, but every
+pose draws its guesses from its own seed (:func:`~.spec.pose_seed`) and every solver in the batch works row by row,
+so the values do not depend on the chunking, the workers or the order.
 
 At a pose (target ``p*``):
 
-1. :func:`~torch_manifold.sample_manifold` traces up to ``max_components`` components (no guess reached the target:
-   not reachable);
+1. :func:`~.search.chunk_manifolds` (the component search of :func:`~torch_manifold.sample_manifold`, batched over
+   the chunk) traces up to ``max_components`` components (no guess reached the target: not reachable);
 2. the proof: the sample of smallest residual, refined by :func:`~torch_manifold.projection.refine_to_task`,
    checked independently (``task.residual`` at the stored row at most ``proof_tol``, inside the enforced limits);
    a pose is reachable only with such a proof;
@@ -24,30 +25,59 @@ import warnings
 import numpy as np
 import torch
 
-from ..errors import ManifoldError, UnreachableTargetError
+from ..errors import ManifoldError
 from ..projection import refine_to_task
 from ..redundancy import evaluate, optimize_on_manifold
-from ..sampling import ManifoldSamples, sample_manifold
-from .poses import targets_of
+from ..sampling import ManifoldSamples
+from .bound import reach_bound
+from .poses import needs_orientation, targets_of
+from .search import chunk_manifolds
 from .spec import AtlasSpec, pose_seed
 
 Tensor = torch.Tensor
 
 
 def compute_chunk(spec: AtlasSpec, index: int) -> dict[str, np.ndarray]:
-    """Rows ``[start, stop)`` (:meth:`~.spec.AtlasSpec.chunk_range`) of every array, by name (:mod:`.layout`)."""
+    """Rows ``[start, stop)`` (:meth:`~.spec.AtlasSpec.chunk_range`) of every array, by name (:mod:`.layout`).
+
+    The chunk's poses are searched and traced together (:func:`~.search.chunk_manifolds`), their proofs refined
+    and checked in one batch and each criterion evaluated once over all their samples; every row's value is
+    computed from its own pose's guesses alone (row-independent solvers), so it does not depend on the chunking.
+    """
     start, stop = spec.chunk_range(index)
     Pc, O, n = stop - start, spec.orientations.shape[0], spec.task.n
     C, S = int(spec.settings["max_components"]), int(spec.settings["n_spread"])
     out = empty_rows(Pc, O, n, C, S, list(spec.criteria))
-    targets = targets_of(spec.task, spec.positions[start:stop], spec.orientations)
+    targets = targets_of(spec.task, spec.positions[start:stop], spec.orientations).reshape(Pc * O, -1)
+    seeds = [pose_seed(spec.seed, start + i, o) for i in range(Pc) for o in range(O)]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # budget and conditioning notes of single poses are not the atlas's to show
-        for i in range(Pc):
-            for o in range(O):
-                _pose(spec, targets[i, o], pose_seed(spec.seed, start + i, o), out, i, o)
+        found = _search(spec, targets, seeds, start, stop)
+        proofs = _proofs(spec.task, targets, found, float(spec.settings["proof_tol"]))
+        kept = [k for k in range(Pc * O) if proofs[k] is not None]
+        for k in kept:
+            _pose(spec, found[k], proofs[k], out, k // O, k % O)  # type: ignore[arg-type]
+        _criteria(spec, targets, found, proofs, kept, out, O)
     voxel_rows(out, list(spec.criteria))
     return out
+
+
+def _search(spec: AtlasSpec, targets: Tensor, seeds: list[int], start: int, stop: int) -> list:
+    """:func:`~.search.chunk_manifolds` of the poses that :func:`~.bound.reach_bound` does not rule out (None for
+    those it does: they are not reachable, and their own search would have found nothing)."""
+    bound = reach_bound(spec.task) if needs_orientation(spec.task) else None
+    if bound is None:
+        return chunk_manifolds(spec.task, targets, seeds, spec.settings)
+    O = spec.orientations.shape[0]
+    pos = np.repeat(spec.positions[start:stop], O, axis=0)
+    rot = np.tile(spec.orientations, (stop - start, 1, 1))
+    keep = np.flatnonzero(~bound.unreachable(pos, rot))
+    found: list = [None] * targets.shape[0]
+    if keep.size:
+        got = chunk_manifolds(spec.task, targets[torch.as_tensor(keep)], [seeds[k] for k in keep], spec.settings)
+        for k, g in zip(keep.tolist(), got):
+            found[k] = g
+    return found
 
 
 def empty_rows(Pc: int, O: int, n: int, C: int, S: int, criteria: list[str]) -> dict[str, np.ndarray]:
@@ -88,26 +118,15 @@ def voxel_rows(out: dict[str, np.ndarray], criteria: list[str]) -> None:
         out[f"criteria/{name}/voxel_max"] = np.where(k > 0, np.where(has, v, -np.inf).max(axis=1), np.nan)
 
 
-def _pose(spec: AtlasSpec, target: Tensor, seed: int, out: dict, i: int, o: int) -> None:
-    task, st = spec.task, spec.settings
-    try:
-        samples = sample_manifold(task, target, step=float(st["step"]), tol=float(st["tol"]), seed=seed,
-                                  n_guesses=int(st["n_guesses"]), max_components=int(st["max_components"]),
-                                  n_component_guesses=int(st["n_component_guesses"]),
-                                  max_steps=int(st["max_steps"]), on_budget="ignore")
-    except UnreachableTargetError:
-        return
-    if len(samples) == 0:
-        return
-    proof = _proof(task, target, samples, float(st["proof_tol"]))
-    if proof is None:
-        return
+def _pose(spec: AtlasSpec, samples: ManifoldSamples, proof: tuple[Tensor, float], out: dict, i: int,
+          o: int) -> None:
+    st = spec.settings
     q_proof, residual = proof
     out["reachable"][i, o] = True
     out["residual"][i, o] = residual
     out["q"][i, o] = q_proof.numpy()
     out["n_samples"][i, o] = len(samples)
-    periodic = _periodic(samples, task.n)
+    periodic = _periodic(samples, spec.task.n)
     lengths = component_lengths(samples, periodic, float(st["step"]))
     C = out["component_length"].shape[2]
     out["n_components"][i, o] = min(len(lengths), C)
@@ -115,31 +134,38 @@ def _pose(spec: AtlasSpec, target: Tensor, seed: int, out: dict, i: int, o: int)
     spread = farthest_points(samples.q, q_proof, periodic, out["spread"].shape[2])
     out["n_spread"][i, o] = spread.shape[0]
     out["spread"][i, o, :spread.shape[0]] = spread.numpy()
-    for name, criterion in spec.criteria.items():
-        value, q = _best(task, target, criterion, samples, q_proof, bool(st["ascent"]), float(st["proof_tol"]))
-        out[f"criteria/{name}/value"][i, o] = value
-        out[f"criteria/{name}/q"][i, o] = q
 
 
-def _proof(task, target: Tensor, samples: ManifoldSamples, proof_tol: float) -> tuple[Tensor, float] | None:
-    """The refined best sample and its independently checked residual, or None when no row passes the check."""
-    k = int(torch.argmin(samples.residual_norm))
-    q0 = samples.q[k:k + 1].to(task.dtype)
-    periodic = samples.settings.get("periodic")
-    respect = samples.settings.get("respect_limits")
-    ref = refine_to_task(task, target[None], q0, tol=1e-12, periodic=periodic, respect_limits=respect)
+def _proofs(task, targets: Tensor, found: list, proof_tol: float) -> list[tuple[Tensor, float] | None]:
+    """Per pose the refined best sample and its independently checked residual, or None when no row passes the
+    check (refined and checked in one batch over the chunk's reached poses; the refinement is row by row)."""
+    out: list[tuple[Tensor, float] | None] = [None] * len(found)
+    rows = [k for k, s in enumerate(found) if s is not None and len(s) > 0]
+    if not rows:
+        return out
+    settings = found[rows[0]].settings
+    periodic, respect = settings.get("periodic"), settings.get("respect_limits")
+    q0 = torch.stack([found[k].q[int(torch.argmin(found[k].residual_norm))] for k in rows]).to(task.dtype)
+    t = targets[rows]
+    ref = refine_to_task(task, t, q0, tol=1e-12, periodic=periodic, respect_limits=respect)
+    checks = []
     for q in (ref.q, q0):
-        r = float(task.residual(q, target[None]).norm(dim=-1)[0])
-        if r <= proof_tol and _inside(task, q[0], respect):
-            return q[0].detach().cpu().double(), r
-    return None
+        r = task.residual(q, t).norm(dim=-1).detach()
+        checks.append((q.detach(), r, _inside_rows(task, q.detach(), respect)))
+    for j, k in enumerate(rows):
+        for q, r, inside in checks:
+            if float(r[j]) <= proof_tol and bool(inside[j]):
+                out[k] = (q[j].cpu().double(), float(r[j]))
+                break
+    return out
 
 
-def _inside(task, q: Tensor, respect_limits) -> bool:
+def _inside_rows(task, q: Tensor, respect_limits) -> Tensor:
+    finite = torch.isfinite(q).all(-1)
     if not respect_limits:
-        return bool(torch.isfinite(q).all())
+        return finite
     lo, hi = task.lower.to(q), task.upper.to(q)
-    return bool(((q >= lo - 1e-9) & (q <= hi + 1e-9)).all())
+    return finite & ((q >= lo - 1e-9) & (q <= hi + 1e-9)).all(-1)
 
 
 def _periodic(samples: ManifoldSamples, n: int) -> np.ndarray:
@@ -185,24 +211,35 @@ def farthest_points(q: Tensor, first: Tensor, periodic: np.ndarray, k: int) -> T
     return torch.from_numpy(rows[picked])
 
 
-def _best(task, target: Tensor, criterion, samples: ManifoldSamples, q_proof: Tensor, ascent: bool,
-          proof_tol: float) -> tuple[float, np.ndarray]:
-    """The criterion's best value over the proof and the exact samples (or the ascent's optimum when better) and
-    its configuration."""
-    q = torch.cat([q_proof[None].to(task.dtype), samples.q.to(task.dtype)])
-    exact = torch.cat([torch.ones(1, dtype=torch.bool), samples.residual_norm.cpu() <= proof_tol])
-    try:
-        value = evaluate(criterion, q, "the atlas samples").detach()
-    except ManifoldError:
-        return float("nan"), np.full(task.n, np.nan)
-    value = torch.where(exact, value, torch.full_like(value, -float("inf")))
-    k = int(torch.argmax(value))
-    best_v, best_q = float(value[k]), q[k].detach().cpu().double().numpy()
-    if ascent:
-        opt = optimize_on_manifold(task, target, criterion, samples=samples, success_tol=proof_tol)
-        if bool(opt.success) and float(opt.value) > best_v:
-            best_v, best_q = float(opt.value), opt.q.detach().cpu().double().numpy()
-    return best_v, best_q
+def _criteria(spec: AtlasSpec, targets: Tensor, found: list, proofs: list, kept: list[int], out: dict,
+              O: int) -> None:
+    """Per criterion the best value over each kept pose's proof and exact samples (or the ascent's optimum when
+    better) and its configuration; the criterion is evaluated once over all the chunk's rows."""
+    if not kept or not spec.criteria:
+        return
+    task, st, tol = spec.task, spec.settings, float(spec.settings["proof_tol"])
+    qs, exact, sizes = [], [], []
+    for k in kept:
+        s = found[k]
+        qs.append(torch.cat([proofs[k][0][None].to(task.dtype), s.q.to(task.dtype)]))
+        exact.append(torch.cat([torch.ones(1, dtype=torch.bool), s.residual_norm.cpu() <= tol]))
+        sizes.append(qs[-1].shape[0])
+    q_all, ok_all = torch.cat(qs), torch.cat(exact)
+    for name, criterion in spec.criteria.items():
+        try:
+            value = evaluate(criterion, q_all, "the atlas samples").detach()
+        except ManifoldError:
+            continue  # the value and configuration stay NaN
+        value = torch.where(ok_all, value, torch.full_like(value, -float("inf")))
+        for k, v, q in zip(kept, torch.split(value, sizes), qs):
+            j = int(torch.argmax(v))
+            best_v, best_q = float(v[j]), q[j].detach().cpu().double().numpy()
+            if bool(st["ascent"]):
+                opt = optimize_on_manifold(task, targets[k], criterion, samples=found[k], success_tol=tol)
+                if bool(opt.success) and float(opt.value) > best_v:
+                    best_v, best_q = float(opt.value), opt.q.detach().cpu().double().numpy()
+            out[f"criteria/{name}/value"][k // O, k % O] = best_v
+            out[f"criteria/{name}/q"][k // O, k % O] = best_q
 
 
 __all__ = ["compute_chunk", "empty_rows", "voxel_rows", "component_lengths", "farthest_points"]
