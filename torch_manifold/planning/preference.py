@@ -152,3 +152,11 @@ def path_minimum(criterion: Callable[[Tensor], Tensor], path: Tensor, where: str
     values = criterion_values(criterion, path, where, name=name)
     index = int(values.argmin())
     return PathMinimum(float(values[index]), index)
+
+
+def record_minimum(plan, criterion: Callable[[Tensor], Tensor], weight: float) -> None:
+    """Write ``criterion_min`` (the criterion's minimum over ``plan.wrapped_path: (T, n)``) and ``criterion_weight``
+    into a successful plan's ``info``; a failed plan is left as it is."""
+    if plan.success:
+        plan.info.update(criterion_min=path_minimum(criterion, plan.wrapped_path, "the returned path").value,
+                         criterion_weight=weight)

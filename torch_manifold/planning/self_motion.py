@@ -46,7 +46,7 @@ from .common import (
 from .densify import Densified, densify_path
 from .graph import Graph, path_edges, radius_edges
 from .plan import ManifoldPlan, StageClock, failed_plan, unwrap_path
-from .preference import DEFAULT_WEIGHT, check_criterion, check_weight, criterion_values, edge_costs, path_minimum
+from .preference import DEFAULT_WEIGHT, check_criterion, check_weight, criterion_values, edge_costs, record_minimum
 
 Tensor = torch.Tensor
 
@@ -153,10 +153,9 @@ def plan_self_motion(task, target: Tensor, q_start: Tensor, q_goal: Tensor, coll
             _prefer(graph, crit, torch.cat((start[None], goal[None], samples.q)), weight)
     plan = _route_densify_check(task, tgt, graph, samples, start, goal, space, clearance, opts, resolution,
                                 between_tol, max_repairs, clock, info)
-    if crit is not None and plan.success:
+    if crit is not None:
         with clock("criterion"):
-            plan.info.update(criterion_min=path_minimum(crit, plan.wrapped_path, "the returned path").value,
-                             criterion_weight=weight)
+            record_minimum(plan, crit, weight)
     plan.timings = clock.timings
     return plan
 

@@ -62,7 +62,7 @@ from .preference import (
     check_weight,
     criterion_values,
     edge_costs,
-    path_minimum,
+    record_minimum,
     value_range,
 )
 from .smoothing import _EnergyStep, path_energy, smooth_on_manifolds  # noqa: F401  (re-exported)
@@ -211,10 +211,9 @@ def plan_task_path(task, targets: Tensor, q_start: Tensor, collision: Any = None
         plan, failure = _plan_layers(task, layer_targets, target_at, sigma, layers, space, clearance, opts,
                                      between_tol, resolution, int(smooth_iterations), cover, clock, info, prefer)
         if plan is not None:
-            if crit is not None and plan.success:
+            if crit is not None:
                 with clock("criterion"):
-                    plan.info.update(criterion_min=path_minimum(crit, plan.wrapped_path, "the returned path").value,
-                                     criterion_weight=weight)
+                    record_minimum(plan, crit, weight)
                 plan.timings = clock.timings
             return plan
         failed = failure
