@@ -12,6 +12,9 @@ under the last joint, inside the bound, the task's residual zero at its own forw
 """
 from __future__ import annotations
 
+import contextlib
+import weakref
+
 import numpy as np
 import torch
 
@@ -30,8 +33,23 @@ class ReachBound:
         return np.linalg.norm(wrist - self.base, axis=1) > self.radius + MARGIN
 
 
+_BOUNDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def reach_bound(task) -> ReachBound | None:
-    """The :class:`ReachBound` of a full-pose revolute chain task, or None (module docstring)."""
+    """The :class:`ReachBound` of a full-pose revolute chain task, or None (module docstring); worked out once
+    per task object."""
+    try:
+        return _BOUNDS[task]
+    except (KeyError, TypeError):
+        pass
+    bound = _reach_bound(task)
+    with contextlib.suppress(TypeError):  # not weakly referenceable: worked out each time
+        _BOUNDS[task] = bound
+    return bound
+
+
+def _reach_bound(task) -> ReachBound | None:
     chain = getattr(task, "chain", None)
     if getattr(task, "kind", None) != "pose" or not getattr(task, "_all_rows", False) or chain is None:
         return None

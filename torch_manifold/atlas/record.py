@@ -200,14 +200,20 @@ def component_lengths(samples: ManifoldSamples, periodic: np.ndarray, step: floa
 def farthest_points(q: Tensor, first: Tensor, periodic: np.ndarray, k: int) -> Tensor:
     """Up to ``k`` rows of ``q (N, n)`` in farthest-point order, starting from ``first (n,)`` (itself included)."""
     rows = np.concatenate([first.numpy()[None], q.detach().cpu().double().numpy()])
+    wrap = bool(periodic.any())
+
+    def sq(j: int) -> np.ndarray:  # squared distances to row j (the order of the distances, without the roots)
+        d = _diff(rows, rows[j], periodic) if wrap else rows - rows[j]
+        return np.einsum("ij,ij->i", d, d)
+
     picked = [0]
-    dist = np.linalg.norm(_diff(rows, rows[0], periodic), axis=1)
+    dist = sq(0)
     while len(picked) < min(k, rows.shape[0]):
         j = int(np.argmax(dist))
-        if dist[j] <= 1e-9:
+        if dist[j] <= 1e-18:
             break
         picked.append(j)
-        dist = np.minimum(dist, np.linalg.norm(_diff(rows, rows[j], periodic), axis=1))
+        dist = np.minimum(dist, sq(j))
     return torch.from_numpy(rows[picked])
 
 
