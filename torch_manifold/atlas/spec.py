@@ -22,6 +22,11 @@ from .poses import task_fingerprint
 FORMAT_VERSION = 1
 """Layout version of the store (attribute ``format_version``); a store of another version is refused."""
 
+SEARCH = "chunk-batched-1"
+"""How a pose's values are computed (``arguments["search"]``): a store computed another way (a store of the
+per-pose search before it has no such entry) stays readable, but a resume or an append with this library is refused
+naming ``search``, so no store mixes the two."""
+
 DEFAULT_SETTINGS: dict[str, Any] = dict(step=0.5, tol=1e-6, proof_tol=1e-6, n_guesses=32, max_components=4,
                                         n_component_guesses=32, max_steps=400, n_spread=16, ascent=False)
 """Per-pose settings (``build_atlas(settings=...)`` overrides them):
@@ -73,6 +78,7 @@ class AtlasSpec:
         """The JSON-able record a resume compares (everything that changes the content)."""
         return {
             "format_version": FORMAT_VERSION,
+            "search": SEARCH,
             "library_version": _library_version(),
             "task": task_fingerprint(self.task),
             "criteria": {name: _describe(c) for name, c in self.criteria.items()},
