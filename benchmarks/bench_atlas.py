@@ -53,7 +53,19 @@ def _same(a: dict, b: dict) -> bool:
     return a.keys() == b.keys() and all(np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f") for k in a)
 
 
-def run(voxels: int, orientations: int, seed: int = 0) -> dict:
+def run(quick: bool = True) -> list[dict]:
+    """The report's entry (:mod:`benchmarks.report`): one measurement as a row; quick: 2 voxels x 4 orientations (the
+    three engines still started, so the quick report sees them agree), full: 16 voxels x 50."""
+    return [measure(2, 4) if quick else measure(16, 50)]
+
+
+def report_table(rows: list[dict]) -> str:
+    """:func:`table` of the report's one row."""
+    return table(rows[0])
+
+
+def measure(voxels: int, orientations: int, seed: int = 0) -> dict:
+    """Build ``voxels`` random in-reach voxels x ``orientations`` with each engine (module docstring)."""
     import ray
 
     from torch_manifold import robots
@@ -153,7 +165,7 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
-    result = run(args.voxels, args.orientations, args.seed)
+    result = measure(args.voxels, args.orientations, args.seed)
     print(table(result))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))

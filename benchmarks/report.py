@@ -26,6 +26,7 @@ from pathlib import Path
 import torch
 
 from benchmarks import (
+    bench_atlas,
     bench_collision,
     bench_collision_third_party,
     bench_families,
@@ -202,6 +203,10 @@ _HEADLINES = (
      "(trace every component, refine the local maxima) against a dense refined trace, random restarts of our solver "
      "at our time and ten times it, and Drake's InverseKinematics with the criterion as a cost; Table III's line in "
      "one call."),
+    ("atlas", "## Workspace atlas",
+     "build_atlas on the Panda's flange pose task at Reuleaux's default resolution (0.08 m), 50 orientations: random "
+     "in-reach voxels built in-process, with a 2-process pool and on a 2-CPU Ray cluster (stores compared), poses per "
+     "second, thread CPU per pose, memory per worker, lookup time, and the whole map extrapolated."),
 )
 _HEADLINE_NAMES = {name for name, _, _ in _HEADLINES}
 
@@ -217,6 +222,7 @@ SCRIPTS = {
     "collision_third_party": (bench_collision_third_party, lambda rows: bench_collision_third_party.table(rows)),
     "planning": (bench_planning, lambda rows: bench_planning.table(rows)),
     "redundancy": (bench_redundancy, lambda rows: bench_redundancy.table(rows)),
+    "atlas": (bench_atlas, lambda rows: bench_atlas.report_table(rows)),
 }
 
 
@@ -296,6 +302,7 @@ def build(quick: bool = False, only: tuple[str, ...] | None = None, log=print) -
         "collision_third_party": "Collision on third-party robots: spheres alone and with the narrow phase",
         "planning": "Planning: ours against Drake on randomised Panda problems",
         "redundancy": "Redundancy resolution: ours against the truth, random restarts and Drake IK with a cost",
+        "atlas": "Workspace atlas: poses per second by engine, memory, the map at Reuleaux's defaults",
     }
     for name in results:
         if name in _HEADLINE_NAMES:  # shown in full above

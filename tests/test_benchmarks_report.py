@@ -9,7 +9,7 @@ def test_quick_report_has_every_table(tmp_path):
     failed = [name for name, rows in results.items() if not rows]
     assert not failed, f"benchmark scripts failed: {failed}\n{text}"
     for heading in ("## Table I", "## Table II", "## Table III", "## Figures in the text", "ODE null-space tracer",
-                    "pytorch-kinematics", "exact dense"):
+                    "pytorch-kinematics", "exact dense", "## Workspace atlas"):
         assert heading in text, heading
     # the paper's figures sit beside ours: every Table I setting of the quick run has a paper value
     table_i = text.split("## Table I")[1].split("##")[0]
