@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 import yourdfpy
+from _numeric import central_differences
 
 from torch_manifold import robots
 from torch_manifold.collision import Box, Capsule, CollisionError, CollisionModel, PointCloud, Sphere
@@ -165,14 +166,6 @@ def test_sphere_touching_a_link_and_a_box_around_the_gripper(model, urdf):
     assert delta < 0.03
 
 
-def _fd(f, q, h=1e-6):
-    cols = []
-    for k in range(q.shape[1]):
-        e = torch.zeros_like(q)
-        e[:, k] = h
-        cols.append((f(q + e) - f(q - e)) / (2 * h))
-    return torch.stack(cols, 1)
-
 
 @pytest.mark.parametrize("smooth", [None, 0.01])
 def test_gradients_match_central_differences(smooth):
@@ -182,7 +175,7 @@ def test_gradients_match_central_differences(smooth):
     x = q.clone().requires_grad_(True)
     m(x, smooth=smooth).sum().backward()
     assert torch.isfinite(x.grad).all()
-    assert torch.allclose(x.grad, _fd(lambda y: m(y, smooth=smooth), q), atol=1e-6)
+    assert torch.allclose(x.grad, central_differences(lambda y: m(y, smooth=smooth), q), atol=1e-6)
     assert torch.autograd.gradcheck(lambda y: m(y, smooth=smooth), (q[:2].clone().requires_grad_(True),))
 
 
@@ -194,7 +187,7 @@ def test_gradient_inside_a_box_is_finite_and_correct():
     d = m(x)
     d.backward()
     assert float(d.detach()) < 0 and torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0
-    assert torch.allclose(x.grad, _fd(m, q), atol=1e-6)
+    assert torch.allclose(x.grad, central_differences(m, q), atol=1e-6)
 
 
 def test_smooth_min_is_a_lower_bound(model):

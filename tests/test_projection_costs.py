@@ -1,10 +1,10 @@
 """Trajectory costs: distance-to-manifold (terminal / every waypoint) with analytic gradients, smoothness."""
 import pytest
 import torch
+from _numeric import central_differences
+from projection_fields import CircleField, near_manifold_starts, planar
 
 from torch_manifold import ManifoldDistanceCost, ManifoldGP, TrajectoryCost, manifold_distance, smoothness_cost
-
-from projection_fields import CircleField, near_manifold_starts, planar
 
 
 def _traj(samples, B=4, H=5, scale=0.2, seed=0):
@@ -23,15 +23,6 @@ def test_manifold_distance_value_and_gradient_match_the_field():
     assert torch.autograd.gradcheck(lambda x: manifold_distance(gp, x, squared=True), (q,), eps=1e-6, atol=1e-6)
 
 
-def _central_differences(fn, q, eps=1e-6):
-    """``(B, n)`` central finite differences of a per-row scalar ``fn: (B, n) -> (B,)``."""
-    cols = []
-    for j in range(q.shape[1]):
-        e = torch.zeros_like(q)
-        e[:, j] = eps
-        cols.append((fn(q + e) - fn(q - e)) / (2 * eps))
-    return torch.stack(cols, -1)
-
 
 def test_squared_distance_gradient_vanishes_on_the_manifold():
     # exact field: d = 0 on the circle, so the gradient of d^2 / 2 is exactly 0 there (and nowhere NaN)
@@ -45,7 +36,7 @@ def test_squared_distance_gradient_vanishes_on_the_manifold():
     half_sq = lambda x: 0.5 * gp.distance(x) ** 2  # noqa: E731
     near = samples.q[:6].clone().requires_grad_(True)
     manifold_distance(gp, near, squared=True).sum().backward()
-    torch.testing.assert_close(near.grad, _central_differences(half_sq, near.detach()), atol=1e-7, rtol=1e-4)
+    torch.testing.assert_close(near.grad, central_differences(half_sq, near.detach()), atol=1e-7, rtol=1e-4)
     off = near_manifold_starts(samples, 6, 0.2, seed=3).requires_grad_(True)
     manifold_distance(gp, off, squared=True).sum().backward()
     assert float(near.grad.norm(dim=-1).max()) < 0.1 * float(off.grad.norm(dim=-1).median())

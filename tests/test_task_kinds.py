@@ -8,6 +8,7 @@ import pickle
 import numpy as np
 import pytest
 import torch
+from _numeric import central_differences
 
 from torch_manifold import ChainTask, robots
 from torch_manifold.errors import ManifoldError
@@ -22,14 +23,6 @@ def _q(B, seed):
     return (torch.rand(B, 7, generator=g, dtype=torch.float64) * 2 - 1) * 2.0
 
 
-def _central_differences(f, q, eps=1e-6):
-    cols = []
-    for j in range(q.shape[-1]):
-        e = torch.zeros_like(q)
-        e[:, j] = eps
-        cols.append((f(q + e) - f(q - e)) / (2 * eps))
-    return torch.stack(cols, -1)
-
 
 @pytest.mark.parametrize("backend", ["torch", "auto"])
 @pytest.mark.parametrize("kind", list(KINDS))
@@ -41,7 +34,7 @@ def test_every_kinds_jacobian_matches_central_finite_differences(kind, backend):
                                                           dtype=torch.float64) - 0.5)))
     r, J = task.residual_and_jacobian(q, target)
     assert r.shape == (6, task.m) and J.shape == (6, task.m, 7) and J.dtype == torch.float64
-    fd = _central_differences(lambda x: task.residual(x, target), q)
+    fd = central_differences(lambda x: task.residual(x, target), q)
     torch.testing.assert_close(J, fd, atol=1e-7, rtol=0)
     r_ref, J_ref = ChainTask.from_urdf(PANDA, "panda_link8", kind=kind, backend="torch").residual_and_jacobian(
         q, target)  # every backend on the same inputs

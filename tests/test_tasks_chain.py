@@ -5,6 +5,7 @@ import math
 import pytest
 import torch
 from _kinematics_urdfs import BRANCHED, quaternion_wxyz, rotation_matrix
+from _numeric import central_differences
 from torch.autograd import gradcheck
 
 from torch_manifold import ChainTask, PlanarArm, robots
@@ -18,14 +19,6 @@ LINK8 = "panda_link8"
 def _q(B, n=7):
     return (torch.rand(B, n, dtype=torch.float64) * 2 - 1) * 2.0
 
-
-def _central_differences(f, q, eps=1e-6):
-    cols = []
-    for j in range(q.shape[-1]):
-        e = torch.zeros_like(q)
-        e[:, j] = eps
-        cols.append((f(q + e) - f(q - e)) / (2 * eps))
-    return torch.stack(cols, -1)
 
 
 @pytest.mark.parametrize("kind", list(KINDS))
@@ -49,7 +42,7 @@ def test_jacobian_matches_finite_differences_and_autograd(kind):
     target = task(_q(1))[0]
     q = _q(4)
     J = task.jacobian(q, target)
-    torch.testing.assert_close(J, _central_differences(lambda x: task.residual(x, target), q), atol=1e-8, rtol=0)
+    torch.testing.assert_close(J, central_differences(lambda x: task.residual(x, target), q), atol=1e-8, rtol=0)
     J_ad = torch.func.vmap(torch.func.jacrev(lambda x: task.residual(x, target)))(q)
     torch.testing.assert_close(J, J_ad, atol=1e-12, rtol=0)
     assert gradcheck(lambda x: task.residual(x, target), (q.clone().requires_grad_(True),))
@@ -171,7 +164,7 @@ def test_chain_task_on_planar3_matches_planar_arm():
     assert bool(chain_task.periodic.all())  # continuous joints
     target = torch.tensor([0.3, 0.2, 0.0], dtype=torch.float64)
     J = chain_task.jacobian(q, target)
-    torch.testing.assert_close(J, _central_differences(lambda x: chain_task.residual(x, target), q), atol=1e-9, rtol=0)
+    torch.testing.assert_close(J, central_differences(lambda x: chain_task.residual(x, target), q), atol=1e-9, rtol=0)
 
 
 def test_from_pk_chain_and_branched_urdf():
@@ -190,7 +183,7 @@ def test_from_pk_chain_and_branched_urdf():
     qf = torch.rand(3, 5, dtype=torch.float64) * 0.04
     target = finger(torch.rand(1, 5, dtype=torch.float64) * 0.04)[0]
     J = finger.jacobian(qf, target)
-    torch.testing.assert_close(J, _central_differences(lambda x: finger.residual(x, target), qf), atol=1e-8, rtol=0)
+    torch.testing.assert_close(J, central_differences(lambda x: finger.residual(x, target), qf), atol=1e-8, rtol=0)
 
 
 def test_limits_dtype_and_wrap():
